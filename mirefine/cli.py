@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -236,9 +237,22 @@ def cmd_synth(args) -> int:
     from .data.bop import BopModels
     from .data.synth import SynthConfig, synthesize
 
-    config = SynthConfig(size=args.size, spp=args.spp, shard_size=args.shard_size, clutter=args.clutter)
+    config = SynthConfig(size=args.size, spp=args.spp, shard_size=args.shard_size, clutter=args.clutter,
+                         distractors=args.distractors)
     synthesize(BopModels(args.models), args.obj_id, args.count, args.output, config, seed=args.seed,
-               progress=not args.quiet)
+               progress=not args.quiet, backgrounds=args.backgrounds)
+    return 0
+
+
+def cmd_backgrounds(args) -> int:
+    from .data.backgrounds import build_bank, collect_images
+    from .io import check_output_path
+
+    check_output_path(args.output, args.overwrite)
+    images = collect_images(args.images)
+    build_bank(images, args.output, size=args.size, per_image=args.per_image, seed=args.seed,
+               log=print if args.verbose else (lambda m: None))
+    print(f"wrote {args.output} from {len(images)} image file(s)")
     return 0
 
 
@@ -272,6 +286,26 @@ def cmd_pipeline(args) -> int:
                                    output=args.pred, overwrite=args.overwrite, quiet=args.quiet)
     cmd_predict(pred_args)
     return cmd_refine(args)
+
+
+def cmd_autolabel(args) -> int:
+    from .autolabel import AutolabelConfig, autolabel, declared_split
+    from .data.bop import BopModels, BopScene
+    from .nets.predict import BUNDLED_CHECKPOINT
+
+    models = BopModels(args.models)
+    scene = BopScene(args.scene)
+    checkpoint = args.checkpoint or BUNDLED_CHECKPOINT
+    if args.split_fraction > 1:
+        raise MirefineError(f"--split-fraction must be in (0, 1], got {args.split_fraction}")
+    ids = args.im_ids if args.im_ids else declared_split(scene.im_ids, args.split_fraction)[0]
+    config = AutolabelConfig(views=args.views, strategy=args.strategy, seed=args.seed, min_iou=args.min_iou,
+                             steps=args.steps, crops_per_instance=args.crops_per_instance)
+    doc = autolabel(models, scene, checkpoint, args.output, obj_ids=args.obj_id, im_ids=ids, config=config,
+                    synth_folders=args.synth or (), relative_poses=args.relative_poses, progress=not args.quiet,
+                    train_threads=args.threads or os.cpu_count())
+    print(f"labels: {args.output / 'labels'}; fine-tuned network: {doc['model']}")
+    return 0
 
 
 def _fraction(text: str) -> float:
@@ -375,9 +409,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spp", type=_positive_int, default=16)
     p.add_argument("--shard-size", type=_positive_int, default=50)
     p.add_argument("--clutter", type=int, default=3, help="other models placed around the target")
+    p.add_argument("--distractors", type=int, default=0, help="photo-textured boxes placed around the target")
+    p.add_argument("--backgrounds", type=Path, default=None,
+                   help="background bank (.npz from `mirefine backgrounds`) texturing the table and boxes")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_synth)
+
+    p = sub.add_parser("backgrounds", help="cut photographs into a background bank (.npz) for `mirefine synth`")
+    p.add_argument("--images", required=True, type=Path, nargs="+", help="folders searched for jpg/png/webp images")
+    p.add_argument("-o", "--output", required=True, type=Path, help="output .npz")
+    p.add_argument("--size", type=_positive_int, default=256, help="patch side in pixels")
+    p.add_argument("--per-image", type=_positive_int, default=6, help="random patches cut from each image")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--verbose", action="store_true", help="name every skipped image")
+    p.set_defaults(func=cmd_backgrounds)
 
     p = sub.add_parser("train", help="train the correspondence network on `mirefine synth` shards")
     p.add_argument("--data", required=True, type=Path, nargs="+", help="synth folders (one per object or more)")
@@ -391,6 +438,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-resume", action="store_true", help="ignore an existing checkpoint")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("autolabel", help="label real frames by predict + multi-view refinement; fine-tune the network")
+    p.add_argument("--models", required=True, type=Path)
+    p.add_argument("--scene", required=True, type=Path, help="BOP scene folder with rgb/ and scene_camera.json")
+    p.add_argument("--checkpoint", type=Path, default=None, help="model.pt to start from (default: bundled)")
+    p.add_argument("-o", "--output", required=True, type=Path, help="new folder (labels/, crops/, train/model.pt)")
+    p.add_argument("--obj-id", type=int, nargs="+", default=None, help="objects to label (default: the network's)")
+    p.add_argument("--im-ids", type=int, nargs="+", default=None, help="frames to label (default: see --split-fraction)")
+    p.add_argument("--split-fraction", type=_fraction, default=1.0,
+                   help="label the first F of the sorted frames (the declared split A; default 1 = all)")
+    p.add_argument("--synth", type=Path, nargs="+", default=None, help="synthetic crop folders mixed into fine-tuning")
+    p.add_argument("--views", type=_positive_int, default=4)
+    p.add_argument("--strategy", default="random", choices=["closest", "random", "furthest"])
+    p.add_argument("--min-iou", type=_fraction, default=0.5, help="mask IoU a refined view needs to become a label")
+    p.add_argument("--steps", type=_positive_int, default=600, help="fine-tuning steps")
+    p.add_argument("--crops-per-instance", type=_positive_int, default=12)
+    p.add_argument("--relative-poses", default="auto", choices=["auto", "extrinsics", "gt"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_autolabel)
 
     for name, help_ in (("predict", "detect and predict NOCS + mask in a scene's RGB images (no ground truth)"),
                         ("pipeline", "predict, then refine (= mirefine predict + mirefine refine)")):

@@ -14,22 +14,8 @@ from mirefine.nets.predict import detect, detection_recall, predict_image, predi
 from mirefine.nets.train import save_model
 
 
-class OracleNet:
-    """A stand-in network that 'sees' a bright object on black: mask = bright pixels, NOCS = colour.
-    Lets the tests check detection, cropping and pasting exactly, independent of training."""
-
-    def __call__(self, x, obj_ids):
-        import torch
-
-        bright = x.mean(1) > 0.2                                              # (B, H, W)
-        logits = torch.where(bright, 10.0, -10.0)
-        bins = 16
-        idx = torch.clamp((x * bins).long(), 0, bins - 1)                     # (B, 3, H, W)
-        nocs_logits = torch.nn.functional.one_hot(idx, bins).permute(0, 1, 4, 2, 3).float() * 20
-        return logits, nocs_logits
-
-
-def test_detect_crop_and_paste_back_are_exact_on_an_oracle():
+def test_detect_crop_and_paste_back_are_exact_on_an_oracle(oracle_net):
+    OracleNet = oracle_net
     img = np.zeros((240, 320, 3), np.uint8)
     img[60:121, 150:231] = (200, 120, 60)                                     # the "object"
     box = detect(OracleNet(), img, 1)

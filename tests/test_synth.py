@@ -64,3 +64,73 @@ def test_path_traced_image_is_aligned_with_the_ground_truth(lmo_dir):
     err = np.median(np.abs(d_path[mask] - dist[mask]))
     shifted = np.median(np.abs(np.roll(d_path, 2, axis=1)[mask] - dist[mask]))
     assert err < 1.0 and shifted > 2 * err, (err, shifted)
+
+
+@pytest.fixture
+def bank(tmp_path):
+    import cv2
+
+    from mirefine.data.backgrounds import build_bank, collect_images
+
+    rng = np.random.default_rng(0)
+    folder = tmp_path / "photos" / "nested"
+    folder.mkdir(parents=True)
+    for k in range(2):
+        img = cv2.resize(rng.integers(0, 255, (20, 30, 3), dtype=np.uint8), (300, 200), interpolation=cv2.INTER_CUBIC)
+        cv2.imwrite(str(folder / f"p{k}.jpg"), img)
+    (folder / "tiny.png").write_bytes(cv2.imencode(".png", np.zeros((10, 10, 3), np.uint8))[1].tobytes())
+    images = collect_images([tmp_path / "photos"])
+    assert [p.name for p in images] == ["p0.jpg", "p1.jpg", "tiny.png"]
+    skipped = []
+    n = build_bank(images, tmp_path / "bank.npz", size=64, per_image=3, log=skipped.append)
+    assert n == 6 and "tiny.png" in skipped[0] and "6 patches" in skipped[-1]
+    return tmp_path / "bank.npz"
+
+
+def test_background_bank_textures_and_errors(bank, tmp_path):
+    from mirefine.data.backgrounds import BackgroundBank, build_bank
+
+    b = BackgroundBank.load(bank)
+    tex = b.sample(np.random.default_rng(1), 32)
+    assert len(b) == 6 and tex.shape == (32, 32, 3) and tex.dtype == np.float32 and 0 < tex.min() and tex.max() < 1
+    with pytest.raises(InputError, match="does not exist"):
+        BackgroundBank.load(tmp_path / "none.npz")
+    np.savez(tmp_path / "bad.npz", pictures=np.zeros((1, 4, 4, 3), np.uint8))
+    with pytest.raises(InputError, match="not a background bank"):
+        BackgroundBank.load(tmp_path / "bad.npz")
+    with pytest.raises(InputError, match="no usable background images"):
+        build_bank([], tmp_path / "empty.npz")
+
+
+def test_synth_with_photo_boxes_cuts_the_mask_where_anything_is_in_front(lmo_dir, bank):
+    """With clutter and distractor boxes, every visible-mask pixel sees the target first: the
+    path-traced scene's own distance AOV equals the target's distance there."""
+    import mitsuba as mi
+    import torch
+
+    from mirefine.data.synth import SynthGenerator
+    from mirefine.eval.vsd import depth_to_distance
+    from mirefine.geometry import Cameras
+
+    cfg = SynthConfig(size=96, spp=2, clutter=2, distractors=4, box_size=(0.8, 1.5))
+    gen = SynthGenerator(BopModels(lmo_dir / "models"), 1, cfg, backgrounds=bank)
+    rng = np.random.default_rng(3)
+    aov = mi.load_dict({"type": "aov", "aovs": "dd:depth"})
+    occluded = 0
+    for k in range(6):
+        gen._relayout(rng)
+        _, _, mask, pose, K = gen.render_one(rng)
+        Kx = Intrinsics.from_matrix(K, 96, 96)
+        with torch.no_grad():
+            full = gen.truth.render(pose, Cameras.single(Kx))
+        full_mask, dist = full.mask[0].numpy() > 0.5, depth_to_distance(full.depth[0].numpy(), K)
+        occluded += (full_mask & ~mask).sum()
+        d_path = np.array(mi.render(gen.scene, integrator=aov, spp=8))[..., 0]
+        inner = mask & np.roll(mask, 1, 0) & np.roll(mask, -1, 0) & np.roll(mask, 1, 1) & np.roll(mask, -1, 1)
+        if inner.sum() > 20:
+            # the AOV averages jittered samples within a pixel: a few mm off on slanted surfaces;
+            # something clearly in front (15% of the diameter) must not remain in the mask (the averaged
+            # AOV also crosses the target's own depth steps, e.g. an ear before the head)
+            assert np.median(np.abs(d_path[inner] - dist[inner])) < 0.01 * gen.target.diameter
+            assert np.mean(d_path[inner] < dist[inner] - 0.15 * gen.target.diameter) < 0.005
+    assert occluded > 0            # the big boxes did hide part of the target somewhere

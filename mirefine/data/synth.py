@@ -2,14 +2,17 @@
 NOCS, visible mask and pose.
 
 One Mitsuba scene per run, built once: the vertex-coloured BOP model of the target resting on a
-table (a rectangle with a procedural texture), other models of the dataset as clutter and
-occluders around it, a constant environment light and a point light. Per image only cheap
-parameters change: the camera (a tabletop prior: random azimuth, elevation and distance, looking
-at the object with some jitter), the lights, the target's material (principled BSDF over the
-scanned vertex colours, random roughness and specularity) and, every ``relayout_every`` images,
-the clutter's places and the table's texture (moving meshes costs a BVH rebuild, 0.15 s in a
-prototype, so it is amortized). Ground truth comes from mirefine's own renderer with the same
-camera: the target's NOCS and depth, and the clutter's depth to cut the visible mask.
+table, other models of the dataset as clutter and occluders around it, distractor boxes, a
+constant environment light and a point light. The table top and the boxes wear real photographs
+from a background bank (``mirefine backgrounds``: Debian's wallpaper packages; procedural
+textures when no bank is given). Per image only cheap parameters change: the camera (a tabletop
+prior: random azimuth, elevation and distance, looking at the object with some jitter), the
+lights, the target's material (principled BSDF over the scanned vertex colours, random roughness
+and specularity) and, every ``relayout_every`` images, the clutter's and the boxes' places and the
+textures (moving meshes costs a BVH rebuild, 0.15 s in a prototype, so it is amortized). Ground
+truth: the target's NOCS from mirefine's own renderer with the same camera; the visible mask cut
+by one ray cast per pixel through the path-traced scene (anything hit in front of the target
+occludes it).
 
 Output: ``shard_XXXXX.npz`` files of ``shard_size`` images (``rgb`` uint8 (N,S,S,3), ``nocs``
 uint16 (N,S,S,3) = NOCS x 65535, ``mask`` bool (N,S,S), ``pose`` (N,4,4) model-to-camera in mm,
@@ -44,9 +47,12 @@ class SynthConfig:
         shard_size: images per shard file.
         distance: camera distance range in mm.
         elevation_deg: camera elevation above the table.
-        fill: the object's diameter spans this fraction of the crop (sets the focal length).
-        look_jitter: the camera aims this fraction of the diameter off the object's centre.
+        fill: range of the fraction of the crop the object's diameter spans (sets the focal length;
+            a range teaches the network several scales, which full-image detection needs).
+        look_jitter: the camera aims up to this fraction of the diameter off the object's centre.
         clutter: number of other models placed around the target.
+        distractors: number of photo-textured boxes placed around the target.
+        box_size: side range of the boxes in units of the target's diameter.
         relayout_every: the clutter and the table texture change every this many images.
         light_intensity: point-light intensity range (W/sr, scene in mm).
         env_radiance: constant environment radiance range.
@@ -59,10 +65,12 @@ class SynthConfig:
     shard_size: int = 50
     distance: tuple = (400.0, 1000.0)
     elevation_deg: tuple = (10.0, 80.0)
-    fill: float = 0.7
-    look_jitter: float = 0.15
+    fill: tuple = (0.35, 0.9)
+    look_jitter: float = 0.25
     clutter: int = 3
-    relayout_every: int = 25
+    distractors: int = 0
+    box_size: tuple = (0.3, 1.2)
+    relayout_every: int = 10
     light_intensity: tuple = (1e5, 8e5)
     env_radiance: tuple = (0.1, 0.6)
     roughness: tuple = (0.15, 0.9)
@@ -122,16 +130,52 @@ def colored_mesh(path, name: str, to_world: np.ndarray):
     return mesh
 
 
-class SynthGenerator:
-    """Generates shards for one target object of a BOP models folder (see the module docstring)."""
+def box_mesh(name: str):
+    """A ``mi.Mesh`` of the cube [-1, 1]^3 with each face's own [0, 1]^2 texture coordinates
+    (24 vertices; Mitsuba's built-in ``cube`` maps a texture to one texel here)."""
+    import mitsuba as mi
 
-    def __init__(self, models, obj_id: int, config: SynthConfig = SynthConfig(), seed: int = 0):
+    verts, uvs, faces = [], [], []
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            a, b = [i for i in range(3) if i != axis]
+            base = len(verts)
+            for du, dv in ((0, 0), (1, 0), (1, 1), (0, 1)):
+                p = np.zeros(3)
+                p[axis], p[a], p[b] = sign, 2 * du - 1, 2 * dv - 1
+                verts.append(p)
+                uvs.append((du, dv))
+            quad = [(0, 1, 2), (0, 2, 3)] if (sign > 0) == (axis != 1) else [(0, 2, 1), (0, 3, 2)]
+            faces += [[base + i for i in tri] for tri in quad]
+    mesh = mi.Mesh(name, vertex_count=24, face_count=12, has_vertex_normals=False, has_vertex_texcoords=True)
+    params = mi.traverse(mesh)
+    params["vertex_positions"] = mi.Float(np.asarray(verts, dtype=np.float32).reshape(-1))
+    params["vertex_texcoords"] = mi.Float(np.asarray(uvs, dtype=np.float32).reshape(-1))
+    params["faces"] = mi.UInt32(np.asarray(faces, dtype=np.uint32).reshape(-1))
+    params.update()
+    return mesh
+
+
+class SynthGenerator:
+    """Generates shards for one target object of a BOP models folder (see the module docstring).
+
+    ``backgrounds``: an optional :class:`BackgroundBank` (or its path) whose photographs texture
+    the table and the distractor boxes.
+    """
+
+    TEXTURE = 256          # table texture side (px)
+    BOX_TEXTURE = 128      # distractor box texture side (px)
+
+    def __init__(self, models, obj_id: int, config: SynthConfig = SynthConfig(), seed: int = 0, backgrounds=None):
         from ..render import MitsubaRenderer, use_variant
+        from .backgrounds import BackgroundBank
 
         self.mi = use_variant()
         if obj_id not in models.info:
             raise InputError(f"unknown obj_id {obj_id}: {models.path} has models {sorted(models.info)}")
-        self.models, self.obj_id, self.config, self.seed = models, obj_id, config, seed
+        if backgrounds is not None and not isinstance(backgrounds, BackgroundBank):
+            backgrounds = BackgroundBank.load(backgrounds)
+        self.models, self.obj_id, self.config, self.seed, self.bank = models, obj_id, config, seed, backgrounds
         self.target = models.load(obj_id)
         # the target rests on the table (z = 0), centred in x, y
         self.table_from_model = np.eye(4)
@@ -140,14 +184,18 @@ class SynthGenerator:
         self.clutter_ids = [others[i % len(others)] for i in range(config.clutter)] if others else []
         self.clutter_models = [models.load(o) for o in self.clutter_ids]     # the meshes the path tracer sees
         self.truth = MitsubaRenderer(self.target, config.size, config.size)
-        self.clutter_renderers = [MitsubaRenderer(m, config.size, config.size) for m in self.clutter_models]
-        self.clutter_poses = [np.eye(4) for _ in self.clutter_ids]
         self._build_scene()
+
+    def _texture(self, rng, size):
+        if self.bank is not None:
+            return self.bank.sample(rng, size)
+        return _table_texture(rng, size)
 
     def _build_scene(self):
         mi = self.mi
         cfg = self.config
         T = mi.ScalarTransform4f
+        rng0 = np.random.default_rng(0)
         d = {"type": "scene", "integrator": {"type": "path", "max_depth": cfg.max_depth},
              "sensor": {"type": "perspective", "fov": 30.0, "fov_axis": "x",
                         "film": {"type": "hdrfilm", "width": cfg.size, "height": cfg.size, "pixel_format": "rgb",
@@ -155,12 +203,16 @@ class SynthGenerator:
                         "sampler": {"type": "independent", "sample_count": cfg.spp}},
              "target": colored_mesh(self.models.model_path(self.obj_id), "target", self.table_from_model),
              "table": {"type": "rectangle", "to_world": T().scale([3000.0, 3000.0, 1.0]),
-                       "bsdf": {"type": "diffuse", "reflectance": {"type": "bitmap", "bitmap": mi.Bitmap(_table_texture(np.random.default_rng(0))),
+                       "bsdf": {"type": "diffuse", "reflectance": {"type": "bitmap", "bitmap": mi.Bitmap(self._texture(rng0, self.TEXTURE)),
                                                                    "to_uv": T().scale([6.0, 6.0, 1.0])}}},
              "env": {"type": "constant", "radiance": {"type": "rgb", "value": 0.3}},
              "light": {"type": "point", "position": [300.0, -200.0, 800.0], "intensity": {"type": "rgb", "value": 3e5}}}
         for k, o in enumerate(self.clutter_ids):
             d[f"clutter_{k}"] = colored_mesh(self.models.model_path(o), f"clutter_{k}", np.eye(4))
+        for k in range(cfg.distractors):
+            d[f"box_{k}"] = box_mesh(f"box_{k}")
+            d[f"box_{k}"].set_bsdf(mi.load_dict({"type": "diffuse", "reflectance": {
+                "type": "bitmap", "bitmap": mi.Bitmap(self._texture(rng0, self.BOX_TEXTURE))}}))
         # materials: principled BSDFs over the vertex colours (set on the meshes before loading)
         for key in ["target"] + [f"clutter_{k}" for k in range(len(self.clutter_ids))]:
             d[key].set_bsdf(mi.load_dict({"type": "principled", "roughness": 0.5, "specular": 0.5,
@@ -169,24 +221,36 @@ class SynthGenerator:
         self.params = mi.traverse(self.scene)
         self._clutter_rest = [np.array(self.params[f"clutter_{k}.vertex_positions"]).reshape(-1, 3)
                               for k in range(len(self.clutter_ids))]
+        self._box_rest = [np.array(self.params[f"box_{k}.vertex_positions"]).reshape(-1, 3)   # the cube [-1, 1]^3
+                          for k in range(cfg.distractors)]
 
     # --------------------------------------------------------------------- per image
+    def _place_around(self, rng, radius: float, footprint: float, half_height: float, offset_xy=(0.0, 0.0)):
+        """A pose on the table around the target: random yaw, at a random distance, resting at z = 0."""
+        ang = rng.uniform(0, 2 * np.pi)
+        dist = 0.5 * self.target.diameter + 0.5 * footprint + rng.uniform(0.0, 1.0) * radius
+        a = rng.uniform(0, 2 * np.pi)
+        P = np.eye(4)
+        P[:3, :3] = [[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]]
+        off = P[:2, :2] @ np.asarray(offset_xy, dtype=float)
+        P[:3, 3] = [dist * np.cos(ang) - off[0], dist * np.sin(ang) - off[1], half_height]
+        return P
+
     def _relayout(self, rng):
-        """New places for the clutter (on the table, around the target) and a new table texture."""
+        """New places for the clutter and the boxes (on the table, around the target), new textures."""
         mi = self.mi
-        r0 = 0.5 * self.target.diameter
+        cfg = self.config
         for k, m in enumerate(self.clutter_models):
-            ang = rng.uniform(0, 2 * np.pi)
-            dist = r0 + 0.5 * m.diameter + rng.uniform(0.0, 1.0) * m.diameter
-            a = rng.uniform(0, 2 * np.pi)
-            R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
-            P = np.eye(4)
-            P[:3, :3] = R
-            P[:3, 3] = [dist * np.cos(ang) - (R @ m.center)[0], dist * np.sin(ang) - (R @ m.center)[1], -m.bbox_min[2]]
-            self.clutter_poses[k] = P
+            P = self._place_around(rng, m.diameter, m.diameter, -m.bbox_min[2], m.center[:2])
             v = self._clutter_rest[k] @ P[:3, :3].T + P[:3, 3]
             self.params[f"clutter_{k}.vertex_positions"] = mi.Float(v.astype(np.float32).reshape(-1))
-        self.params["table.bsdf.reflectance.data"] = mi.TensorXf(_table_texture(rng))
+        for k in range(cfg.distractors):
+            half = 0.5 * rng.uniform(*cfg.box_size, size=3) * self.target.diameter
+            P = self._place_around(rng, 2 * half.max(), 2 * np.linalg.norm(half[:2]), half[2])
+            v = (self._box_rest[k] * half) @ P[:3, :3].T + P[:3, 3]
+            self.params[f"box_{k}.vertex_positions"] = mi.Float(v.astype(np.float32).reshape(-1))
+            self.params[f"box_{k}.bsdf.reflectance.data"] = mi.TensorXf(self._texture(rng, self.BOX_TEXTURE))
+        self.params["table.bsdf.reflectance.data"] = mi.TensorXf(self._texture(rng, self.TEXTURE))
         self.params.update()
 
     def _camera(self, rng):
@@ -198,9 +262,27 @@ class SynthGenerator:
         eye = centre + dist * np.array([np.cos(elev) * np.cos(az), np.cos(elev) * np.sin(az), np.sin(elev)])
         target = centre + rng.normal(size=3) * cfg.look_jitter * self.target.diameter / 2
         w2c = look_at(eye, target, up=(0.0, 0.0, 1.0))
-        f = cfg.fill * cfg.size * dist / self.target.diameter
+        f = rng.uniform(*cfg.fill) * cfg.size * dist / self.target.diameter
         K = Intrinsics(f, f, (cfg.size - 1) / 2.0, (cfg.size - 1) / 2.0, cfg.size, cfg.size)
         return w2c, K
+
+    def _first_hit_distance(self, w2c: np.ndarray, K: Intrinsics):
+        """``(distance, ray_length)`` per pixel: the distance along the pixel-centre ray to the first
+        surface of the path-traced scene (inf: none), and the length of that ray's direction at
+        z = 1 (z-depth x ray_length = distance)."""
+        mi = self.mi
+        u, v = np.meshgrid(np.arange(K.width, dtype=np.float64), np.arange(K.height, dtype=np.float64))
+        d_cam = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones_like(u)], -1).reshape(-1, 3)
+        d_cam /= np.linalg.norm(d_cam, axis=1, keepdims=True)
+        R, t = w2c[:3, :3], w2c[:3, 3]
+        d_world = d_cam @ R                                  # R^T d per row
+        origin = -R.T @ t
+        ray = mi.Ray3f(mi.Point3f(*[mi.Float(np.full(len(d_world), o, dtype=np.float32)) for o in origin]),
+                       mi.Vector3f(*[mi.Float(np.ascontiguousarray(d_world[:, i], dtype=np.float32)) for i in range(3)]))
+        pi = self.scene.ray_intersect_preliminary(ray)
+        dist = np.array(pi.t, dtype=np.float64)
+        return dist.reshape(K.height, K.width), np.linalg.norm(
+            np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones_like(u)], -1), axis=-1)
 
     def render_one(self, rng):
         """One crop: ``(rgb uint8, nocs float32, visible mask, model-to-camera pose, K)``."""
@@ -221,14 +303,13 @@ class SynthGenerator:
         img = np.array(mi.render(self.scene, spp=cfg.spp, seed=int(rng.integers(2 ** 31))))
         rgb = (np.clip(img, 0, 1) ** (1 / 2.2) * 255 + 0.5).astype(np.uint8)
         pose = w2c @ self.table_from_model
-        cams = Cameras.single(K)
         with torch.no_grad():
-            out = self.truth.render(pose, cams)
+            out = self.truth.render(pose, Cameras.single(K))
             nocs, mask, depth = out.nocs[0].numpy(), out.mask[0].numpy() > 0.5, out.depth[0].numpy()
-            for r, P in zip(self.clutter_renderers, self.clutter_poses):
-                o = r.render(w2c @ P, cams)
-                front = (o.mask[0].numpy() > 0.5) & (o.depth[0].numpy() < depth)
-                mask &= ~front
+        # visible: nothing of the scene in front of the target (ray distance = z-depth x ray length)
+        hit, ray_len = self._first_hit_distance(w2c, K)
+        tol = 0.01 * self.target.diameter
+        mask &= ~(hit < depth * ray_len - tol)
         nocs = np.where(mask[..., None], nocs, 0.0).astype(np.float32)
         return rgb, nocs, mask, pose, K.matrix
 
@@ -262,19 +343,28 @@ def load_shard(path) -> dict:
 
 
 def synthesize(models, obj_id: int, count: int, out_dir, config: SynthConfig = SynthConfig(), seed: int = 0,
-               progress: bool = False, log=print) -> dict:
+               progress: bool = False, log=print, backgrounds=None) -> dict:
     """Generate ``count`` crops (rounded up to whole shards) into ``out_dir``; resumable."""
     out_dir = Path(out_dir)
     if int(count) != count or count < 1:
         raise InputError(f"count must be a positive integer, got {count!r}")
     out_dir.mkdir(parents=True, exist_ok=True)
-    manifest = {"obj_id": obj_id, "seed": seed, "config": asdict(config), "models": str(models.path)}
+    bank = None
+    if backgrounds is not None:
+        from .backgrounds import BackgroundBank
+
+        bank = BackgroundBank.load(backgrounds)
+    manifest = {"obj_id": obj_id, "seed": seed, "config": asdict(config), "models": str(models.path),
+                "backgrounds": None if bank is None else {"path": str(bank.path), "patches": len(bank)}}
     mpath = out_dir / "synth.json"
     if mpath.is_file():
         old = read_json(mpath, "synth.json")
         fresh = json.loads(json.dumps(manifest))              # tuples -> lists, as stored
-        if any(old.get(k) != fresh[k] for k in ("obj_id", "seed", "config")):
-            raise InputError(f"{mpath}: this folder holds data made with other settings (obj_id, seed or config); "
+        old_bg = (old.get("backgrounds") or {}).get("patches")
+        new_bg = (fresh["backgrounds"] or {}).get("patches")
+        if any(old.get(k) != fresh[k] for k in ("obj_id", "seed", "config")) or old_bg != new_bg:
+            raise InputError(f"{mpath}: this folder holds data made with other settings (obj_id, seed, config or "
+                             "backgrounds); "
                              "use another output folder")
     shards = -(-int(count) // config.shard_size)
     todo = [i for i in range(shards) if not _complete(out_dir / f"shard_{i:05d}.npz", config.shard_size)]
@@ -284,7 +374,7 @@ def synthesize(models, obj_id: int, count: int, out_dir, config: SynthConfig = S
         log(f"all {shards} shards already in {out_dir}")
         return {"shards": shards, "written": 0, "seconds": 0.0}
     t0 = time.perf_counter()
-    gen = SynthGenerator(models, obj_id, config, seed)
+    gen = SynthGenerator(models, obj_id, config, seed, backgrounds=bank)
     iterator = todo
     if progress:
         from tqdm import tqdm

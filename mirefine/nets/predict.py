@@ -39,7 +39,7 @@ class PredictConfig:
         mask_threshold: mask probability on the crop.
     """
 
-    detect_width: int = 320
+    detect_width: int = 416
     detect_threshold: float = 0.5
     min_pixels: int = 20
     crop_size: int = 128
@@ -82,8 +82,6 @@ def detect(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = PredictConfig
 
 def predict_image(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = PredictConfig()):
     """Image-sized ``(nocs (H,W,3) float32, mask (H,W) bool, box or None)`` for one object."""
-    import cv2
-
     h, w = rgb.shape[:2]
     nocs = np.zeros((h, w, 3), np.float32)
     mask = np.zeros((h, w), bool)
@@ -95,9 +93,7 @@ def predict_image(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = Predic
     cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
     crop = Crop(cx - side / 2, cy - side / 2, side, cfg.crop_size)
     s = crop.scale
-    A = np.array([[s, 0, crop.x0 + 0.5 * s], [0, s, crop.y0 + 0.5 * s]])       # crop pixel -> image coordinate
-    patch = cv2.warpAffine(rgb, A, (cfg.crop_size, cfg.crop_size), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                           borderMode=cv2.BORDER_REPLICATE)
+    patch = crop.sample_bilinear(rgb)
     prob, crop_nocs = _run(net, patch, obj_id)
     crop_mask = prob > cfg.mask_threshold
     # paste back: every image pixel inside the crop takes its nearest crop pixel
@@ -114,22 +110,29 @@ def predict_image(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = Predic
 
 
 def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: PredictConfig = PredictConfig(),
-                  overwrite: bool = False, progress: bool = False) -> list[dict]:
-    """Write the prediction file of ``obj_id`` for every image of ``scene`` (reads ``rgb/`` and
-    ``scene_camera.json`` only). Returns per image the detected box (or None)."""
+                  overwrite: bool = False, progress: bool = False, im_ids=None, net=None) -> list[dict]:
+    """Write the prediction file of ``obj_id`` for every image of ``scene`` (or of ``im_ids``;
+    reads ``rgb/`` and ``scene_camera.json`` only). ``net``: an already loaded network instead of
+    ``checkpoint``. Returns per image the detected box (or None)."""
     from ..data.predictions import prediction_path, write_prediction
     from ..io import check_output_path
     from .train import load_network
 
     checkpoint = Path(checkpoint) if checkpoint is not None else BUNDLED_CHECKPOINT
-    if checkpoint == BUNDLED_CHECKPOINT and not checkpoint.is_file():
+    if net is None and checkpoint == BUNDLED_CHECKPOINT and not checkpoint.is_file():
         raise InputError(f"no bundled checkpoint ({checkpoint}) ships yet: train one with `mirefine train` "
                          "and pass --checkpoint RUN_DIR/model.pt")
-    net = load_network(checkpoint, obj_id=obj_id)
+    if net is None:
+        net = load_network(checkpoint, obj_id=obj_id)
+    elif int(obj_id) not in net.config.obj_ids:
+        raise InputError(f"the network serves objects {list(net.config.obj_ids)}, not obj_id {obj_id}")
     out_dir = Path(out_dir) if out_dir is not None else scene.path / "pred"
     if not (scene.path / "rgb").is_dir():
         raise InputError(f"{scene.path}: no rgb/ folder with the images to predict on")
-    ids = scene.im_ids
+    ids = scene.im_ids if im_ids is None else [int(i) for i in im_ids]
+    unknown = sorted(set(ids) - set(scene.im_ids))
+    if unknown:
+        raise InputError(f"im_ids {unknown[:10]} are not in {scene.path / 'scene_camera.json'}")
     iterator = ids
     if progress:
         from tqdm import tqdm

@@ -79,6 +79,7 @@ class CropSet:
     mask: np.ndarray
     obj_id: np.ndarray
     sources: list = field(default_factory=list)
+    folder: np.ndarray | None = None        # index of the folder each crop came from
 
     def __len__(self) -> int:
         return len(self.rgb)
@@ -86,9 +87,9 @@ class CropSet:
 
 def load_crops(folders) -> CropSet:
     """Read every ``shard_*.npz`` of the given ``mirefine synth`` folders."""
-    rgb, nocs, mask, obj = [], [], [], []
+    rgb, nocs, mask, obj, which = [], [], [], [], []
     sources = []
-    for folder in folders:
+    for f_index, folder in enumerate(folders):
         folder = Path(folder)
         shards = sorted(folder.glob("shard_*.npz"))
         if not shards:
@@ -103,13 +104,15 @@ def load_crops(folders) -> CropSet:
                     nocs.append(d["nocs"])
                     mask.append(d["mask"])
                     obj.append(np.full(len(d["rgb"]), int(d["obj_id"])))
+                    which.append(np.full(len(d["rgb"]), f_index))
             except (OSError, ValueError) as exc:
                 raise InputError(f"{s}: unreadable shard ({exc}); delete it and rerun `mirefine synth`") from None
             sources.append(str(s))
     sizes = {a.shape[1:] for a in rgb}
     if len(sizes) != 1:
         raise InputError(f"the shards have different crop sizes {sorted(sizes)}; train on one size")
-    return CropSet(np.concatenate(rgb), np.concatenate(nocs), np.concatenate(mask), np.concatenate(obj), sources)
+    return CropSet(np.concatenate(rgb), np.concatenate(nocs), np.concatenate(mask), np.concatenate(obj), sources,
+                   np.concatenate(which))
 
 
 def augment(images, masks, nocs, cfg: TrainConfig, gen):
@@ -152,8 +155,15 @@ def augment(images, masks, nocs, cfg: TrainConfig, gen):
 
 
 def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = True, progress: bool = False,
-          log=print) -> dict:
-    """Train on the crops of ``folders``; writes checkpoint.pt, model.pt, train.json, loss.png."""
+          log=print, init_checkpoint=None, folder_weights=None) -> dict:
+    """Train on the crops of ``folders``; writes checkpoint.pt, model.pt, train.json, loss.png.
+
+    Args:
+        init_checkpoint: a ``model.pt`` to start from (fine-tuning); its network settings (bins,
+            decoder width, objects) are kept, and the crops' objects must be among its objects.
+        folder_weights: one weight per folder; a batch draws a folder's crops with probability
+            proportional to its weight (default: every crop equally likely).
+    """
     import torch
 
     out_dir = Path(out_dir)
@@ -164,10 +174,27 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
     order = rng.permutation(len(data))
     n_val = max(1, int(round(config.val_fraction * len(data)))) if len(data) > 1 else 0
     val_idx, train_idx = order[:n_val], order[n_val:] if len(data) > n_val else order
+    probs = None
+    if folder_weights is not None:
+        w = np.asarray(folder_weights, dtype=np.float64)
+        if len(w) != len(folders) or not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
+            raise InputError(f"folder_weights must be {len(folders)} non-negative numbers (one per folder), got {list(folder_weights)}")
+        counts = np.bincount(data.folder[train_idx], minlength=len(folders)).astype(np.float64)
+        per_crop = np.where(counts > 0, w / np.maximum(counts, 1), 0.0)
+        probs = per_crop[data.folder[train_idx]]
+        probs = probs / probs.sum()
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    net_cfg = NetConfig(obj_ids=obj_ids, bins=config.bins, decoder_width=config.decoder_width,
-                        pretrained=config.pretrained)
-    net = build_network(net_cfg).to(device)
+    if init_checkpoint is not None:
+        net = load_network(init_checkpoint).to(device)
+        missing = sorted(set(obj_ids) - set(net.config.obj_ids))
+        if missing:
+            raise InputError(f"{init_checkpoint}: serves objects {list(net.config.obj_ids)}; the crops also hold {missing}")
+        obj_ids = tuple(net.config.obj_ids)
+        log(f"fine-tuning {init_checkpoint} (objects {list(obj_ids)})")
+    else:
+        net_cfg = NetConfig(obj_ids=obj_ids, bins=config.bins, decoder_width=config.decoder_width,
+                            pretrained=config.pretrained)
+        net = build_network(net_cfg).to(device)
     params = [p for p in net.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(
@@ -219,7 +246,10 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
         iterator = tqdm(iterator, initial=step, total=config.steps, desc="train", unit="step")
     net.train()
     for step in iterator:
-        idx = data_rng.choice(train_idx, size=min(config.batch_size, len(train_idx)), replace=len(train_idx) < config.batch_size)
+        if probs is None:
+            idx = data_rng.choice(train_idx, size=min(config.batch_size, len(train_idx)), replace=len(train_idx) < config.batch_size)
+        else:
+            idx = data_rng.choice(train_idx, size=config.batch_size, p=probs)
         x, m, n, o = batch(idx)
         x, m, n = augment(x, m, n, config, gen)
         ml, nl = net(x.to(device), o)
@@ -245,7 +275,8 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
     summary = {"crops": len(data), "train": int(len(train_idx)), "val": int(len(val_idx)), "obj_ids": list(obj_ids),
                "steps": config.steps, "seconds_this_run": elapsed, "final_loss": history["loss"][-1] if history["loss"] else None,
                "val_nocs_mae": history["val"][-1][1] if history["val"] else None, "config": asdict(config),
-               "device": str(device)}
+               "device": str(device), "init_checkpoint": None if init_checkpoint is None else str(init_checkpoint),
+               "folders": [str(f) for f in folders], "folder_weights": None if folder_weights is None else list(folder_weights)}
     with atomic_path(out_dir / "train.json") as tmp:
         tmp.write_text(json.dumps(summary, indent=1) + "\n")
     from ..viz import plot_lines

@@ -52,6 +52,15 @@ class Crop:
         out[inside] = image[row[inside], col[inside]]
         return out
 
+    def sample_bilinear(self, image: np.ndarray) -> np.ndarray:
+        """Bilinear resampling of an image (H, W[, C]) into the crop (for RGB; the border repeats)."""
+        import cv2
+
+        s = self.scale
+        A = np.array([[s, 0, self.x0 + 0.5 * s], [0, s, self.y0 + 0.5 * s]])       # crop pixel -> image coordinate
+        return cv2.warpAffine(np.ascontiguousarray(image), A, (self.size, self.size),
+                              flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+
 
 def crop_around_mask(mask: np.ndarray, size: int = 128, margin: float = 0.25, min_side: float = 16.0) -> Crop | None:
     """The square crop centred on the mask's bounding box, its side the box's longer side times

@@ -1,0 +1,104 @@
+"""Autolabeling on a tiny generated scene: an oracle network predicts, multi-view refinement
+labels, the labels are written as a new BOP scene, crops are cut, and a tiny network is
+fine-tuned; plus the refusals (never over labels, wrong objects, bad splits)."""
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from mirefine.autolabel import AutolabelConfig, autolabel, declared_split
+from mirefine.cli import main
+from mirefine.data.bop import BopModels, BopScene
+from mirefine.data.synth import load_shard
+from mirefine.errors import InputError
+from mirefine.nets.dpod import NetConfig, build_network
+from mirefine.nets.train import load_network, save_model
+
+FAST = AutolabelConfig(views=2, crops_per_instance=3, crop_size=64, steps=3, batch_size=2)
+
+
+@pytest.fixture
+def unlabeled_scene(tmp_path, default_model):
+    """Four frames whose RGB is the object's NOCS colour on black (what the oracle reads back)."""
+    from mirefine.data.synthetic import CameraRig, Corruption, make_scenario, write_bop_dataset
+    from mirefine.io import nocs_to_rgb8
+
+    sc = make_scenario(default_model, CameraRig(views=4), Corruption.none(), seed=5)
+    models_dir, scene_dir = write_bop_dataset(tmp_path / "ds", default_model, sc, obj_id=1, scene_id=1)
+    (scene_dir / "rgb").mkdir()
+    for i in range(4):
+        cv2.imwrite(str(scene_dir / "rgb" / f"{i:06d}.png"), nocs_to_rgb8(sc.gt_nocs[i], sc.gt_mask[i])[..., ::-1])
+    ckpt = save_model(build_network(NetConfig(obj_ids=(1,), bins=8, decoder_width=16, pretrained=False)),
+                      tmp_path / "model.pt")
+    return models_dir, scene_dir, ckpt, sc
+
+
+def test_declared_split_is_contiguous_and_checked():
+    assert declared_split([5, 1, 3, 2, 4, 6]) == ([1, 2, 3], [4, 5, 6])
+    assert declared_split(range(5), 1.0) == ([0, 1, 2, 3, 4], [])
+    with pytest.raises(InputError, match="split fraction"):
+        declared_split([1, 2], 0.0)
+
+
+def test_autolabel_recovers_the_poses_writes_a_scene_and_fine_tunes(unlabeled_scene, tmp_path, default_model,
+                                                                   oracle_net):
+    models_dir, scene_dir, ckpt, sc = unlabeled_scene
+    models, scene = BopModels(models_dir), BopScene(scene_dir)
+    before = {k: v.clone() for k, v in load_network(ckpt).state_dict().items()}
+    out = tmp_path / "auto"
+    doc = autolabel(models, scene, ckpt, out, im_ids=[0, 1, 2, 3], config=FAST, net=oracle_net([1]),
+                    log=lambda m: None)
+    # labels: a new BOP scene whose poses match the truth (the oracle's NOCS are exact up to 8 bits)
+    labels = BopScene(out / "labels" / scene_dir.name)
+    assert doc["labels"] == 4 and sorted(labels.gt) == [0, 1, 2, 3]
+    for i in range(4):
+        P = labels.gt[i][0].model_to_camera
+        pts = default_model.vertices
+        err = np.linalg.norm((pts @ P[:3, :3].T + P[:3, 3]) - (pts @ sc.gt_poses[i][:3, :3].T + sc.gt_poses[i][:3, 3]), axis=1)
+        assert err.mean() < 0.02 * default_model.diameter, f"view {i}: ADD {err.mean():.2f}"
+        assert (labels.path / "rgb" / f"{i:06d}.png").is_file()
+    # the source scene is untouched
+    assert json.loads((scene_dir / "scene_gt.json").read_text()).keys() == {"0", "1", "2", "3"}
+    # crops: RGB is the NOCS colour, so inside the mask the crop's NOCS must equal its RGB
+    shard = load_shard(out / "crops" / "shard_00000.npz")
+    assert len(shard["rgb"]) == 4 * FAST.crops_per_instance and shard["rgb"].shape[1:] == (64, 64, 3)
+    m = shard["mask"]
+    inner = m & np.roll(m, 1, 1) & np.roll(m, -1, 1) & np.roll(m, 1, 2) & np.roll(m, -1, 2)
+    assert inner.sum() > 500
+    diff = np.abs(shard["rgb"][inner] / 255.0 - shard["nocs"][inner])
+    assert np.median(diff) < 0.03
+    # fine-tuned network: loads, serves the object, and its weights moved
+    tuned = load_network(out / "train" / "model.pt", obj_id=1)
+    moved = max(float((tuned.state_dict()[k].float() - v.float()).abs().max()) for k, v in before.items()
+                if v.is_floating_point())
+    assert moved > 0
+    # never over existing labels
+    with pytest.raises(InputError, match="never overwrites labels"):
+        autolabel(models, scene, ckpt, out, config=FAST, net=oracle_net([1]), log=lambda m: None)
+
+
+def test_autolabel_bad_inputs(unlabeled_scene, tmp_path, capsys):
+    models_dir, scene_dir, ckpt, _ = unlabeled_scene
+    models, scene = BopModels(models_dir), BopScene(scene_dir)
+    with pytest.raises(InputError, match=r"unknown obj_id 4: .* has models \[1\]"):
+        autolabel(models, scene, ckpt, tmp_path / "a", obj_ids=[4], config=FAST, log=lambda m: None)
+    other = save_model(build_network(NetConfig(obj_ids=(2,), bins=8, decoder_width=16, pretrained=False)),
+                       tmp_path / "other.pt")
+    with pytest.raises(InputError, match=r"serves objects \[2\], not obj_id 1"):
+        autolabel(models, scene, other, tmp_path / "a2", obj_ids=[1], config=FAST, log=lambda m: None)
+    with pytest.raises(InputError, match=r"im_ids \[99\] are not in"):
+        autolabel(models, scene, ckpt, tmp_path / "b", im_ids=[0, 99], config=FAST, log=lambda m: None)
+    with pytest.raises(InputError, match="synthetic crop folder"):
+        autolabel(models, scene, ckpt, tmp_path / "c", config=FAST, synth_folders=[tmp_path / "nope"], log=lambda m: None)
+    with pytest.raises(InputError, match="min_iou"):
+        AutolabelConfig(min_iou=2.0)
+    # a blank network detects nothing: a clear error instead of an empty fine-tuning
+    with pytest.raises(InputError, match="kept no label"):
+        autolabel(models, scene, ckpt, tmp_path / "d", config=FAST, log=lambda m: None)
+    rc = main(["autolabel", "--models", str(models_dir), "--scene", str(scene_dir), "--checkpoint",
+               str(tmp_path / "missing.pt"), "-o", str(tmp_path / "e"), "--quiet"])
+    assert rc == 2 and "checkpoint not found" in capsys.readouterr().err
+    rc = main(["autolabel", "--models", str(models_dir), "--scene", str(scene_dir), "--checkpoint", str(ckpt),
+               "--split-fraction", "1.5", "-o", str(tmp_path / "f"), "--quiet"])
+    assert rc == 2 and "--split-fraction" in capsys.readouterr().err
