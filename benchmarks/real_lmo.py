@@ -1,18 +1,20 @@
 """Real-image evaluation of a trained network on the 50 LM-O frames: detection recall, mask IoU,
 NOCS error, and ADD(-S) success of PnP only and DR1 / DR2 / DR4 (the paper's Occlusion table).
 
-    python benchmarks/real_lmo.py --checkpoint RUN/model.pt [--objects ...] [--seeds 0 1 2]
+    python benchmarks/real_lmo.py --checkpoint checkpoints/lmo.pt [--objects ...] [--seeds 0 1 2]
 
 Predictions come from the network alone (``mirefine predict``: no ground truth read); the
 ground truth is used only to score them and, as in the paper, for the relative camera
 transforms of the groups. Success counts every annotated instance (a missed detection is a
-failure); the paper's detected-only figure (box IoU >= 0.5) is reported beside it.
+failure); the paper's detected-only figure (box IoU >= 0.5) is reported beside it. DR4 is
+averaged over the grouping seeds for random groups and also given for closest / furthest groups.
 """
 from __future__ import annotations
 
 import argparse
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -21,39 +23,42 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 from benchmarks.common import NAMES, default_lmo, success_rate, write_json  # noqa: E402
 
+#: The paper's Occlusion table (LM-O, synthetic training, correctly detected objects): mean ADD
+#: success of its pipeline without refinement ("PnP"), DR1, and random / closest / furthest groups.
+PAPER_LMO = {"PnP": 27.0, "DR1": 28.9, "DR2": 60.41, "DR4": 74.82, "DR4_closest": 65.22, "DR4_furthest": 75.93}
+#: The same table per object: (no refinement, DR4 random).
+PAPER_LMO_OBJECTS = {1: (26.1, 79.81), 5: (37.8, 88.05), 6: (6.3, 41.82), 8: (43.7, 98.67), 9: (23.4, 87.01),
+                     10: (22.7, 43.08), 11: (43.0, 75.57), 12: (12.9, 84.51)}
+KEYS = ["recall", "mask_iou", "PnP", "DR1", "DR2", "DR4", "DR4_closest", "DR4_furthest", "PnP_detected", "DR4_detected"]
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--lmo", type=Path, default=default_lmo())
-    ap.add_argument("--checkpoint", required=True, type=Path)
-    ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "real_lmo.json")
-    args = ap.parse_args()
 
-    import torch
-
-    torch.set_num_threads(1)
-    from mirefine.data.bop import BopModels, BopScene
+def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, gt_dir=None, log=print) -> dict:
+    """Per-object rows (see the module docstring) for the frames ``im_ids`` (default all)."""
     from mirefine.data.predictions import prediction_path, read_prediction
     from mirefine.data.scene_tools import render_scene_gt
     from mirefine.init.pnp import pnp_from_nocs
     from mirefine.nets.predict import detection_recall, predict_scene
+    from mirefine.nets.train import load_network
     from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
     from mirefine.refine.scene_run import refine_scene, symmetries_for
 
-    models = BopModels(args.lmo / "models")
-    scene = BopScene(args.lmo / "test" / "000002")
     config = RefineConfig()
+    net = load_network(checkpoint)
+    wanted = set(scene.im_ids if im_ids is None else im_ids)
     table = {}
     with tempfile.TemporaryDirectory() as tmp:
-        gt_dir, pred_dir = Path(tmp) / "gt", Path(tmp) / "pred"
-        render_scene_gt(models, scene, gt_dir)
-        for obj_id in args.objects:
+        if gt_dir is None:
+            gt_dir = Path(tmp) / "gt"
+            render_scene_gt(models, scene, gt_dir, im_ids=sorted(wanted))
+        pred_dir = Path(tmp) / "pred"
+        for obj_id in objects:
+            t0 = time.perf_counter()
             info, model = models.info[obj_id], models.load(obj_id)
-            gts = scene.gt_of(obj_id)
-            records = predict_scene(scene, obj_id, args.checkpoint, pred_dir)
-            recall = detection_recall(scene, obj_id, records)
+            gts = {i: g for i, g in scene.gt_of(obj_id).items() if i in wanted}
+            if not gts:
+                continue
+            records = predict_scene(scene, obj_id, out_dir=pred_dir, im_ids=sorted(wanted), net=net)
+            recall = detection_recall(scene, obj_id, [r for r in records if r["im_id"] in gts])
             detected = {r["im_id"] for r in records if r["box"] is not None}
             ious, nocs_err = [], []
             for im in gts:
@@ -77,27 +82,68 @@ def main() -> None:
                 if r.ok:
                     pnp[im] = r.pose
             refiner = MultiViewRefiner(model, config, symmetries=symmetries_for(info, config.symmetry_steps))
-            row = {"recall": 100 * recall, "mask_iou": float(np.mean(ious)),
+            row = {"frames": len(gts), "recall": 100 * recall, "mask_iou": float(np.mean(ious)),
                    "nocs_err_mm": float(np.median(nocs_err)) if nocs_err else None,
                    "PnP": success(pnp), "PnP_detected": success(pnp, detected)}
-            for n in (1, 2, 4):
+            runs = [(1, "random", seeds[:1]), (2, "random", seeds), (4, "random", seeds),
+                    (4, "closest", seeds[:1]), (4, "furthest", seeds[:1])]
+            for n, strategy, run_seeds in runs:
                 vals, vals_det = [], []
-                for seed in (args.seeds if n > 1 else args.seeds[:1]):
-                    est, _ = refine_scene(models, scene, obj_id, views=n, strategy="random", seed=seed, config=config,
-                                          pred_dir=pred_dir, relative_poses="gt", refiner=refiner, log=lambda m: None)
+                for seed in run_seeds:
+                    est, _ = refine_scene(models, scene, obj_id, views=n, strategy=strategy, seed=seed, config=config,
+                                          pred_dir=pred_dir, relative_poses="gt", refiner=refiner, im_ids=sorted(gts),
+                                          log=lambda m: None)
                     poses = {e.im_id: e.model_to_camera for e in est}
                     vals.append(success(poses))
                     vals_det.append(success(poses, detected))
-                row[f"DR{n}"] = float(np.mean(vals))
-                row[f"DR{n}_detected"] = float(np.mean(vals_det))
+                key = f"DR{n}" if strategy == "random" else f"DR{n}_{strategy}"
+                row[key] = float(np.mean(vals))
+                row[key + "_detected"] = float(np.mean(vals_det))
+            row["seconds"] = time.perf_counter() - t0
             table[obj_id] = row
-            print(f"obj {obj_id:>2} {NAMES[obj_id]:<12} recall {row['recall']:5.1f}  IoU {row['mask_iou']:.2f}  "
-                  f"NOCS err {row['nocs_err_mm']} mm  PnP {row['PnP']:5.1f}  DR1 {row['DR1']:5.1f}  DR2 {row['DR2']:5.1f}  "
-                  f"DR4 {row['DR4']:5.1f}", flush=True)
-    keys = ["recall", "mask_iou", "PnP", "DR1", "DR2", "DR4", "PnP_detected", "DR4_detected"]
-    mean = {k: float(np.mean([r[k] for r in table.values()])) for k in keys}
-    print("mean: " + "  ".join(f"{k} {v:.2f}" for k, v in mean.items()))
-    doc = {"benchmark": "real_lmo", "checkpoint": str(args.checkpoint), "objects": table, "mean": mean, "seeds": args.seeds}
+            log(f"obj {obj_id:>2} {NAMES.get(obj_id, ''):<12} recall {row['recall']:5.1f}  IoU {row['mask_iou']:.2f}  "
+                f"NOCS err {row['nocs_err_mm'] if row['nocs_err_mm'] is None else round(row['nocs_err_mm'], 1)} mm  "
+                f"PnP {row['PnP']:5.1f}  DR1 {row['DR1']:5.1f}  DR2 {row['DR2']:5.1f}  DR4 {row['DR4']:5.1f}  "
+                f"(detected-only DR4 {row['DR4_detected']:5.1f})")
+    return table
+
+
+def mean_row(table: dict) -> dict:
+    return {k: float(np.mean([r[k] for r in table.values()])) for k in KEYS if table}
+
+
+def print_table(table: dict, title: str) -> None:
+    print(f"\n{title}")
+    cols = ["recall", "mask_iou", "PnP", "DR1", "DR2", "DR4", "DR4_closest", "DR4_furthest", "DR4_detected"]
+    print(f"{'object':<14}" + "".join(f"{c:>14}" for c in cols))
+    for o, r in table.items():
+        print(f"{NAMES.get(o, o):<14}" + "".join(f"{r[c]:>14.2f}" for c in cols))
+    m = mean_row(table)
+    print(f"{'mean':<14}" + "".join(f"{m[c]:>14.2f}" for c in cols))
+    print(f"{'paper':<14}" + "".join(f"{PAPER_LMO.get(c, float('nan')):>14.1f}" for c in cols))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--lmo", type=Path, default=default_lmo())
+    ap.add_argument("--checkpoint", required=True, type=Path)
+    ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "real_lmo.json")
+    args = ap.parse_args()
+
+    import torch
+
+    torch.set_num_threads(1)
+    from mirefine.data.bop import BopModels, BopScene
+
+    models = BopModels(args.lmo / "models")
+    scene = BopScene(args.lmo / "test" / "000002")
+    t0 = time.perf_counter()
+    table = evaluate(models, scene, args.checkpoint, args.objects, args.seeds)
+    print_table(table, f"real LM-O frames, network {args.checkpoint} (ADD(-S) success %, all instances)")
+    doc = {"benchmark": "real_lmo", "checkpoint": str(args.checkpoint), "objects": table, "mean": mean_row(table),
+           "paper": PAPER_LMO, "paper_objects": PAPER_LMO_OBJECTS, "seeds": args.seeds, "seconds": time.perf_counter() - t0}
     print(f"wrote {write_json(args.out, doc)}")
 
 

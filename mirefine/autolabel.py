@@ -59,8 +59,8 @@ class AutolabelConfig:
     min_visible_px: int = 150
     crops_per_instance: int = 12
     crop_size: int = 128
-    crop_margin: float = 0.3
-    crop_scale: tuple = (0.8, 1.6)
+    crop_margin: float = 0.6
+    crop_scale: tuple = (0.8, 1.4)
     crop_shift: float = 0.12
     steps: int = 600
     lr: float = 2e-4

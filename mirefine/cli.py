@@ -261,7 +261,8 @@ def cmd_train(args) -> int:
 
     config = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                          checkpoint_every=args.checkpoint_every, pretrained=not args.no_pretrained)
-    train(args.data, args.output, config, resume=not args.no_resume, progress=not args.quiet)
+    train(args.data, args.output, config, resume=not args.no_resume, progress=not args.quiet,
+          init_checkpoint=args.init, folder_weights=args.weights)
     return 0
 
 
@@ -435,6 +436,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-every", type=_positive_int, default=200)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-pretrained", action="store_true", help="random encoder init instead of ImageNet")
+    p.add_argument("--init", type=Path, default=None, help="model.pt to fine-tune (keeps its network settings)")
+    p.add_argument("--weights", type=_fraction, nargs="+", default=None,
+                   help="sampling weight per --data folder (default: every crop equally likely)")
     p.add_argument("--no-resume", action="store_true", help="ignore an existing checkpoint")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_train)

@@ -62,3 +62,21 @@ def test_train_cli_bad_input(tmp_path, capsys):
     assert "no shard_*.npz files" in capsys.readouterr().err
     with pytest.raises(InputError, match="checkpoint not found"):
         load_network(tmp_path / "none.pt")
+
+
+def test_fine_tuning_from_a_checkpoint_with_folder_weights(tiny_data, tmp_path):
+    cfg = TrainConfig(steps=2, batch_size=2, checkpoint_every=2, pretrained=False, decoder_width=16, bins=8)
+    base = train(tiny_data, tmp_path / "base", cfg, log=lambda m: None)
+    logs = []
+    # fine-tune on obj 9 only, drawing every batch from the second folder (weight 0 for the first)
+    s = train(tiny_data, tmp_path / "tuned", TrainConfig(**{**cfg.__dict__, "bins": 4}), log=logs.append,
+              init_checkpoint=tmp_path / "base" / "model.pt", folder_weights=[0.0, 1.0])
+    assert any("fine-tuning" in m for m in logs) and s["obj_ids"] == base["obj_ids"] == [1, 9]
+    tuned = load_network(tmp_path / "tuned" / "model.pt", obj_id=1)
+    assert tuned.config.bins == 8                       # the checkpoint's network settings are kept
+    with pytest.raises(InputError, match="folder_weights must be 2 non-negative numbers"):
+        train(tiny_data, tmp_path / "x", cfg, folder_weights=[1.0], log=lambda m: None)
+    with pytest.raises(InputError, match=r"serves objects \[1\]; the crops also hold \[9\]"):
+        one = train(tiny_data[:1], tmp_path / "one", cfg, log=lambda m: None)
+        assert one["obj_ids"] == [1]
+        train(tiny_data, tmp_path / "y", cfg, init_checkpoint=tmp_path / "one" / "model.pt", log=lambda m: None)

@@ -43,7 +43,7 @@ class PredictConfig:
     detect_threshold: float = 0.5
     min_pixels: int = 20
     crop_size: int = 128
-    crop_margin: float = 0.3
+    crop_margin: float = 0.6
     mask_threshold: float = 0.5
 
 

@@ -1,0 +1,80 @@
+"""Autolabeling on the real LM-O frames with a declared split (the paper's autolabel experiment):
+
+    python benchmarks/autolabel_lmo.py --checkpoint checkpoints/lmo.pt --synth data/synth/obj* [--views 4]
+
+Split A = the first half of the sorted frames, split B = the rest. ``mirefine autolabel`` labels
+split A (predict + multi-view refinement; split A's ground truth gives only the relative camera
+transforms) and fine-tunes on those labels (mixed with the synthetic crops); both networks are
+then evaluated on split B only (``benchmarks/real_lmo.py``'s evaluation). The labels' own
+accuracy on split A is scored too (evaluation only: nothing trains on that score).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+from benchmarks.common import NAMES, default_lmo, success_rate, write_json  # noqa: E402
+from benchmarks.real_lmo import evaluate, mean_row, print_table  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--lmo", type=Path, default=default_lmo())
+    ap.add_argument("--checkpoint", required=True, type=Path)
+    ap.add_argument("--synth", type=Path, nargs="*", default=[], help="synthetic crop folders mixed into fine-tuning")
+    ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
+    ap.add_argument("--views", type=int, default=4)
+    ap.add_argument("--steps", type=int, default=600)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--work", type=Path, default=None, help="keep the autolabel run here (default: a temporary folder)")
+    ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "autolabel_lmo.json")
+    args = ap.parse_args()
+
+    import torch
+
+    torch.set_num_threads(1)
+    from mirefine.autolabel import AutolabelConfig, autolabel, declared_split
+    from mirefine.data.bop import BopModels, BopScene
+
+    models = BopModels(args.lmo / "models")
+    scene = BopScene(args.lmo / "test" / "000002")
+    split_a, split_b = declared_split(scene.im_ids, 0.5)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        work = args.work or Path(tmp) / "autolabel"
+        doc = autolabel(models, scene, args.checkpoint, work, obj_ids=args.objects, im_ids=split_a,
+                        config=AutolabelConfig(views=args.views, steps=args.steps), synth_folders=args.synth,
+                        relative_poses="gt", train_threads=os.cpu_count())
+        labels = BopScene(work / "labels" / scene.path.name)
+        label_quality = {}
+        for o in args.objects:
+            gts = {i: g for i, g in scene.gt_of(o).items() if i in split_a}
+            poses = {i: g.model_to_camera for i, g in labels.gt_of(o).items()}
+            model = models.load(o)
+            label_quality[o] = {"labels": len(poses), "instances": len(gts),
+                                "correct_of_all": success_rate(poses, gts, model, models.info[o].is_symmetric),
+                                "correct_of_labeled": success_rate(poses, gts, model, models.info[o].is_symmetric,
+                                                                   set(poses)) if poses else None}
+        before = evaluate(models, scene, args.checkpoint, args.objects, args.seeds, im_ids=split_b)
+        after = evaluate(models, scene, work / "train" / "model.pt", args.objects, args.seeds, im_ids=split_b)
+    print_table(before, f"split B ({len(split_b)} frames): synthetic-only network {args.checkpoint}")
+    print_table(after, f"split B ({len(split_b)} frames): fine-tuned on split A's autolabels")
+    print("\nautolabels on split A (ADD(-S) < 10% of the diameter vs the ground truth, evaluation only):")
+    for o, q in label_quality.items():
+        of_labels = "-" if q["correct_of_labeled"] is None else f"{q['correct_of_labeled']:.1f}"
+        print(f"  {NAMES.get(o, o):<12} {q['labels']:>3} labels for {q['instances']:>3} instances; correct: "
+              f"{q['correct_of_all']:.1f}% of all instances, {of_labels}% of the labels")
+    out = {"benchmark": "autolabel_lmo", "checkpoint": str(args.checkpoint), "split_a": split_a, "split_b": split_b,
+           "autolabel": doc, "label_quality": label_quality, "before": before, "after": after,
+           "mean_before": mean_row(before), "mean_after": mean_row(after), "seconds": time.perf_counter() - t0}
+    print(f"wrote {write_json(args.out, out)}")
+
+
+if __name__ == "__main__":
+    main()
