@@ -11,6 +11,7 @@ accuracy on split A is scored too (evaluation only: nothing trains on that score
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import tempfile
@@ -41,6 +42,7 @@ def main() -> None:
     torch.set_num_threads(1)
     from mirefine.autolabel import AutolabelConfig, autolabel, declared_split
     from mirefine.data.bop import BopModels, BopScene
+    from mirefine.errors import InputError
 
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")
@@ -48,9 +50,23 @@ def main() -> None:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         work = args.work or Path(tmp) / "autolabel"
-        doc = autolabel(models, scene, args.checkpoint, work, obj_ids=args.objects, im_ids=split_a,
-                        config=AutolabelConfig(views=args.views, steps=args.steps), synth_folders=args.synth,
-                        relative_poses="gt", train_threads=os.cpu_count())
+        if (work / "autolabel.json").is_file():          # a finished run kept with --work: evaluate it again
+            doc = json.loads((work / "autolabel.json").read_text())
+            print(f"re-using the autolabel run in {work}")
+        else:
+            try:
+                doc = autolabel(models, scene, args.checkpoint, work, obj_ids=args.objects, im_ids=split_a,
+                                config=AutolabelConfig(views=args.views, steps=args.steps), synth_folders=args.synth,
+                                relative_poses="gt", train_threads=os.cpu_count())
+            except InputError as exc:                 # e.g. no label kept: say so, score the network as it is
+                print(f"autolabel produced no fine-tuned network: {exc}")
+                before = evaluate(models, scene, args.checkpoint, args.objects, args.seeds, im_ids=split_b)
+                print_table(before, f"split B ({len(split_b)} frames): synthetic-only network {args.checkpoint}")
+                write_json(args.out, {"benchmark": "autolabel_lmo", "checkpoint": str(args.checkpoint),
+                                      "split_a": split_a, "split_b": split_b, "autolabel_error": str(exc),
+                                      "before": before, "mean_before": mean_row(before),
+                                      "seconds": time.perf_counter() - t0})
+                return
         labels = BopScene(work / "labels" / scene.path.name)
         label_quality = {}
         for o in args.objects:

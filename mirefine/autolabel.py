@@ -123,8 +123,8 @@ def write_label_scene(scene, labels: dict, out_scene: Path) -> Path:
 def cut_crops(scene, render_dir: Path, config: AutolabelConfig, rng) -> dict:
     """Training crops (``mirefine synth`` arrays) of every rendered label of ``scene``."""
     from .data.predictions import prediction_path
-    from .refine.crops import Crop
     from .data.synth import NOCS_SCALE
+    from .refine.crops import Crop
 
     out = {"rgb": [], "nocs": [], "mask": [], "pose": [], "K": [], "obj": []}
     for im_id in scene.im_ids:
@@ -191,13 +191,13 @@ def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
     """
     import contextlib
 
-    from .threads import torch_threads
     from .data.bop import BopScene
     from .data.scene_tools import render_scene_gt
     from .nets.predict import predict_scene
     from .nets.train import TrainConfig, load_network, train
     from .refine.refiner import RefineConfig
     from .refine.scene_run import refine_scene
+    from .threads import torch_threads
 
     t_start = time.perf_counter()
     out_dir = Path(out_dir)
@@ -227,7 +227,7 @@ def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
     per_object = {}
     t0 = time.perf_counter()
     for o in obj_ids:
-        records = predict_scene(scene, o, out_dir=pred_dir, im_ids=ids, net=net, progress=progress)
+        records = predict_scene(scene, o, out_dir=pred_dir, im_ids=ids, net=net, progress=progress, overwrite=True)
         detected = sum(r["box"] is not None for r in records)
         try:
             estimates, reports = refine_scene(models, scene, o, views=config.views, strategy=config.strategy,

@@ -2,12 +2,12 @@
 # Reproduces the bundled checkpoint checkpoints/lmo.pt: background bank, synthetic crops for the
 # 8 LM-O objects (two processes), training on the CPU (or a CUDA GPU when present).
 #
-#   bash scripts/train_lmo.sh [COUNT_PER_OBJECT=1000] [STEPS=3600]
+#   bash scripts/train_lmo.sh [COUNT_PER_OBJECT=1000] [STEPS=2800]
 #
-# Measured on the 2-core development machine: ~25 min of data, ~50 min of training.
+# Measured on the 2-core development machine: 24 min of data, 55 min of training.
 set -euo pipefail
 COUNT=${1:-1000}
-STEPS=${2:-3600}
+STEPS=${2:-2800}
 LMO=${MIREFINE_LMO:-../shared/data/lmo}
 BIN=.venv/bin/mirefine
 [ -f data/backgrounds.npz ] || bash scripts/get_backgrounds.sh data/backgrounds.npz

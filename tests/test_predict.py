@@ -59,16 +59,22 @@ def test_predict_scene_writes_image_sized_files(tiny_scene, tmp_path):
         predict_scene(BopScene(scene_dir), 5, ckpt, tmp_path / "x")
 
 
-def test_pipeline_cli_end_to_end_and_errors(tiny_scene, tmp_path, capsys):
+def test_pipeline_cli_end_to_end_and_errors(tiny_scene, tmp_path, capsys, monkeypatch):
     models_dir, scene_dir, ckpt, _ = tiny_scene
     out = tmp_path / "res.csv"
     rc = main(["pipeline", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--checkpoint",
                str(ckpt), "--pred", str(tmp_path / "p"), "--views", "2", "-o", str(out), "--quiet"])
     assert rc == 0 and out.is_file() and json.loads(out.with_suffix(".json").read_text())["groups"]
-    # no bundled checkpoint yet, missing rgb, unknown object: clear messages
+    # the bundled checkpoint is the default; where it is missing (e.g. a copy without it), a clear message
+    import mirefine.nets.predict as predict_module
+
     assert main(["predict", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "-o",
-                 str(tmp_path / "q"), "--quiet"]) == 2
-    assert "no bundled checkpoint" in capsys.readouterr().err
+                 str(tmp_path / "q"), "--quiet"]) == 0
+    assert len(list((tmp_path / "q").glob("*_000001.npz"))) == 4
+    monkeypatch.setattr(predict_module, "BUNDLED_CHECKPOINT", tmp_path / "gone" / "lmo.pt")
+    assert main(["predict", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "-o",
+                 str(tmp_path / "q2"), "--quiet"]) == 2
+    assert "bundled checkpoint" in capsys.readouterr().err
     import shutil
 
     shutil.rmtree(scene_dir / "rgb")

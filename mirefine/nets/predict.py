@@ -21,7 +21,7 @@ import numpy as np
 from ..errors import InputError
 from ..refine.crops import Crop
 
-#: Where a bundled checkpoint would live (none ships yet).
+#: The bundled network for the 8 LM-O objects (``scripts/train_lmo.sh`` reproduces it).
 BUNDLED_CHECKPOINT = Path(__file__).resolve().parent.parent.parent / "checkpoints" / "lmo.pt"
 
 
@@ -120,8 +120,8 @@ def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: Predic
 
     checkpoint = Path(checkpoint) if checkpoint is not None else BUNDLED_CHECKPOINT
     if net is None and checkpoint == BUNDLED_CHECKPOINT and not checkpoint.is_file():
-        raise InputError(f"no bundled checkpoint ({checkpoint}) ships yet: train one with `mirefine train` "
-                         "and pass --checkpoint RUN_DIR/model.pt")
+        raise InputError(f"the bundled checkpoint {checkpoint} is missing from this copy of mirefine: restore it "
+                         "(git checkout checkpoints/lmo.pt), rebuild it with scripts/train_lmo.sh, or pass --checkpoint")
     if net is None:
         net = load_network(checkpoint, obj_id=obj_id)
     elif int(obj_id) not in net.config.obj_ids:
