@@ -37,7 +37,7 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
     from mirefine.data.predictions import prediction_path, read_prediction
     from mirefine.data.scene_tools import render_scene_gt
     from mirefine.init.pnp import pnp_from_nocs
-    from mirefine.nets.predict import detection_recall, predict_scene
+    from mirefine.nets.predict import detected_instances, predict_scene
     from mirefine.nets.train import load_network
     from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
     from mirefine.refine.scene_run import refine_scene, symmetries_for
@@ -58,8 +58,8 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
             if not gts:
                 continue
             records = predict_scene(scene, obj_id, out_dir=pred_dir, im_ids=sorted(wanted), net=net)
-            recall = detection_recall(scene, obj_id, [r for r in records if r["im_id"] in gts])
-            detected = {r["im_id"] for r in records if r["box"] is not None}
+            detected = detected_instances(scene, obj_id, records) & set(gts)          # box IoU >= 0.5
+            recall = len(detected) / len(gts)
             ious, nocs_err = [], []
             for im in gts:
                 pred = read_prediction(prediction_path(pred_dir, im, obj_id))

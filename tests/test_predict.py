@@ -10,7 +10,7 @@ from mirefine.data.bop import BopScene
 from mirefine.data.predictions import prediction_path, read_prediction
 from mirefine.errors import InputError
 from mirefine.nets.dpod import NetConfig, build_network
-from mirefine.nets.predict import detect, detection_recall, predict_image, predict_scene
+from mirefine.nets.predict import box_iou, detect, detection_recall, predict_image, predict_scene
 from mirefine.nets.train import save_model
 
 
@@ -84,3 +84,11 @@ def test_pipeline_cli_end_to_end_and_errors(tiny_scene, tmp_path, capsys, monkey
     assert main(["predict", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "7", "--checkpoint",
                  str(ckpt), "--quiet"]) == 2
     assert "unknown obj_id 7" in capsys.readouterr().err
+
+
+def test_box_iou_against_bop_boxes():
+    # BOP bbox (x, y, w, h) covers pixels x..x+w-1, i.e. edges [x - 0.5, x + w - 0.5]
+    assert box_iou((9.5, 19.5, 39.5, 59.5), (10, 20, 30, 40)) == 1.0
+    assert abs(box_iou((9.5, 19.5, 24.5, 59.5), (10, 20, 30, 40)) - 0.5) < 1e-12
+    assert abs(box_iou((24.5, 19.5, 54.5, 59.5), (10, 20, 30, 40)) - 1 / 3) < 1e-12
+    assert box_iou((100, 100, 110, 110), (10, 20, 30, 40)) == 0.0

@@ -148,21 +148,27 @@ def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: Predic
     return records
 
 
+def box_iou(box, bbox_obj) -> float:
+    """IoU of a detected box ``(x0, y0, x1, y1)`` (pixel edges) and a BOP ``bbox_obj`` ``(x, y, w, h)``."""
+    x, y, bw, bh = bbox_obj
+    gx0, gy0, gx1, gy1 = x - 0.5, y - 0.5, x + bw - 0.5, y + bh - 0.5
+    ix = max(0.0, min(box[2], gx1) - max(box[0], gx0))
+    iy = max(0.0, min(box[3], gy1) - max(box[1], gy0))
+    inter = ix * iy
+    union = (box[2] - box[0]) * (box[3] - box[1]) + (gx1 - gx0) * (gy1 - gy0) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def detected_instances(scene, obj_id: int, records, iou_threshold: float = 0.5) -> set:
+    """The im_ids whose detected box overlaps the object's ``bbox_obj`` with IoU >= ``iou_threshold``
+    (needs scene_gt_info.json; for evaluation only)."""
+    by_im = {r["im_id"]: r["box"] for r in records}
+    return {im_id for im_id, g in scene.gt_of(obj_id).items()
+            if by_im.get(im_id) is not None and g.bbox_obj is not None and box_iou(by_im[im_id], g.bbox_obj) >= iou_threshold}
+
+
 def detection_recall(scene, obj_id: int, records, iou_threshold: float = 0.5) -> float:
     """Share of the object's annotated instances whose ``bbox_obj`` a detected box overlaps with
     IoU >= ``iou_threshold`` (needs scene_gt_info.json; for evaluation only)."""
     gts = scene.gt_of(obj_id)
-    hits = 0
-    by_im = {r["im_id"]: r["box"] for r in records}
-    for im_id, g in gts.items():
-        box = by_im.get(im_id)
-        if box is None or g.bbox_obj is None:
-            continue
-        x, y, bw, bh = g.bbox_obj
-        gx0, gy0, gx1, gy1 = x - 0.5, y - 0.5, x + bw - 0.5, y + bh - 0.5
-        ix = max(0.0, min(box[2], gx1) - max(box[0], gx0))
-        iy = max(0.0, min(box[3], gy1) - max(box[1], gy0))
-        inter = ix * iy
-        union = (box[2] - box[0]) * (box[3] - box[1]) + (gx1 - gx0) * (gy1 - gy0) - inter
-        hits += union > 0 and inter / union >= iou_threshold
-    return hits / max(len(gts), 1)
+    return len(detected_instances(scene, obj_id, records, iou_threshold)) / max(len(gts), 1)
