@@ -37,3 +37,17 @@ def write_json(path: Path, doc: dict) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(doc, indent=1, default=str) + "\n")
     return path
+
+
+def pnp_poses(scene, pred_dir, obj_id: int, im_ids, model, pnp_config) -> dict:
+    """``{im_id: (4, 4)}`` PnP pose of every image in ``im_ids`` whose prediction file gives one."""
+    from mirefine.data.predictions import prediction_path, read_prediction
+    from mirefine.init.pnp import pnp_from_nocs
+
+    out = {}
+    for im in im_ids:
+        pred = read_prediction(prediction_path(pred_dir, im, obj_id))
+        r = pnp_from_nocs(pred.nocs, pred.mask, model, scene.cameras[im].intrinsics, pnp_config)
+        if r.ok:
+            out[im] = r.pose
+    return out

@@ -21,7 +21,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import NAMES, default_lmo, success_rate, write_json  # noqa: E402
+from benchmarks.common import NAMES, default_lmo, pnp_poses, success_rate, write_json  # noqa: E402
 
 #: The paper's Occlusion table (LM-O, synthetic training, correctly detected objects): mean ADD
 #: success of its pipeline without refinement ("PnP"), DR1, and random / closest / furthest groups.
@@ -36,7 +36,6 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
     """Per-object rows (see the module docstring) for the frames ``im_ids`` (default all)."""
     from mirefine.data.predictions import prediction_path, read_prediction
     from mirefine.data.scene_tools import render_scene_gt
-    from mirefine.init.pnp import pnp_from_nocs
     from mirefine.nets.predict import detected_instances, predict_scene
     from mirefine.nets.train import load_network
     from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
@@ -75,12 +74,7 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
             def success(poses: dict, only=None) -> float:
                 return success_rate(poses, gts, model, info.is_symmetric, only)
 
-            pnp = {}
-            for im in gts:
-                pred = read_prediction(prediction_path(pred_dir, im, obj_id))
-                r = pnp_from_nocs(pred.nocs, pred.mask, model, scene.cameras[im].intrinsics, config.pnp)
-                if r.ok:
-                    pnp[im] = r.pose
+            pnp = pnp_poses(scene, pred_dir, obj_id, gts, model, config.pnp)
             refiner = MultiViewRefiner(model, config, symmetries=symmetries_for(info, config.symmetry_steps))
             row = {"frames": len(gts), "recall": 100 * recall, "mask_iou": float(np.mean(ious)),
                    "nocs_err_mm": float(np.median(nocs_err)) if nocs_err else None,

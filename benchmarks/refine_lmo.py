@@ -25,7 +25,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import NAMES, default_lmo, success_rate, write_json  # noqa: E402
+from benchmarks.common import NAMES, default_lmo, pnp_poses, success_rate, write_json  # noqa: E402
 RUNS = [("DR1", 1, "random"), ("DR2", 2, "random"), ("DR4", 4, "random"), ("DR4c", 4, "closest"), ("DR4f", 4, "furthest")]
 
 
@@ -44,7 +44,6 @@ def main() -> None:
     from mirefine.data.predictions import prediction_path, write_prediction
     from mirefine.data.scene_tools import render_scene_gt
     from mirefine.data.synthetic import Corruption, corrupt, in_symmetric_frame
-    from mirefine.init.pnp import pnp_from_nocs
     from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
     from mirefine.refine.scene_run import refine_scene, symmetries_for
 
@@ -77,14 +76,7 @@ def main() -> None:
             def success(poses: dict) -> float:
                 return success_rate(poses, gts, model, info.is_symmetric)
 
-            from mirefine.data.predictions import read_prediction
-
-            pnp = {}
-            for im in gts:
-                pred = read_prediction(prediction_path(pred_dir, im, obj_id))
-                r = pnp_from_nocs(pred.nocs, pred.mask, model, scene.cameras[im].intrinsics, config.pnp)
-                if r.ok:
-                    pnp[im] = r.pose
+            pnp = pnp_poses(scene, pred_dir, obj_id, gts, model, config.pnp)
             row = {"frames": len(gts), "PnP": success(pnp)}
             times = {}
             for name, n, strategy in RUNS:

@@ -67,3 +67,29 @@ class OracleNet:
 def oracle_net():
     """The :class:`OracleNet` class."""
     return OracleNet
+
+
+def write_rgb_scene(root, model, seed: int):
+    """A 4-view generated BOP scene whose RGB images are the object's NOCS colours on black, and a
+    tiny untrained checkpoint for obj 1: ``(models_dir, scene_dir, checkpoint, scenario)``."""
+    import cv2
+
+    from mirefine.data.synthetic import CameraRig, Corruption, make_scenario, write_bop_dataset
+    from mirefine.io import nocs_to_rgb8
+    from mirefine.nets.dpod import NetConfig, build_network
+    from mirefine.nets.train import save_model
+
+    sc = make_scenario(model, CameraRig(views=4), Corruption.none(), seed=seed)
+    models_dir, scene_dir = write_bop_dataset(root, model, sc, obj_id=1, scene_id=1)
+    (scene_dir / "rgb").mkdir()
+    for i in range(4):
+        cv2.imwrite(str(scene_dir / "rgb" / f"{i:06d}.png"), nocs_to_rgb8(sc.gt_nocs[i], sc.gt_mask[i])[..., ::-1])
+    ckpt = save_model(build_network(NetConfig(obj_ids=(1,), bins=8, decoder_width=16, pretrained=False)),
+                      Path(root) / "model.pt")
+    return models_dir, scene_dir, ckpt, sc
+
+
+@pytest.fixture(scope="session")
+def rgb_scene_writer():
+    """:func:`write_rgb_scene`."""
+    return write_rgb_scene

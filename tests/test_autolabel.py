@@ -3,7 +3,6 @@ labels, the labels are written as a new BOP scene, crops are cut, and a tiny net
 fine-tuned; plus the refusals (never over labels, wrong objects, bad splits)."""
 import json
 
-import cv2
 import numpy as np
 import pytest
 
@@ -19,19 +18,9 @@ FAST = AutolabelConfig(views=2, crops_per_instance=3, crop_size=64, steps=3, bat
 
 
 @pytest.fixture
-def unlabeled_scene(tmp_path, default_model):
+def unlabeled_scene(tmp_path, default_model, rgb_scene_writer):
     """Four frames whose RGB is the object's NOCS colour on black (what the oracle reads back)."""
-    from mirefine.data.synthetic import CameraRig, Corruption, make_scenario, write_bop_dataset
-    from mirefine.io import nocs_to_rgb8
-
-    sc = make_scenario(default_model, CameraRig(views=4), Corruption.none(), seed=5)
-    models_dir, scene_dir = write_bop_dataset(tmp_path / "ds", default_model, sc, obj_id=1, scene_id=1)
-    (scene_dir / "rgb").mkdir()
-    for i in range(4):
-        cv2.imwrite(str(scene_dir / "rgb" / f"{i:06d}.png"), nocs_to_rgb8(sc.gt_nocs[i], sc.gt_mask[i])[..., ::-1])
-    ckpt = save_model(build_network(NetConfig(obj_ids=(1,), bins=8, decoder_width=16, pretrained=False)),
-                      tmp_path / "model.pt")
-    return models_dir, scene_dir, ckpt, sc
+    return rgb_scene_writer(tmp_path / "ds", default_model, seed=5)
 
 
 def test_declared_split_is_contiguous_and_checked():

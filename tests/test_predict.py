@@ -1,7 +1,6 @@
 """predict and pipeline on a tiny generated scene with RGB images."""
 import json
 
-import cv2
 import numpy as np
 import pytest
 
@@ -9,9 +8,7 @@ from mirefine.cli import main
 from mirefine.data.bop import BopScene
 from mirefine.data.predictions import prediction_path, read_prediction
 from mirefine.errors import InputError
-from mirefine.nets.dpod import NetConfig, build_network
 from mirefine.nets.predict import box_iou, detect, detection_recall, predict_image, predict_scene
-from mirefine.nets.train import save_model
 
 
 def test_detect_crop_and_paste_back_are_exact_on_an_oracle(oracle_net):
@@ -30,18 +27,8 @@ def test_detect_crop_and_paste_back_are_exact_on_an_oracle(oracle_net):
 
 
 @pytest.fixture
-def tiny_scene(tmp_path, default_model):
-    from mirefine.data.synthetic import CameraRig, Corruption, make_scenario, write_bop_dataset
-    from mirefine.io import nocs_to_rgb8
-
-    sc = make_scenario(default_model, CameraRig(views=4), Corruption.none(), seed=3)
-    models_dir, scene_dir = write_bop_dataset(tmp_path, default_model, sc, obj_id=1, scene_id=1)
-    (scene_dir / "rgb").mkdir()
-    for i in range(4):
-        cv2.imwrite(str(scene_dir / "rgb" / f"{i:06d}.png"), nocs_to_rgb8(sc.gt_nocs[i], sc.gt_mask[i])[..., ::-1])
-    ckpt = save_model(build_network(NetConfig(obj_ids=(1,), bins=8, decoder_width=16, pretrained=False)),
-                      tmp_path / "model.pt")
-    return models_dir, scene_dir, ckpt, sc
+def tiny_scene(tmp_path, default_model, rgb_scene_writer):
+    return rgb_scene_writer(tmp_path, default_model, seed=3)
 
 
 def test_predict_scene_writes_image_sized_files(tiny_scene, tmp_path):

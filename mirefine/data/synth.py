@@ -273,7 +273,8 @@ class SynthGenerator:
         mi = self.mi
         u, v = np.meshgrid(np.arange(K.width, dtype=np.float64), np.arange(K.height, dtype=np.float64))
         d_cam = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones_like(u)], -1).reshape(-1, 3)
-        d_cam /= np.linalg.norm(d_cam, axis=1, keepdims=True)
+        ray_len = np.linalg.norm(d_cam, axis=1, keepdims=True)
+        d_cam /= ray_len
         R, t = w2c[:3, :3], w2c[:3, 3]
         d_world = d_cam @ R                                  # R^T d per row
         origin = -R.T @ t
@@ -281,8 +282,7 @@ class SynthGenerator:
                        mi.Vector3f(*[mi.Float(np.ascontiguousarray(d_world[:, i], dtype=np.float32)) for i in range(3)]))
         pi = self.scene.ray_intersect_preliminary(ray)
         dist = np.array(pi.t, dtype=np.float64)
-        return dist.reshape(K.height, K.width), np.linalg.norm(
-            np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones_like(u)], -1), axis=-1)
+        return dist.reshape(K.height, K.width), ray_len.reshape(K.height, K.width)
 
     def render_one(self, rng):
         """One crop: ``(rgb uint8, nocs float32, visible mask, model-to-camera pose, K)``."""
