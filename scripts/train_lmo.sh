@@ -2,12 +2,16 @@
 # Reproduces the bundled checkpoint checkpoints/lmo.pt: background bank, synthetic crops for the
 # 8 LM-O objects (two processes), training on the CPU (or a CUDA GPU when present).
 #
-#   bash scripts/train_lmo.sh [COUNT_PER_OBJECT=1000] [STEPS=2800]
+#   bash scripts/train_lmo.sh [COUNT_PER_OBJECT=1000] [STEPS=2800] [EXTEND_TO=6000]
 #
-# Measured on the 2-core development machine: 24 min of data, 55 min of training.
+# Training runs in two stages, as the bundled checkpoint was made: STEPS steps, then the same run
+# resumed and extended to EXTEND_TO steps (its cosine schedule re-stretched to the new length,
+# so the learning rate steps back up once). EXTEND_TO=0 skips the second stage.
+# Measured on the 2-core development machine: 24 min of data, 55 + 50 min of training.
 set -euo pipefail
 COUNT=${1:-1000}
 STEPS=${2:-2800}
+EXTEND_TO=${3:-6000}
 LMO=${MIREFINE_LMO:-../shared/data/lmo}
 BIN=.venv/bin/mirefine
 [ -f data/backgrounds.npz ] || bash scripts/get_backgrounds.sh data/backgrounds.npz
@@ -20,7 +24,10 @@ synth() {
 synth 1 5 8 10 & A=$!
 synth 6 9 11 12 & B=$!
 wait $A $B
-$BIN train --data data/synth/obj{1,5,6,8,9,10,11,12} -o runs/lmo --steps "$STEPS" --quiet
+$BIN train --data data/synth/obj{1,5,6,8,9,10,11,12} -o runs/lmo --steps "$STEPS" --checkpoint-every 400 --quiet
+if [ "$EXTEND_TO" -gt "$STEPS" ]; then
+  $BIN train --data data/synth/obj{1,5,6,8,9,10,11,12} -o runs/lmo --steps "$EXTEND_TO" --checkpoint-every 400 --quiet
+fi
 mkdir -p checkpoints
 cp runs/lmo/model.pt checkpoints/lmo.pt
 cp runs/lmo/train.json checkpoints/lmo.train.json

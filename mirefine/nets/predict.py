@@ -47,7 +47,8 @@ class PredictConfig:
     mask_threshold: float = 0.5
 
 
-def _run(net, image_uint8: np.ndarray, obj_id: int):
+def run_network(net, image_uint8: np.ndarray, obj_id: int):
+    """``(mask probability (H, W), NOCS (H, W, 3))`` of the network on one uint8 RGB image or crop."""
     import torch
 
     from .dpod import decode_bins
@@ -66,7 +67,7 @@ def detect(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = PredictConfig
     dw = max(16, int(round(cfg.detect_width / 16)) * 16)
     dh = max(16, int(round(cfg.detect_width * h / w / 16)) * 16)
     small = cv2.resize(rgb, (dw, dh), interpolation=cv2.INTER_AREA)
-    prob, _ = _run(net, small, obj_id)
+    prob, _ = run_network(net, small, obj_id)
     blobs = (prob > cfg.detect_threshold).astype(np.uint8)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(blobs, connectivity=8)
     if n <= 1:
@@ -94,7 +95,7 @@ def predict_image(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = Predic
     crop = Crop(cx - side / 2, cy - side / 2, side, cfg.crop_size)
     s = crop.scale
     patch = crop.sample_bilinear(rgb)
-    prob, crop_nocs = _run(net, patch, obj_id)
+    prob, crop_nocs = run_network(net, patch, obj_id)
     crop_mask = prob > cfg.mask_threshold
     # paste back: every image pixel inside the crop takes its nearest crop pixel
     u0, v0 = int(np.ceil(crop.x0)), int(np.ceil(crop.y0))

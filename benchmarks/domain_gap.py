@@ -1,0 +1,154 @@
+"""The network on ground-truth crops: real LM-O frames beside held-out synthetic crops.
+
+    python benchmarks/domain_gap.py --checkpoint checkpoints/lmo.pt --synth-val data/synth_val/obj*
+
+Detection is taken out of the picture: every real instance is cropped around its ground-truth
+visible mask (rendered from the labels, the crop framed as ``mirefine predict`` frames a detected
+box), and every synthetic crop is used as rendered. Per object and per domain it reports the
+network's mask IoU, its median NOCS error (mm, on the pixels both masks share) and the ADD(-S)
+success of PnP on the crop. The gap between the two columns is the sim-to-real gap; the
+synthetic column alone says how well the network has learned its training distribution.
+Held-out synthetic crops must not be in the training data (``mirefine synth --seed 1`` beside
+training crops made with seed 0 gives other images).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+from benchmarks.common import NAMES, default_lmo, write_json  # noqa: E402
+
+
+def score_crop(net, model, symmetric: bool, patch, K, gt_mask, gt_nocs, gt_pose, obj_id: int, mask_threshold: float):
+    """``(mask IoU, median NOCS error mm or None, PnP success bool)`` of one crop."""
+    from mirefine.eval.metrics import linemod_correct
+    from mirefine.init.pnp import pnp_from_nocs
+    from mirefine.nets.predict import run_network
+
+    prob, nocs = run_network(net, patch, obj_id)
+    mask = prob > mask_threshold
+    union = (mask | gt_mask).sum()
+    iou = float((mask & gt_mask).sum() / union) if union else 0.0
+    both = mask & gt_mask
+    err = None
+    if both.any():
+        err = float(np.median(np.linalg.norm(model.from_nocs(nocs[both]) - model.from_nocs(gt_nocs[both]), axis=1)))
+    res = pnp_from_nocs(np.clip(nocs, 0.0, 1.0), mask, model, K)
+    ok = bool(res.ok and linemod_correct(res.pose[:3, :3], res.pose[:3, 3], gt_pose[:3, :3], gt_pose[:3, 3],
+                                         model.vertices, model.diameter, symmetric))
+    return iou, err, ok
+
+
+def summarize(rows: list) -> dict:
+    errs = [e for _, e, _ in rows if e is not None]
+    return {"crops": len(rows), "mask_iou": float(np.mean([r[0] for r in rows])) if rows else None,
+            "nocs_err_mm": float(np.median(errs)) if errs else None,
+            "PnP": 100.0 * float(np.mean([r[2] for r in rows])) if rows else None}
+
+
+def real_rows(net, models, scene, obj_id: int, gt_dir: Path, min_visible_px: int, cfg) -> list:
+    from mirefine.refine.crops import crop_around_mask
+
+    model, symmetric = models.load(obj_id), models.info[obj_id].is_symmetric
+    rows = []
+    for im_id, g in sorted(scene.gt_of(obj_id).items()):
+        truth = np.load(gt_dir / f"{im_id:06d}_{obj_id:06d}.npz")
+        if truth["mask"].sum() < min_visible_px:
+            continue
+        crop = crop_around_mask(truth["mask"], size=cfg.crop_size, margin=cfg.crop_margin)
+        patch = crop.sample_bilinear(scene.load_rgb(im_id))
+        rows.append(score_crop(net, model, symmetric, patch, crop.intrinsics(scene.cameras[im_id].intrinsics),
+                               crop.sample(truth["mask"]), crop.sample(truth["nocs"]), g.model_to_camera, obj_id,
+                               cfg.mask_threshold))
+    return rows
+
+
+def synth_rows(net, models, folder: Path, limit: int, cfg) -> tuple[int, list]:
+    from mirefine.data.synth import NOCS_SCALE, load_shard
+    from mirefine.geometry import Intrinsics
+    from mirefine.errors import InputError
+
+    shards = sorted(Path(folder).glob("shard_*.npz"))
+    if not shards:
+        raise InputError(f"--synth-val {folder}: no shard_*.npz files (make them with `mirefine synth`)")
+    rows, obj_id = [], None
+    for path in shards:
+        sh = load_shard(path)
+        for i in range(len(sh["rgb"])):
+            if len(rows) >= limit:
+                return obj_id, rows
+            obj_id = int(sh["obj_id"][i]) if np.ndim(sh["obj_id"]) else int(sh["obj_id"])
+            model, symmetric = models.load(obj_id), models.info[obj_id].is_symmetric
+            K = sh["K"][i]
+            size = sh["rgb"].shape[1]
+            nocs = sh["nocs"][i].astype(np.float32) / (NOCS_SCALE if sh["nocs"].dtype != np.float32 else 1.0)
+            rows.append(score_crop(net, model, symmetric, sh["rgb"][i], Intrinsics(K[0, 0], K[1, 1], K[0, 2], K[1, 2], size, size),
+                                   sh["mask"][i].astype(bool), nocs, sh["pose"][i], obj_id, cfg.mask_threshold))
+    return obj_id, rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--lmo", type=Path, default=default_lmo())
+    ap.add_argument("--checkpoint", required=True, type=Path)
+    ap.add_argument("--synth-val", type=Path, nargs="*", default=[], help="held-out synth folders (one per object)")
+    ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
+    ap.add_argument("--synth-limit", type=int, default=50, help="synthetic crops per object")
+    ap.add_argument("--min-visible-px", type=int, default=400, help="real instances with fewer visible pixels are skipped")
+    ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "domain_gap.json")
+    args = ap.parse_args()
+
+    import torch
+
+    torch.set_num_threads(1)
+    from mirefine.data.bop import BopModels, BopScene
+    from mirefine.data.scene_tools import render_scene_gt
+    from mirefine.nets.predict import PredictConfig
+    from mirefine.nets.train import load_network
+
+    models = BopModels(args.lmo / "models")
+    scene = BopScene(args.lmo / "test" / "000002")
+    net = load_network(args.checkpoint)
+    cfg = PredictConfig()
+    t0 = time.perf_counter()
+    table = {o: {} for o in args.objects}
+    for folder in args.synth_val:
+        obj_id, rows = synth_rows(net, models, folder, args.synth_limit, cfg)
+        if obj_id in table:
+            table[obj_id]["synthetic"] = summarize(rows)
+    with tempfile.TemporaryDirectory() as tmp:
+        render_scene_gt(models, scene, tmp)
+        for o in args.objects:
+            table[o]["real"] = summarize(real_rows(net, models, scene, o, Path(tmp), args.min_visible_px, cfg))
+    print(f"\nnetwork {args.checkpoint} on ground-truth crops (real LM-O frames vs held-out synthetic crops)")
+    cols = [("mask_iou", "IoU", "{:.2f}"), ("nocs_err_mm", "NOCS mm", "{:.1f}"), ("PnP", "PnP %", "{:.1f}")]
+    print(f"{'object':<13}" + "".join(f"{d + ' ' + h:>16}" for d in ("synth", "real") for _, h, _ in cols) + f"{'real n':>8}")
+    fmt = lambda v, f: f"{'-':>16}" if v is None else f"{f.format(v):>16}"  # noqa: E731
+    for o, r in table.items():
+        line = f"{NAMES.get(o, o):<13}"
+        for d in ("synthetic", "real"):
+            for k, _, f in cols:
+                line += fmt(r.get(d, {}).get(k), f)
+        print(line + f"{r['real']['crops']:>8}")
+    mean = {d: {k: float(np.mean([r[d][k] for r in table.values() if d in r and r[d][k] is not None]))
+                for k, _, _ in cols if any(d in r and r[d][k] is not None for r in table.values())}
+            for d in ("synthetic", "real")}
+    line = f"{'mean':<13}"
+    for d in ("synthetic", "real"):
+        for k, _, f in cols:
+            line += fmt(mean[d].get(k), f)
+    print(line)
+    doc = {"benchmark": "domain_gap", "checkpoint": str(args.checkpoint), "synth_val": [str(f) for f in args.synth_val],
+           "objects": table, "mean": mean, "min_visible_px": args.min_visible_px, "seconds": time.perf_counter() - t0}
+    print(f"wrote {write_json(args.out, doc)}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,31 @@
+"""The domain-gap benchmark's scoring: with an oracle network on a generated scene, every
+ground-truth crop must score a near-perfect mask, a small NOCS error and a PnP success."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from benchmarks.domain_gap import real_rows, summarize  # noqa: E402
+
+
+def test_ground_truth_crops_score_perfectly_with_an_oracle(tmp_path, default_model, rgb_scene_writer, oracle_net):
+    from mirefine.data.bop import BopModels, BopScene
+    from mirefine.data.scene_tools import render_scene_gt
+    from mirefine.nets.predict import PredictConfig
+
+    models_dir, scene_dir, _, _ = rgb_scene_writer(tmp_path, default_model, seed=3)
+    models, scene = BopModels(models_dir), BopScene(scene_dir)
+    render_scene_gt(models, scene, tmp_path / "gt")
+    rows = real_rows(oracle_net([1]), models, scene, 1, tmp_path / "gt", 100, PredictConfig())
+    assert len(rows) == 4
+    s = summarize(rows)
+    assert s["mask_iou"] > 0.9, s
+    assert s["nocs_err_mm"] < 0.03 * default_model.diameter, s
+    assert s["PnP"] == 100.0, s
+    # a network that sees nothing scores zero, not NaN
+    blind = summarize([(0.0, None, False)] * 3)
+    assert blind == {"crops": 3, "mask_iou": 0.0, "nocs_err_mm": None, "PnP": 0.0}
+    assert np.isfinite(blind["mask_iou"])
