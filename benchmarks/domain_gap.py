@@ -26,14 +26,14 @@ sys.path.insert(0, str(REPO))
 from benchmarks.common import NAMES, default_lmo, write_json  # noqa: E402
 
 
-def score_crop(net, model, symmetric: bool, patch, K, gt_mask, gt_nocs, gt_pose, obj_id: int, mask_threshold: float):
+def score_crop(net, model, symmetric: bool, patch, K, gt_mask, gt_nocs, gt_pose, obj_id: int, cfg):
     """``(mask IoU, median NOCS error mm or None, PnP success bool)`` of one crop."""
     from mirefine.eval.metrics import linemod_correct
     from mirefine.init.pnp import pnp_from_nocs
     from mirefine.nets.predict import run_network
 
-    prob, nocs = run_network(net, patch, obj_id)
-    mask = prob > mask_threshold
+    prob, nocs = run_network(net, patch, obj_id, cfg.input_noise)
+    mask = prob > cfg.mask_threshold
     union = (mask | gt_mask).sum()
     iou = float((mask & gt_mask).sum() / union) if union else 0.0
     both = mask & gt_mask
@@ -65,8 +65,7 @@ def real_rows(net, models, scene, obj_id: int, gt_dir: Path, min_visible_px: int
         crop = crop_around_mask(truth["mask"], size=cfg.crop_size, margin=cfg.crop_margin)
         patch = crop.sample_bilinear(scene.load_rgb(im_id))
         rows.append(score_crop(net, model, symmetric, patch, crop.intrinsics(scene.cameras[im_id].intrinsics),
-                               crop.sample(truth["mask"]), crop.sample(truth["nocs"]), g.model_to_camera, obj_id,
-                               cfg.mask_threshold))
+                               crop.sample(truth["mask"]), crop.sample(truth["nocs"]), g.model_to_camera, obj_id, cfg))
     return rows
 
 
@@ -90,7 +89,7 @@ def synth_rows(net, models, folder: Path, limit: int, cfg) -> tuple[int, list]:
             size = sh["rgb"].shape[1]
             nocs = sh["nocs"][i].astype(np.float32) / (NOCS_SCALE if sh["nocs"].dtype != np.float32 else 1.0)
             rows.append(score_crop(net, model, symmetric, sh["rgb"][i], Intrinsics(K[0, 0], K[1, 1], K[0, 2], K[1, 2], size, size),
-                                   sh["mask"][i].astype(bool), nocs, sh["pose"][i], obj_id, cfg.mask_threshold))
+                                   sh["mask"][i].astype(bool), nocs, sh["pose"][i], obj_id, cfg))
     return obj_id, rows
 
 
@@ -102,6 +101,8 @@ def main() -> None:
     ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
     ap.add_argument("--synth-limit", type=int, default=50, help="synthetic crops per object")
     ap.add_argument("--min-visible-px", type=int, default=400, help="real instances with fewer visible pixels are skipped")
+    ap.add_argument("--mask-threshold", type=float, default=None, help="mask probability (default: PredictConfig's)")
+    ap.add_argument("--input-noise", type=float, default=None, help="PredictConfig.input_noise (default: its default)")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "domain_gap.json")
     args = ap.parse_args()
 
@@ -116,7 +117,8 @@ def main() -> None:
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")
     net = load_network(args.checkpoint)
-    cfg = PredictConfig()
+    over = {k: v for k, v in (("mask_threshold", args.mask_threshold), ("input_noise", args.input_noise)) if v is not None}
+    cfg = PredictConfig(**over)
     t0 = time.perf_counter()
     table = {o: {} for o in args.objects}
     for folder in args.synth_val:
@@ -146,7 +148,8 @@ def main() -> None:
             line += fmt(mean[d].get(k), f)
     print(line)
     doc = {"benchmark": "domain_gap", "checkpoint": str(args.checkpoint), "synth_val": [str(f) for f in args.synth_val],
-           "objects": table, "mean": mean, "min_visible_px": args.min_visible_px, "seconds": time.perf_counter() - t0}
+           "objects": table, "mean": mean, "min_visible_px": args.min_visible_px,
+           "mask_threshold": cfg.mask_threshold, "input_noise": cfg.input_noise, "seconds": time.perf_counter() - t0}
     print(f"wrote {write_json(args.out, doc)}")
 
 

@@ -260,7 +260,8 @@ def cmd_train(args) -> int:
     from .nets.train import TrainConfig, train
 
     config = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                         checkpoint_every=args.checkpoint_every, pretrained=not args.no_pretrained)
+                         checkpoint_every=args.checkpoint_every, pretrained=not args.no_pretrained,
+                         blur_prob=args.blur_prob, blur_sigma=tuple(args.blur_sigma), noise_std=args.noise_std)
     train(args.data, args.output, config, resume=not args.no_resume, progress=not args.quiet,
           init_checkpoint=args.init, folder_weights=args.weights)
     return 0
@@ -435,6 +436,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lr", type=_fraction, default=1e-3)
     p.add_argument("--checkpoint-every", type=_positive_int, default=200)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--blur-prob", type=_fraction, default=0.3, help="share of crops blurred (augmentation)")
+    p.add_argument("--blur-sigma", type=float, nargs=2, default=[0.5, 1.5], metavar=("LOW", "HIGH"),
+                   help="range of the blur's sigma in px")
+    p.add_argument("--noise-std", type=_fraction, default=0.02, help="std of the added noise (images in [0, 1])")
     p.add_argument("--no-pretrained", action="store_true", help="random encoder init instead of ImageNet")
     p.add_argument("--init", type=Path, default=None, help="model.pt to fine-tune (keeps its network settings)")
     p.add_argument("--weights", type=_fraction, nargs="+", default=None,

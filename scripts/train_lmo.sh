@@ -4,10 +4,14 @@
 #
 #   bash scripts/train_lmo.sh [COUNT_PER_OBJECT=1000] [STEPS=2800] [EXTEND_TO=6000]
 #
-# Training runs in two stages, as the bundled checkpoint was made: STEPS steps, then the same run
-# resumed and extended to EXTEND_TO steps (its cosine schedule re-stretched to the new length,
-# so the learning rate steps back up once). EXTEND_TO=0 skips the second stage.
-# Measured on the 2-core development machine: 24 min of data, 55 + 50 min of training.
+# Training runs in three stages, as the bundled checkpoint was made:
+#   1. STEPS steps from the ImageNet encoder (runs/lmo);
+#   2. the same run resumed and extended to EXTEND_TO steps (its cosine schedule re-stretched to
+#      the new length, so the learning rate steps back up once; EXTEND_TO=0 skips it);
+#   3. 1,000 steps of fine-tuning with blur on 90% of the crops (sigma 0.7-2 px) at lr 3e-4
+#      (runs/lmo_blur): the path-traced crops' speckle is a cue camera images lack
+#      (benchmarks/domain_gap.py measures it).
+# Measured on the 2-core development machine: 24 min of data, 55 + 56 + 17 min of training.
 set -euo pipefail
 COUNT=${1:-1000}
 STEPS=${2:-2800}
@@ -28,8 +32,11 @@ $BIN train --data data/synth/obj{1,5,6,8,9,10,11,12} -o runs/lmo --steps "$STEPS
 if [ "$EXTEND_TO" -gt "$STEPS" ]; then
   $BIN train --data data/synth/obj{1,5,6,8,9,10,11,12} -o runs/lmo --steps "$EXTEND_TO" --checkpoint-every 400 --quiet
 fi
+$BIN train --data data/synth/obj{1,5,6,8,9,10,11,12} --init runs/lmo/model.pt -o runs/lmo_blur --steps 1000 \
+  --lr 3e-4 --blur-prob 0.9 --blur-sigma 0.7 2.0 --checkpoint-every 250 --quiet
 mkdir -p checkpoints
-cp runs/lmo/model.pt checkpoints/lmo.pt
-cp runs/lmo/train.json checkpoints/lmo.train.json
-cp runs/lmo/loss.png checkpoints/lmo.loss.png
+cp runs/lmo_blur/model.pt checkpoints/lmo.pt
+cp runs/lmo_blur/train.json checkpoints/lmo.train.json
+cp runs/lmo_blur/loss.png checkpoints/lmo.loss.png
+cp runs/lmo/loss.png checkpoints/lmo.stage12.loss.png
 echo "wrote checkpoints/lmo.pt"

@@ -19,7 +19,7 @@ def test_ground_truth_crops_score_perfectly_with_an_oracle(tmp_path, default_mod
     models_dir, scene_dir, _, _ = rgb_scene_writer(tmp_path, default_model, seed=3)
     models, scene = BopModels(models_dir), BopScene(scene_dir)
     render_scene_gt(models, scene, tmp_path / "gt")
-    rows = real_rows(oracle_net([1]), models, scene, 1, tmp_path / "gt", 100, PredictConfig())
+    rows = real_rows(oracle_net([1]), models, scene, 1, tmp_path / "gt", 100, PredictConfig(input_noise=0.0))
     assert len(rows) == 4
     s = summarize(rows)
     assert s["mask_iou"] > 0.9, s

@@ -26,6 +26,21 @@ def test_detect_crop_and_paste_back_are_exact_on_an_oracle(oracle_net):
     assert nothing[2] is None and not nothing[1].any()
 
 
+def test_input_noise_is_seeded_and_checked(oracle_net):
+    from mirefine.nets.predict import PredictConfig, run_network
+
+    img = np.full((32, 32, 3), 128, np.uint8)
+    a = run_network(oracle_net(), img, 1, input_noise=0.03)[1]
+    b = run_network(oracle_net(), img, 1, input_noise=0.03)[1]
+    clean = run_network(oracle_net(), img, 1)[1]
+    assert np.array_equal(a, b)                                               # deterministic
+    assert not np.array_equal(a, clean) and np.array_equal(clean, run_network(oracle_net(), img, 1)[1])
+    with pytest.raises(InputError, match=r"input_noise must be in \[0, 1\]"):
+        PredictConfig(input_noise=-1.0)
+    with pytest.raises(InputError, match=r"thresholds must be in \(0, 1\)"):
+        PredictConfig(mask_threshold=1.5)
+
+
 @pytest.fixture
 def tiny_scene(tmp_path, default_model, rgb_scene_writer):
     return rgb_scene_writer(tmp_path, default_model, seed=3)

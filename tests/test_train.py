@@ -31,6 +31,15 @@ def test_train_checkpoints_resumes_and_saves(tiny_data, tmp_path):
     logs = []
     s2 = train(tiny_data, out, TrainConfig(**{**cfg.__dict__, "steps": 6}), log=logs.append)
     assert any("resuming from step 4" in m for m in logs) and s2["steps"] == 6
+    # a checkpoint from before a setting existed resumes (the setting at its default)
+    import torch
+
+    state = torch.load(out / "checkpoint.pt", weights_only=False)
+    del state["config"]["blur_sigma"]
+    torch.save(state, out / "checkpoint.pt")
+    logs = []
+    train(tiny_data, out, TrainConfig(**{**cfg.__dict__, "steps": 7}), log=logs.append)
+    assert any("resuming from step 6" in m for m in logs)
     with pytest.raises(InputError, match="made with other settings"):
         train(tiny_data, out, TrainConfig(**{**cfg.__dict__, "lr": 0.5}), log=lambda m: None)
     net = load_network(out / "model.pt", obj_id=9)
@@ -39,7 +48,7 @@ def test_train_checkpoints_resumes_and_saves(tiny_data, tmp_path):
     assert mask.shape == (2, 32, 32) and np.isfinite(nocs).all()
     with pytest.raises(InputError, match=r"serves objects \[1, 9\], not obj_id 5"):
         load_network(out / "model.pt", obj_id=5)
-    assert json.loads((out / "train.json").read_text())["steps"] == 6
+    assert json.loads((out / "train.json").read_text())["steps"] == 7
 
 
 def test_augmentation_cuts_the_mask_under_cutouts():
@@ -54,6 +63,31 @@ def test_augmentation_cuts_the_mask_under_cutouts():
     assert xa.shape == x.shape and 0 <= float(xa.min()) and float(xa.max()) <= 1
     assert ma.sum() < m.sum() and torch.equal(na, n)
     assert torch.equal(m, torch.ones(4, 32, 32, dtype=torch.bool))       # inputs untouched
+
+
+def test_blur_removes_pixel_speckle_and_its_settings_are_checked():
+    """Full blur must smooth per-pixel speckle (the synthetic crops' tell-tale, see domain_gap)."""
+    import torch
+
+    gen = torch.Generator().manual_seed(0)
+    speckle = torch.rand(8, 3, 32, 32)
+    m = torch.ones(8, 32, 32, dtype=torch.bool)
+    n = torch.rand(8, 32, 32, 3)
+    quiet = dict(brightness=0.0, contrast=0.0, saturation=0.0, noise_std=0.0, cutouts=0)
+    sharp, _, _ = augment(speckle, m, n, TrainConfig(blur_prob=0.0, **quiet), gen)
+    soft, _, _ = augment(speckle, m, n, TrainConfig(blur_prob=1.0, blur_sigma=(2.0, 2.0), **quiet), gen)
+
+    def roughness(x):
+        return float((x[..., 1:] - x[..., :-1]).abs().mean())
+
+    assert roughness(soft) < 0.2 * roughness(sharp)
+    assert abs(float(soft.mean()) - float(speckle.mean())) < 0.02           # blur keeps the mean
+    with pytest.raises(InputError, match=r"blur_sigma must be \(low, high\)"):
+        TrainConfig(blur_sigma=(2.0, 1.0))
+    with pytest.raises(InputError, match=r"blur_prob must be in \[0, 1\]"):
+        TrainConfig(blur_prob=1.5)
+    with pytest.raises(InputError, match=r"noise_std must be in \[0, 1\]"):
+        TrainConfig(noise_std=-0.1)
 
 
 def test_train_cli_bad_input(tmp_path, capsys):

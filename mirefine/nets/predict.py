@@ -37,6 +37,12 @@ class PredictConfig:
         crop_size: network input size for the crop.
         crop_margin: the crop's side is the box's longer side times 1 + this.
         mask_threshold: mask probability on the crop.
+        input_noise: std of the Gaussian noise added to the image before the network sees it
+            (images in [0, 1], seeded: predictions are deterministic). The network is trained on
+            path-traced crops that always carry noise (render noise plus the training
+            augmentation's); clean camera images are outside that distribution. On ground-truth
+            crops of the real LM-O frames, 0.03 raised the mask IoU from 0.35 to 0.63
+            (``benchmarks/domain_gap.py``); 0 switches it off.
     """
 
     detect_width: int = 416
@@ -45,15 +51,27 @@ class PredictConfig:
     crop_size: int = 128
     crop_margin: float = 0.6
     mask_threshold: float = 0.5
+    input_noise: float = 0.03
+
+    def __post_init__(self):
+        if not (np.isfinite(self.input_noise) and 0.0 <= self.input_noise <= 1.0):
+            raise InputError(f"PredictConfig.input_noise must be in [0, 1], got {self.input_noise!r}")
+        if not 0.0 < self.mask_threshold < 1.0 or not 0.0 < self.detect_threshold < 1.0:
+            raise InputError(f"PredictConfig thresholds must be in (0, 1), got mask_threshold {self.mask_threshold!r}, "
+                             f"detect_threshold {self.detect_threshold!r}")
 
 
-def run_network(net, image_uint8: np.ndarray, obj_id: int):
-    """``(mask probability (H, W), NOCS (H, W, 3))`` of the network on one uint8 RGB image or crop."""
+def run_network(net, image_uint8: np.ndarray, obj_id: int, input_noise: float = 0.0, seed: int = 0):
+    """``(mask probability (H, W), NOCS (H, W, 3))`` of the network on one uint8 RGB image or crop;
+    ``input_noise``: std of seeded Gaussian noise added to the image in [0, 1] (see PredictConfig)."""
     import torch
 
     from .dpod import decode_bins
 
     x = torch.as_tensor(image_uint8, dtype=torch.float32).permute(2, 0, 1)[None] / 255.0
+    if input_noise > 0:
+        gen = torch.Generator().manual_seed(int(seed))
+        x = (x + torch.randn(x.shape, generator=gen) * input_noise).clamp(0.0, 1.0)
     with torch.no_grad():
         m, n = net(x, [obj_id])
     return torch.sigmoid(m)[0].numpy(), decode_bins(n)[0].permute(1, 2, 0).numpy()
@@ -67,7 +85,7 @@ def detect(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = PredictConfig
     dw = max(16, int(round(cfg.detect_width / 16)) * 16)
     dh = max(16, int(round(cfg.detect_width * h / w / 16)) * 16)
     small = cv2.resize(rgb, (dw, dh), interpolation=cv2.INTER_AREA)
-    prob, _ = run_network(net, small, obj_id)
+    prob, _ = run_network(net, small, obj_id, cfg.input_noise)
     blobs = (prob > cfg.detect_threshold).astype(np.uint8)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(blobs, connectivity=8)
     if n <= 1:
@@ -95,7 +113,7 @@ def predict_image(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = Predic
     crop = Crop(cx - side / 2, cy - side / 2, side, cfg.crop_size)
     s = crop.scale
     patch = crop.sample_bilinear(rgb)
-    prob, crop_nocs = run_network(net, patch, obj_id)
+    prob, crop_nocs = run_network(net, patch, obj_id, cfg.input_noise)
     crop_mask = prob > cfg.mask_threshold
     # paste back: every image pixel inside the crop takes its nearest crop pixel
     u0, v0 = int(np.ceil(crop.x0)), int(np.ceil(crop.y0))

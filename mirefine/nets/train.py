@@ -38,7 +38,10 @@ class TrainConfig:
         val_fraction: share of the crops held out for validation (seeded).
         checkpoint_every: steps between checkpoints (and validation).
         brightness, contrast, saturation: colour jitter amplitudes.
-        blur_prob: probability of a Gaussian blur (sigma 0.5-1.5 px).
+        blur_prob: probability of a Gaussian blur; ``blur_sigma``: the range of its sigma (px).
+            The path-traced crops carry a fine speckle on the objects (scanned vertex colours,
+            bumpy normals) that camera images lack; a network trained with little blur learns to
+            need it (``benchmarks/domain_gap.py``), so the LM-O fine-tuning blurs most crops.
         noise_std: std of additive Gaussian noise (images in [0, 1]).
         cutouts: maximum number of random occluding rectangles per crop; ``cutout_size``: their
             maximum side as a fraction of the crop.
@@ -58,6 +61,7 @@ class TrainConfig:
     contrast: float = 0.3
     saturation: float = 0.3
     blur_prob: float = 0.3
+    blur_sigma: tuple = (0.5, 1.5)
     noise_std: float = 0.02
     cutouts: int = 2
     cutout_size: float = 0.35
@@ -68,6 +72,12 @@ class TrainConfig:
             v = getattr(self, name)
             if int(v) != v or v < 1:
                 raise InputError(f"TrainConfig.{name} must be a positive integer, got {v!r}")
+        if not 0.0 <= self.blur_prob <= 1.0:
+            raise InputError(f"TrainConfig.blur_prob must be in [0, 1], got {self.blur_prob!r}")
+        if len(self.blur_sigma) != 2 or not 0.0 < self.blur_sigma[0] <= self.blur_sigma[1] <= 10.0:
+            raise InputError(f"TrainConfig.blur_sigma must be (low, high) with 0 < low <= high <= 10 px, got {self.blur_sigma!r}")
+        if not 0.0 <= self.noise_std <= 1.0:
+            raise InputError(f"TrainConfig.noise_std must be in [0, 1], got {self.noise_std!r}")
 
 
 @dataclass
@@ -135,8 +145,8 @@ def augment(images, masks, nocs, cfg: TrainConfig, gen):
     x = x * u(1 - cfg.brightness, 1 + cfg.brightness, B, 1, 1, 1) * u(0.9, 1.1, B, 3, 1, 1)
     blur = torch.rand(B, generator=gen) < cfg.blur_prob
     if blur.any():
-        sigma = float(u(0.5, 1.5, 1))
-        r = 3
+        sigma = float(u(cfg.blur_sigma[0], cfg.blur_sigma[1], 1))
+        r = max(1, int(np.ceil(3 * sigma)))
         k = torch.exp(-0.5 * (torch.arange(-r, r + 1, dtype=x.dtype) / sigma) ** 2)
         k = k / k.sum()
         xb = F.conv2d(F.pad(x[blur], (r, r, 0, 0), mode="replicate"), k.view(1, 1, 1, -1).repeat(3, 1, 1, 1), groups=3)
@@ -204,8 +214,10 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
     step = 0
     if resume and ckpt.is_file():
         state = torch.load(ckpt, map_location=device, weights_only=False)
-        same = {k: v for k, v in state["config"].items() if k != "steps"} == \
-            {k: v for k, v in asdict(config).items() if k != "steps"}
+        saved = {**asdict(TrainConfig()), **state["config"]}          # fields added since: their defaults
+        now = json.loads(json.dumps(asdict(config)))                   # tuples as the saved lists
+        same = {k: v for k, v in json.loads(json.dumps(saved)).items() if k != "steps"} == \
+            {k: v for k, v in now.items() if k != "steps"}
         if not same or tuple(state["obj_ids"]) != obj_ids:
             raise InputError(f"{ckpt}: made with other settings or objects; use another output folder or --no-resume")
         net.load_state_dict(state["model"])
