@@ -41,8 +41,9 @@ class PredictConfig:
             (images in [0, 1], seeded: predictions are deterministic). The network is trained on
             path-traced crops that always carry noise (render noise plus the training
             augmentation's); clean camera images are outside that distribution. On ground-truth
-            crops of the real LM-O frames, 0.03 raised the mask IoU from 0.35 to 0.63
-            (``benchmarks/domain_gap.py``); 0 switches it off.
+            crops of the real LM-O frames, 0.03 raised the bundled network's mean mask IoU from
+            0.29 to 0.53 and its PnP success from 2.4% to 4.8% (``benchmarks/domain_gap.py``);
+            0 switches it off.
     """
 
     detect_width: int = 416
