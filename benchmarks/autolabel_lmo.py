@@ -20,16 +20,14 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import NAMES, default_lmo, success_rate, write_json  # noqa: E402
+from benchmarks.common import NAMES, add_lmo_arguments, success_rate, write_json  # noqa: E402
 from benchmarks.real_lmo import evaluate, mean_row, print_table  # noqa: E402
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--lmo", type=Path, default=default_lmo())
-    ap.add_argument("--checkpoint", required=True, type=Path)
+    add_lmo_arguments(ap)
     ap.add_argument("--synth", type=Path, nargs="*", default=[], help="synthetic crop folders mixed into fine-tuning")
-    ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
     ap.add_argument("--views", type=int, default=4)
     ap.add_argument("--steps", type=int, default=600)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])

@@ -16,6 +16,13 @@ def default_lmo() -> Path:
     return Path(os.environ.get("MIREFINE_LMO", REPO.parent / "shared" / "data" / "lmo"))
 
 
+def add_lmo_arguments(ap) -> None:
+    """The arguments every real-LM-O benchmark takes: ``--lmo``, ``--checkpoint``, ``--objects``."""
+    ap.add_argument("--lmo", type=Path, default=default_lmo(), help="the LM-O folder (BOP format)")
+    ap.add_argument("--checkpoint", required=True, type=Path, help="network model.pt")
+    ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
+
+
 def success_rate(poses: dict, gts: dict, model, symmetric: bool, only=None) -> float:
     """% of the ground-truth instances ``gts`` (im_id -> GtRecord) whose estimate in ``poses``
     (im_id -> 4x4) has ADD (ADD-S if ``symmetric``) < 10% of the diameter; a missing estimate is

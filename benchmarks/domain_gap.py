@@ -23,7 +23,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import NAMES, default_lmo, write_json  # noqa: E402
+from benchmarks.common import NAMES, add_lmo_arguments, write_json  # noqa: E402
 
 
 def score_crop(net, model, symmetric: bool, patch, K, gt_mask, gt_nocs, gt_pose, obj_id: int, cfg):
@@ -77,14 +77,19 @@ def synth_rows(net, models, folder: Path, limit: int, cfg) -> tuple[int, list]:
     shards = sorted(Path(folder).glob("shard_*.npz"))
     if not shards:
         raise InputError(f"--synth-val {folder}: no shard_*.npz files (make them with `mirefine synth`)")
-    rows, obj_id = [], None
+    rows, obj_id, loaded = [], None, {}
     for path in shards:
         sh = load_shard(path)
+        ids = np.unique(sh["obj_id"])
+        if len(ids) != 1:
+            raise InputError(f"--synth-val {path}: holds crops of objects {ids.tolist()}; expected one object per folder")
+        obj_id = int(ids[0])
+        if obj_id not in loaded:
+            loaded[obj_id] = models.load(obj_id)
+        model, symmetric = loaded[obj_id], models.info[obj_id].is_symmetric
         for i in range(len(sh["rgb"])):
             if len(rows) >= limit:
                 return obj_id, rows
-            obj_id = int(sh["obj_id"][i]) if np.ndim(sh["obj_id"]) else int(sh["obj_id"])
-            model, symmetric = models.load(obj_id), models.info[obj_id].is_symmetric
             K = sh["K"][i]
             size = sh["rgb"].shape[1]
             nocs = sh["nocs"][i].astype(np.float32) / (NOCS_SCALE if sh["nocs"].dtype != np.float32 else 1.0)
@@ -95,10 +100,8 @@ def synth_rows(net, models, folder: Path, limit: int, cfg) -> tuple[int, list]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--lmo", type=Path, default=default_lmo())
-    ap.add_argument("--checkpoint", required=True, type=Path)
+    add_lmo_arguments(ap)
     ap.add_argument("--synth-val", type=Path, nargs="*", default=[], help="held-out synth folders (one per object)")
-    ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
     ap.add_argument("--synth-limit", type=int, default=50, help="synthetic crops per object")
     ap.add_argument("--min-visible-px", type=int, default=400, help="real instances with fewer visible pixels are skipped")
     ap.add_argument("--mask-threshold", type=float, default=None, help="mask probability (default: PredictConfig's)")

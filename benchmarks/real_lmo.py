@@ -21,7 +21,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import NAMES, default_lmo, pnp_poses, success_rate, write_json  # noqa: E402
+from benchmarks.common import NAMES, add_lmo_arguments, pnp_poses, success_rate, write_json  # noqa: E402
 
 #: The paper's Occlusion table (LM-O, synthetic training, correctly detected objects): mean ADD
 #: success of its pipeline without refinement ("PnP"), DR1, and random / closest / furthest groups.
@@ -119,9 +119,7 @@ def print_table(table: dict, title: str) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--lmo", type=Path, default=default_lmo())
-    ap.add_argument("--checkpoint", required=True, type=Path)
-    ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
+    add_lmo_arguments(ap)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "real_lmo.json")
     args = ap.parse_args()

@@ -214,10 +214,11 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
     step = 0
     if resume and ckpt.is_file():
         state = torch.load(ckpt, map_location=device, weights_only=False)
-        saved = {**asdict(TrainConfig()), **state["config"]}          # fields added since: their defaults
-        now = json.loads(json.dumps(asdict(config)))                   # tuples as the saved lists
-        same = {k: v for k, v in json.loads(json.dumps(saved)).items() if k != "steps"} == \
-            {k: v for k, v in now.items() if k != "steps"}
+        def comparable(cfg: dict) -> dict:          # JSON form (tuples as lists), without the step count
+            return {k: v for k, v in json.loads(json.dumps(cfg)).items() if k != "steps"}
+
+        # settings added since the checkpoint was made count at their defaults
+        same = comparable({**asdict(TrainConfig()), **state["config"]}) == comparable(asdict(config))
         if not same or tuple(state["obj_ids"]) != obj_ids:
             raise InputError(f"{ckpt}: made with other settings or objects; use another output folder or --no-resume")
         net.load_state_dict(state["model"])
