@@ -56,7 +56,7 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
             gts = {i: g for i, g in scene.gt_of(obj_id).items() if i in wanted}
             if not gts:
                 continue
-            records = predict_scene(scene, obj_id, out_dir=pred_dir, im_ids=sorted(wanted), net=net)
+            records = predict_scene(scene, obj_id, out_dir=pred_dir, im_ids=sorted(wanted), net=net, model=model)
             detected = detected_instances(scene, obj_id, records) & set(gts)          # box IoU >= 0.5
             recall = len(detected) / len(gts)
             ious, nocs_err = [], []

@@ -5,8 +5,11 @@ images, and the network is fine-tuned on them.
 2. **Refine** in groups of ``views`` with the scene's relative camera transforms (for LM-O, which
    has none, the refined object's own ground truth gives them, as in the paper; nothing else of
    the ground truth is read).
-3. **Keep** a view's refined pose as a label when the refiner used the view and its rendered mask
-   overlaps the predicted mask by ``min_iou`` (a wrong or dropped view labels nothing).
+3. **Keep** a view's refined pose as a label when the refiner used the view, its rendered mask
+   overlaps the predicted mask by ``min_iou``, and at least ``min_agreeing_views`` views of its
+   group (itself included) pass that test: one pose that explains the masks of several views is
+   rarely wrong, while one view's mask alone is matched by wrong poses too (with the single-view
+   rule, 18 of 21 labels were wrong). A wrong or dropped view labels nothing.
 4. **Write** the labels as a BOP scene in a new folder: ``labels/SCENE/scene_gt.json``,
    ``scene_camera.json`` of the labeled frames and ``rgb/`` (links to the images). Existing
    labels are never overwritten.
@@ -41,7 +44,9 @@ class AutolabelConfig:
         views: views per refinement group; ``strategy``: how groups are drawn; ``seed``: seeds
             the groups and the crops.
         min_iou: a refined view becomes a label when its rendered mask and the predicted mask
-            overlap by at least this IoU.
+            overlap by at least this IoU ...
+        min_agreeing_views: ... and at least this many views of its refinement group (itself
+            included) do (1: the view alone decides).
         min_visible_px: labels with fewer visible (rendered) pixels give no crops.
         crops_per_instance: jittered crops cut per label.
         crop_margin: the crop's side is the visible box's longer side times ``1 + margin``
@@ -56,6 +61,7 @@ class AutolabelConfig:
     strategy: str = "random"
     seed: int = 0
     min_iou: float = 0.5
+    min_agreeing_views: int = 2
     min_visible_px: int = 150
     crops_per_instance: int = 12
     crop_size: int = 128
@@ -68,7 +74,7 @@ class AutolabelConfig:
     real_share: float = 0.5
 
     def __post_init__(self):
-        for name in ("views", "crops_per_instance", "crop_size", "steps", "batch_size"):
+        for name in ("views", "min_agreeing_views", "crops_per_instance", "crop_size", "steps", "batch_size"):
             v = getattr(self, name)
             if int(v) != v or v < 1:
                 raise InputError(f"AutolabelConfig.{name} must be a positive integer, got {v!r}")
@@ -76,6 +82,9 @@ class AutolabelConfig:
             raise InputError(f"AutolabelConfig.min_iou must be in [0, 1], got {self.min_iou}")
         if not 0.0 < self.real_share <= 1.0:
             raise InputError(f"AutolabelConfig.real_share must be in (0, 1], got {self.real_share}")
+        if self.min_agreeing_views > self.views:
+            raise InputError(f"AutolabelConfig.min_agreeing_views ({self.min_agreeing_views}) cannot exceed "
+                             f"views ({self.views})")
 
 
 def declared_split(im_ids, fraction: float = 0.5) -> tuple[list, list]:
@@ -225,9 +234,11 @@ def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
     pred_dir = out_dir / "pred"
     labels: dict = {}
     per_object = {}
+    candidates = []          # every view that passed min_iou, kept or not, for the record
     t0 = time.perf_counter()
     for o in obj_ids:
-        records = predict_scene(scene, o, out_dir=pred_dir, im_ids=ids, net=net, progress=progress, overwrite=True)
+        records = predict_scene(scene, o, out_dir=pred_dir, im_ids=ids, net=net, progress=progress, overwrite=True,
+                                model=models.load(o))
         detected = sum(r["box"] is not None for r in records)
         try:
             estimates, reports = refine_scene(models, scene, o, views=config.views, strategy=config.strategy,
@@ -237,15 +248,26 @@ def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
             log(f"obj {o}: no labels ({exc})")
             per_object[o] = {"detected": detected, "labeled": 0, "dropped": 0}
             continue
-        quality = {v["im_id"]: v for r in reports for v in r.views}
+        quality, agreeing = {}, {}
+        for r in reports:
+            fits = [v for v in r.views if v.get("status") == "used" and (v.get("iou") or 0.0) >= config.min_iou]
+            for v in r.views:
+                quality[v["im_id"]] = v
+                agreeing[v["im_id"]] = len(fits)
         kept = dropped = 0
         for e in estimates:
             v = quality.get(e.im_id, {})
-            if v.get("status") == "used" and (v.get("iou") or 0.0) >= config.min_iou:
+            fits = v.get("status") == "used" and (v.get("iou") or 0.0) >= config.min_iou
+            if fits and agreeing[e.im_id] >= config.min_agreeing_views:
                 labels.setdefault(e.im_id, []).append((o, e.model_to_camera))
                 kept += 1
             else:
                 dropped += 1
+            if fits:
+                candidates.append({"im_id": int(e.im_id), "obj_id": int(o), "iou": float(v["iou"]),
+                                   "agreeing_views": int(agreeing[e.im_id]),
+                                   "kept": bool(agreeing[e.im_id] >= config.min_agreeing_views),
+                                   "pose": [float(x) for x in np.asarray(e.model_to_camera).reshape(-1)]})
         per_object[o] = {"detected": detected, "labeled": kept, "dropped": dropped}
         log(f"obj {o}: {detected}/{len(ids)} detected, {kept} labels kept, {dropped} dropped")
     t_label = time.perf_counter() - t0
@@ -276,6 +298,7 @@ def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
     doc = {"scene": str(scene.path), "checkpoint": str(checkpoint), "im_ids": ids, "obj_ids": obj_ids,
            "relative_poses": relative_poses, "config": asdict(config),
            "labels": sum(len(v) for v in labels.values()), "per_object": {str(k): v for k, v in per_object.items()},
+           "candidates": candidates,
            "crops": len(crops["rgb"]), "synth_folders": [str(f) for f in synth_folders],
            "model": str(out_dir / "train" / "model.pt"), "final_loss": summary["final_loss"],
            "seconds": {"label": t_label, "train": t_train, "total": time.perf_counter() - t_start}}

@@ -276,7 +276,7 @@ def cmd_predict(args) -> int:
         raise MirefineError(f"unknown obj_id {args.obj_id}: {models.path} has models {sorted(models.info)}")
     scene = BopScene(args.scene)
     records = predict_scene(scene, args.obj_id, args.checkpoint, args.output, overwrite=args.overwrite,
-                            progress=not args.quiet)
+                            progress=not args.quiet, model=models.load(args.obj_id))
     found = sum(r["box"] is not None for r in records)
     print(f"predicted obj {args.obj_id} in {len(records)} images ({found} detected) -> "
           f"{args.output or scene.path / 'pred'}")
@@ -302,7 +302,8 @@ def cmd_autolabel(args) -> int:
         raise MirefineError(f"--split-fraction must be in (0, 1], got {args.split_fraction}")
     ids = args.im_ids if args.im_ids else declared_split(scene.im_ids, args.split_fraction)[0]
     config = AutolabelConfig(views=args.views, strategy=args.strategy, seed=args.seed, min_iou=args.min_iou,
-                             steps=args.steps, crops_per_instance=args.crops_per_instance)
+                             min_agreeing_views=args.min_agreeing_views, steps=args.steps,
+                             crops_per_instance=args.crops_per_instance)
     doc = autolabel(models, scene, checkpoint, args.output, obj_ids=args.obj_id, im_ids=ids, config=config,
                     synth_folders=args.synth or (), relative_poses=args.relative_poses, progress=not args.quiet,
                     train_threads=args.threads or os.cpu_count())
@@ -461,6 +462,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--views", type=_positive_int, default=4)
     p.add_argument("--strategy", default="random", choices=["closest", "random", "furthest"])
     p.add_argument("--min-iou", type=_fraction, default=0.5, help="mask IoU a refined view needs to become a label")
+    p.add_argument("--min-agreeing-views", type=_positive_int, default=2,
+                   help="views of a refinement group that must pass --min-iou for any of them to become a label")
     p.add_argument("--steps", type=_positive_int, default=600, help="fine-tuning steps")
     p.add_argument("--crops-per-instance", type=_positive_int, default=12)
     p.add_argument("--relative-poses", default="auto", choices=["auto", "extrinsics", "gt"])

@@ -67,6 +67,27 @@ def test_autolabel_recovers_the_poses_writes_a_scene_and_fine_tunes(unlabeled_sc
         autolabel(models, scene, ckpt, out, config=FAST, net=oracle_net([1]), log=lambda m: None)
 
 
+def test_a_view_labels_only_with_its_group_agreeing(unlabeled_scene, tmp_path, oracle_net):
+    """Frame 1 shows nothing: its group partner's mask alone is matched by its refined pose, so the
+    single-view rule labels it and the two-view rule does not; the other group labels both frames."""
+    import cv2
+    from dataclasses import replace
+
+    models_dir, scene_dir, ckpt, _ = unlabeled_scene
+    cv2.imwrite(str(scene_dir / "rgb" / "000001.png"), np.zeros((480, 640, 3), np.uint8))
+    models, scene = BopModels(models_dir), BopScene(scene_dir)
+    alone = autolabel(models, scene, ckpt, tmp_path / "alone", config=replace(FAST, min_agreeing_views=1),
+                      net=oracle_net([1]), log=lambda m: None)
+    agree = autolabel(models, scene, ckpt, tmp_path / "agree", config=FAST, net=oracle_net([1]), log=lambda m: None)
+    assert FAST.min_agreeing_views == 2
+    assert alone["labels"] == 3 and agree["labels"] == 2
+    partner = [c for c in agree["candidates"] if c["agreeing_views"] == 1]
+    assert len(partner) == 1 and not partner[0]["kept"] and partner[0]["im_id"] != 1
+    assert sorted(c["im_id"] for c in agree["candidates"] if c["kept"]) == sorted(set(range(4)) - {1, partner[0]["im_id"]})
+    with pytest.raises(InputError, match=r"min_agreeing_views \(3\) cannot exceed views \(2\)"):
+        replace(FAST, min_agreeing_views=3)
+
+
 def test_autolabel_bad_inputs(unlabeled_scene, tmp_path, capsys):
     models_dir, scene_dir, ckpt, _ = unlabeled_scene
     models, scene = BopModels(models_dir), BopScene(scene_dir)

@@ -46,6 +46,34 @@ def tiny_scene(tmp_path, default_model, rgb_scene_writer):
     return rgb_scene_writer(tmp_path, default_model, seed=3)
 
 
+def test_pnp_verification_picks_the_object_over_larger_clutter(tiny_scene, default_model, oracle_net):
+    """A larger blob of clutter (random colours: NOCS no rigid pose explains) wins by size alone;
+    verified by PnP inliers, the true object's blob wins."""
+    from mirefine.nets.predict import PredictConfig, detect_candidates
+
+    _, scene_dir, _, sc = tiny_scene
+    scene = BopScene(scene_dir)
+    img = scene.load_rgb(0).copy()
+    rows, cols = np.nonzero(sc.gt_mask[0])
+    truth = (cols.min() - 0.5, rows.min() - 0.5, cols.max() + 0.5, rows.max() + 0.5)
+    side = int(1.3 * max(np.ptp(cols), np.ptp(rows))) + 1
+    x0 = 5 if cols.min() > side + 10 else 634 - side                  # clutter beside the object
+    assert x0 + side < cols.min() or x0 > cols.max(), "no room for the clutter in this fixture"
+    y0 = max(0, min(479 - side, int(rows.mean()) - side // 2))
+    img[y0:y0 + side, x0:x0 + side] = np.random.default_rng(0).integers(80, 256, (side, side, 3))
+    cfg = PredictConfig(input_noise=0.0)
+    boxes = detect_candidates(oracle_net(), img, 1, cfg)
+    assert len(boxes) >= 2 and box_iou(boxes[0], (x0, y0, side, side)) > 0.9      # clutter is largest
+    _, _, unverified = predict_image(oracle_net(), img, 1, cfg)
+    assert box_iou(unverified, (x0, y0, side, side)) > 0.9
+    nocs, mask, box = predict_image(oracle_net(), img, 1, cfg, model=default_model,
+                                    intrinsics=scene.cameras[0].intrinsics)
+    assert box_iou(box, (truth[0] + 0.5, truth[1] + 0.5, truth[2] - truth[0], truth[3] - truth[1])) > 0.9
+    assert (mask & sc.gt_mask[0]).sum() / (mask | sc.gt_mask[0]).sum() > 0.95
+    with pytest.raises(InputError, match="candidates must be a positive integer"):
+        PredictConfig(candidates=0)
+
+
 def test_predict_scene_writes_image_sized_files(tiny_scene, tmp_path):
     models_dir, scene_dir, ckpt, sc = tiny_scene
     out = tmp_path / "pred_out"

@@ -2,9 +2,13 @@
 
 Per image and object, without any ground truth:
 
-1. **Detection**: the network runs on the whole image at low resolution (``detect_width``); the
-   largest connected blob of its mask is the object's 2D box (the paper used YOLOv3; this reuses
-   the correspondence network, so one checkpoint does both).
+1. **Detection**: the network runs on the whole image (``detect_width``, the native 640 px for
+   LM-O); the connected blobs of its mask are candidate 2D boxes, largest first (the paper used
+   YOLOv3; this reuses the correspondence network, so one checkpoint does both). Where the object
+   model and the intrinsics are known (``mirefine predict`` always knows them), each of the
+   ``candidates`` largest blobs is cropped and predicted, and the candidate whose NOCS map gives the
+   most PnP-RANSAC inliers wins: a blob of clutter rarely yields correspondences that one rigid
+   pose explains. Without them, the largest blob wins.
 2. **Crop**: a square around the box (grown by ``crop_margin``), resampled bilinearly to the
    network's input size.
 3. **Prediction**: mask and binned NOCS on the crop, pasted back into image-sized maps
@@ -31,7 +35,12 @@ class PredictConfig:
 
     Attributes:
         detect_width: the image is resized to this width for detection (height in proportion,
-            both rounded to multiples of 16).
+            both rounded to multiples of 16). On the 50 real LM-O frames (every second frame, 8
+            objects) the largest blob's box reached IoU >= 0.5 in 10% of the instances at 416 px,
+            16% at 640 px (native) and 13% at 832 px.
+        candidates: how many of the largest blobs are verified by PnP (1: the largest blob, no
+            verification). Verifying 5 raised that share from 16% to 20% (the best of the 5
+            would give 31%); pooling the blobs of 416 and 640 px gained nothing.
         detect_threshold: mask probability for detection.
         min_pixels: a blob smaller than this (at detection resolution) is no detection.
         crop_size: network input size for the crop.
@@ -46,7 +55,8 @@ class PredictConfig:
             0 switches it off.
     """
 
-    detect_width: int = 416
+    detect_width: int = 640
+    candidates: int = 5
     detect_threshold: float = 0.5
     min_pixels: int = 20
     crop_size: int = 128
@@ -60,6 +70,8 @@ class PredictConfig:
         if not 0.0 < self.mask_threshold < 1.0 or not 0.0 < self.detect_threshold < 1.0:
             raise InputError(f"PredictConfig thresholds must be in (0, 1), got mask_threshold {self.mask_threshold!r}, "
                              f"detect_threshold {self.detect_threshold!r}")
+        if int(self.candidates) != self.candidates or self.candidates < 1:
+            raise InputError(f"PredictConfig.candidates must be a positive integer, got {self.candidates!r}")
 
 
 def run_network(net, image_uint8: np.ndarray, obj_id: int, input_noise: float = 0.0, seed: int = 0):
@@ -78,44 +90,74 @@ def run_network(net, image_uint8: np.ndarray, obj_id: int, input_noise: float = 
     return torch.sigmoid(m)[0].numpy(), decode_bins(n)[0].permute(1, 2, 0).numpy()
 
 
-def detect(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = PredictConfig()):
-    """``(x0, y0, x1, y1)`` box edges in full-image coordinates (pixel 0's left edge is -0.5), or None."""
+def detect_candidates(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = PredictConfig()) -> list:
+    """Up to ``cfg.candidates`` boxes ``(x0, y0, x1, y1)`` of the detection mask's blobs, largest
+    first, in full-image coordinates (pixel 0's left edge is -0.5); blobs under ``min_pixels`` are
+    dropped."""
     import cv2
 
     h, w = rgb.shape[:2]
     dw = max(16, int(round(cfg.detect_width / 16)) * 16)
     dh = max(16, int(round(cfg.detect_width * h / w / 16)) * 16)
-    small = cv2.resize(rgb, (dw, dh), interpolation=cv2.INTER_AREA)
+    small = rgb if (dw, dh) == (w, h) else cv2.resize(rgb, (dw, dh), interpolation=cv2.INTER_AREA)
     prob, _ = run_network(net, small, obj_id, cfg.input_noise)
     blobs = (prob > cfg.detect_threshold).astype(np.uint8)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(blobs, connectivity=8)
-    if n <= 1:
-        return None
-    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    if stats[k, cv2.CC_STAT_AREA] < cfg.min_pixels:
-        return None
-    x, y, bw, bh = stats[k, :4]
     sx, sy = w / dw, h / dh
-    # blob columns x .. x+bw-1 span edges [x - 0.5, x + bw - 0.5] at detection resolution
-    return (x * sx - 0.5, y * sy - 0.5, (x + bw) * sx - 0.5, (y + bh) * sy - 0.5)
+    boxes = []
+    for k in 1 + np.argsort(-stats[1:, cv2.CC_STAT_AREA], kind="stable"):
+        if stats[k, cv2.CC_STAT_AREA] < cfg.min_pixels or len(boxes) >= cfg.candidates:
+            break
+        x, y, bw, bh = stats[k, :4]
+        # blob columns x .. x+bw-1 span edges [x - 0.5, x + bw - 0.5] at detection resolution
+        boxes.append((x * sx - 0.5, y * sy - 0.5, (x + bw) * sx - 0.5, (y + bh) * sy - 0.5))
+    return boxes
 
 
-def predict_image(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = PredictConfig()):
-    """Image-sized ``(nocs (H,W,3) float32, mask (H,W) bool, box or None)`` for one object."""
-    h, w = rgb.shape[:2]
-    nocs = np.zeros((h, w, 3), np.float32)
-    mask = np.zeros((h, w), bool)
-    box = detect(net, rgb, obj_id, cfg)
-    if box is None:
-        return nocs, mask, None
+def detect(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = PredictConfig()):
+    """The largest blob's box ``(x0, y0, x1, y1)`` (see :func:`detect_candidates`), or None."""
+    boxes = detect_candidates(net, rgb, obj_id, cfg)
+    return boxes[0] if boxes else None
+
+
+def _predict_box(net, rgb: np.ndarray, box, obj_id: int, cfg: PredictConfig):
+    """``(crop, mask, nocs)`` of the network on the square crop around ``box``."""
     x0, y0, x1, y1 = box
     side = max(x1 - x0, y1 - y0) * (1 + cfg.crop_margin)
     cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
     crop = Crop(cx - side / 2, cy - side / 2, side, cfg.crop_size)
-    s = crop.scale
-    patch = crop.sample_bilinear(rgb)
-    prob, crop_nocs = run_network(net, patch, obj_id, cfg.input_noise)
-    crop_mask = prob > cfg.mask_threshold
+    prob, crop_nocs = run_network(net, crop.sample_bilinear(rgb), obj_id, cfg.input_noise)
+    return crop, prob > cfg.mask_threshold, crop_nocs
+
+
+def predict_image(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = PredictConfig(), model=None,
+                  intrinsics=None):
+    """Image-sized ``(nocs (H,W,3) float32, mask (H,W) bool, box or None)`` for one object.
+
+    ``model`` (an ``ObjectModel``) and ``intrinsics`` (the image's): verify the candidate boxes by
+    the PnP-RANSAC inliers of their crops' predictions (see the module docstring); without them the
+    largest blob is taken.
+    """
+    from ..init.pnp import pnp_from_nocs
+
+    h, w = rgb.shape[:2]
+    nocs = np.zeros((h, w, 3), np.float32)
+    mask = np.zeros((h, w), bool)
+    boxes = detect_candidates(net, rgb, obj_id, cfg)
+    if not boxes:
+        return nocs, mask, None
+    verify = model is not None and intrinsics is not None and len(boxes) > 1
+    best = None
+    for box in boxes if verify else boxes[:1]:
+        crop, crop_mask, crop_nocs = _predict_box(net, rgb, box, obj_id, cfg)
+        inliers = 0
+        if verify:
+            res = pnp_from_nocs(np.clip(crop_nocs, 0.0, 1.0), crop_mask, model, crop.intrinsics(intrinsics))
+            inliers = res.inliers if res.ok else 0
+        if best is None or inliers > best[0]:                   # ties keep the larger blob
+            best = (inliers, box, crop, crop_mask, crop_nocs)
+    _, box, crop, crop_mask, crop_nocs = best
+    s, side = crop.scale, crop.side
     # paste back: every image pixel inside the crop takes its nearest crop pixel
     u0, v0 = int(np.ceil(crop.x0)), int(np.ceil(crop.y0))
     u1, v1 = int(np.floor(crop.x0 + side)), int(np.floor(crop.y0 + side))
@@ -130,10 +172,11 @@ def predict_image(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = Predic
 
 
 def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: PredictConfig = PredictConfig(),
-                  overwrite: bool = False, progress: bool = False, im_ids=None, net=None) -> list[dict]:
+                  overwrite: bool = False, progress: bool = False, im_ids=None, net=None, model=None) -> list[dict]:
     """Write the prediction file of ``obj_id`` for every image of ``scene`` (or of ``im_ids``;
     reads ``rgb/`` and ``scene_camera.json`` only). ``net``: an already loaded network instead of
-    ``checkpoint``. Returns per image the detected box (or None)."""
+    ``checkpoint``; ``model``: the object's ``ObjectModel``, to verify the detection candidates by
+    PnP (see :func:`predict_image`). Returns per image the detected box (or None)."""
     from ..data.predictions import prediction_path, write_prediction
     from ..io import check_output_path
     from .train import load_network
@@ -161,7 +204,8 @@ def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: Predic
     records = []
     for im_id in iterator:
         path = check_output_path(prediction_path(out_dir, im_id, obj_id), overwrite, what="prediction file")
-        nocs, mask, box = predict_image(net, scene.load_rgb(im_id), obj_id, cfg)
+        nocs, mask, box = predict_image(net, scene.load_rgb(im_id), obj_id, cfg, model=model,
+                                        intrinsics=scene.cameras[im_id].intrinsics)
         write_prediction(path, nocs, mask)
         records.append({"im_id": im_id, "box": None if box is None else [float(b) for b in box],
                         "pixels": int(mask.sum())})
