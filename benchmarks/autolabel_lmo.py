@@ -24,6 +24,29 @@ from benchmarks.common import NAMES, add_lmo_arguments, success_rate, write_json
 from benchmarks.real_lmo import evaluate, mean_row, print_table  # noqa: E402
 
 
+def keep_rule_table(candidates: list, scene, models, views: int) -> dict:
+    """For each ``min_agreeing_views`` k: how many of the recorded candidate labels it would keep
+    and how many of those are right (ADD(-S) < 10% of the diameter; evaluation only)."""
+    import numpy as np
+
+    from mirefine.eval.metrics import add, adi
+
+    right = []
+    loaded = {}
+    for c in candidates:
+        o = c["obj_id"]
+        if o not in loaded:
+            loaded[o] = models.load(o)
+        model, g = loaded[o], scene.gt_of(o).get(c["im_id"])
+        P = np.asarray(c["pose"]).reshape(4, 4)
+        err = adi if models.info[o].is_symmetric else add
+        right.append(g is not None and err(P[:3, :3], P[:3, 3], g.model_to_camera[:3, :3], g.model_to_camera[:3, 3],
+                                           model.vertices) < 0.1 * model.diameter)
+    return {k: {"labels": sum(c["agreeing_views"] >= k for c in candidates),
+                "correct": sum(ok and c["agreeing_views"] >= k for c, ok in zip(candidates, right))}
+            for k in range(1, views + 1)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_lmo_arguments(ap)
@@ -75,6 +98,7 @@ def main() -> None:
                                 "correct_of_all": success_rate(poses, gts, model, models.info[o].is_symmetric),
                                 "correct_of_labeled": success_rate(poses, gts, model, models.info[o].is_symmetric,
                                                                    set(poses)) if poses else None}
+        keep_rule = keep_rule_table(doc.get("candidates", []), scene, models, args.views)
         before = evaluate(models, scene, args.checkpoint, args.objects, args.seeds, im_ids=split_b)
         after = evaluate(models, scene, work / "train" / "model.pt", args.objects, args.seeds, im_ids=split_b)
     print_table(before, f"split B ({len(split_b)} frames): synthetic-only network {args.checkpoint}")
@@ -84,8 +108,11 @@ def main() -> None:
         of_labels = "-" if q["correct_of_labeled"] is None else f"{q['correct_of_labeled']:.1f}"
         print(f"  {NAMES.get(o, o):<12} {q['labels']:>3} labels for {q['instances']:>3} instances; correct: "
               f"{q['correct_of_all']:.1f}% of all instances, {of_labels}% of the labels")
+    print("\ncandidate labels (views passing --min-iou) by how many views of their group pass it:")
+    for k, row in keep_rule.items():
+        print(f"  >= {k} agreeing views: {row['labels']:>3} labels, {row['correct']:>3} correct")
     out = {"benchmark": "autolabel_lmo", "checkpoint": str(args.checkpoint), "split_a": split_a, "split_b": split_b,
-           "autolabel": doc, "label_quality": label_quality, "before": before, "after": after,
+           "autolabel": doc, "label_quality": label_quality, "keep_rule": keep_rule, "before": before, "after": after,
            "mean_before": mean_row(before), "mean_after": mean_row(after), "seconds": time.perf_counter() - t0}
     print(f"wrote {write_json(args.out, out)}")
 

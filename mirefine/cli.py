@@ -261,7 +261,9 @@ def cmd_train(args) -> int:
 
     config = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                          checkpoint_every=args.checkpoint_every, pretrained=not args.no_pretrained,
-                         blur_prob=args.blur_prob, blur_sigma=tuple(args.blur_sigma), noise_std=args.noise_std)
+                         blur_prob=args.blur_prob, blur_sigma=tuple(args.blur_sigma), noise_std=args.noise_std,
+                         noise_prob=args.noise_prob, gamma=args.gamma, brightness=args.brightness,
+                         contrast=args.contrast)
     train(args.data, args.output, config, resume=not args.no_resume, progress=not args.quiet,
           init_checkpoint=args.init, folder_weights=args.weights)
     return 0
@@ -441,6 +443,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--blur-sigma", type=float, nargs=2, default=[0.5, 1.5], metavar=("LOW", "HIGH"),
                    help="range of the blur's sigma in px")
     p.add_argument("--noise-std", type=_fraction, default=0.02, help="std of the added noise (images in [0, 1])")
+    p.add_argument("--noise-prob", type=_fraction, default=1.0, help="share of crops that get the noise")
+    p.add_argument("--gamma", type=_fraction, default=0.0, help="random gamma amplitude (0: none)")
+    p.add_argument("--brightness", type=_fraction, default=0.3, help="brightness jitter amplitude")
+    p.add_argument("--contrast", type=_fraction, default=0.3, help="contrast jitter amplitude")
     p.add_argument("--no-pretrained", action="store_true", help="random encoder init instead of ImageNet")
     p.add_argument("--init", type=Path, default=None, help="model.pt to fine-tune (keeps its network settings)")
     p.add_argument("--weights", type=_fraction, nargs="+", default=None,

@@ -90,6 +90,31 @@ def test_blur_removes_pixel_speckle_and_its_settings_are_checked():
         TrainConfig(noise_std=-0.1)
 
 
+def test_noise_prob_leaves_clean_crops_clean_and_gamma_keeps_the_range():
+    import torch
+
+    gen = torch.Generator().manual_seed(0)
+    flat = torch.full((64, 3, 16, 16), 0.5)
+    m = torch.ones(64, 16, 16, dtype=torch.bool)
+    n = torch.rand(64, 16, 16, 3)
+    quiet = dict(brightness=0.0, contrast=0.0, saturation=0.0, blur_prob=0.0, cutouts=0, noise_std=0.05)
+    out, _, _ = augment(flat, m, n, TrainConfig(noise_prob=0.5, **quiet), gen)
+    rough = (out[..., 1:] - out[..., :-1]).abs().mean((1, 2, 3))
+    clean = rough < 1e-6                                                    # constant crops stay constant
+    assert 16 < int(clean.sum()) < 48 and float(rough[~clean].min()) > 0.02
+    none, _, _ = augment(flat, m, n, TrainConfig(noise_prob=0.0, **quiet), gen)
+    assert float((none[..., 1:] - none[..., :-1]).abs().max()) < 1e-6
+    ramp = torch.linspace(0, 1, 16).expand(64, 3, 16, 16).contiguous()
+    curved, _, _ = augment(ramp, m, n, TrainConfig(gamma=1.0, **dict(quiet, noise_std=0.0)), gen)
+    assert 0 <= float(curved.min()) and float(curved.max()) <= 1
+    mids = curved[..., 8].mean((1, 2)) / ramp[..., 8].mean((1, 2))            # mid-tones move both ways
+    assert float(mids.min()) < 0.8 and float(mids.max()) > 1.2
+    with pytest.raises(InputError, match=r"noise_prob must be in \[0, 1\]"):
+        TrainConfig(noise_prob=2.0)
+    with pytest.raises(InputError, match=r"gamma must be in \[0, 2\]"):
+        TrainConfig(gamma=-1.0)
+
+
 def test_train_cli_bad_input(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     assert main(["train", "--data", str(tmp_path / "empty"), "-o", str(tmp_path / "run"), "--quiet"]) == 2

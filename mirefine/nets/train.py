@@ -42,7 +42,13 @@ class TrainConfig:
             The path-traced crops carry a fine speckle on the objects (scanned vertex colours,
             bumpy normals) that camera images lack; a network trained with little blur learns to
             need it (``benchmarks/domain_gap.py``), so the LM-O fine-tuning blurs most crops.
-        noise_std: std of additive Gaussian noise (images in [0, 1]).
+        noise_std: std of additive Gaussian noise (images in [0, 1]); ``noise_prob``: the share of
+            crops that get it. With every crop noisy (the first training stages) the network
+            learned to expect noise, and clean camera crops left holes in its masks
+            (``PredictConfig.input_noise`` patches that at test time).
+        gamma: amplitude of a random gamma curve: each crop is raised to an exponent drawn
+            log-uniformly from [1 / (1 + gamma), 1 + gamma] (0: none), which changes the
+            contrast of the shading as lighting and camera response do.
         cutouts: maximum number of random occluding rectangles per crop; ``cutout_size``: their
             maximum side as a fraction of the crop.
         seed: seeds data order and augmentation.
@@ -63,6 +69,8 @@ class TrainConfig:
     blur_prob: float = 0.3
     blur_sigma: tuple = (0.5, 1.5)
     noise_std: float = 0.02
+    noise_prob: float = 1.0
+    gamma: float = 0.0
     cutouts: int = 2
     cutout_size: float = 0.35
     seed: int = 0
@@ -78,6 +86,10 @@ class TrainConfig:
             raise InputError(f"TrainConfig.blur_sigma must be (low, high) with 0 < low <= high <= 10 px, got {self.blur_sigma!r}")
         if not 0.0 <= self.noise_std <= 1.0:
             raise InputError(f"TrainConfig.noise_std must be in [0, 1], got {self.noise_std!r}")
+        if not 0.0 <= self.noise_prob <= 1.0:
+            raise InputError(f"TrainConfig.noise_prob must be in [0, 1], got {self.noise_prob!r}")
+        if not 0.0 <= self.gamma <= 2.0:
+            raise InputError(f"TrainConfig.gamma must be in [0, 2], got {self.gamma!r}")
 
 
 @dataclass
@@ -143,6 +155,9 @@ def augment(images, masks, nocs, cfg: TrainConfig, gen):
     mean = x.mean((1, 2, 3), keepdim=True)
     x = mean + (x - mean) * u(1 - cfg.contrast, 1 + cfg.contrast, B, 1, 1, 1)
     x = x * u(1 - cfg.brightness, 1 + cfg.brightness, B, 1, 1, 1) * u(0.9, 1.1, B, 3, 1, 1)
+    if cfg.gamma > 0:
+        g = torch.exp(u(-1.0, 1.0, B, 1, 1, 1) * float(np.log1p(cfg.gamma)))
+        x = x.clamp(0, 1) ** g
     blur = torch.rand(B, generator=gen) < cfg.blur_prob
     if blur.any():
         sigma = float(u(cfg.blur_sigma[0], cfg.blur_sigma[1], 1))
@@ -152,7 +167,8 @@ def augment(images, masks, nocs, cfg: TrainConfig, gen):
         xb = F.conv2d(F.pad(x[blur], (r, r, 0, 0), mode="replicate"), k.view(1, 1, 1, -1).repeat(3, 1, 1, 1), groups=3)
         xb = F.conv2d(F.pad(xb, (0, 0, r, r), mode="replicate"), k.view(1, 1, -1, 1).repeat(3, 1, 1, 1), groups=3)
         x[blur] = xb
-    x = x + torch.randn(x.shape, generator=gen) * cfg.noise_std
+    noisy = (torch.rand(B, generator=gen) < cfg.noise_prob).to(x.dtype).view(B, 1, 1, 1)
+    x = x + torch.randn(x.shape, generator=gen) * cfg.noise_std * noisy
     for b in range(B):
         for _ in range(int(torch.randint(0, cfg.cutouts + 1, (1,), generator=gen))):
             w = int(u(0.1, cfg.cutout_size, 1) * S)
