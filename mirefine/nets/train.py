@@ -167,8 +167,10 @@ def augment(images, masks, nocs, cfg: TrainConfig, gen):
         xb = F.conv2d(F.pad(x[blur], (r, r, 0, 0), mode="replicate"), k.view(1, 1, 1, -1).repeat(3, 1, 1, 1), groups=3)
         xb = F.conv2d(F.pad(xb, (0, 0, r, r), mode="replicate"), k.view(1, 1, -1, 1).repeat(3, 1, 1, 1), groups=3)
         x[blur] = xb
-    noisy = (torch.rand(B, generator=gen) < cfg.noise_prob).to(x.dtype).view(B, 1, 1, 1)
-    x = x + torch.randn(x.shape, generator=gen) * cfg.noise_std * noisy
+    noise = torch.randn(x.shape, generator=gen) * cfg.noise_std
+    if cfg.noise_prob < 1.0:                 # drawn only then: the default keeps earlier runs' random stream
+        noise = noise * (torch.rand(B, generator=gen) < cfg.noise_prob).to(x.dtype).view(B, 1, 1, 1)
+    x = x + noise
     for b in range(B):
         for _ in range(int(torch.randint(0, cfg.cutouts + 1, (1,), generator=gen))):
             w = int(u(0.1, cfg.cutout_size, 1) * S)
