@@ -29,19 +29,12 @@ def keep_rule_table(candidates: list, scene, models, views: int) -> dict:
     and how many of those are right (ADD(-S) < 10% of the diameter; evaluation only)."""
     import numpy as np
 
-    from mirefine.eval.metrics import add, adi
-
     right = []
-    loaded = {}
     for c in candidates:
-        o = c["obj_id"]
-        if o not in loaded:
-            loaded[o] = models.load(o)
-        model, g = loaded[o], scene.gt_of(o).get(c["im_id"])
-        P = np.asarray(c["pose"]).reshape(4, 4)
-        err = adi if models.info[o].is_symmetric else add
-        right.append(g is not None and err(P[:3, :3], P[:3, 3], g.model_to_camera[:3, :3], g.model_to_camera[:3, 3],
-                                           model.vertices) < 0.1 * model.diameter)
+        o, im = c["obj_id"], c["im_id"]
+        gts = {im: g for i, g in scene.gt_of(o).items() if i == im}
+        right.append(bool(gts) and success_rate({im: np.asarray(c["pose"]).reshape(4, 4)}, gts, models.load(o),
+                                                models.info[o].is_symmetric) == 100.0)
     return {k: {"labels": sum(c["agreeing_views"] >= k for c in candidates),
                 "correct": sum(ok and c["agreeing_views"] >= k for c, ok in zip(candidates, right))}
             for k in range(1, views + 1)}

@@ -248,23 +248,21 @@ def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
             log(f"obj {o}: no labels ({exc})")
             per_object[o] = {"detected": detected, "labeled": 0, "dropped": 0}
             continue
-        quality, agreeing = {}, {}
+        iou, fits, agreeing = {}, {}, {}            # per view: its IoU, whether it passes, how many of its group do
         for r in reports:
-            fits = [v for v in r.views if v.get("status") == "used" and (v.get("iou") or 0.0) >= config.min_iou]
-            for v in r.views:
-                quality[v["im_id"]] = v
-                agreeing[v["im_id"]] = len(fits)
+            group = {v["im_id"]: (v.get("iou") or 0.0, v.get("status") == "used") for v in r.views}
+            passing = sum(used and i >= config.min_iou for i, used in group.values())
+            for im_id, (i, used) in group.items():
+                iou[im_id], fits[im_id], agreeing[im_id] = i, used and i >= config.min_iou, passing
         kept = dropped = 0
         for e in estimates:
-            v = quality.get(e.im_id, {})
-            fits = v.get("status") == "used" and (v.get("iou") or 0.0) >= config.min_iou
-            if fits and agreeing[e.im_id] >= config.min_agreeing_views:
+            if fits.get(e.im_id) and agreeing[e.im_id] >= config.min_agreeing_views:
                 labels.setdefault(e.im_id, []).append((o, e.model_to_camera))
                 kept += 1
             else:
                 dropped += 1
-            if fits:
-                candidates.append({"im_id": int(e.im_id), "obj_id": int(o), "iou": float(v["iou"]),
+            if fits.get(e.im_id):
+                candidates.append({"im_id": int(e.im_id), "obj_id": int(o), "iou": float(iou[e.im_id]),
                                    "agreeing_views": int(agreeing[e.im_id]),
                                    "kept": bool(agreeing[e.im_id] >= config.min_agreeing_views),
                                    "pose": [float(x) for x in np.asarray(e.model_to_camera).reshape(-1)]})
