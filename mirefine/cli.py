@@ -238,7 +238,9 @@ def cmd_synth(args) -> int:
     from .data.synth import SynthConfig, synthesize
 
     config = SynthConfig(size=args.size, spp=args.spp, shard_size=args.shard_size, clutter=args.clutter,
-                         distractors=args.distractors)
+                         distractors=args.distractors, smooth_shading=args.smooth_shading,
+                         auto_exposure=None if args.auto_exposure is None else tuple(args.auto_exposure),
+                         table_uv_scale=args.table_uv_scale)
     synthesize(BopModels(args.models), args.obj_id, args.count, args.output, config, seed=args.seed,
                progress=not args.quiet, backgrounds=args.backgrounds)
     return 0
@@ -417,6 +419,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--distractors", type=int, default=0, help="photo-textured boxes placed around the target")
     p.add_argument("--backgrounds", type=Path, default=None,
                    help="background bank (.npz from `mirefine backgrounds`) texturing the table and boxes")
+    p.add_argument("--smooth-shading", type=int, default=0,
+                   help="Laplacian passes smoothing the scans' shading normals and colours (0: as scanned)")
+    p.add_argument("--auto-exposure", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"),
+                   help="scale each render so its 99th-percentile luminance lands in [LOW, HIGH] (linear)")
+    p.add_argument("--table-uv-scale", type=float, default=6.0, help="repeats of the table photograph over the table")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_synth)

@@ -134,3 +134,111 @@ def test_synth_with_photo_boxes_cuts_the_mask_where_anything_is_in_front(lmo_dir
             assert np.median(np.abs(d_path[inner] - dist[inner])) < 0.01 * gen.target.diameter
             assert np.mean(d_path[inner] < dist[inner] - 0.15 * gen.target.diameter) < 0.005
     assert occluded > 0            # the big boxes did hide part of the target somewhere
+
+
+def test_laplacian_smooth_keeps_constants_and_removes_vertex_noise():
+    from mirefine.data.synth import laplacian_smooth
+
+    # a ring of 200 vertices: a smooth signal plus per-vertex noise
+    n = 200
+    edges = np.stack([np.arange(n), (np.arange(n) + 1) % n], 1)
+    rng = np.random.default_rng(0)
+    smooth = np.sin(np.linspace(0, 2 * np.pi, n, endpoint=False))[:, None]
+    noisy = smooth + 0.1 * rng.normal(size=(n, 1))
+    out = laplacian_smooth(noisy, edges, 4)
+    assert np.abs(out - smooth).std() < 0.5 * np.abs(noisy - smooth).std()
+    assert np.allclose(laplacian_smooth(np.full((n, 3), 0.25), edges, 5), 0.25)
+    same = laplacian_smooth(noisy, edges, 0)
+    assert np.array_equal(same, noisy) and same is not noisy
+
+
+def test_smooth_shading_changes_normals_and_colours_not_geometry(lmo_dir):
+    import mitsuba as mi
+    import trimesh
+
+    from mirefine.data.synth import colored_mesh
+    from mirefine.render import use_variant
+
+    use_variant()
+    path = BopModels(lmo_dir / "models").model_path(1)
+    rough, smooth = (mi.traverse(colored_mesh(path, "m", np.eye(4), s)) for s in (0, 4))
+    assert np.array_equal(np.array(rough["vertex_positions"]), np.array(smooth["vertex_positions"]))
+    edges = np.asarray(trimesh.load(str(path), process=False, force="mesh").edges_unique)
+
+    def neighbour_angle(params):
+        nrm = np.array(params["vertex_normals"]).reshape(-1, 3)
+        assert np.allclose(np.linalg.norm(nrm, axis=1), 1.0, atol=1e-4)
+        return np.median(np.degrees(np.arccos(np.clip((nrm[edges[:, 0]] * nrm[edges[:, 1]]).sum(1), -1, 1))))
+
+    def neighbour_colour_step(mesh_params):
+        c = np.array(mesh_params).reshape(-1, 3)
+        return np.abs(c[edges[:, 0]] - c[edges[:, 1]]).mean()
+
+    # the scans are smooth at the vertex scale (about 5 degrees between neighbours on the ape is its
+    # curvature), so the normals move little; the colours carry per-vertex scan noise
+    assert neighbour_angle(smooth) < 0.95 * neighbour_angle(rough)
+    colours = [neighbour_colour_step(p["vertex_color"]) for p in (rough, smooth)]
+    assert colours[1] < 0.7 * colours[0], colours            # 0.0087 -> 0.0051 on the ape
+
+
+def test_smoothed_clutter_normals_move_with_the_clutter(lmo_dir):
+    """A relayout moves the clutter; its smoothed normals turn with it (an update of the positions
+    alone would make Mitsuba recompute the bumpy ones)."""
+    from mirefine.data.synth import SynthGenerator
+
+    gen = SynthGenerator(BopModels(lmo_dir / "models"), 1, SynthConfig(size=32, spp=1, clutter=1, smooth_shading=3))
+    rest_v, rest_n = gen._clutter_rest[0], gen._clutter_rest_normals[0]
+    gen._relayout(np.random.default_rng(4))
+    v = np.array(gen.params["clutter_0.vertex_positions"]).reshape(-1, 3)
+    n = np.array(gen.params["clutter_0.vertex_normals"]).reshape(-1, 3)
+    # the rigid motion the relayout applied, from the vertices; the normals follow its rotation
+    a, b = rest_v - rest_v.mean(0), v - v.mean(0)
+    u, _, vt = np.linalg.svd(a.T @ b)
+    R = (u @ vt).T
+    assert np.allclose(a @ R.T, b, atol=1e-2)
+    assert np.allclose(rest_n @ R.T, n, atol=1e-4)
+
+
+def test_auto_exposure_sets_the_bright_level(lmo_dir):
+    from mirefine.data.synth import SynthGenerator
+
+    cfg = SynthConfig(size=64, spp=4, clutter=0, auto_exposure=(0.5, 0.5), light_intensity=(1e4, 1e4),
+                      env_radiance=(0.05, 0.05))
+    gen = SynthGenerator(BopModels(lmo_dir / "models"), 9, cfg)
+    rng = np.random.default_rng(2)
+    gen._relayout(rng)
+    for _ in range(2):
+        rgb = gen.render_one(rng)[0]
+        linear = (rgb.astype(np.float64) / 255.0) ** 2.2
+        # the 99th percentile of the luminance lands at 0.5 (up to 8-bit rounding)
+        assert abs(np.percentile(linear.mean(axis=2), 99.0) - 0.5) < 0.02
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("smooth_shading", -1, "smooth_shading must be a non-negative integer"),
+    ("auto_exposure", (0.0, 1.0), r"auto_exposure must be None or \(low, high\)"),
+    ("auto_exposure", (0.9, 0.5), r"auto_exposure must be None or \(low, high\)"),
+    ("table_uv_scale", 0.0, "table_uv_scale must be positive"),
+])
+def test_synth_config_errors(field, value, message):
+    with pytest.raises(InputError, match=message):
+        SynthConfig(**{field: value})
+
+
+def test_folder_made_before_a_setting_existed_resumes(lmo_dir, tmp_path):
+    """A synth.json written before ``smooth_shading``/``auto_exposure``/``table_uv_scale`` existed
+    holds data made at their defaults: it resumes with the defaults and refuses other values."""
+    import json
+
+    models = BopModels(lmo_dir / "models")
+    out = tmp_path / "old"
+    cfg = SynthConfig(size=16, spp=1, shard_size=1, clutter=0)
+    synthesize(models, 9, 1, out, cfg, log=lambda m: None)
+    manifest = json.loads((out / "synth.json").read_text())
+    for key in ("smooth_shading", "auto_exposure", "table_uv_scale"):
+        del manifest["config"][key]
+    (out / "synth.json").write_text(json.dumps(manifest))
+    assert synthesize(models, 9, 2, out, cfg, log=lambda m: None)["written"] == 1
+    with pytest.raises(InputError, match="made with other settings"):
+        synthesize(models, 9, 3, out, SynthConfig(size=16, spp=1, shard_size=1, clutter=0, smooth_shading=2),
+                   log=lambda m: None)

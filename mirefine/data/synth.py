@@ -57,6 +57,15 @@ class SynthConfig:
         light_intensity: point-light intensity range (W/sr, scene in mm).
         env_radiance: constant environment radiance range.
         roughness, specular: ranges of the target's principled BSDF.
+        smooth_shading: Laplacian smoothing passes over the shading normals and the vertex colours
+            of every scanned model (0: the scans' own, bumpy normals and colours). The geometry and
+            hence the ground truth do not change; only the speckle that bumpy scans render, and
+            that camera images of the objects lack, goes (see ``benchmarks/domain_gap.py``).
+        auto_exposure: None (the render as lit) or a range: the linear image is scaled so that its
+            99th-percentile luminance lands at a random value in it, as a camera's auto-exposure
+            does (the real LM-O frames are bright; unscaled renders of these scenes are dim).
+        table_uv_scale: how many times the table's photograph repeats over the 3 m table (larger:
+            finer background detail in the crop).
     """
 
     size: int = 128
@@ -75,12 +84,24 @@ class SynthConfig:
     env_radiance: tuple = (0.1, 0.6)
     roughness: tuple = (0.15, 0.9)
     specular: tuple = (0.0, 0.8)
+    smooth_shading: int = 0
+    auto_exposure: tuple | None = None
+    table_uv_scale: float = 6.0
 
     def __post_init__(self):
         for name in ("size", "spp", "shard_size", "relayout_every"):
             v = getattr(self, name)
             if int(v) != v or v < 1:
                 raise InputError(f"SynthConfig.{name} must be a positive integer, got {v!r}")
+        if int(self.smooth_shading) != self.smooth_shading or self.smooth_shading < 0:
+            raise InputError(f"SynthConfig.smooth_shading must be a non-negative integer, got {self.smooth_shading!r}")
+        if self.auto_exposure is not None:
+            lo_hi = tuple(self.auto_exposure)
+            if len(lo_hi) != 2 or not (0.0 < lo_hi[0] <= lo_hi[1]):
+                raise InputError(f"SynthConfig.auto_exposure must be None or (low, high) with 0 < low <= high, "
+                                 f"got {self.auto_exposure!r}")
+        if not self.table_uv_scale > 0:
+            raise InputError(f"SynthConfig.table_uv_scale must be positive, got {self.table_uv_scale!r}")
 
 
 def _camera_to_mitsuba(w2c: np.ndarray):
@@ -104,12 +125,30 @@ def _table_texture(rng, size=256) -> np.ndarray:
     return np.clip(img, 0.02, 0.98).astype(np.float32)
 
 
-def colored_mesh(path, name: str, to_world: np.ndarray):
+def laplacian_smooth(values: np.ndarray, edges: np.ndarray, passes: int) -> np.ndarray:
+    """``passes`` rounds of replacing each vertex's value by the mean over itself and its edge
+    neighbours (umbrella operator; values (V, C), edges (E, 2) of vertex indices)."""
+    x = np.asarray(values, dtype=np.float64)
+    if passes <= 0:
+        return x.copy()
+    i, j = edges[:, 0], edges[:, 1]
+    degree = 1.0 + np.bincount(i, minlength=len(x)) + np.bincount(j, minlength=len(x))
+    for _ in range(int(passes)):
+        acc = x.copy()
+        np.add.at(acc, i, x[j])
+        np.add.at(acc, j, x[i])
+        x = acc / degree[:, None]
+    return x
+
+
+def colored_mesh(path, name: str, to_world: np.ndarray, smooth_shading: int = 0):
     """A ``mi.Mesh`` of a vertex-coloured PLY with a linear-RGB ``vertex_color`` attribute.
 
     Mitsuba's own PLY loader keeps 8-bit colours as 0..255 values with the alpha channel (it
     warns: "color attributes are expected to be in the [0, 1] range"), which a BSDF renders
     black; so the mesh is built here from trimesh's reading, sRGB converted to linear.
+    ``smooth_shading`` > 0 smooths the shading normals and the colours over the mesh by that many
+    Laplacian passes (:func:`laplacian_smooth`); the vertex positions are never changed.
     """
     import mitsuba as mi
     import trimesh
@@ -119,13 +158,21 @@ def colored_mesh(path, name: str, to_world: np.ndarray):
     f = np.asarray(tm.faces)
     colors = getattr(tm.visual, "vertex_colors", None)
     rgb = np.full((len(v), 3), 0.5) if colors is None or len(colors) != len(v) else np.asarray(colors)[:, :3] / 255.0
-    linear = np.where(rgb <= 0.04045, rgb / 12.92, ((rgb + 0.055) / 1.055) ** 2.4)
     mesh = mi.Mesh(name, vertex_count=len(v), face_count=len(f), has_vertex_normals=True, has_vertex_texcoords=False)
     params = mi.traverse(mesh)
     params["vertex_positions"] = mi.Float(v.astype(np.float32).reshape(-1))
     params["faces"] = mi.UInt32(f.astype(np.uint32).reshape(-1))
     params.update()
-    mesh.recompute_vertex_normals()
+    if smooth_shading > 0:
+        edges = np.asarray(tm.edges_unique)
+        rgb = np.clip(laplacian_smooth(rgb, edges, smooth_shading), 0.0, 1.0)
+        normals = laplacian_smooth(np.asarray(tm.vertex_normals) @ to_world[:3, :3].T, edges, smooth_shading)
+        normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+        params["vertex_normals"] = mi.Float(normals.astype(np.float32).reshape(-1))
+        params.update()
+    else:
+        mesh.recompute_vertex_normals()
+    linear = np.where(rgb <= 0.04045, rgb / 12.92, ((rgb + 0.055) / 1.055) ** 2.4)
     mesh.add_attribute("vertex_color", 3, mi.Float(linear.astype(np.float32).reshape(-1)))
     return mesh
 
@@ -201,14 +248,15 @@ class SynthGenerator:
                         "film": {"type": "hdrfilm", "width": cfg.size, "height": cfg.size, "pixel_format": "rgb",
                                  "rfilter": {"type": "gaussian"}},
                         "sampler": {"type": "independent", "sample_count": cfg.spp}},
-             "target": colored_mesh(self.models.model_path(self.obj_id), "target", self.table_from_model),
+             "target": colored_mesh(self.models.model_path(self.obj_id), "target", self.table_from_model,
+                                    cfg.smooth_shading),
              "table": {"type": "rectangle", "to_world": T().scale([3000.0, 3000.0, 1.0]),
                        "bsdf": {"type": "diffuse", "reflectance": {"type": "bitmap", "bitmap": mi.Bitmap(self._texture(rng0, self.TEXTURE)),
-                                                                   "to_uv": T().scale([6.0, 6.0, 1.0])}}},
+                                                                   "to_uv": T().scale([cfg.table_uv_scale, cfg.table_uv_scale, 1.0])}}},
              "env": {"type": "constant", "radiance": {"type": "rgb", "value": 0.3}},
              "light": {"type": "point", "position": [300.0, -200.0, 800.0], "intensity": {"type": "rgb", "value": 3e5}}}
         for k, o in enumerate(self.clutter_ids):
-            d[f"clutter_{k}"] = colored_mesh(self.models.model_path(o), f"clutter_{k}", np.eye(4))
+            d[f"clutter_{k}"] = colored_mesh(self.models.model_path(o), f"clutter_{k}", np.eye(4), cfg.smooth_shading)
         for k in range(cfg.distractors):
             d[f"box_{k}"] = box_mesh(f"box_{k}")
             d[f"box_{k}"].set_bsdf(mi.load_dict({"type": "diffuse", "reflectance": {
@@ -221,6 +269,10 @@ class SynthGenerator:
         self.params = mi.traverse(self.scene)
         self._clutter_rest = [np.array(self.params[f"clutter_{k}.vertex_positions"]).reshape(-1, 3)
                               for k in range(len(self.clutter_ids))]
+        # smoothed shading normals move with their mesh (an update of the positions alone would
+        # recompute the bumpy ones)
+        self._clutter_rest_normals = [np.array(self.params[f"clutter_{k}.vertex_normals"]).reshape(-1, 3)
+                                      for k in range(len(self.clutter_ids))] if cfg.smooth_shading else None
         self._box_rest = [np.array(self.params[f"box_{k}.vertex_positions"]).reshape(-1, 3)   # the cube [-1, 1]^3
                           for k in range(cfg.distractors)]
 
@@ -244,6 +296,9 @@ class SynthGenerator:
             P = self._place_around(rng, m.diameter, m.diameter, -m.bbox_min[2], m.center[:2])
             v = self._clutter_rest[k] @ P[:3, :3].T + P[:3, 3]
             self.params[f"clutter_{k}.vertex_positions"] = mi.Float(v.astype(np.float32).reshape(-1))
+            if self._clutter_rest_normals is not None:
+                n = self._clutter_rest_normals[k] @ P[:3, :3].T
+                self.params[f"clutter_{k}.vertex_normals"] = mi.Float(n.astype(np.float32).reshape(-1))
         for k in range(cfg.distractors):
             half = 0.5 * rng.uniform(*cfg.box_size, size=3) * self.target.diameter
             P = self._place_around(rng, 2 * half.max(), 2 * np.linalg.norm(half[:2]), half[2])
@@ -301,6 +356,9 @@ class SynthGenerator:
         p["target.bsdf.specular"] = float(rng.uniform(*cfg.specular))
         p.update()
         img = np.array(mi.render(self.scene, spp=cfg.spp, seed=int(rng.integers(2 ** 31))))
+        if cfg.auto_exposure is not None:
+            level = float(np.percentile(img.mean(axis=2), 99.0))
+            img = img * (rng.uniform(*cfg.auto_exposure) / max(level, 1e-6))
         rgb = (np.clip(img, 0, 1) ** (1 / 2.2) * 255 + 0.5).astype(np.uint8)
         pose = w2c @ self.table_from_model
         with torch.no_grad():
@@ -360,6 +418,8 @@ def synthesize(models, obj_id: int, count: int, out_dir, config: SynthConfig = S
     if mpath.is_file():
         old = read_json(mpath, "synth.json")
         fresh = json.loads(json.dumps(manifest))              # tuples -> lists, as stored
+        if isinstance(old.get("config"), dict):               # a folder made before a setting existed: its default
+            old["config"] = {**json.loads(json.dumps(asdict(SynthConfig()))), **old["config"]}
         old_bg = (old.get("backgrounds") or {}).get("patches")
         new_bg = (fresh["backgrounds"] or {}).get("patches")
         if any(old.get(k) != fresh[k] for k in ("obj_id", "seed", "config")) or old_bg != new_bg:
