@@ -32,16 +32,19 @@ PAPER_LMO_OBJECTS = {1: (26.1, 79.81), 5: (37.8, 88.05), 6: (6.3, 41.82), 8: (43
 KEYS = ["recall", "mask_iou", "PnP", "DR1", "DR2", "DR4", "DR4_closest", "DR4_furthest", "PnP_detected", "DR4_detected"]
 
 
-def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, gt_dir=None, log=print) -> dict:
-    """Per-object rows (see the module docstring) for the frames ``im_ids`` (default all)."""
+def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, gt_dir=None, log=print,
+             predict_config=None) -> dict:
+    """Per-object rows (see the module docstring) for the frames ``im_ids`` (default all);
+    ``predict_config``: the :class:`PredictConfig` of the predictions (default: its defaults)."""
     from mirefine.data.predictions import prediction_path, read_prediction
     from mirefine.data.scene_tools import render_scene_gt
-    from mirefine.nets.predict import detected_instances, predict_scene
+    from mirefine.nets.predict import PredictConfig, detected_instances, predict_scene
     from mirefine.nets.train import load_network
     from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
     from mirefine.refine.scene_run import refine_scene, symmetries_for
 
     config = RefineConfig()
+    predict_config = PredictConfig() if predict_config is None else predict_config
     net = load_network(checkpoint)
     wanted = set(scene.im_ids if im_ids is None else im_ids)
     table = {}
@@ -56,7 +59,8 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
             gts = {i: g for i, g in scene.gt_of(obj_id).items() if i in wanted}
             if not gts:
                 continue
-            records = predict_scene(scene, obj_id, out_dir=pred_dir, im_ids=sorted(wanted), net=net, model=model)
+            records = predict_scene(scene, obj_id, out_dir=pred_dir, im_ids=sorted(wanted), net=net, model=model,
+                                    cfg=predict_config)
             detected = detected_instances(scene, obj_id, records) & set(gts)          # box IoU >= 0.5
             recall = len(detected) / len(gts)
             ious, nocs_err = [], []
@@ -121,21 +125,27 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_lmo_arguments(ap)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--input-noise", type=float, default=None, help="PredictConfig.input_noise (default: its default)")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "real_lmo.json")
     args = ap.parse_args()
 
     import torch
 
     torch.set_num_threads(1)
-    from mirefine.data.bop import BopModels, BopScene
+    from dataclasses import asdict
 
+    from mirefine.data.bop import BopModels, BopScene
+    from mirefine.nets.predict import PredictConfig
+
+    predict_config = PredictConfig() if args.input_noise is None else PredictConfig(input_noise=args.input_noise)
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")
     t0 = time.perf_counter()
-    table = evaluate(models, scene, args.checkpoint, args.objects, args.seeds)
+    table = evaluate(models, scene, args.checkpoint, args.objects, args.seeds, predict_config=predict_config)
     print_table(table, f"real LM-O frames, network {args.checkpoint} (ADD(-S) success %, all instances)")
     doc = {"benchmark": "real_lmo", "checkpoint": str(args.checkpoint), "objects": table, "mean": mean_row(table),
-           "paper": PAPER_LMO, "paper_objects": PAPER_LMO_OBJECTS, "seeds": args.seeds, "seconds": time.perf_counter() - t0}
+           "paper": PAPER_LMO, "paper_objects": PAPER_LMO_OBJECTS, "seeds": args.seeds,
+           "predict_config": asdict(predict_config), "seconds": time.perf_counter() - t0}
     print(f"wrote {write_json(args.out, doc)}")
 
 
