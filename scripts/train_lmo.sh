@@ -4,14 +4,17 @@
 #
 #   bash scripts/train_lmo.sh [COUNT_PER_OBJECT=1000] [STEPS=2800] [EXTEND_TO=6000]
 #
-# Training runs in three stages, as the bundled checkpoint was made:
+# Training runs in four stages, as the bundled checkpoint was made (numbered as in the README):
 #   1. STEPS steps from the ImageNet encoder (runs/lmo);
 #   2. the same run resumed and extended to EXTEND_TO steps (its cosine schedule re-stretched to
 #      the new length, so the learning rate steps back up once; EXTEND_TO=0 skips it);
 #   3. 1,000 steps of fine-tuning with blur on 90% of the crops (sigma 0.7-2 px) at lr 3e-4
 #      (runs/lmo_blur): the path-traced crops' speckle is a cue camera images lack
-#      (benchmarks/domain_gap.py measures it).
-# Measured on the 2-core development machine: 24 min of data, 55 + 56 + 17 min of training.
+#      (benchmarks/domain_gap.py measures it);
+#   5. new data closer to the camera's look (600 crops per object, seed 2: 48 spp, smoothed shading,
+#      auto-exposure, finer table photographs) and 2,000 steps of fine-tuning on it from stage 3 at
+#      lr 5e-4, half the crops clean (runs/lmo_s5). (Stage 4 was an experiment, not shipped.)
+# Measured on the 2-core development machine: 24 + 33.5 min of data, 55 + 56 + 17 + 56 min of training.
 set -euo pipefail
 COUNT=${1:-1000}
 STEPS=${2:-2800}
@@ -28,15 +31,29 @@ synth() {
 synth 1 5 8 10 & A=$!
 synth 6 9 11 12 & B=$!
 wait $A $B
+synth5() {
+  for o in "$@"; do
+    $BIN synth --models "$LMO/models" --obj-id "$o" --count 600 --clutter 4 --distractors 4 --spp 48 \
+      --smooth-shading 4 --auto-exposure 0.7 1.0 --table-uv-scale 15 \
+      --backgrounds data/backgrounds.npz --seed 2 -o "data/synth5/obj$o" --quiet
+  done
+}
+synth5 1 5 8 10 & A=$!
+synth5 6 9 11 12 & B=$!
+wait $A $B
 $BIN train --data data/synth/obj{1,5,6,8,9,10,11,12} -o runs/lmo --steps "$STEPS" --checkpoint-every 400 --quiet
 if [ "$EXTEND_TO" -gt "$STEPS" ]; then
   $BIN train --data data/synth/obj{1,5,6,8,9,10,11,12} -o runs/lmo --steps "$EXTEND_TO" --checkpoint-every 400 --quiet
 fi
 $BIN train --data data/synth/obj{1,5,6,8,9,10,11,12} --init runs/lmo/model.pt -o runs/lmo_blur --steps 1000 \
   --lr 3e-4 --blur-prob 0.9 --blur-sigma 0.7 2.0 --checkpoint-every 250 --quiet
+$BIN train --data data/synth5/obj{1,5,6,8,9,10,11,12} --init runs/lmo_blur/model.pt -o runs/lmo_s5 --steps 2000 \
+  --lr 5e-4 --blur-prob 0.5 --blur-sigma 0.5 1.5 --noise-std 0.02 --noise-prob 0.5 --gamma 0.3 \
+  --checkpoint-every 250 --quiet
 mkdir -p checkpoints
-cp runs/lmo_blur/model.pt checkpoints/lmo.pt
-cp runs/lmo_blur/train.json checkpoints/lmo.train.json
-cp runs/lmo_blur/loss.png checkpoints/lmo.loss.png
+cp runs/lmo_s5/model.pt checkpoints/lmo.pt
+cp runs/lmo_s5/train.json checkpoints/lmo.train.json
+cp runs/lmo_s5/loss.png checkpoints/lmo.loss.png
+cp runs/lmo_blur/loss.png checkpoints/lmo.stage3.loss.png
 cp runs/lmo/loss.png checkpoints/lmo.stage12.loss.png
 echo "wrote checkpoints/lmo.pt"

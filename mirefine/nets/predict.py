@@ -47,12 +47,13 @@ class PredictConfig:
         crop_margin: the crop's side is the box's longer side times 1 + this.
         mask_threshold: mask probability on the crop.
         input_noise: std of the Gaussian noise added to the image before the network sees it
-            (images in [0, 1], seeded: predictions are deterministic). The network is trained on
-            path-traced crops that always carry noise (render noise plus the training
-            augmentation's); clean camera images are outside that distribution. On ground-truth
-            crops of the real LM-O frames, 0.03 raised the bundled network's mean mask IoU from
-            0.29 to 0.53 and its PnP success from 2.4% to 4.8% (``benchmarks/domain_gap.py``);
-            0 switches it off.
+            (images in [0, 1], seeded: predictions are deterministic; 0: none, the default). A
+            network trained only on noisy path-traced crops finds clean camera images outside its
+            distribution: for the earlier bundled network (stage 3) 0.03 raised the mean mask IoU
+            on ground-truth crops of the real LM-O frames from 0.29 to 0.53 and PnP success from
+            2.4% to 4.8%. The bundled network now (stage 5, trained with half its crops clean and
+            little render grain) does best without: real PnP 7.8% at 0, 5.3% at 0.03
+            (``benchmarks/domain_gap.py``).
     """
 
     detect_width: int = 640
@@ -62,7 +63,7 @@ class PredictConfig:
     crop_size: int = 128
     crop_margin: float = 0.6
     mask_threshold: float = 0.5
-    input_noise: float = 0.03
+    input_noise: float = 0.0
 
     def __post_init__(self):
         if not (np.isfinite(self.input_noise) and 0.0 <= self.input_noise <= 1.0):
