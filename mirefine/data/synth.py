@@ -58,9 +58,9 @@ class SynthConfig:
         env_radiance: constant environment radiance range.
         roughness, specular: ranges of the target's principled BSDF.
         smooth_shading: Laplacian smoothing passes over the shading normals and the vertex colours
-            of every scanned model (0: the scans' own, bumpy normals and colours). The geometry and
-            hence the ground truth do not change; only the speckle that bumpy scans render, and
-            that camera images of the objects lack, goes (see ``benchmarks/domain_gap.py``).
+            of every scanned model (0: the scans' own). The geometry and hence the ground truth do
+            not change; the scans' per-vertex colour noise goes (their normals are already smooth at
+            the vertex scale). Most of the grain camera images lack is render noise: raise ``spp``.
         auto_exposure: None (the render as lit) or a range: the linear image is scaled so that its
             99th-percentile luminance lands at a random value in it, as a camera's auto-exposure
             does (the real LM-O frames are bright; unscaled renders of these scenes are dim).
