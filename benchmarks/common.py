@@ -23,6 +23,21 @@ def add_lmo_arguments(ap) -> None:
     ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
 
 
+def add_predict_arguments(ap) -> None:
+    """``--mask-threshold`` and ``--input-noise``: :class:`PredictConfig` fields a benchmark may
+    override (default: the config's own defaults); :func:`predict_config_from` reads them."""
+    ap.add_argument("--mask-threshold", type=float, default=None, help="mask probability (default: PredictConfig's)")
+    ap.add_argument("--input-noise", type=float, default=None, help="PredictConfig.input_noise (default: its default)")
+
+
+def predict_config_from(args):
+    """The :class:`PredictConfig` of :func:`add_predict_arguments`' arguments."""
+    from mirefine.nets.predict import PredictConfig
+
+    over = {k: getattr(args, k) for k in ("mask_threshold", "input_noise") if getattr(args, k) is not None}
+    return PredictConfig(**over)
+
+
 def success_rate(poses: dict, gts: dict, model, symmetric: bool, only=None) -> float:
     """% of the ground-truth instances ``gts`` (im_id -> GtRecord) whose estimate in ``poses``
     (im_id -> 4x4) has ADD (ADD-S if ``symmetric``) < 10% of the diameter; a missing estimate is

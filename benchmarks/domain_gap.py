@@ -23,7 +23,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import NAMES, add_lmo_arguments, write_json  # noqa: E402
+from benchmarks.common import NAMES, add_lmo_arguments, add_predict_arguments, predict_config_from, write_json  # noqa: E402
 
 
 def score_crop(net, model, symmetric: bool, patch, K, gt_mask, gt_nocs, gt_pose, obj_id: int, cfg):
@@ -104,8 +104,7 @@ def main() -> None:
     ap.add_argument("--synth-val", type=Path, nargs="*", default=[], help="held-out synth folders (one per object)")
     ap.add_argument("--synth-limit", type=int, default=50, help="synthetic crops per object")
     ap.add_argument("--min-visible-px", type=int, default=400, help="real instances with fewer visible pixels are skipped")
-    ap.add_argument("--mask-threshold", type=float, default=None, help="mask probability (default: PredictConfig's)")
-    ap.add_argument("--input-noise", type=float, default=None, help="PredictConfig.input_noise (default: its default)")
+    add_predict_arguments(ap)
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "domain_gap.json")
     args = ap.parse_args()
 
@@ -114,14 +113,12 @@ def main() -> None:
     torch.set_num_threads(1)
     from mirefine.data.bop import BopModels, BopScene
     from mirefine.data.scene_tools import render_scene_gt
-    from mirefine.nets.predict import PredictConfig
     from mirefine.nets.train import load_network
 
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")
     net = load_network(args.checkpoint)
-    over = {k: v for k, v in (("mask_threshold", args.mask_threshold), ("input_noise", args.input_noise)) if v is not None}
-    cfg = PredictConfig(**over)
+    cfg = predict_config_from(args)
     t0 = time.perf_counter()
     table = {o: {} for o in args.objects}
     for folder in args.synth_val:

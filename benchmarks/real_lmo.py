@@ -21,7 +21,8 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import NAMES, add_lmo_arguments, pnp_poses, success_rate, write_json  # noqa: E402
+from benchmarks.common import (NAMES, add_lmo_arguments, add_predict_arguments, pnp_poses,  # noqa: E402
+                               predict_config_from, success_rate, write_json)
 
 #: The paper's Occlusion table (LM-O, synthetic training, correctly detected objects): mean ADD
 #: success of its pipeline without refinement ("PnP"), DR1, and random / closest / furthest groups.
@@ -125,7 +126,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_lmo_arguments(ap)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--input-noise", type=float, default=None, help="PredictConfig.input_noise (default: its default)")
+    add_predict_arguments(ap)
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "real_lmo.json")
     args = ap.parse_args()
 
@@ -135,9 +136,8 @@ def main() -> None:
     from dataclasses import asdict
 
     from mirefine.data.bop import BopModels, BopScene
-    from mirefine.nets.predict import PredictConfig
 
-    predict_config = PredictConfig() if args.input_noise is None else PredictConfig(input_noise=args.input_noise)
+    predict_config = predict_config_from(args)
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")
     t0 = time.perf_counter()
