@@ -70,6 +70,14 @@ def test_pnp_verification_picks_the_object_over_larger_clutter(tiny_scene, defau
                                     intrinsics=scene.cameras[0].intrinsics)
     assert box_iou(box, (truth[0] + 0.5, truth[1] + 0.5, truth[2] - truth[0], truth[3] - truth[1])) > 0.9
     assert (mask & sc.gt_mask[0]).sum() / (mask | sc.gt_mask[0]).sum() > 0.95
+    # the losing candidate (the clutter) comes back as a crop for the multi-view PnP to weigh
+    *same, others = predict_image(oracle_net(), img, 1, cfg, model=default_model,
+                                  intrinsics=scene.cameras[0].intrinsics, return_candidates=True)
+    assert np.array_equal(same[1], mask) and same[2] == box and len(others) == len(boxes) - 1
+    crop, crop_mask, crop_nocs = others[0]
+    clutter = crop.paste(crop_mask, 640, 480, fill=False)
+    assert clutter[y0:y0 + side, x0:x0 + side].mean() > 0.8 and not (clutter & sc.gt_mask[0]).any()
+    assert crop_nocs.shape == crop_mask.shape + (3,) and 0 <= crop_nocs.min() and crop_nocs.max() <= 1
     with pytest.raises(InputError, match="candidates must be a positive integer"):
         PredictConfig(candidates=0)
 

@@ -1,7 +1,11 @@
 """Per-image predictions of a correspondence network: ``{im_id:06d}_{obj_id:06d}.npz`` holding
 
 * ``nocs``: ``(H, W, 3)`` float32 in [0, 1], image-sized, normalized by models_info's box;
-* ``mask``: ``(H, W)`` bool, the predicted object pixels (empty where nothing was detected).
+* ``mask``: ``(H, W)`` bool, the predicted object pixels (empty where nothing was detected);
+* optionally the other detection candidates, as the network's crops: ``cand_nocs``
+  ``(C, S, S, 3)`` float16, ``cand_mask`` ``(C, S, S)`` bool and ``cand_crop`` ``(C, 3)``, each
+  crop's ``x0, y0, side`` in image pixels (:class:`mirefine.refine.crops.Crop`). The multi-view
+  PnP may pick one of them where it agrees with the other views better than ``mask`` does.
 """
 from __future__ import annotations
 
@@ -16,19 +20,42 @@ from ..io import save_npz
 
 @dataclass(frozen=True)
 class Prediction:
+    """One image's prediction: image-sized ``nocs`` and ``mask``, and ``candidate_crops``, the
+    other detection candidates as ``(Crop, mask (S, S), nocs (S, S, 3))``."""
+
     nocs: np.ndarray
     mask: np.ndarray
+    candidate_crops: tuple = ()
+
+    def candidates(self) -> list:
+        """The other candidates as image-sized ``(nocs, mask)``, as :attr:`nocs` and :attr:`mask`."""
+        h, w = self.mask.shape
+        out = []
+        for crop, mask, nocs in self.candidate_crops:
+            m = crop.paste(mask, w, h, fill=False)
+            n = crop.paste(nocs.astype(np.float32), w, h, fill=0.0)
+            n[~m] = 0.0
+            out.append((n, m))
+        return out
 
 
 def prediction_path(folder, im_id: int, obj_id: int) -> Path:
     return Path(folder) / f"{im_id:06d}_{obj_id:06d}.npz"
 
 
-def write_prediction(path, nocs, mask) -> Path:
+def write_prediction(path, nocs, mask, candidates=()) -> Path:
+    """Write one prediction file (atomically); ``candidates``: ``(Crop, mask, nocs)`` crops of the
+    other detection candidates, all of one crop size."""
     nocs = np.asarray(nocs, dtype=np.float32)
     mask = np.asarray(mask, dtype=bool)
     _check(nocs, mask, str(path), None)
-    return save_npz(path, nocs=nocs, mask=mask)
+    arrays = {"nocs": nocs, "mask": mask}
+    if len(candidates):
+        arrays["cand_crop"] = np.array([[c.x0, c.y0, c.side] for c, _, _ in candidates], dtype=np.float64)
+        arrays["cand_mask"] = np.stack([np.asarray(m, bool) for _, m, _ in candidates])
+        arrays["cand_nocs"] = np.stack([np.clip(np.asarray(n, np.float32), 0, 1) for _, _, n in candidates]).astype(np.float16)
+        _check_candidates(arrays, str(path))
+    return save_npz(path, **arrays)
 
 
 def read_prediction(path, image_size: tuple[int, int] | None = None) -> Prediction:
@@ -42,10 +69,35 @@ def read_prediction(path, image_size: tuple[int, int] | None = None) -> Predicti
                 if key not in data:
                     raise InputError(f"{path}: missing array {key!r} (has {sorted(data.files)})")
             nocs, mask = data["nocs"], data["mask"]
+            cand = {k: data[k] for k in ("cand_crop", "cand_mask", "cand_nocs") if k in data}
     except (ValueError, OSError) as exc:
         raise InputError(f"{path}: not a readable .npz file: {exc}") from None
     _check(nocs, mask, str(path), image_size)
-    return Prediction(np.asarray(nocs, dtype=np.float32), np.asarray(mask, dtype=bool))
+    crops = ()
+    if cand:
+        from ..refine.crops import Crop
+
+        _check_candidates(cand, str(path))
+        size = cand["cand_mask"].shape[1]
+        crops = tuple((Crop(float(x0), float(y0), float(side), size), m.astype(bool), n)
+                      for (x0, y0, side), m, n in zip(cand["cand_crop"], cand["cand_mask"], cand["cand_nocs"]))
+    return Prediction(np.asarray(nocs, dtype=np.float32), np.asarray(mask, dtype=bool), crops)
+
+
+def _check_candidates(arrays: dict, where: str) -> None:
+    missing = [k for k in ("cand_crop", "cand_mask", "cand_nocs") if k not in arrays]
+    if missing:
+        raise InputError(f"{where}: candidate arrays come together; missing {missing}")
+    crop, mask, nocs = arrays["cand_crop"], arrays["cand_mask"], arrays["cand_nocs"]
+    c = len(crop)
+    if crop.shape != (c, 3) or mask.ndim != 3 or mask.shape[0] != c or mask.shape[1] != mask.shape[2] \
+            or nocs.shape != mask.shape + (3,):
+        raise InputError(f"{where}: candidates must be cand_crop (C, 3), cand_mask (C, S, S) and cand_nocs "
+                         f"(C, S, S, 3), got {crop.shape}, {mask.shape}, {nocs.shape}")
+    if not np.all(np.isfinite(crop)) or np.any(crop[:, 2] <= 0):
+        raise InputError(f"{where}: field 'cand_crop' needs finite x0, y0 and a side > 0")
+    if not np.all(np.isfinite(nocs)):
+        raise InputError(f"{where}: field 'cand_nocs' holds NaN or inf")
 
 
 def _check(nocs, mask, where, image_size) -> None:

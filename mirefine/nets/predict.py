@@ -8,7 +8,9 @@ Per image and object, without any ground truth:
    model and the intrinsics are known (``mirefine predict`` always knows them), each of the
    ``candidates`` largest blobs is cropped and predicted, and the candidate whose NOCS map gives the
    most PnP-RANSAC inliers wins: a blob of clutter rarely yields correspondences that one rigid
-   pose explains. Without them, the largest blob wins.
+   pose explains. Without them, the largest blob wins. The losing candidates are kept too (as
+   crops in the prediction file) for the refiner's joint multi-view PnP, which can see which
+   candidate agrees with the group's other views (:mod:`mirefine.init.multiview_pnp`).
 2. **Crop**: a square around the box (grown by ``crop_margin``), resampled bilinearly to the
    network's input size.
 3. **Prediction**: mask and binned NOCS on the crop, pasted back into image-sized maps
@@ -54,6 +56,8 @@ class PredictConfig:
             2.4% to 4.8%. The bundled network now (stage 5, trained with half its crops clean and
             little render grain) does best without: real PnP 7.8% at 0, 5.3% at 0.03
             (``benchmarks/domain_gap.py``).
+        keep_candidates: write the other verified candidates into the prediction file too, for
+            the refiner's multi-view PnP to choose from (:mod:`mirefine.data.predictions`).
     """
 
     detect_width: int = 640
@@ -64,6 +68,7 @@ class PredictConfig:
     crop_margin: float = 0.6
     mask_threshold: float = 0.5
     input_noise: float = 0.0
+    keep_candidates: bool = True
 
     def __post_init__(self):
         if not (np.isfinite(self.input_noise) and 0.0 <= self.input_noise <= 1.0):
@@ -132,12 +137,13 @@ def _predict_box(net, rgb: np.ndarray, box, obj_id: int, cfg: PredictConfig):
 
 
 def predict_image(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = PredictConfig(), model=None,
-                  intrinsics=None):
+                  intrinsics=None, return_candidates: bool = False):
     """Image-sized ``(nocs (H,W,3) float32, mask (H,W) bool, box or None)`` for one object.
 
     ``model`` (an ``ObjectModel``) and ``intrinsics`` (the image's): verify the candidate boxes by
     the PnP-RANSAC inliers of their crops' predictions (see the module docstring); without them the
-    largest blob is taken.
+    largest blob is taken. ``return_candidates``: also return the other verified candidates as
+    ``(Crop, mask, nocs)`` crops (a 4th item; for the multi-view PnP to choose from).
     """
     from ..init.pnp import pnp_from_nocs
 
@@ -146,30 +152,27 @@ def predict_image(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = Predic
     mask = np.zeros((h, w), bool)
     boxes = detect_candidates(net, rgb, obj_id, cfg)
     if not boxes:
-        return nocs, mask, None
+        return (nocs, mask, None, []) if return_candidates else (nocs, mask, None)
     verify = model is not None and intrinsics is not None and len(boxes) > 1
-    best = None
+    tried = []
     for box in boxes if verify else boxes[:1]:
         crop, crop_mask, crop_nocs = _predict_box(net, rgb, box, obj_id, cfg)
         inliers = 0
         if verify:
             res = pnp_from_nocs(np.clip(crop_nocs, 0.0, 1.0), crop_mask, model, crop.intrinsics(intrinsics))
             inliers = res.inliers if res.ok else 0
-        if best is None or inliers > best[0]:                   # ties keep the larger blob
-            best = (inliers, box, crop, crop_mask, crop_nocs)
-    _, box, crop, crop_mask, crop_nocs = best
-    s, side = crop.scale, crop.side
+        tried.append((inliers, box, crop, crop_mask, crop_nocs))
+    best = max(range(len(tried)), key=lambda k: (tried[k][0], -k))   # ties keep the larger blob
+    _, box, crop, crop_mask, crop_nocs = tried[best]
     # paste back: every image pixel inside the crop takes its nearest crop pixel
-    u0, v0 = int(np.ceil(crop.x0)), int(np.ceil(crop.y0))
-    u1, v1 = int(np.floor(crop.x0 + side)), int(np.floor(crop.y0 + side))
-    us, vs = np.arange(max(u0, 0), min(u1, w - 1) + 1), np.arange(max(v0, 0), min(v1, h - 1) + 1)
-    if len(us) and len(vs):
-        cu = np.clip(np.floor((us - crop.x0) / s).astype(int), 0, cfg.crop_size - 1)
-        cv = np.clip(np.floor((vs - crop.y0) / s).astype(int), 0, cfg.crop_size - 1)
-        mask[np.ix_(vs, us)] = crop_mask[np.ix_(cv, cu)]
-        nocs[np.ix_(vs, us)] = crop_nocs[np.ix_(cv, cu)]
+    mask = crop.paste(crop_mask, w, h, fill=False)
+    nocs = crop.paste(crop_nocs.astype(np.float32), w, h, fill=0.0)
     nocs[~mask] = 0.0
-    return np.clip(nocs, 0.0, 1.0), mask, box
+    out = (np.clip(nocs, 0.0, 1.0), mask, box)
+    if not return_candidates:
+        return out
+    others = [(c, m, np.clip(n, 0.0, 1.0)) for k, (_, _, c, m, n) in enumerate(tried) if k != best and m.any()]
+    return out + (others,)
 
 
 def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: PredictConfig = PredictConfig(),
@@ -205,9 +208,9 @@ def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: Predic
     records = []
     for im_id in iterator:
         path = check_output_path(prediction_path(out_dir, im_id, obj_id), overwrite, what="prediction file")
-        nocs, mask, box = predict_image(net, scene.load_rgb(im_id), obj_id, cfg, model=model,
-                                        intrinsics=scene.cameras[im_id].intrinsics)
-        write_prediction(path, nocs, mask)
+        nocs, mask, box, others = predict_image(net, scene.load_rgb(im_id), obj_id, cfg, model=model,
+                                                intrinsics=scene.cameras[im_id].intrinsics, return_candidates=True)
+        write_prediction(path, nocs, mask, others if cfg.keep_candidates else ())
         records.append({"im_id": im_id, "box": None if box is None else [float(b) for b in box],
                         "pixels": int(mask.sum())})
     return records

@@ -52,6 +52,22 @@ class Crop:
         out[inside] = image[row[inside], col[inside]]
         return out
 
+    def paste(self, values: np.ndarray, width: int, height: int, fill=0) -> np.ndarray:
+        """The inverse of :meth:`sample`: a ``(height, width, ...)`` image in which every pixel
+        inside the crop takes its nearest crop pixel of ``values`` ``(size, size, ...)``; ``fill``
+        elsewhere."""
+        values = np.asarray(values)
+        out = np.full((height, width) + values.shape[2:], fill, dtype=values.dtype)
+        s = self.scale
+        u0, v0 = int(np.ceil(self.x0)), int(np.ceil(self.y0))
+        u1, v1 = int(np.floor(self.x0 + self.side)), int(np.floor(self.y0 + self.side))
+        us, vs = np.arange(max(u0, 0), min(u1, width - 1) + 1), np.arange(max(v0, 0), min(v1, height - 1) + 1)
+        if len(us) and len(vs):
+            cu = np.clip(np.floor((us - self.x0) / s).astype(int), 0, self.size - 1)
+            cv = np.clip(np.floor((vs - self.y0) / s).astype(int), 0, self.size - 1)
+            out[np.ix_(vs, us)] = values[np.ix_(cv, cu)]
+        return out
+
     def sample_bilinear(self, image: np.ndarray) -> np.ndarray:
         """Bilinear resampling of an image (H, W[, C]) into the crop (for RGB; the border repeats)."""
         import cv2
