@@ -108,7 +108,7 @@ def cmd_refine(args) -> int:
         if not init:
             raise MirefineError(f"--init {args.init}: no pose of obj_id {args.obj_id} in scene {scene.scene_id}")
     config = RefineConfig(iterations=args.iters, lr_rotation=args.lr_rot, lr_translation=args.lr_trans,
-                          render_size=args.crop_size, backend=args.backend)
+                          render_size=args.crop_size, backend=args.backend, joint_init=not args.no_joint_init)
     t0 = time.perf_counter()
     estimates, reports = refine_scene(models, scene, args.obj_id, views=args.views, strategy=args.strategy,
                                       seed=args.seed, config=config, pred_dir=args.pred, init_poses=init,
@@ -120,7 +120,8 @@ def cmd_refine(args) -> int:
            "strategy": args.strategy, "seed": args.seed, "backend": args.backend, "init": args.init,
            "rel_noise_rot_deg": args.rel_noise_rot, "rel_noise_trans_frac": args.rel_noise_trans,
            "config": {"backend": config.backend, "iterations": config.iterations, "lr_rotation": config.lr_rotation,
-                      "lr_translation": config.lr_translation, "render_size": config.render_size},
+                      "lr_translation": config.lr_translation, "render_size": config.render_size,
+                      "joint_init": config.joint_init},
            "groups": [r.to_json() for r in reports]}
     with atomic_path(report_path) as tmp:
         tmp.write_text(json.dumps(doc, indent=1) + "\n")
@@ -372,6 +373,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", default="mitsuba", choices=["mitsuba", "softras"],
                    help="renderer: Mitsuba 3 (default) or the PyTorch soft-rasterizer baseline")
     p.add_argument("--iters", type=_positive_int, default=50)
+    p.add_argument("--no-joint-init", action="store_true",
+                   help="start only from the views' own PnP poses (the paper), not also from the joint multi-view PnP")
     p.add_argument("--lr-rot", type=_fraction, default=0.02)
     p.add_argument("--lr-trans", type=_fraction, default=0.01, help="in diameters per step")
     p.add_argument("--crop-size", type=_positive_int, default=128)
@@ -505,7 +508,7 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--backend", default="mitsuba", choices=["mitsuba", "softras"])
             p.add_argument("-o", "--output", required=True, type=Path, help="results CSV")
             p.set_defaults(func=cmd_pipeline, init="pnp", rel_noise_rot=0.0, rel_noise_trans=0.0, iters=50,
-                           lr_rot=0.02, lr_trans=0.01, crop_size=128)
+                           lr_rot=0.02, lr_trans=0.01, crop_size=128, no_joint_init=False)
 
     p = sub.add_parser("overlay", help="draw model outlines of results (blue) and ground truth (green) on RGB")
     p.add_argument("--models", required=True, type=Path)

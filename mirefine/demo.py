@@ -53,7 +53,10 @@ def run_demo(out_dir, views: int = 4, seed: int = 3, overwrite: bool = False, co
 
         rows.append((i, result.views[i].status, errors(before), errors(after)))
     log("")
-    log(f"reference view: {result.reference} (scores {np.round(result.reference_choice.scores, 1).tolist()}), "
+    rc = result.reference_choice
+    start = ("the joint multi-view PnP" if rc.source == "joint" else "its own PnP") + \
+        (f", agreement {rc.agreement_joint:.2f} joint vs {rc.agreement_view:.2f} view" if np.isfinite(rc.agreement_joint) else "")
+    log(f"reference view: {result.reference} (scores {np.round(rc.scores, 1).tolist()}), start: {start}; "
         f"{result.iterations} iterations, {result.timings['total']:.2f} s (PnP {result.timings['init']:.2f} s)")
     log(f"{'view':>4} {'status':>13} | {'PnP: rot':>9} {'trans':>8} {'ADD':>7} | {'refined: rot':>13} {'trans':>8} {'ADD':>7}")
     for i, status, b, a in rows:
@@ -82,6 +85,7 @@ def run_demo(out_dir, views: int = 4, seed: int = 3, overwrite: bool = False, co
                f"{views}-view refinement of {model.name}")
     summary = {"model": model.name, "views": views, "seed": seed, "reference": result.reference,
                "reference_scores": [None if not np.isfinite(s) else float(s) for s in result.reference_choice.scores],
+               "start": result.reference_choice.source,
                "iterations": result.iterations, "timings_s": result.timings, "loss_history": result.loss_history,
                "residual_history_mm": result.residual_history,
                "per_view": [{"view": i, "status": s, "pnp": {"rot_deg": b[0], "trans_mm": b[1], "add_pct": b[2]},

@@ -12,7 +12,9 @@ Per group of views of one static object:
 2. **Crops**: per view a square crop around the predicted mask resampled to ``render_size``
    (intrinsics recomputed, maps resampled with nearest neighbour).
 3. **Reference frame** (:func:`select_reference`): each view's initial pose is carried into every
-   view by the relative camera transforms and scored by the paper's criterion.
+   view by the relative camera transforms and scored by the paper's criterion. Beyond the
+   paper, the group's joint PnP (:mod:`mirefine.init.multiview_pnp`: one RANSAC over every
+   view's correspondences) is scored beside them as one more candidate, and the best wins.
 4. **Wrong views**: a view whose residual at the reference pose is far above the reference
    view's (or whose masks barely overlap) is dropped (weight 0) and flagged; checked again
    during the optimization, so a view can come back.
@@ -30,13 +32,14 @@ every object size.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Sequence
 
 import numpy as np
 
 from ..errors import InputError
 from ..geometry import Cameras, Intrinsics, as_rigid, invert_rigid
+from ..init.multiview_pnp import MultiViewPnPConfig, MultiViewPnPResult, multiview_pnp
 from ..init.pnp import PnPConfig, PnPResult, pnp_from_nocs
 from ..models import DEFAULT_FACE_COUNT, ObjectModel
 from .crops import crop_around_mask
@@ -83,6 +86,10 @@ class RefineConfig:
         symmetry_steps: continuous symmetries are discretized into this many rotations for the
             loss's symmetric variants.
         pnp: settings of the initial PnP.
+        joint_init: also score the group's joint multi-view PnP as a starting pose (not when
+            the caller gives initial poses, nor for a single view). A view whose own PnP failed
+            but that has correspondences then takes part too.
+        joint_pnp: settings of the joint PnP.
         backend: the renderer: ``"mitsuba"`` (Mitsuba 3 through Dr.Jit, the default) or
             ``"softras"`` (the PyTorch soft rasterizer baseline, :mod:`mirefine.render.softras`).
             Same loss, initialization and optimizer for both.
@@ -113,6 +120,8 @@ class RefineConfig:
     early_stop_patience: int = 5
     symmetry_steps: int = 36
     pnp: PnPConfig = PnPConfig()
+    joint_init: bool = True
+    joint_pnp: MultiViewPnPConfig = MultiViewPnPConfig()
     backend: str = "mitsuba"
     softras: SoftRasConfig = SoftRasConfig()
     mask_gradient: bool = False
@@ -141,6 +150,8 @@ class View:
         world_to_camera: ``(4, 4)`` camera extrinsics in any common world frame (model units).
         init_pose: ``(4, 4)`` model-to-camera initial pose, or None for PnP.
         name: a label for reports (e.g. the im_id).
+        candidates: other ``(nocs, mask)`` predictions of the view (the detector's other
+            candidates); the joint PnP may pick one of them instead (see ``ViewReport.candidate``).
     """
 
     nocs: np.ndarray
@@ -149,6 +160,7 @@ class View:
     world_to_camera: np.ndarray
     init_pose: np.ndarray | None = None
     name: object = None
+    candidates: tuple = ()
 
 
 @dataclass
@@ -160,6 +172,8 @@ class ViewReport:
     ``mean_rho``: mean rho at the fixed reference scale; ``iou``: predicted vs rendered mask;
     ``score``: agreement in [0, 1], the fraction of the predicted mask where the render overlaps
     and the residual is below ``RefineConfig.score_scale`` (5% of the diameter).
+    ``candidate``: the prediction used, 0 for the view's main one, k for ``View.candidates[k - 1]``
+    (chosen by the joint PnP).
     """
 
     index: int
@@ -172,17 +186,27 @@ class ViewReport:
     overlap: int = 0
     score: float = 0.0
     flagged_at: list = field(default_factory=list)
+    candidate: int = 0
 
 
 @dataclass
 class ReferenceChoice:
     """Outcome of the reference selection: ``index`` into the group's views, the per-candidate
-    ``scores`` (nan for non-candidates), and per candidate x frame the ``losses`` and ``ious``."""
+    ``scores`` (nan for non-candidates), and per candidate x frame the ``losses`` and ``ious``.
+    ``source``: where the starting pose came from, ``"view"`` (the reference view's own PnP)
+    or ``"joint"`` (the joint PnP, whose score is ``joint_score``; nan when it was not run).
+    Between the best view's pose and the joint one the larger agreement (mean over the views of
+    the fraction of their predicted pixels explained, :meth:`MultiViewRefiner.view_agreement`) decides:
+    ``agreement_view``, ``agreement_joint`` (nan when there was no such choice)."""
 
     index: int
     scores: np.ndarray
     losses: np.ndarray
     ious: np.ndarray
+    source: str = "view"
+    joint_score: float = float("nan")
+    agreement_view: float = float("nan")
+    agreement_joint: float = float("nan")
 
 
 @dataclass
@@ -195,6 +219,7 @@ class RefineResult:
         pose_reference: ``(4, 4)`` refined model-to-camera pose in the reference view.
         poses: ``(V, 4, 4)`` refined pose in every view of the group (carried by ``Xi``).
         initial_poses: per view the initial pose (PnP or given), None where there was none.
+        joint: the joint multi-view PnP (:class:`MultiViewPnPResult`), None when not run.
         reference_choice: the reference scores (see :class:`ReferenceChoice`).
         loss_history: loss per iteration; ``scale_history``: the scale c per iteration;
             ``residual_history``: median 3D residual (model units) over the used views' overlap.
@@ -213,6 +238,7 @@ class RefineResult:
     pose_reference: np.ndarray | None = None
     poses: np.ndarray | None = None
     initial_poses: list = field(default_factory=list)
+    joint: MultiViewPnPResult | None = None
     reference_choice: ReferenceChoice | None = None
     loss_history: list = field(default_factory=list)
     scale_history: list = field(default_factory=list)
@@ -289,6 +315,18 @@ class MultiViewRefiner:
                 out.append(pnp_from_nocs(v.nocs, v.mask, self.model, v.intrinsics, self.config.pnp))
         return out
 
+    def joint_initial_pose(self, views: Sequence[View], inits: list) -> MultiViewPnPResult | None:
+        """The group's joint PnP (None when ``joint_init`` is off, for a single view, or when
+        the caller gave initial poses); each view's own successful PnP is one of its hypotheses."""
+        cfg = self.config
+        with_pred = [i for i, r in enumerate(inits) if r is not None]
+        if not cfg.joint_init or len(with_pred) < 2 or any(v.init_pose is not None for v in views):
+            return None
+        w2c = [np.asarray(v.world_to_camera, dtype=np.float64) for v in views]
+        hyps = [invert_rigid(w2c[i]) @ inits[i].pose for i in with_pred if inits[i].ok]
+        return multiview_pnp([v.nocs for v in views], [v.mask for v in views], [v.intrinsics for v in views],
+                             w2c, self.model, cfg.joint_pnp, hyps, [list(v.candidates) for v in views])
+
     def prepare_crops(self, views: Sequence[View]):
         """Crops, crop intrinsics and cropped predictions (torch) of ``views``: predicted points
         ``(V, H, W, 3)``, or ``(S, V, H, W, 3)`` symmetric variants for a symmetric object."""
@@ -341,14 +379,25 @@ class MultiViewRefiner:
         ref_scale = cfg.reference_scale * diameter
 
         inits = self.initial_poses(views)
+        joint = self.joint_initial_pose(views, inits)
+        joint_ok = joint is not None and joint.ok
+        chosen = [0] * len(views)
+        if joint_ok:           # a view whose other detection candidate agrees with the group takes it
+            for i, c in enumerate(joint.choice):
+                if c > 0:
+                    nocs, mask = views[i].candidates[c - 1]
+                    views[i] = replace(views[i], nocs=nocs, mask=mask)
+                    chosen[i] = c
         t_init = time.perf_counter()
         reports = []
         for i, (v, r) in enumerate(zip(views, inits)):
             status = "no_prediction" if r is None else ("used" if r.ok else "pnp_failed")
-            reports.append(ViewReport(i, v.name, status, r))
+            if status == "pnp_failed" and joint_ok and joint.points[i] > 0:
+                status = "used"                      # its correspondences took part in the joint PnP
+            reports.append(ViewReport(i, v.name, status, r, candidate=chosen[i]))
         active = [i for i, r in enumerate(reports) if r.status == "used"]
         result = RefineResult(ok=False, initial_poses=[None if r is None or not r.ok else r.pose for r in inits],
-                              views=reports)
+                              views=reports, joint=joint)
         if not active:
             result.timings = {"init": t_init - t_start, "reference": 0.0, "refine": 0.0,
                               "total": time.perf_counter() - t_start}
@@ -358,16 +407,46 @@ class MultiViewRefiner:
         crops, intr, pred_points, pred_mask = self.prepare_crops(sub)
         w2c = np.stack([np.asarray(v.world_to_camera, dtype=np.float64) for v in sub])
 
-        # ---- reference frame
-        choice = select_reference(self, [inits[i].pose for i in active], w2c, intr, pred_points, pred_mask, ref_scale)
-        ref_local = choice.index
+        # ---- reference frame: the best of the views' own PnP poses and the joint PnP
+        own = [k for k, i in enumerate(active) if inits[i].ok]
+        candidates = [invert_rigid(w2c[k]) @ inits[active[k]].pose for k in own]
+        if joint_ok:
+            candidates.append(joint.pose)
+        cand_scores, cand_losses, cand_ious = score_candidates(self, candidates, w2c, intr, pred_points, pred_mask,
+                                                               ref_scale)
+        n = len(active)
+        scores_v, losses_v, ious_v = np.full(n, np.nan), np.full((n, n), np.nan), np.full((n, n), np.nan)
+        scores_v[own], losses_v[own], ious_v[own] = cand_scores[:len(own)], cand_losses[:len(own)], cand_ious[:len(own)]
+        # the paper's pick among the views' own poses; then, beyond the paper, that pose or the
+        # joint one, whichever agrees with more of each view's predicted pixels (mean over the
+        # views, all counted alike: the paper's score leaves out the frames a candidate misses,
+        # which favours a pose that explains one view and no other)
+        paper = own[int(np.argmin(cand_scores[:len(own)]))] if own and np.isfinite(cand_scores[:len(own)]).any() \
+            else (own[0] if own else None)
+        agree_view = agree_joint = float("nan")
+        source = "view"
+        if joint_ok:
+            world = Cameras(intr, w2c)
+            agree_joint = float(self.view_agreement(joint.pose, world, pred_points, pred_mask).mean())
+            if paper is not None:
+                agree_view = float(self.view_agreement(invert_rigid(w2c[paper]) @ inits[active[paper]].pose, world,
+                                                       pred_points, pred_mask).mean())
+            if paper is None or agree_joint >= agree_view:
+                source = "joint"
+        if source == "joint":
+            ref_local = active.index(joint.best_view)
+            T_pr = w2c[ref_local] @ joint.pose
+        else:
+            ref_local = paper
+            T_pr = inits[active[ref_local]].pose
+        choice = ReferenceChoice(ref_local, scores_v, losses_v, ious_v, source,
+                                 float(cand_scores[-1]) if joint_ok else float("nan"), agree_view, agree_joint)
         ref = active[ref_local]
         t_ref = time.perf_counter()
 
         # ---- optimization in the reference camera frame
         xi = np.stack([w2c[f] @ invert_rigid(w2c[ref_local]) for f in range(len(sub))])   # ref -> f
         cams = Cameras(intr, xi)
-        T_pr = inits[ref].pose
         centre = T_pr[:3, :3] @ self.model.center + T_pr[:3, 3]
         d6 = torch.tensor([1.0, 0, 0, 0, 1.0, 0], dtype=torch.float64, requires_grad=True)
         tau = torch.zeros(3, dtype=torch.float64, requires_grad=True)
@@ -446,7 +525,8 @@ class MultiViewRefiner:
         result.reference = ref
         result.pose_reference = T_final
         result.poses = poses
-        result.reference_choice = ReferenceChoice(ref, scores, losses, ious)
+        result.reference_choice = ReferenceChoice(ref, scores, losses, ious, choice.source, choice.joint_score,
+                                                  choice.agreement_view, choice.agreement_joint)
         result.timings = {"init": t_init - t_start, "reference": t_ref - t_init, "refine": t_opt - t_ref,
                           "total": time.perf_counter() - t_start}
         return result
@@ -462,6 +542,16 @@ class MultiViewRefiner:
         good = ((terms.residuals > 0) & (terms.residuals < self.config.score_scale * self.model.diameter)).float()
         seen = (pred_mask * w).sum()
         return float((good * w).sum() / seen) if seen > 0 else 0.0
+
+    def view_agreement(self, model_to_world, cams, pred_points, pred_mask) -> np.ndarray:
+        """Per view, :meth:`agreement`'s fraction of its own predicted pixels (0 for an empty mask)."""
+        import torch
+
+        with torch.no_grad():
+            terms, _ = self.evaluate(torch.as_tensor(model_to_world), cams, pred_points, pred_mask)
+        good = ((terms.residuals > 0) & (terms.residuals < self.config.score_scale * self.model.diameter)).float()
+        seen = pred_mask.sum(dim=(1, 2))
+        return (good.sum(dim=(1, 2)) / seen.clamp(min=1)).numpy()
 
     def _check_views(self, T, cams, pred_points, pred_mask, ref_local, ref_scale, weights, reports, it):
         """Drop (weight 0) views whose residual is far above the reference view's; re-admit the others."""
@@ -485,32 +575,41 @@ class MultiViewRefiner:
         return new
 
 
-def select_reference(refiner: MultiViewRefiner, candidate_poses, world_to_camera, intrinsics, pred_points,
-                     pred_mask, scale: float) -> ReferenceChoice:
-    """The paper's reference-frame criterion, with a fixed loss scale.
+def score_candidates(refiner: MultiViewRefiner, model_to_world, world_to_camera, intrinsics, pred_points,
+                     pred_mask, scale: float):
+    """The paper's reference-frame criterion for candidate model-to-world poses:
 
-        ref = argmin_r (1/K) sum_f [ L_f(Xi_r->f T_r) / IoU(S~_f, S(Xi_r->f T_r)) ]
+        score(T) = (1/K) sum_f [ L_f(T) / IoU(S~_f, S(T)) ]
 
-    ``L_f`` is view f's loss (sum of rho at the fixed ``scale``) with candidate r's pose carried
-    into view f; frames with zero loss (no overlap: degenerate) are left out and K counts the
-    others. A candidate with no counted frame scores inf.
+    ``L_f`` is view f's loss (sum of rho at the fixed ``scale``) with the candidate carried into
+    view f; frames with zero loss (no overlap: degenerate) are left out and K counts the others.
+    A candidate with no counted frame scores inf. Returns ``scores (C,)``, ``losses (C, V)`` and
+    ``ious (C, V)``.
     """
     import torch
 
-    n = len(candidate_poses)
+    n = len(model_to_world)
     cams = Cameras(tuple(intrinsics), world_to_camera)
     scores = np.full(n, np.inf)
-    losses = np.zeros((n, n))
-    ious = np.zeros((n, n))
+    losses = np.zeros((n, len(world_to_camera)))
+    ious = np.zeros((n, len(world_to_camera)))
     with torch.no_grad():
-        for r, T_r in enumerate(candidate_poses):
-            model_to_world = invert_rigid(world_to_camera[r]) @ T_r
-            terms, _ = refiner.evaluate(torch.as_tensor(model_to_world), cams, pred_points, pred_mask, scale=scale)
+        for r, T in enumerate(model_to_world):
+            terms, _ = refiner.evaluate(torch.as_tensor(T), cams, pred_points, pred_mask, scale=scale)
             losses[r] = terms.per_view.numpy()
             ious[r] = terms.iou.numpy()
             counted = (losses[r] > 0) & (ious[r] > 0)
             if counted.any():
                 scores[r] = float(np.mean(losses[r][counted] / ious[r][counted]))
+    return scores, losses, ious
+
+
+def select_reference(refiner: MultiViewRefiner, candidate_poses, world_to_camera, intrinsics, pred_points,
+                     pred_mask, scale: float) -> ReferenceChoice:
+    """The paper's reference-frame choice among the views' own poses (:func:`score_candidates`):
+    candidate r is ``candidate_poses[r]``, model-to-camera in view r."""
+    m2w = [invert_rigid(world_to_camera[r]) @ T_r for r, T_r in enumerate(candidate_poses)]
+    scores, losses, ious = score_candidates(refiner, m2w, world_to_camera, intrinsics, pred_points, pred_mask, scale)
     index = int(np.argmin(scores)) if np.isfinite(scores).any() else 0
     return ReferenceChoice(index, scores, losses, ious)
 

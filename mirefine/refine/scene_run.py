@@ -40,11 +40,12 @@ class GroupReport:
     time_s: float
     init_time_s: float
     views: list = field(default_factory=list)
+    start: str | None = None          # the starting pose: "view" (reference's own PnP) or "joint"
 
     def to_json(self) -> dict:
         return {"im_ids": self.im_ids, "ref_im_id": self.ref_im_id, "ref_scores": self.ref_scores,
                 "loss_init": _num(self.loss_init), "loss_final": _num(self.loss_final), "iterations": self.iterations,
-                "time_s": self.time_s, "init_time_s": self.init_time_s, "views": self.views}
+                "time_s": self.time_s, "init_time_s": self.init_time_s, "start": self.start, "views": self.views}
 
 
 def _num(x):
@@ -136,7 +137,8 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4
         for k, im_id in enumerate(ids):
             pred = read_prediction(prediction_path(pred_dir, im_id, obj_id), scene.image_size)
             init = None if init_poses is None else init_poses.get(im_id)
-            group_views_.append(View(pred.nocs, pred.mask, scene.cameras[im_id].intrinsics, T[k], init, name=im_id))
+            group_views_.append(View(pred.nocs, pred.mask, scene.cameras[im_id].intrinsics, T[k], init, name=im_id,
+                                     candidates=tuple(pred.candidates())))
         res = refiner.refine(group_views_)
         init_time = res.timings.get("init", 0.0)
         refine_time = res.timings.get("total", 0.0) - init_time
@@ -144,13 +146,16 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4
         for k, rep in enumerate(res.views):
             view_info.append({"im_id": ids[k], "status": rep.status,
                               "pnp": None if rep.pnp is None else (rep.pnp.reason or "ok"),
-                              "score": rep.score, "iou": rep.iou,
+                              "score": rep.score, "iou": rep.iou, "candidate": rep.candidate,
                               "residual_median_mm": _num(rep.residual_median), "flagged_at": rep.flagged_at})
         ref_scores = {}
         if res.reference_choice is not None:
             ref_scores = {str(ids[k]): _num(s) for k, s in enumerate(res.reference_choice.scores)}
+            if res.joint is not None:
+                ref_scores["joint"] = _num(res.reference_choice.joint_score)
         reports.append(GroupReport(ids, ids[res.reference] if res.ok else None, ref_scores, res.loss_init,
-                                   res.loss_final, res.iterations, refine_time, init_time, view_info))
+                                   res.loss_final, res.iterations, refine_time, init_time, view_info,
+                                   res.reference_choice.source if res.reference_choice is not None else None))
         if not res.ok:
             log(f"group {ids}: no view had an initial pose; no estimate written")
             continue

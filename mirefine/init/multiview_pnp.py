@@ -1,0 +1,358 @@
+"""Joint initial pose of a group: one RANSAC over the dense correspondences of every view.
+
+Per-view PnP (:mod:`mirefine.init.pnp`) must fix the object's depth from one image, which is
+where noisy NOCS predictions hurt most: a few centimetres of NOCS error move the PnP pose by
+far more along the optical axis than across it. With the relative camera transforms known, all
+views' 2D-3D correspondences constrain one model-to-world pose, and one view's depth is
+another's lateral position. This goes beyond the paper (which starts from the best single
+view's PnP) and gives the differentiable refinement a start inside its basin more often.
+
+Algorithm (LO-RANSAC over a generalized camera):
+
+1. Per view, the masked pixels and their de-normalized predicted NOCS (subsampled, seeded).
+2. Hypotheses: the caller's poses (e.g. each view's own PnP carried into the world) and
+   ``iterations`` minimal samples, each ``sample_size`` correspondences from one view, solved
+   by EPnP and carried into the world.
+3. Score (MSAC, every view weighted alike): per view the mean of ``min(e, thr)^2 / thr^2``
+   over its points, ``e`` the reprojection error in pixels; lower is better. A view may bring
+   several predictions (the detector's other candidates): it counts with its best one, so the
+   group picks, per view, the detection that agrees with the others.
+4. Local optimization of the ``local_optimizations`` best hypotheses: Levenberg-Marquardt on
+   the inliers' reprojection errors in all views (every view weighted alike), in rounds that
+   re-select the inliers; the lowest cost after it wins.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError
+from ..geometry import Intrinsics, as_rigid
+from ..models import ObjectModel
+from .pnp import correspondences
+
+
+@dataclass(frozen=True)
+class MultiViewPnPConfig:
+    """Settings of the joint PnP.
+
+    Attributes:
+        reprojection_error: inlier threshold in pixels (also the MSAC cap).
+        iterations: minimal-sample hypotheses.
+        sample_size: correspondences per minimal sample (EPnP needs >= 4; 6 is steadier).
+        local_optimizations: best hypotheses that get the local optimization.
+        lm_rounds: inlier re-selection rounds of the local optimization.
+        min_points: views with fewer finite correspondences are left out.
+        min_inlier_fraction: the winner fails ("no consensus") below this fraction of inliers
+            over the used views (each view weighted alike).
+        max_points_per_view: correspondences per view are subsampled to this many.
+        seed: seeds the subsampling and the minimal samples.
+    """
+
+    reprojection_error: float = 8.0
+    iterations: int = 200
+    sample_size: int = 6
+    local_optimizations: int = 4
+    lm_rounds: int = 3
+    min_points: int = 20
+    min_inlier_fraction: float = 0.1
+    max_points_per_view: int = 1500
+    seed: int = 0
+
+    def __post_init__(self):
+        if not (np.isfinite(self.reprojection_error) and self.reprojection_error > 0):
+            raise InputError(f"MultiViewPnPConfig.reprojection_error must be > 0 pixels, got {self.reprojection_error!r}")
+        for name, low in (("iterations", 0), ("sample_size", 4), ("local_optimizations", 1), ("lm_rounds", 1),
+                          ("min_points", 4), ("max_points_per_view", 4)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or int(v) != v or v < low:
+                raise InputError(f"MultiViewPnPConfig.{name} must be an integer >= {low}, got {v!r}")
+        if not 0 <= self.min_inlier_fraction <= 1:
+            raise InputError(f"MultiViewPnPConfig.min_inlier_fraction must be in [0, 1], got {self.min_inlier_fraction!r}")
+
+
+@dataclass
+class MultiViewPnPResult:
+    """Outcome of :func:`multiview_pnp`.
+
+    Attributes:
+        pose: ``(4, 4)`` model-to-world pose, or None on failure.
+        reason: empty on success, else why it failed.
+        points: per view the correspondences used (0 for a view left out).
+        inlier_fraction: per view the fraction of its points within the threshold at ``pose``.
+        reprojection_rmse: per view the RMS reprojection error of its inliers, px (nan if none).
+        hypotheses: hypotheses scored.
+        choice: per view the prediction that counted: 0 the main one, k its candidate k - 1;
+            -1 for a view left out.
+    """
+
+    pose: np.ndarray | None
+    reason: str
+    points: list = field(default_factory=list)
+    inlier_fraction: list = field(default_factory=list)
+    reprojection_rmse: list = field(default_factory=list)
+    hypotheses: int = 0
+    choice: list = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.pose is not None
+
+    @property
+    def best_view(self) -> int:
+        """The view with the largest inlier fraction (-1 on failure)."""
+        return int(np.argmax(self.inlier_fraction)) if self.ok else -1
+
+
+def _rodrigues(w: np.ndarray) -> np.ndarray:
+    theta = float(np.linalg.norm(w))
+    if theta < 1e-12:
+        return np.eye(3)
+    k = w / theta
+    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(theta) * Kx + (1 - np.cos(theta)) * Kx @ Kx
+
+
+class _Group:
+    """The stacked correspondences of the used views' alternatives ("sub-views": a view's main
+    prediction and its other detection candidates); ``owner`` maps a sub-view to its view."""
+
+    def __init__(self, xyz, uv, view, K, w2c, owner):
+        self.xyz, self.uv, self.view = xyz, uv, view            # (P, 3), (P, 2), (P,) sub-view per point
+        self.K, self.w2c = K, w2c                               # (S, 3, 3), (S, 4, 4) per sub-view
+        self.owner = owner                                      # (S,) index into the used views
+        self.n_owners = int(owner.max()) + 1
+        self.counts = np.bincount(view, minlength=len(K)).astype(np.float64)
+
+    def errors(self, poses: np.ndarray) -> np.ndarray:
+        """``(H, P)`` reprojection errors in pixels of model-to-world ``poses`` ``(H, 4, 4)``
+        (inf behind a camera)."""
+        out = np.empty((len(poses), len(self.xyz)))
+        for k in range(len(self.K)):
+            sel = self.view == k
+            M = self.w2c[k] @ poses                             # (H, 4, 4) model -> camera k
+            cam = self.xyz[sel] @ M[:, :3, :3].transpose(0, 2, 1) + M[:, None, :3, 3]   # (H, n, 3)
+            z = cam[..., 2]
+            K = self.K[k]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                u = K[0, 0] * cam[..., 0] / z + K[0, 2]
+                v = K[1, 1] * cam[..., 1] / z + K[1, 2]
+                e = np.hypot(u - self.uv[sel, 0], v - self.uv[sel, 1])
+            out[:, sel] = np.where(z > 1e-9, e, np.inf)
+        return out
+
+    def per_subview_mean(self, values: np.ndarray) -> np.ndarray:
+        """``(H, S)`` mean of ``(H, P)`` values over each sub-view's points."""
+        out = np.stack([np.bincount(self.view, weights=row, minlength=len(self.K)) for row in values])
+        return out / np.maximum(self.counts, 1)
+
+    def msac(self, poses: np.ndarray, thr: float):
+        """MSAC cost ``(H,)`` (every view weighted alike; per view its best alternative) and the
+        chosen sub-view per view ``(H, V)``."""
+        per_sub = self.per_subview_mean((np.minimum(self.errors(poses), thr) / thr) ** 2)
+        per_view = np.full((len(poses), self.n_owners), np.inf)
+        choice = np.zeros((len(poses), self.n_owners), dtype=int)
+        for s in range(len(self.K)):
+            o = self.owner[s]
+            better = per_sub[:, s] < per_view[:, o]
+            per_view[better, o] = per_sub[better, s]
+            choice[better, o] = s
+        return per_view.mean(axis=1), choice
+
+
+def multiview_pnp(nocs_maps, masks, intrinsics, world_to_camera, model: ObjectModel,
+                  config: MultiViewPnPConfig = MultiViewPnPConfig(), hypotheses=(),
+                  candidates=None) -> MultiViewPnPResult:
+    """One model-to-world pose from the predicted NOCS maps and masks of several views.
+
+    Args:
+        nocs_maps, masks: per view ``(H, W, 3)`` NOCS in [0, 1] and ``(H, W)`` mask.
+        intrinsics: per view :class:`Intrinsics`.
+        world_to_camera: per view ``(4, 4)`` extrinsics in a common world frame (model units).
+        hypotheses: extra model-to-world poses to score (e.g. per-view PnP poses carried).
+        candidates: per view a list of other ``(nocs, mask)`` predictions (the detector's
+            other candidates); each view counts with whichever of its predictions agrees best
+            with the pose, and the result says which (``choice``).
+
+    Never raises for a group that cannot be solved: the result says why (``reason``).
+    """
+    import cv2
+
+    n_views = len(masks)
+    if not (len(nocs_maps) == len(intrinsics) == len(world_to_camera) == n_views) or n_views == 0:
+        raise InputError(f"multiview_pnp: nocs_maps, masks, intrinsics and world_to_camera must be equally long "
+                         f"and non-empty, got {len(nocs_maps)}, {n_views}, {len(intrinsics)}, {len(world_to_camera)}")
+    if candidates is not None and len(candidates) != n_views:
+        raise InputError(f"multiview_pnp: candidates must hold one list per view ({n_views}), got {len(candidates)}")
+    rng = np.random.default_rng(config.seed)
+    xyz, uv, view, Ks, w2cs, owner, alt, used, points = [], [], [], [], [], [], [], [], []
+    for f in range(n_views):
+        intr = intrinsics[f]
+        if not isinstance(intr, Intrinsics):
+            raise InputError(f"view {f}: intrinsics must be an Intrinsics, got {type(intr).__name__}")
+        T = as_rigid(world_to_camera[f], f"view {f} world_to_camera")
+        options = [(nocs_maps[f], masks[f])] + list(candidates[f] if candidates is not None else [])
+        n_before = len(Ks)
+        for a, (nocs, mask) in enumerate(options):
+            mask = np.asarray(mask, dtype=bool)
+            nocs = np.asarray(nocs)
+            what = f"view {f}" + (f" candidate {a}" if a else "")
+            if nocs.shape != mask.shape + (3,):
+                raise InputError(f"{what}: nocs must have shape {mask.shape + (3,)} (the mask's, plus 3), got {nocs.shape}")
+            if (mask.shape[1], mask.shape[0]) != intr.size:
+                raise InputError(f"{what}: mask is {mask.shape[1]}x{mask.shape[0]} but its intrinsics are for "
+                                 f"{intr.width}x{intr.height}")
+            p2, p3 = correspondences(nocs, mask, model)
+            ok = np.all(np.isfinite(p3), axis=1)
+            p2, p3 = p2[ok], p3[ok]
+            if len(p2) < config.min_points:
+                continue
+            if len(p2) > config.max_points_per_view:
+                pick = rng.choice(len(p2), config.max_points_per_view, replace=False)
+                p2, p3 = p2[pick], p3[pick]
+            xyz.append(p3)
+            uv.append(p2)
+            view.append(np.full(len(p2), len(Ks)))
+            Ks.append(intr.matrix)
+            w2cs.append(T)
+            owner.append(len(used))
+            alt.append(a)
+        if len(Ks) > n_before:
+            used.append(f)
+        points.append(int(sum(len(x) for x in xyz[n_before:])))
+    empty = MultiViewPnPResult(None, "", points, [0.0] * n_views, [float("nan")] * n_views, 0, [-1] * n_views)
+    if not used:
+        empty.reason = f"no view has {config.min_points} or more correspondences"
+        return empty
+    g = _Group(np.concatenate(xyz), np.concatenate(uv), np.concatenate(view), np.stack(Ks), np.stack(w2cs),
+               np.array(owner))
+    thr = float(config.reprojection_error)
+
+    # ---- hypotheses
+    hyps = [as_rigid(h, "hypothesis") for h in hypotheses]
+    starts = np.concatenate([[0], np.cumsum(g.counts).astype(int)])
+    order = np.argsort(g.view, kind="stable")                  # points of sub-view k: order[starts[k]:starts[k+1]]
+    cv2.setRNGSeed(int(config.seed))
+    for _ in range(int(config.iterations)):
+        k = int(rng.integers(len(g.K)))
+        idx = order[starts[k] + rng.choice(int(g.counts[k]), config.sample_size, replace=False)]
+        try:
+            ok, rvec, tvec = cv2.solvePnP(g.xyz[idx], g.uv[idx], g.K[k], None, flags=cv2.SOLVEPNP_EPNP)
+        except cv2.error:
+            continue
+        if not ok or not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
+            continue
+        T_cam = np.eye(4)
+        T_cam[:3, :3] = cv2.Rodrigues(rvec)[0]
+        T_cam[:3, 3] = tvec.reshape(3)
+        if T_cam[2, 3] <= 0:
+            continue
+        hyps.append(np.linalg.inv(g.w2c[k]) @ T_cam)
+    if not hyps:
+        empty.reason = "no hypothesis could be formed"
+        return empty
+    H = np.stack(hyps)
+    cost = np.concatenate([g.msac(H[i:i + 64], thr)[0] for i in range(0, len(H), 64)])
+
+    # ---- local optimization of the best few
+    best_pose, best_cost = None, np.inf
+    for h in np.argsort(cost)[: config.local_optimizations]:
+        if not np.isfinite(cost[h]):
+            continue
+        pose = _local_optimization(g, H[h], thr, config.lm_rounds, model.center)
+        c = g.msac(pose[None], thr)[0][0]
+        if c < best_cost:
+            best_pose, best_cost = pose, c
+    if best_pose is None:
+        empty.reason = "every hypothesis puts the object behind a camera"
+        empty.hypotheses = len(H)
+        return empty
+    chosen = g.msac(best_pose[None], thr)[1][0]                 # sub-view per used view
+    e = g.errors(best_pose[None])[0]
+    inl = e < thr
+    frac_sub = g.per_subview_mean(inl[None].astype(np.float64))[0]
+    out = MultiViewPnPResult(best_pose, "", points, [0.0] * n_views, [float("nan")] * n_views, len(H),
+                             [-1] * n_views)
+    for k, f in enumerate(used):
+        sv = chosen[k]
+        sel = (g.view == sv) & inl
+        out.inlier_fraction[f] = float(frac_sub[sv])
+        out.reprojection_rmse[f] = float(np.sqrt(np.mean(e[sel] ** 2))) if sel.any() else float("nan")
+        out.choice[f] = int(alt[sv])
+    mean_frac = float(np.mean([out.inlier_fraction[f] for f in used]))
+    if mean_frac < config.min_inlier_fraction:
+        out.pose = None
+        out.reason = f"no consensus (inlier fraction {mean_frac:.3f} < {config.min_inlier_fraction})"
+    elif not np.all(np.isfinite(best_pose)):
+        out.pose = None
+        out.reason = "non-finite solution"
+    return out
+
+
+def _local_optimization(g: _Group, pose: np.ndarray, thr: float, rounds: int, centre_model,
+                        max_iterations: int = 20) -> np.ndarray:
+    """Levenberg-Marquardt on the inliers' reprojection errors (every view weighted alike),
+    re-selecting the inliers each round.
+
+    The update ``X -> R(w) (X - c) + c + t`` acts on world points about the object's centre
+    ``c``, which decouples rotation from translation; it is re-linearized at every step."""
+    for _ in range(rounds):
+        e = g.errors(pose[None])[0]
+        chosen = g.msac(pose[None], thr)[1][0]                  # each view's best alternative
+        inl = (e < thr) & np.isin(g.view, chosen)
+        if inl.sum() < 6:
+            break
+        sub = _Group(g.xyz[inl], g.uv[inl], g.view[inl], g.K, g.w2c, g.owner)
+        weight = 1.0 / np.sqrt(np.maximum(sub.counts[sub.view], 1))
+        damping = 1e-3
+        r, J = _residuals_and_jacobian(sub, pose, centre_model, weight)
+        cost = float(r @ r)
+        for _ in range(max_iterations):
+            A = J.T @ J
+            step = -np.linalg.solve(A + damping * np.diag(np.diag(A) + 1e-12), J.T @ r)
+            trial = _moved(pose, step, pose[:3, :3] @ centre_model + pose[:3, 3])
+            r_t, J_t = _residuals_and_jacobian(sub, trial, centre_model, weight)
+            cost_t = float(r_t @ r_t)
+            if np.isfinite(cost_t) and cost_t < cost:
+                pose, r, J, done = trial, r_t, J_t, cost - cost_t < 1e-10 * cost
+                cost = cost_t
+                damping = max(damping / 3, 1e-9)
+                if done:
+                    break
+            else:
+                damping *= 5
+                if damping > 1e6:
+                    break
+    return pose
+
+
+def _moved(pose: np.ndarray, x: np.ndarray, c: np.ndarray) -> np.ndarray:
+    U = np.eye(4)
+    U[:3, :3] = _rodrigues(x[:3])
+    U[:3, 3] = c - U[:3, :3] @ c + x[3:]
+    return U @ pose
+
+
+def _residuals_and_jacobian(g: _Group, pose: np.ndarray, centre_model, weight: np.ndarray):
+    """Weighted reprojection residuals ``(2P,)`` (u then v) of model-to-world ``pose`` and their
+    Jacobian ``(2P, 6)`` with respect to the update ``(w, t)`` of :func:`_moved` at zero."""
+    c = pose[:3, :3] @ centre_model + pose[:3, 3]
+    Xw = g.xyz @ pose[:3, :3].T + pose[:3, 3]                   # (P, 3) world points
+    R = g.w2c[g.view, :3, :3]                                  # (P, 3, 3)
+    cam = np.einsum("pij,pj->pi", R, Xw) + g.w2c[g.view, :3, 3]
+    z = np.maximum(cam[:, 2], 1e-6)
+    K = g.K[g.view]
+    fx, fy = K[:, 0, 0], K[:, 1, 1]
+    ru = (fx * cam[:, 0] / z + K[:, 0, 2] - g.uv[:, 0]) * weight
+    rv = (fy * cam[:, 1] / z + K[:, 1, 2] - g.uv[:, 1]) * weight
+    # d(world point)/d(w, t) = [-[Xw - c]x, I]; then through the camera rotation and projection
+    d = Xw - c
+    skew = np.zeros((len(d), 3, 3))
+    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -d[:, 2], d[:, 1], -d[:, 0]
+    skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = d[:, 2], -d[:, 1], d[:, 0]
+    dW = np.concatenate([-skew, np.broadcast_to(np.eye(3), skew.shape)], axis=2)   # (P, 3, 6)
+    dC = R @ dW                                                                     # (P, 3, 6)
+    Ju = (fx / z)[:, None] * dC[:, 0] - (fx * cam[:, 0] / z ** 2)[:, None] * dC[:, 2]
+    Jv = (fy / z)[:, None] * dC[:, 1] - (fy * cam[:, 1] / z ** 2)[:, None] * dC[:, 2]
+    return np.concatenate([ru, rv]), np.concatenate([Ju * weight[:, None], Jv * weight[:, None]])

@@ -1,0 +1,192 @@
+"""The joint multi-view PnP: Jacobian vs finite differences, ground-truth recovery, robustness to a
+wrong view, its use by the refiner, bad input."""
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from mirefine.data.synthetic import CameraRig, Corruption, make_scenario
+from mirefine.errors import InputError
+from mirefine.eval.metrics import add, rotation_error_deg, translation_error
+from mirefine.geometry import invert_rigid
+from mirefine.init.multiview_pnp import (MultiViewPnPConfig, _Group, _moved, _residuals_and_jacobian,
+                                         multiview_pnp)
+from mirefine.init.pnp import PnPConfig, pnp_from_nocs
+from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
+
+MILD = Corruption(noise=1.0, smooth_noise=0.0, blobs=0, occlusion=0.0, mask_dilate=0, mask_erode=0)
+#: Noisy predictions: per-view PnP is off by 60-770 mm ADD on these seeds (the ape: 102 mm).
+HEAVY = Corruption(noise=10.0, smooth_noise=10.0, blobs=2, occlusion=0.25)
+
+
+def run(sc, config=MultiViewPnPConfig(), views=None, hypotheses=()):
+    views = range(len(sc.gt_poses)) if views is None else views
+    return multiview_pnp([sc.pred_nocs[i] for i in views], [sc.pred_mask[i] for i in views],
+                         [sc.cameras.intrinsics[i] for i in views], [sc.cameras.world_to_camera[i] for i in views],
+                         sc.model, config, hypotheses)
+
+
+def in_camera(sc, pose, i):
+    return sc.cameras.world_to_camera[i] @ pose
+
+
+def test_jacobian_matches_finite_differences(default_model):
+    rng = np.random.default_rng(0)
+    xyz = default_model.vertices[rng.choice(len(default_model.vertices), 40, replace=False)]
+    K = np.array([[600.0, 0, 320], [0, 580.0, 240], [0, 0, 1]])
+    w2c = np.stack([np.eye(4), np.eye(4)])
+    w2c[1, :3, :3] = np.array([[0.0, 0, 1], [0, 1, 0], [-1, 0, 0]])
+    w2c[1, :3, 3] = [-600, 0, 600]
+    pose = np.eye(4)
+    pose[:3, 3] = [10, -20, 600]
+    view = np.repeat([0, 1], 20)
+    g = _Group(xyz, rng.uniform(100, 500, (40, 2)), view, np.stack([K, K]), w2c, np.array([0, 1]))
+    weight = rng.uniform(0.5, 2.0, 40)
+    r0, J = _residuals_and_jacobian(g, pose, default_model.center, weight)
+    c = pose[:3, :3] @ default_model.center + pose[:3, 3]
+    eps = 1e-6
+    for k in range(6):
+        dx = np.zeros(6)
+        dx[k] = eps
+        rp, _ = _residuals_and_jacobian(g, _moved(pose, dx, c), default_model.center, weight)
+        rm, _ = _residuals_and_jacobian(g, _moved(pose, -dx, c), default_model.center, weight)
+        np.testing.assert_allclose((rp - rm) / (2 * eps), J[:, k], rtol=1e-4, atol=1e-4)
+
+
+def test_recovers_the_ground_truth_from_clean_predictions(default_model):
+    sc = make_scenario(default_model, CameraRig(views=4), MILD, seed=3)
+    res = run(sc)
+    assert res.ok, res.reason
+    assert res.points == [1500] * 4 and min(res.inlier_fraction) > 0.9
+    assert 0 <= res.best_view < 4 and res.hypotheses == MultiViewPnPConfig().iterations
+    for i in range(4):
+        est, gt = in_camera(sc, res.pose, i), sc.gt_poses[i]
+        assert rotation_error_deg(est[:3, :3], gt[:3, :3]) < 0.5
+        assert translation_error(est[:3, 3], gt[:3, 3]) < 2.0
+
+
+def test_noisy_predictions_joint_beats_every_single_view(default_model):
+    """Noisy NOCS: each view's own PnP is far off (mostly in depth); the group's joint pose is
+    within 15% of the diameter (measured: 7-10 mm ADD on the 102 mm ape) on 3 seeded groups."""
+    for seed in range(3):
+        sc = make_scenario(default_model, CameraRig(views=4), HEAVY, seed=40 + seed)
+        res = run(sc)
+        assert res.ok, res.reason
+        joint, single = [], []
+        for i in range(4):
+            gt = sc.gt_poses[i]
+            est = in_camera(sc, res.pose, i)
+            joint.append(add(est[:3, :3], est[:3, 3], gt[:3, :3], gt[:3, 3], default_model.vertices))
+            own = pnp_from_nocs(sc.pred_nocs[i], sc.pred_mask[i], default_model, sc.cameras.intrinsics[i])
+            single.append(np.inf if not own.ok else
+                          add(own.pose[:3, :3], own.pose[:3, 3], gt[:3, :3], gt[:3, 3], default_model.vertices))
+        assert max(joint) < 0.15 * default_model.diameter, (seed, joint)
+        assert max(joint) < np.median(single), (seed, joint, single)
+
+
+def test_a_wholly_wrong_view_is_outvoted(default_model):
+    sc = make_scenario(default_model, CameraRig(views=4), Corruption(wrong_views=1), seed=103)
+    res = run(sc)
+    assert res.ok, res.reason
+    wrong = sc.wrong[0]
+    assert res.inlier_fraction[wrong] < 0.2 < min(f for i, f in enumerate(res.inlier_fraction) if i != wrong)
+    for i in range(4):
+        if i != wrong:
+            est, gt = in_camera(sc, res.pose, i), sc.gt_poses[i]
+            assert add(est[:3, :3], est[:3, 3], gt[:3, :3], gt[:3, 3], default_model.vertices) < 0.05 * default_model.diameter
+
+
+def test_views_without_correspondences_are_left_out_and_hypotheses_are_scored(default_model):
+    sc = make_scenario(default_model, CameraRig(views=2), MILD, seed=5)
+    sc.pred_mask[1][:] = False
+    # no minimal samples: the given hypothesis (view 0's PnP, carried) is all there is
+    own = pnp_from_nocs(sc.pred_nocs[0], sc.pred_mask[0], default_model, sc.cameras.intrinsics[0])
+    hyp = invert_rigid(sc.cameras.world_to_camera[0]) @ own.pose
+    res = run(sc, MultiViewPnPConfig(iterations=0), hypotheses=[hyp])
+    assert res.ok and res.points[1] == 0 and res.inlier_fraction[1] == 0.0 and res.best_view == 0
+    assert res.hypotheses == 1
+    sc.pred_mask[0][:] = False
+    empty = run(sc)
+    assert not empty.ok and "no view has 20 or more correspondences" in empty.reason
+
+
+def test_bad_input_names_what_is_wrong(default_model):
+    sc = make_scenario(default_model, CameraRig(views=2), MILD, seed=5)
+    with pytest.raises(InputError, match="equally long"):
+        multiview_pnp(sc.pred_nocs, sc.pred_mask[:1], sc.cameras.intrinsics, sc.cameras.world_to_camera, default_model)
+    with pytest.raises(InputError, match=r"view 1: nocs must have shape"):
+        multiview_pnp([sc.pred_nocs[0], sc.pred_nocs[1][:, :, :2]], sc.pred_mask, sc.cameras.intrinsics,
+                      sc.cameras.world_to_camera, default_model)
+    with pytest.raises(InputError, match="view 0 world_to_camera"):
+        multiview_pnp(sc.pred_nocs, sc.pred_mask, sc.cameras.intrinsics, [np.ones((4, 4))] * 2, default_model)
+    with pytest.raises(InputError, match="reprojection_error must be > 0"):
+        MultiViewPnPConfig(reprojection_error=0)
+    with pytest.raises(InputError, match="sample_size must be an integer >= 4"):
+        MultiViewPnPConfig(sample_size=3)
+    with pytest.raises(InputError, match="min_inlier_fraction must be in"):
+        MultiViewPnPConfig(min_inlier_fraction=1.5)
+
+
+def test_refiner_starts_from_the_joint_pose_when_every_single_view_fails(default_model):
+    """Per-view PnP made to fail everywhere: the joint PnP still gives the group a start, the
+    views are used, and the refined pose is right."""
+    sc = make_scenario(default_model, CameraRig(views=3), MILD, seed=9)
+    refiner = MultiViewRefiner(default_model, RefineConfig(pnp=PnPConfig(min_inliers=10 ** 6), iterations=10))
+    res = refiner.refine(sc.views())
+    assert res.ok and res.reference_choice.source == "joint" and res.joint.ok
+    assert all(v.status == "used" and v.pnp is not None and not v.pnp.ok for v in res.views)
+    assert np.isfinite(res.reference_choice.joint_score) and np.isnan(res.reference_choice.scores).all()
+    for i in range(3):
+        est, gt = res.poses[i], sc.gt_poses[i]
+        assert add(est[:3, :3], est[:3, 3], gt[:3, :3], gt[:3, 3], default_model.vertices) < 0.02 * default_model.diameter
+    off = MultiViewRefiner(default_model, RefineConfig(pnp=PnPConfig(min_inliers=10 ** 6), joint_init=False,
+                                                       iterations=0)).refine(sc.views())
+    assert not off.ok and off.joint is None and all(v.status == "pnp_failed" for v in off.views)
+
+
+def test_each_view_counts_with_the_detection_candidate_that_agrees(default_model):
+    """A view whose main prediction is wholly wrong but whose other candidate is right: the joint
+    PnP takes the candidate there (choice 1), and keeps the main prediction where the candidate
+    is the wrong one."""
+    sc = make_scenario(default_model, CameraRig(views=4), Corruption(wrong_views=1), seed=103)
+    wrong = sc.wrong[0]
+    right = (wrong + 1) % 4
+    cands = [[] for _ in range(4)]
+    cands[wrong] = [(sc.gt_nocs[wrong], sc.gt_mask[wrong])]
+    cands[right] = [(sc.pred_nocs[wrong], sc.pred_mask[wrong])]       # another view's wrong map: clutter here
+    res = multiview_pnp(list(sc.pred_nocs), list(sc.pred_mask), list(sc.cameras.intrinsics),
+                        list(sc.cameras.world_to_camera), default_model, candidates=cands)
+    assert res.ok and res.choice[wrong] == 1 and res.choice[right] == 0
+    assert [c for i, c in enumerate(res.choice) if i not in (wrong, right)] == [0, 0]
+    assert min(res.inlier_fraction) > 0.5
+    est, gt = in_camera(sc, res.pose, wrong), sc.gt_poses[wrong]
+    assert add(est[:3, :3], est[:3, 3], gt[:3, :3], gt[:3, 3], default_model.vertices) < 0.05 * default_model.diameter
+    # the refiner uses the chosen candidate's maps for that view
+    views = [replace(v, candidates=tuple(cands[i])) for i, v in enumerate(sc.views())]
+    out = MultiViewRefiner(default_model, RefineConfig(iterations=5)).refine(views)
+    assert out.views[wrong].candidate == 1 and out.views[wrong].status == "used"
+    assert [v.candidate for i, v in enumerate(out.views) if i != wrong] == [0, 0, 0]
+    with pytest.raises(InputError, match=r"candidates must hold one list per view \(4\), got 2"):
+        multiview_pnp(list(sc.pred_nocs), list(sc.pred_mask), list(sc.cameras.intrinsics),
+                      list(sc.cameras.world_to_camera), default_model, candidates=cands[:2])
+
+
+def test_refining_from_the_joint_pose_recovers_what_the_paper_start_cannot(default_model):
+    """Noisy predictions (each view's own PnP 60-770 mm off): started from the joint PnP, the
+    refinement lands within 5% of the diameter in all 4 views (measured 1.2-3.9 mm on the 102 mm
+    ape); started as the paper does, from the best view's own PnP, it fails every group."""
+    joint = MultiViewRefiner(default_model)
+    paper = MultiViewRefiner(default_model, RefineConfig(joint_init=False))
+    for seed in range(3):
+        sc = make_scenario(default_model, CameraRig(views=4), HEAVY, seed=40 + seed)
+        res = joint.refine(sc.views())
+        rc = res.reference_choice
+        assert rc.source == "joint" and rc.agreement_joint > rc.agreement_view, (seed, rc)
+        errs = [add(res.poses[i][:3, :3], res.poses[i][:3, 3], sc.gt_poses[i][:3, :3], sc.gt_poses[i][:3, 3],
+                    default_model.vertices) for i in range(4)]
+        assert max(errs) < 0.05 * default_model.diameter, (seed, errs)
+        old = paper.refine(sc.views())
+        assert old.joint is None and old.reference_choice.source == "view"
+        gt = sc.gt_poses[0]
+        assert add(old.poses[0][:3, :3], old.poses[0][:3, 3], gt[:3, :3], gt[:3, 3],
+                   default_model.vertices) > 0.1 * default_model.diameter
