@@ -47,6 +47,8 @@ def main() -> None:
     ap.add_argument("--views", type=int, default=4)
     ap.add_argument("--steps", type=int, default=600)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--pred-cache", type=Path, default=None,
+                    help="the synthetic-only network's predictions, kept by benchmarks/real_lmo.py --pred-cache")
     ap.add_argument("--work", type=Path, default=None, help="keep the autolabel run here (default: a temporary folder)")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "autolabel_lmo.json")
     args = ap.parse_args()
@@ -92,7 +94,8 @@ def main() -> None:
                                 "correct_of_labeled": success_rate(poses, gts, model, models.info[o].is_symmetric,
                                                                    set(poses)) if poses else None}
         keep_rule = keep_rule_table(doc.get("candidates", []), scene, models, args.views)
-        before = evaluate(models, scene, args.checkpoint, args.objects, args.seeds, im_ids=split_b)
+        before = evaluate(models, scene, args.checkpoint, args.objects, args.seeds, im_ids=split_b,
+                          pred_cache=args.pred_cache)
         after = evaluate(models, scene, work / "train" / "model.pt", args.objects, args.seeds, im_ids=split_b)
     print_table(before, f"split B ({len(split_b)} frames): synthetic-only network {args.checkpoint}")
     print_table(after, f"split B ({len(split_b)} frames): fine-tuned on split A's autolabels")

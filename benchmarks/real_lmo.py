@@ -12,6 +12,8 @@ averaged over the grouping seeds for random groups and also given for closest / 
 from __future__ import annotations
 
 import argparse
+import copy
+import json
 import sys
 import tempfile
 import time
@@ -30,21 +32,27 @@ PAPER_LMO = {"PnP": 27.0, "DR1": 28.9, "DR2": 60.41, "DR4": 74.82, "DR4_closest"
 #: The same table per object: (no refinement, DR4 random).
 PAPER_LMO_OBJECTS = {1: (26.1, 79.81), 5: (37.8, 88.05), 6: (6.3, 41.82), 8: (43.7, 98.67), 9: (23.4, 87.01),
                      10: (22.7, 43.08), 11: (43.0, 75.57), 12: (12.9, 84.51)}
-KEYS = ["recall", "mask_iou", "PnP", "DR1", "DR2", "DR4", "DR4_closest", "DR4_furthest", "PnP_detected", "DR4_detected"]
+KEYS = ["recall", "mask_iou", "PnP", "DR1", "DR2", "DR4_start", "DR4", "DR4_closest", "DR4_furthest", "PnP_detected", "DR4_detected"]
 
 
 def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, gt_dir=None, log=print,
-             predict_config=None) -> dict:
+             predict_config=None, refine_config=None, pred_cache=None) -> dict:
     """Per-object rows (see the module docstring) for the frames ``im_ids`` (default all);
-    ``predict_config``: the :class:`PredictConfig` of the predictions (default: its defaults)."""
+    ``predict_config``: the :class:`PredictConfig` of the predictions (default: its defaults);
+    ``refine_config``: the :class:`RefineConfig` (default: its defaults); ``pred_cache``: a
+    folder that keeps the predictions (and detected boxes) for a later run with the same
+    checkpoint and predict settings (checked against its ``cache.json``)."""
+    from dataclasses import asdict, replace
+
     from mirefine.data.predictions import prediction_path, read_prediction
+    from mirefine.errors import InputError
     from mirefine.data.scene_tools import render_scene_gt
     from mirefine.nets.predict import PredictConfig, detected_instances, predict_scene
     from mirefine.nets.train import load_network
     from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
     from mirefine.refine.scene_run import refine_scene, symmetries_for
 
-    config = RefineConfig()
+    config = RefineConfig() if refine_config is None else refine_config
     predict_config = PredictConfig() if predict_config is None else predict_config
     net = load_network(checkpoint)
     wanted = set(scene.im_ids if im_ids is None else im_ids)
@@ -53,15 +61,34 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
         if gt_dir is None:
             gt_dir = Path(tmp) / "gt"
             render_scene_gt(models, scene, gt_dir, im_ids=sorted(wanted))
-        pred_dir = Path(tmp) / "pred"
+        pred_dir = Path(tmp) / "pred" if pred_cache is None else Path(pred_cache)
+        key = {"checkpoint": str(checkpoint), "checkpoint_bytes": Path(checkpoint).stat().st_size,
+               "predict_config": asdict(predict_config)}
+        if pred_cache is not None:
+            pred_dir.mkdir(parents=True, exist_ok=True)
+            stamp = pred_dir / "cache.json"
+            if stamp.is_file():
+                old = {k: v for k, v in json.loads(stamp.read_text()).items() if k in key}
+                if old != key:
+                    raise InputError(f"{stamp}: the cached predictions were made with other settings; use another "
+                                     f"--pred-cache folder (cached {old}, now {key})")
+            else:
+                stamp.write_text(json.dumps(key, indent=1))
         for obj_id in objects:
             t0 = time.perf_counter()
             info, model = models.info[obj_id], models.load(obj_id)
             gts = {i: g for i, g in scene.gt_of(obj_id).items() if i in wanted}
             if not gts:
                 continue
-            records = predict_scene(scene, obj_id, out_dir=pred_dir, im_ids=sorted(wanted), net=net, model=model,
-                                    cfg=predict_config)
+            cached = pred_dir / f"boxes_{obj_id:06d}.json"
+            records = json.loads(cached.read_text()) if pred_cache is not None and cached.is_file() else []
+            if wanted <= {r["im_id"] for r in records}:
+                records = [r for r in records if r["im_id"] in wanted]
+            else:
+                records = predict_scene(scene, obj_id, out_dir=pred_dir, im_ids=sorted(wanted), net=net, model=model,
+                                        cfg=predict_config, overwrite=True)
+                if pred_cache is not None:
+                    write_json(cached, records)
             detected = detected_instances(scene, obj_id, records) & set(gts)          # box IoU >= 0.5
             recall = len(detected) / len(gts)
             ious, nocs_err = [], []
@@ -84,18 +111,22 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
             row = {"frames": len(gts), "recall": 100 * recall, "mask_iou": float(np.mean(ious)),
                    "nocs_err_mm": float(np.median(nocs_err)) if nocs_err else None,
                    "PnP": success(pnp), "PnP_detected": success(pnp, detected)}
-            runs = [(1, "random", seeds[:1]), (2, "random", seeds), (4, "random", seeds),
-                    (4, "closest", seeds[:1]), (4, "furthest", seeds[:1])]
-            for n, strategy, run_seeds in runs:
+            # the starting pose the refinement gets (reference choice, no optimization): same renderer
+            start_only = copy.copy(refiner)
+            start_only.config = replace(config, iterations=0, keep_better=False)
+            runs = [(1, "random", seeds[:1], refiner, ""), (2, "random", seeds, refiner, ""),
+                    (4, "random", seeds, start_only, "_start"), (4, "random", seeds, refiner, ""),
+                    (4, "closest", seeds[:1], refiner, ""), (4, "furthest", seeds[:1], refiner, "")]
+            for n, strategy, run_seeds, run_refiner, suffix in runs:
                 vals, vals_det = [], []
                 for seed in run_seeds:
-                    est, _ = refine_scene(models, scene, obj_id, views=n, strategy=strategy, seed=seed, config=config,
-                                          pred_dir=pred_dir, relative_poses="gt", refiner=refiner, im_ids=sorted(gts),
-                                          log=lambda m: None)
+                    est, _ = refine_scene(models, scene, obj_id, views=n, strategy=strategy, seed=seed,
+                                          config=run_refiner.config, pred_dir=pred_dir, relative_poses="gt",
+                                          refiner=run_refiner, im_ids=sorted(gts), log=lambda m: None)
                     poses = {e.im_id: e.model_to_camera for e in est}
                     vals.append(success(poses))
                     vals_det.append(success(poses, detected))
-                key = f"DR{n}" if strategy == "random" else f"DR{n}_{strategy}"
+                key = (f"DR{n}" if strategy == "random" else f"DR{n}_{strategy}") + suffix
                 row[key] = float(np.mean(vals))
                 row[key + "_detected"] = float(np.mean(vals_det))
             row["seconds"] = time.perf_counter() - t0
@@ -113,7 +144,7 @@ def mean_row(table: dict) -> dict:
 
 def print_table(table: dict, title: str) -> None:
     print(f"\n{title}")
-    cols = ["recall", "mask_iou", "PnP", "DR1", "DR2", "DR4", "DR4_closest", "DR4_furthest", "DR4_detected"]
+    cols = ["recall", "mask_iou", "PnP", "DR1", "DR2", "DR4_start", "DR4", "DR4_closest", "DR4_furthest", "DR4_detected"]
     print(f"{'object':<14}" + "".join(f"{c:>14}" for c in cols))
     for o, r in table.items():
         print(f"{NAMES.get(o, o):<14}" + "".join(f"{r[c]:>14.2f}" for c in cols))
@@ -127,6 +158,10 @@ def main() -> None:
     add_lmo_arguments(ap)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     add_predict_arguments(ap)
+    ap.add_argument("--pred-cache", type=Path, default=None,
+                    help="keep the predictions in this folder and reuse them on a later run with the same settings")
+    ap.add_argument("--no-joint-init", action="store_true",
+                    help="start only from the views' own PnP poses (the paper's initialization)")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "real_lmo.json")
     args = ap.parse_args()
 
@@ -141,11 +176,15 @@ def main() -> None:
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")
     t0 = time.perf_counter()
-    table = evaluate(models, scene, args.checkpoint, args.objects, args.seeds, predict_config=predict_config)
+    from mirefine.refine.refiner import RefineConfig
+
+    refine_config = RefineConfig(joint_init=not args.no_joint_init)
+    table = evaluate(models, scene, args.checkpoint, args.objects, args.seeds, predict_config=predict_config,
+                     refine_config=refine_config, pred_cache=args.pred_cache)
     print_table(table, f"real LM-O frames, network {args.checkpoint} (ADD(-S) success %, all instances)")
     doc = {"benchmark": "real_lmo", "checkpoint": str(args.checkpoint), "objects": table, "mean": mean_row(table),
            "paper": PAPER_LMO, "paper_objects": PAPER_LMO_OBJECTS, "seeds": args.seeds,
-           "predict_config": asdict(predict_config), "seconds": time.perf_counter() - t0}
+           "predict_config": asdict(predict_config), "joint_init": refine_config.joint_init, "seconds": time.perf_counter() - t0}
     print(f"wrote {write_json(args.out, doc)}")
 
 

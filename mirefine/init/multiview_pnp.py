@@ -46,25 +46,30 @@ class MultiViewPnPConfig:
         min_points: views with fewer finite correspondences are left out.
         min_inlier_fraction: the winner fails ("no consensus") below this fraction of inliers
             over the used views (each view weighted alike).
-        max_points_per_view: correspondences per view are subsampled to this many.
+        max_points_per_view: correspondences per view are subsampled to this many. On the real
+            LM-O predictions (``benchmarks/joint_pnp.py``, 4 objects) 100 iterations and 600
+            points gave the same success as 200 and 1,500 (53.0% vs 53.3%) in half the time.
+        max_symmetries: a symmetric object's predictions are also read in up to this many of
+            its other symmetric frames (see :func:`multiview_pnp`).
         seed: seeds the subsampling and the minimal samples.
     """
 
     reprojection_error: float = 8.0
-    iterations: int = 200
+    iterations: int = 100
     sample_size: int = 6
     local_optimizations: int = 4
     lm_rounds: int = 3
     min_points: int = 20
     min_inlier_fraction: float = 0.1
-    max_points_per_view: int = 1500
+    max_points_per_view: int = 600
+    max_symmetries: int = 7
     seed: int = 0
 
     def __post_init__(self):
         if not (np.isfinite(self.reprojection_error) and self.reprojection_error > 0):
             raise InputError(f"MultiViewPnPConfig.reprojection_error must be > 0 pixels, got {self.reprojection_error!r}")
         for name, low in (("iterations", 0), ("sample_size", 4), ("local_optimizations", 1), ("lm_rounds", 1),
-                          ("min_points", 4), ("max_points_per_view", 4)):
+                          ("min_points", 4), ("max_points_per_view", 4), ("max_symmetries", 0)):
             v = getattr(self, name)
             if isinstance(v, bool) or int(v) != v or v < low:
                 raise InputError(f"MultiViewPnPConfig.{name} must be an integer >= {low}, got {v!r}")
@@ -163,7 +168,7 @@ class _Group:
 
 def multiview_pnp(nocs_maps, masks, intrinsics, world_to_camera, model: ObjectModel,
                   config: MultiViewPnPConfig = MultiViewPnPConfig(), hypotheses=(),
-                  candidates=None) -> MultiViewPnPResult:
+                  candidates=None, symmetries=None) -> MultiViewPnPResult:
     """One model-to-world pose from the predicted NOCS maps and masks of several views.
 
     Args:
@@ -174,6 +179,10 @@ def multiview_pnp(nocs_maps, masks, intrinsics, world_to_camera, model: ObjectMo
         candidates: per view a list of other ``(nocs, mask)`` predictions (the detector's
             other candidates); each view counts with whichever of its predictions agrees best
             with the pose, and the result says which (``choice``).
+        symmetries: ``(S, 4, 4)`` model-frame symmetry transforms (identity first). A network
+            may predict a symmetric object's coordinates in a different symmetric frame in each
+            view; each view then counts in whichever frame agrees best (at most
+            ``max_symmetries`` of them, evenly spaced).
 
     Never raises for a group that cannot be solved: the result says why (``reason``).
     """
@@ -186,6 +195,13 @@ def multiview_pnp(nocs_maps, masks, intrinsics, world_to_camera, model: ObjectMo
     if candidates is not None and len(candidates) != n_views:
         raise InputError(f"multiview_pnp: candidates must hold one list per view ({n_views}), got {len(candidates)}")
     rng = np.random.default_rng(config.seed)
+    frames = [np.eye(4)]
+    if symmetries is not None and len(symmetries) > 1:
+        sym = np.asarray(symmetries, dtype=np.float64)
+        if sym.ndim != 3 or sym.shape[1:] != (4, 4):
+            raise InputError(f"multiview_pnp: symmetries must be (S, 4, 4), got {sym.shape}")
+        keep = np.unique(np.linspace(1, len(sym) - 1, min(config.max_symmetries, len(sym) - 1)).round().astype(int))
+        frames += list(sym[keep])
     xyz, uv, view, Ks, w2cs, owner, alt, used, points = [], [], [], [], [], [], [], [], []
     for f in range(n_views):
         intr = intrinsics[f]
@@ -211,16 +227,17 @@ def multiview_pnp(nocs_maps, masks, intrinsics, world_to_camera, model: ObjectMo
             if len(p2) > config.max_points_per_view:
                 pick = rng.choice(len(p2), config.max_points_per_view, replace=False)
                 p2, p3 = p2[pick], p3[pick]
-            xyz.append(p3)
-            uv.append(p2)
-            view.append(np.full(len(p2), len(Ks)))
-            Ks.append(intr.matrix)
-            w2cs.append(T)
-            owner.append(len(used))
-            alt.append(a)
+            for S in frames:                         # the prediction read in each symmetric frame
+                xyz.append(p3 @ S[:3, :3].T + S[:3, 3])
+                uv.append(p2)
+                view.append(np.full(len(p2), len(Ks)))
+                Ks.append(intr.matrix)
+                w2cs.append(T)
+                owner.append(len(used))
+                alt.append(a)
         if len(Ks) > n_before:
             used.append(f)
-        points.append(int(sum(len(x) for x in xyz[n_before:])))
+        points.append(int(sum(len(x) for x in xyz[n_before::len(frames)])))
     empty = MultiViewPnPResult(None, "", points, [0.0] * n_views, [float("nan")] * n_views, 0, [-1] * n_views)
     if not used:
         empty.reason = f"no view has {config.min_points} or more correspondences"

@@ -325,7 +325,8 @@ class MultiViewRefiner:
         w2c = [np.asarray(v.world_to_camera, dtype=np.float64) for v in views]
         hyps = [invert_rigid(w2c[i]) @ inits[i].pose for i in with_pred if inits[i].ok]
         return multiview_pnp([v.nocs for v in views], [v.mask for v in views], [v.intrinsics for v in views],
-                             w2c, self.model, cfg.joint_pnp, hyps, [list(v.candidates) for v in views])
+                             w2c, self.model, cfg.joint_pnp, hyps, [list(v.candidates) for v in views],
+                             self.symmetries)
 
     def prepare_crops(self, views: Sequence[View]):
         """Crops, crop intrinsics and cropped predictions (torch) of ``views``: predicted points

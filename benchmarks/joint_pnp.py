@@ -1,0 +1,100 @@
+"""The joint multi-view PnP alone (no rendering, no refinement) against each view's own PnP, on
+real LM-O predictions kept by ``benchmarks/real_lmo.py --pred-cache DIR``:
+
+    python benchmarks/joint_pnp.py --pred-cache data/pred_cache [--objects ...] [--seeds 0 1 2]
+
+Groups of ``--views`` random views (the refiner's grouping, relative cameras from the object's
+ground truth as in the paper); ADD(-S) < 10% of the diameter over all annotated instances.
+Columns: ``PnP`` (each view alone), ``joint`` (one pose per group from every view's main
+prediction), ``joint+cand`` (each view may count with another of its detection candidates).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import asdict, replace
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+from benchmarks.common import NAMES, default_lmo, success_rate, write_json  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--lmo", type=Path, default=default_lmo())
+    ap.add_argument("--pred-cache", type=Path, required=True, help="predictions kept by real_lmo.py --pred-cache")
+    ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
+    ap.add_argument("--views", type=int, default=4)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--iterations", type=int, default=None, help="MultiViewPnPConfig.iterations (default: its default)")
+    ap.add_argument("--max-points", type=int, default=None, help="MultiViewPnPConfig.max_points_per_view")
+    ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "joint_pnp.json")
+    args = ap.parse_args()
+
+    from mirefine.data.bop import BopModels, BopScene
+    from mirefine.data.predictions import prediction_path, read_prediction
+    from mirefine.errors import InputError
+    from mirefine.geometry import invert_rigid
+    from mirefine.init.multiview_pnp import MultiViewPnPConfig, multiview_pnp
+    from mirefine.init.pnp import PnPConfig, pnp_from_nocs
+    from mirefine.refine.grouping import group_views
+    from mirefine.refine.scene_run import symmetries_for
+
+    config = MultiViewPnPConfig()
+    if args.iterations is not None:
+        config = replace(config, iterations=args.iterations)
+    if args.max_points is not None:
+        config = replace(config, max_points_per_view=args.max_points)
+    models = BopModels(args.lmo / "models")
+    scene = BopScene(args.lmo / "test" / "000002")
+    table, t0 = {}, time.perf_counter()
+    for o in args.objects:
+        info, model = models.info[o], models.load(o)
+        gts = scene.gt_of(o)
+        frames = [i for i in sorted(gts) if prediction_path(args.pred_cache, i, o).is_file()]
+        if not frames:
+            raise InputError(f"{args.pred_cache}: no prediction of obj_id {o}; run benchmarks/real_lmo.py --pred-cache")
+        preds = {i: read_prediction(prediction_path(args.pred_cache, i, o), scene.image_size) for i in frames}
+        own = {}
+        for i in frames:
+            if preds[i].mask.any():
+                r = pnp_from_nocs(preds[i].nocs, preds[i].mask, model, scene.cameras[i].intrinsics, PnPConfig())
+                if r.ok:
+                    own[i] = r.pose
+        w2c = {i: gts[i].model_to_camera for i in frames}
+        sym = symmetries_for(info, 36)
+        row = {"PnP": success_rate(own, gts, model, info.is_symmetric)}
+        for name, with_candidates in (("joint", False), ("joint+cand", True)):
+            vals, seconds = [], []
+            for seed in args.seeds:
+                est = {}
+                for g in group_views(np.stack([w2c[i] for i in frames]), args.views, "random", seed):
+                    ids = [frames[k] for k in g]
+                    t = time.perf_counter()
+                    r = multiview_pnp([preds[i].nocs for i in ids], [preds[i].mask for i in ids],
+                                      [scene.cameras[i].intrinsics for i in ids], [w2c[i] for i in ids], model,
+                                      replace(config, seed=seed),
+                                      [invert_rigid(w2c[i]) @ own[i] for i in ids if i in own],
+                                      [preds[i].candidates() if with_candidates else [] for i in ids], sym)
+                    seconds.append(time.perf_counter() - t)
+                    if r.ok:
+                        est.update({i: w2c[i] @ r.pose for i in ids})
+                vals.append(success_rate(est, gts, model, info.is_symmetric))
+            row[name] = float(np.mean(vals))
+            row[name + "_s_per_group"] = float(np.median(seconds))
+        table[o] = row
+        print(f"obj {o:>2} {NAMES.get(o, ''):<12} PnP {row['PnP']:5.1f}  joint {row['joint']:5.1f}  "
+              f"joint+cand {row['joint+cand']:5.1f}  ({row['joint+cand_s_per_group']:.2f} s per group)", flush=True)
+    mean = {k: float(np.mean([r[k] for r in table.values()])) for k in ("PnP", "joint", "joint+cand")}
+    print(f"mean             PnP {mean['PnP']:5.1f}  joint {mean['joint']:5.1f}  joint+cand {mean['joint+cand']:5.1f}")
+    doc = {"benchmark": "joint_pnp", "pred_cache": str(args.pred_cache), "config": asdict(config), "views": args.views, "seeds": args.seeds,
+           "objects": table, "mean": mean, "seconds": time.perf_counter() - t0}
+    print(f"wrote {write_json(args.out, doc)}")
+
+
+if __name__ == "__main__":
+    main()
