@@ -219,3 +219,15 @@ def test_each_view_may_predict_in_another_symmetric_frame(default_model):
     with pytest.raises(InputError, match=r"symmetries must be \(S, 4, 4\)"):
         multiview_pnp(list(sc.pred_nocs), list(sc.pred_mask), list(sc.cameras.intrinsics),
                       list(sc.cameras.world_to_camera), default_model, symmetries=np.zeros((2, 3, 3)))
+
+
+def test_a_view_with_only_a_candidate_takes_part(default_model):
+    """A view whose main prediction is empty but whose candidate shows the object is used
+    through the joint PnP (with that candidate's maps)."""
+    sc = make_scenario(default_model, CameraRig(views=3), MILD, seed=9)
+    views = sc.views()
+    views[1] = replace(views[1], nocs=np.zeros_like(sc.pred_nocs[1]), mask=np.zeros_like(sc.pred_mask[1]),
+                       candidates=((sc.pred_nocs[1], sc.pred_mask[1]),))
+    res = MultiViewRefiner(default_model, RefineConfig(iterations=5)).refine(views)
+    assert res.ok and res.views[1].status == "used" and res.views[1].candidate == 1 and res.joint.choice[1] == 1
+    assert res.views[1].iou > 0.8

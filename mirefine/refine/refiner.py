@@ -393,8 +393,8 @@ class MultiViewRefiner:
         reports = []
         for i, (v, r) in enumerate(zip(views, inits)):
             status = "no_prediction" if r is None else ("used" if r.ok else "pnp_failed")
-            if status == "pnp_failed" and joint_ok and joint.points[i] > 0:
-                status = "used"                      # its correspondences took part in the joint PnP
+            if status != "used" and joint_ok and joint.points[i] > 0:
+                status = "used"                      # its correspondences (or a candidate's) took part in the joint PnP
             reports.append(ViewReport(i, v.name, status, r, candidate=chosen[i]))
         active = [i for i, r in enumerate(reports) if r.status == "used"]
         result = RefineResult(ok=False, initial_poses=[None if r is None or not r.ok else r.pose for r in inits],
@@ -409,7 +409,7 @@ class MultiViewRefiner:
         w2c = np.stack([np.asarray(v.world_to_camera, dtype=np.float64) for v in sub])
 
         # ---- reference frame: the best of the views' own PnP poses and the joint PnP
-        own = [k for k, i in enumerate(active) if inits[i].ok]
+        own = [k for k, i in enumerate(active) if inits[i] is not None and inits[i].ok]
         candidates = [invert_rigid(w2c[k]) @ inits[active[k]].pose for k in own]
         if joint_ok:
             candidates.append(joint.pose)
