@@ -30,7 +30,8 @@ import numpy as np
 from ..errors import InputError
 from ..geometry import Intrinsics, as_rigid
 from ..models import ObjectModel
-from .pnp import correspondences
+from ..rotations import axis_angle_to_matrix
+from .pnp import checked_correspondences
 
 
 @dataclass(frozen=True)
@@ -108,15 +109,6 @@ class MultiViewPnPResult:
     def best_view(self) -> int:
         """The view with the largest inlier fraction (-1 on failure)."""
         return int(np.argmax(self.inlier_fraction)) if self.ok else -1
-
-
-def _rodrigues(w: np.ndarray) -> np.ndarray:
-    theta = float(np.linalg.norm(w))
-    if theta < 1e-12:
-        return np.eye(3)
-    k = w / theta
-    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(theta) * Kx + (1 - np.cos(theta)) * Kx @ Kx
 
 
 class _Group:
@@ -211,17 +203,8 @@ def multiview_pnp(nocs_maps, masks, intrinsics, world_to_camera, model: ObjectMo
         options = [(nocs_maps[f], masks[f])] + list(candidates[f] if candidates is not None else [])
         n_before = len(Ks)
         for a, (nocs, mask) in enumerate(options):
-            mask = np.asarray(mask, dtype=bool)
-            nocs = np.asarray(nocs)
-            what = f"view {f}" + (f" candidate {a}" if a else "")
-            if nocs.shape != mask.shape + (3,):
-                raise InputError(f"{what}: nocs must have shape {mask.shape + (3,)} (the mask's, plus 3), got {nocs.shape}")
-            if (mask.shape[1], mask.shape[0]) != intr.size:
-                raise InputError(f"{what}: mask is {mask.shape[1]}x{mask.shape[0]} but its intrinsics are for "
-                                 f"{intr.width}x{intr.height}")
-            p2, p3 = correspondences(nocs, mask, model)
-            ok = np.all(np.isfinite(p3), axis=1)
-            p2, p3 = p2[ok], p3[ok]
+            where = f"view {f}" + (f" candidate {a}" if a else "") + ": "
+            p2, p3 = checked_correspondences(nocs, mask, model, intr, where)
             if len(p2) < config.min_points:
                 continue
             if len(p2) > config.max_points_per_view:
@@ -346,7 +329,7 @@ def _local_optimization(g: _Group, pose: np.ndarray, thr: float, rounds: int, ce
 
 def _moved(pose: np.ndarray, x: np.ndarray, c: np.ndarray) -> np.ndarray:
     U = np.eye(4)
-    U[:3, :3] = _rodrigues(x[:3])
+    U[:3, :3] = axis_angle_to_matrix(x[:3])
     U[:3, 3] = c - U[:3, :3] @ c + x[3:]
     return U @ pose
 

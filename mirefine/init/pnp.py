@@ -70,6 +70,21 @@ def correspondences(nocs: np.ndarray, mask: np.ndarray, model: ObjectModel):
     return uv, xyz
 
 
+def checked_correspondences(nocs, mask, model: ObjectModel, intrinsics: Intrinsics, where: str = ""):
+    """:func:`correspondences` of the finite model points, after checking the maps' shapes
+    against each other and the intrinsics (errors start with ``where``, e.g. ``"view 2: "``)."""
+    nocs = np.asarray(nocs)
+    mask = np.asarray(mask, dtype=bool)
+    if nocs.shape != mask.shape + (3,):
+        raise InputError(f"{where}nocs must have shape {mask.shape + (3,)} (the mask's, plus 3), got {nocs.shape}")
+    if (mask.shape[1], mask.shape[0]) != intrinsics.size:
+        raise InputError(f"{where}mask is {mask.shape[1]}x{mask.shape[0]} but the intrinsics are for "
+                         f"{intrinsics.width}x{intrinsics.height}")
+    uv, xyz = correspondences(nocs, mask, model)
+    ok = np.all(np.isfinite(xyz), axis=1)
+    return uv[ok], xyz[ok]
+
+
 def pnp_from_nocs(nocs, mask, model: ObjectModel, intrinsics: Intrinsics,
                   config: PnPConfig = PnPConfig()) -> PnPResult:
     """Estimate the model-to-camera pose of one view from its predicted NOCS map and mask.
@@ -78,16 +93,7 @@ def pnp_from_nocs(nocs, mask, model: ObjectModel, intrinsics: Intrinsics,
     """
     import cv2
 
-    nocs = np.asarray(nocs)
-    mask = np.asarray(mask, dtype=bool)
-    if nocs.shape != mask.shape + (3,):
-        raise InputError(f"nocs must have shape {mask.shape + (3,)} (the mask's, plus 3), got {nocs.shape}")
-    if (mask.shape[1], mask.shape[0]) != intrinsics.size:
-        raise InputError(f"mask is {mask.shape[1]}x{mask.shape[0]} but the intrinsics are for "
-                         f"{intrinsics.width}x{intrinsics.height}")
-    uv, xyz = correspondences(nocs, mask, model)
-    ok = np.all(np.isfinite(xyz), axis=1)
-    uv, xyz = uv[ok], xyz[ok]
+    uv, xyz = checked_correspondences(nocs, mask, model, intrinsics)
     n = len(uv)
     if n < config.min_points:
         return PnPResult(None, f"too few points ({n} < {config.min_points})", n, 0, float("nan"))
