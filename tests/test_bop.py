@@ -129,3 +129,19 @@ def test_prediction_files_keep_the_other_detection_candidates(tmp_path):
     np.savez(bad, nocs=nocs, mask=mask, cand_crop=np.zeros((1, 3)), cand_mask=c_mask[None], cand_nocs=c_nocs[None])
     with pytest.raises(InputError, match="cand_crop' needs finite x0, y0 and a side > 0"):
         read_prediction(bad)
+
+
+def test_prediction_files_keep_the_detection_heatmap(tmp_path):
+    nocs = np.zeros((48, 64, 3), np.float32)
+    mask = np.zeros((48, 64), bool)
+    heat = np.random.default_rng(2).uniform(0, 1, (24, 32)).astype(np.float32)
+    pred = read_prediction(write_prediction(tmp_path / "h.npz", nocs, mask, detect_prob=heat))
+    assert pred.detect_prob.dtype == np.float32 and pred.detect_prob.shape == (24, 32)
+    np.testing.assert_allclose(pred.detect_prob, heat, atol=1e-3)                 # float16 storage
+    assert read_prediction(write_prediction(tmp_path / "n.npz", nocs, mask)).detect_prob is None
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, nocs=nocs, mask=mask, detect_prob=np.full((24, 32), 1.5, np.float16))
+    with pytest.raises(InputError, match=r"bad.npz: field 'detect_prob' must hold probabilities in \[0, 1\]"):
+        read_prediction(bad)
+    with pytest.raises(InputError, match=r"field 'detect_prob' must be a 2D map \(h, w\), got shape \(4,\)"):
+        write_prediction(tmp_path / "b2.npz", nocs, mask, detect_prob=np.zeros(4))

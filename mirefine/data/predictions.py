@@ -5,7 +5,10 @@
 * optionally the other detection candidates, as the network's crops: ``cand_nocs``
   ``(C, S, S, 3)`` float16, ``cand_mask`` ``(C, S, S)`` bool and ``cand_crop`` ``(C, 3)``, each
   crop's ``x0, y0, side`` in image pixels (:class:`mirefine.refine.crops.Crop`). The multi-view
-  PnP may pick one of them where it agrees with the other views better than ``mask`` does.
+  PnP may pick one of them where it agrees with the other views better than ``mask`` does;
+* optionally ``detect_prob``: ``(h, w)`` float16 in [0, 1], the detector's mask probability over
+  the whole image at any resolution (pixel centres map as ``u' = (u + 0.5) * w / W - 0.5``), for
+  the multi-view detection vote (:mod:`mirefine.nets.group_detect`).
 """
 from __future__ import annotations
 
@@ -20,32 +23,37 @@ from ..io import save_npz
 
 @dataclass(frozen=True)
 class Prediction:
-    """One image's prediction: image-sized ``nocs`` and ``mask``, and ``candidate_crops``, the
-    other detection candidates as ``(Crop, mask (S, S), nocs (S, S, 3))``."""
+    """One image's prediction: image-sized ``nocs`` and ``mask``, ``candidate_crops``, the
+    other detection candidates as ``(Crop, mask (S, S), nocs (S, S, 3))``, and ``detect_prob``,
+    the whole-image detection heatmap (float32) or None."""
 
     nocs: np.ndarray
     mask: np.ndarray
     candidate_crops: tuple = ()
+    detect_prob: np.ndarray | None = None
 
     def candidates(self) -> list:
         """The other candidates as image-sized ``(nocs, mask)``, as :attr:`nocs` and :attr:`mask`."""
         h, w = self.mask.shape
-        out = []
-        for crop, mask, nocs in self.candidate_crops:
-            m = crop.paste(mask, w, h, fill=False)
-            n = crop.paste(nocs.astype(np.float32), w, h, fill=0.0)
-            n[~m] = 0.0
-            out.append((n, m))
-        return out
+        return [crop_to_image(crop, mask, nocs, w, h) for crop, mask, nocs in self.candidate_crops]
+
+
+def crop_to_image(crop, mask, nocs, width: int, height: int) -> tuple:
+    """A crop's prediction ``(Crop, mask (S, S), nocs (S, S, 3))`` as image-sized ``(nocs, mask)``
+    (nearest crop pixel; NOCS 0 outside the mask)."""
+    m = crop.paste(mask, width, height, fill=False)
+    n = crop.paste(np.asarray(nocs, np.float32), width, height, fill=0.0)
+    n[~m] = 0.0
+    return n, m
 
 
 def prediction_path(folder, im_id: int, obj_id: int) -> Path:
     return Path(folder) / f"{im_id:06d}_{obj_id:06d}.npz"
 
 
-def write_prediction(path, nocs, mask, candidates=()) -> Path:
+def write_prediction(path, nocs, mask, candidates=(), detect_prob=None) -> Path:
     """Write one prediction file (atomically); ``candidates``: ``(Crop, mask, nocs)`` crops of the
-    other detection candidates, all of one crop size."""
+    other detection candidates, all of one crop size; ``detect_prob``: the detection heatmap."""
     nocs = np.asarray(nocs, dtype=np.float32)
     mask = np.asarray(mask, dtype=bool)
     _check(nocs, mask, str(path), None)
@@ -55,6 +63,9 @@ def write_prediction(path, nocs, mask, candidates=()) -> Path:
         arrays["cand_mask"] = np.stack([np.asarray(m, bool) for _, m, _ in candidates])
         arrays["cand_nocs"] = np.stack([np.clip(np.asarray(n, np.float32), 0, 1) for _, _, n in candidates]).astype(np.float16)
         _check_candidates(arrays, str(path))
+    if detect_prob is not None:
+        arrays["detect_prob"] = np.asarray(detect_prob, np.float32).astype(np.float16)
+        _check_heatmap(arrays["detect_prob"], str(path))
     return save_npz(path, **arrays)
 
 
@@ -70,6 +81,7 @@ def read_prediction(path, image_size: tuple[int, int] | None = None) -> Predicti
                     raise InputError(f"{path}: missing array {key!r} (has {sorted(data.files)})")
             nocs, mask = data["nocs"], data["mask"]
             cand = {k: data[k] for k in ("cand_crop", "cand_mask", "cand_nocs") if k in data}
+            heat = data["detect_prob"] if "detect_prob" in data else None
     except (ValueError, OSError) as exc:
         raise InputError(f"{path}: not a readable .npz file: {exc}") from None
     _check(nocs, mask, str(path), image_size)
@@ -81,7 +93,17 @@ def read_prediction(path, image_size: tuple[int, int] | None = None) -> Predicti
         size = cand["cand_mask"].shape[1]
         crops = tuple((Crop(float(x0), float(y0), float(side), size), m.astype(bool), n)
                       for (x0, y0, side), m, n in zip(cand["cand_crop"], cand["cand_mask"], cand["cand_nocs"]))
-    return Prediction(np.asarray(nocs, dtype=np.float32), np.asarray(mask, dtype=bool), crops)
+    if heat is not None:
+        _check_heatmap(heat, str(path))
+        heat = heat.astype(np.float32)
+    return Prediction(np.asarray(nocs, dtype=np.float32), np.asarray(mask, dtype=bool), crops, heat)
+
+
+def _check_heatmap(heat: np.ndarray, where: str) -> None:
+    if heat.ndim != 2 or min(heat.shape) < 1:
+        raise InputError(f"{where}: field 'detect_prob' must be a 2D map (h, w), got shape {heat.shape}")
+    if not np.all(np.isfinite(heat)) or heat.min() < 0 or heat.max() > 1:
+        raise InputError(f"{where}: field 'detect_prob' must hold probabilities in [0, 1]")
 
 
 def _check_candidates(arrays: dict, where: str) -> None:

@@ -58,6 +58,9 @@ class PredictConfig:
             (``benchmarks/domain_gap.py``).
         keep_candidates: write the other verified candidates into the prediction file too, for
             the refiner's multi-view PnP to choose from (:mod:`mirefine.data.predictions`).
+        keep_heatmap: write the detection heatmap (at half the detection resolution, float16:
+            150 KB for 640x480) into the prediction file, for the refiner's multi-view detection
+            vote (:mod:`mirefine.nets.group_detect`).
     """
 
     detect_width: int = 640
@@ -69,6 +72,7 @@ class PredictConfig:
     mask_threshold: float = 0.5
     input_noise: float = 0.0
     keep_candidates: bool = True
+    keep_heatmap: bool = True
 
     def __post_init__(self):
         if not (np.isfinite(self.input_noise) and 0.0 <= self.input_noise <= 1.0):
@@ -96,17 +100,36 @@ def run_network(net, image_uint8: np.ndarray, obj_id: int, input_noise: float = 
     return torch.sigmoid(m)[0].numpy(), decode_bins(n)[0].permute(1, 2, 0).numpy()
 
 
-def detect_candidates(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = PredictConfig()) -> list:
-    """Up to ``cfg.candidates`` boxes ``(x0, y0, x1, y1)`` of the detection mask's blobs, largest
-    first, in full-image coordinates (pixel 0's left edge is -0.5); blobs under ``min_pixels`` are
-    dropped."""
+def detection_heatmap(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = PredictConfig()) -> np.ndarray:
+    """The network's mask probability over the whole image, at the detection resolution
+    (``detect_width`` wide, both sides rounded to multiples of 16)."""
     import cv2
 
     h, w = rgb.shape[:2]
     dw = max(16, int(round(cfg.detect_width / 16)) * 16)
     dh = max(16, int(round(cfg.detect_width * h / w / 16)) * 16)
     small = rgb if (dw, dh) == (w, h) else cv2.resize(rgb, (dw, dh), interpolation=cv2.INTER_AREA)
-    prob, _ = run_network(net, small, obj_id, cfg.input_noise)
+    return run_network(net, small, obj_id, cfg.input_noise)[0]
+
+
+def stored_heatmap(prob: np.ndarray) -> np.ndarray:
+    """The heatmap as prediction files keep it: half the detection resolution (area average)."""
+    import cv2
+
+    h, w = prob.shape
+    return cv2.resize(prob.astype(np.float32), (max(1, w // 2), max(1, h // 2)), interpolation=cv2.INTER_AREA)
+
+
+def detect_candidates(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = PredictConfig(), prob=None) -> list:
+    """Up to ``cfg.candidates`` boxes ``(x0, y0, x1, y1)`` of the detection mask's blobs, largest
+    first, in full-image coordinates (pixel 0's left edge is -0.5); blobs under ``min_pixels`` are
+    dropped. ``prob``: the :func:`detection_heatmap` when already computed."""
+    import cv2
+
+    h, w = rgb.shape[:2]
+    if prob is None:
+        prob = detection_heatmap(net, rgb, obj_id, cfg)
+    dh, dw = prob.shape
     blobs = (prob > cfg.detect_threshold).astype(np.uint8)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(blobs, connectivity=8)
     sx, sy = w / dw, h / dh
@@ -137,20 +160,21 @@ def _predict_box(net, rgb: np.ndarray, box, obj_id: int, cfg: PredictConfig):
 
 
 def predict_image(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = PredictConfig(), model=None,
-                  intrinsics=None, return_candidates: bool = False):
+                  intrinsics=None, return_candidates: bool = False, prob=None):
     """Image-sized ``(nocs (H,W,3) float32, mask (H,W) bool, box or None)`` for one object.
 
     ``model`` (an ``ObjectModel``) and ``intrinsics`` (the image's): verify the candidate boxes by
     the PnP-RANSAC inliers of their crops' predictions (see the module docstring); without them the
     largest blob is taken. ``return_candidates``: also return the other verified candidates as
-    ``(Crop, mask, nocs)`` crops (a 4th item; for the multi-view PnP to choose from).
+    ``(Crop, mask, nocs)`` crops (a 4th item; for the multi-view PnP to choose from). ``prob``:
+    the :func:`detection_heatmap` when already computed.
     """
     from ..init.pnp import pnp_from_nocs
 
     h, w = rgb.shape[:2]
     nocs = np.zeros((h, w, 3), np.float32)
     mask = np.zeros((h, w), bool)
-    boxes = detect_candidates(net, rgb, obj_id, cfg)
+    boxes = detect_candidates(net, rgb, obj_id, cfg, prob)
     if not boxes:
         return (nocs, mask, None, []) if return_candidates else (nocs, mask, None)
     verify = model is not None and intrinsics is not None and len(boxes) > 1
@@ -208,9 +232,12 @@ def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: Predic
     records = []
     for im_id in iterator:
         path = check_output_path(prediction_path(out_dir, im_id, obj_id), overwrite, what="prediction file")
-        nocs, mask, box, others = predict_image(net, scene.load_rgb(im_id), obj_id, cfg, model=model,
+        rgb = scene.load_rgb(im_id)
+        prob = detection_heatmap(net, rgb, obj_id, cfg)
+        nocs, mask, box, others = predict_image(net, rgb, obj_id, cfg, model=model, prob=prob,
                                                 intrinsics=scene.cameras[im_id].intrinsics, return_candidates=True)
-        write_prediction(path, nocs, mask, others if cfg.keep_candidates else ())
+        write_prediction(path, nocs, mask, others if cfg.keep_candidates else (),
+                         stored_heatmap(prob) if cfg.keep_heatmap else None)
         records.append({"im_id": im_id, "box": None if box is None else [float(b) for b in box],
                         "pixels": int(mask.sum())})
     return records
