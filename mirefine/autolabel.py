@@ -55,6 +55,7 @@ class AutolabelConfig:
         steps, lr, batch_size: the fine-tuning run.
         real_share: share of each batch drawn from the autolabeled crops when synthetic crops
             are mixed in.
+        group_detect: refine with the multi-view detection vote (:mod:`mirefine.nets.group_detect`).
     """
 
     views: int = 4
@@ -72,6 +73,7 @@ class AutolabelConfig:
     lr: float = 2e-4
     batch_size: int = 16
     real_share: float = 0.5
+    group_detect: bool = True
 
     def __post_init__(self):
         for name in ("views", "min_agreeing_views", "crops_per_instance", "crop_size", "steps", "batch_size"):
@@ -202,6 +204,7 @@ def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
 
     from .data.bop import BopScene
     from .data.scene_tools import render_scene_gt
+    from .nets.group_detect import GroupDetector
     from .nets.predict import predict_scene
     from .nets.train import TrainConfig, load_network, train
     from .refine.refiner import RefineConfig
@@ -243,7 +246,10 @@ def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
         try:
             estimates, reports = refine_scene(models, scene, o, views=config.views, strategy=config.strategy,
                                               seed=config.seed, config=refine_config, pred_dir=pred_dir,
-                                              relative_poses=relative_poses, im_ids=ids, log=lambda m: None)
+                                              relative_poses=relative_poses, im_ids=ids, log=lambda m: None,
+                                              group_detector=GroupDetector(net, o, models.info[o].diameter,
+                                                                           scene.load_rgb)
+                                              if config.group_detect else None)
         except InputError as exc:          # e.g. no frame of this object has a prediction
             log(f"obj {o}: no labels ({exc})")
             per_object[o] = {"detected": detected, "labeled": 0, "dropped": 0}

@@ -109,19 +109,29 @@ def cmd_refine(args) -> int:
             raise MirefineError(f"--init {args.init}: no pose of obj_id {args.obj_id} in scene {scene.scene_id}")
     config = RefineConfig(iterations=args.iters, lr_rotation=args.lr_rot, lr_translation=args.lr_trans,
                           render_size=args.crop_size, backend=args.backend, joint_init=not args.no_joint_init)
+    detector = None
+    if args.group_detect:
+        from .nets.group_detect import GroupDetector
+        from .nets.predict import BUNDLED_CHECKPOINT
+        from .nets.train import load_network
+
+        if args.obj_id not in models.info:
+            raise MirefineError(f"unknown obj_id {args.obj_id}: {models.path} has models {sorted(models.info)}")
+        net = load_network(args.checkpoint or BUNDLED_CHECKPOINT, obj_id=args.obj_id)
+        detector = GroupDetector(net, args.obj_id, models.info[args.obj_id].diameter, scene.load_rgb)
     t0 = time.perf_counter()
     estimates, reports = refine_scene(models, scene, args.obj_id, views=args.views, strategy=args.strategy,
                                       seed=args.seed, config=config, pred_dir=args.pred, init_poses=init,
                                       relative_poses=args.relative_poses, rel_noise_rot=args.rel_noise_rot,
-                                      rel_noise_trans=args.rel_noise_trans, progress=not args.quiet,
-                                      log=lambda m: print(m, file=sys.stderr))
+                                      rel_noise_trans=args.rel_noise_trans, group_detector=detector,
+                                      progress=not args.quiet, log=lambda m: print(m, file=sys.stderr))
     write_results(out, estimates, overwrite=args.overwrite)
     doc = {"models": str(args.models), "scene": str(args.scene), "obj_id": args.obj_id, "views": args.views,
            "strategy": args.strategy, "seed": args.seed, "backend": args.backend, "init": args.init,
            "rel_noise_rot_deg": args.rel_noise_rot, "rel_noise_trans_frac": args.rel_noise_trans,
            "config": {"backend": config.backend, "iterations": config.iterations, "lr_rotation": config.lr_rotation,
                       "lr_translation": config.lr_translation, "render_size": config.render_size,
-                      "joint_init": config.joint_init},
+                      "joint_init": config.joint_init, "group_detect": bool(args.group_detect)},
            "groups": [r.to_json() for r in reports]}
     with atomic_path(report_path) as tmp:
         tmp.write_text(json.dumps(doc, indent=1) + "\n")
@@ -292,6 +302,7 @@ def cmd_pipeline(args) -> int:
     pred_args = argparse.Namespace(models=args.models, scene=args.scene, obj_id=args.obj_id, checkpoint=args.checkpoint,
                                    output=args.pred, overwrite=args.overwrite, quiet=args.quiet)
     cmd_predict(pred_args)
+    args.group_detect = not args.no_group_detect
     return cmd_refine(args)
 
 
@@ -375,6 +386,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--iters", type=_positive_int, default=50)
     p.add_argument("--no-joint-init", action="store_true",
                    help="start only from the views' own PnP poses (the paper), not also from the joint multi-view PnP")
+    p.add_argument("--group-detect", action="store_true",
+                   help="also vote the object's centre from the views' detection heatmaps and offer each view's "
+                        "crop around it to the joint PnP (needs the network: --checkpoint)")
+    p.add_argument("--checkpoint", type=Path, default=None,
+                   help="network for --group-detect's crops (default: the bundled one)")
     p.add_argument("--lr-rot", type=_fraction, default=0.02)
     p.add_argument("--lr-trans", type=_fraction, default=0.01, help="in diameters per step")
     p.add_argument("--crop-size", type=_positive_int, default=128)
@@ -506,6 +522,8 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--seed", type=int, default=0)
             p.add_argument("--relative-poses", default="auto", choices=["auto", "extrinsics", "gt"])
             p.add_argument("--backend", default="mitsuba", choices=["mitsuba", "softras"])
+            p.add_argument("--no-group-detect", action="store_true",
+                           help="do not vote the object's centre across the views (multi-view detection)")
             p.add_argument("-o", "--output", required=True, type=Path, help="results CSV")
             p.set_defaults(func=cmd_pipeline, init="pnp", rel_noise_rot=0.0, rel_noise_trans=0.0, iters=50,
                            lr_rot=0.02, lr_trans=0.01, crop_size=128, no_joint_init=False)

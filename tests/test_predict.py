@@ -102,7 +102,11 @@ def test_pipeline_cli_end_to_end_and_errors(tiny_scene, tmp_path, capsys, monkey
     out = tmp_path / "res.csv"
     rc = main(["pipeline", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--checkpoint",
                str(ckpt), "--pred", str(tmp_path / "p"), "--views", "2", "-o", str(out), "--quiet"])
-    assert rc == 0 and out.is_file() and json.loads(out.with_suffix(".json").read_text())["groups"]
+    report = json.loads(out.with_suffix(".json").read_text())
+    assert rc == 0 and out.is_file() and report["groups"] and report["config"]["group_detect"]
+    assert all("group_detect" in g for g in report["groups"])
+    heat = read_prediction(prediction_path(tmp_path / "p", 0, 1)).detect_prob       # kept for the vote
+    assert heat is not None and heat.shape == (240, 320) and 0 <= heat.min() and heat.max() <= 1
     # the bundled checkpoint is the default; where it is missing (e.g. a copy without it), a clear message
     import mirefine.nets.predict as predict_module
 

@@ -90,6 +90,11 @@ class RefineConfig:
             the caller gives initial poses, nor for a single view). A view whose own PnP failed
             but that has correspondences then takes part too.
         joint_pnp: settings of the joint PnP.
+        recrop: where views carry a ``recrop`` (a network that predicts on a crop of the image,
+            e.g. :meth:`mirefine.nets.group_detect.GroupDetector.predict_at`), crop each view
+            again where the joint PnP's pose puts the object and run the joint PnP once more with
+            those predictions as further candidates (and the first pose as a hypothesis). Real
+            LM-O, 4 detected objects: joint PnP success 61.3% -> 64.0% (duck +5, holepuncher +5).
         backend: the renderer: ``"mitsuba"`` (Mitsuba 3 through Dr.Jit, the default) or
             ``"softras"`` (the PyTorch soft rasterizer baseline, :mod:`mirefine.render.softras`).
             Same loss, initialization and optimizer for both.
@@ -122,6 +127,7 @@ class RefineConfig:
     pnp: PnPConfig = PnPConfig()
     joint_init: bool = True
     joint_pnp: MultiViewPnPConfig = MultiViewPnPConfig()
+    recrop: bool = True
     backend: str = "mitsuba"
     softras: SoftRasConfig = SoftRasConfig()
     mask_gradient: bool = False
@@ -152,6 +158,9 @@ class View:
         name: a label for reports (e.g. the im_id).
         candidates: other ``(nocs, mask)`` predictions of the view (the detector's other
             candidates); the joint PnP may pick one of them instead (see ``ViewReport.candidate``).
+        recrop: None, or a callable ``model_to_camera (4, 4) -> (nocs, mask) or None``: a new
+            image-sized prediction of the view on the crop that frames the object at that pose
+            (see ``RefineConfig.recrop``); it becomes the view's last candidate.
     """
 
     nocs: np.ndarray
@@ -161,6 +170,7 @@ class View:
     init_pose: np.ndarray | None = None
     name: object = None
     candidates: tuple = ()
+    recrop: object = None
 
 
 @dataclass
@@ -315,18 +325,29 @@ class MultiViewRefiner:
                 out.append(pnp_from_nocs(v.nocs, v.mask, self.model, v.intrinsics, self.config.pnp))
         return out
 
-    def joint_initial_pose(self, views: Sequence[View], inits: list) -> MultiViewPnPResult | None:
+    def joint_initial_pose(self, views: Sequence[View], inits: list,
+                           hypotheses: Sequence = ()) -> MultiViewPnPResult | None:
         """The group's joint PnP (None when ``joint_init`` is off, for a single view, or when
-        the caller gave initial poses); each view's own successful PnP is one of its hypotheses."""
+        the caller gave initial poses); each view's own successful PnP is one of its hypotheses,
+        and so is each of ``hypotheses`` (model-to-world)."""
         cfg = self.config
         with_pred = [i for i, r in enumerate(inits) if r is not None]
         if not cfg.joint_init or len(with_pred) < 2 or any(v.init_pose is not None for v in views):
             return None
         w2c = [np.asarray(v.world_to_camera, dtype=np.float64) for v in views]
-        hyps = [invert_rigid(w2c[i]) @ inits[i].pose for i in with_pred if inits[i].ok]
+        hyps = [invert_rigid(w2c[i]) @ inits[i].pose for i in with_pred if inits[i].ok] + list(hypotheses)
         return multiview_pnp([v.nocs for v in views], [v.mask for v in views], [v.intrinsics for v in views],
                              w2c, self.model, cfg.joint_pnp, hyps, [list(v.candidates) for v in views],
                              self.symmetries)
+
+    def recropped(self, views: Sequence[View], model_to_world: np.ndarray) -> list:
+        """``views`` with each view's :attr:`View.recrop` prediction at ``model_to_world`` appended
+        to its candidates (views without one, or whose re-crop finds nothing, stay as they are)."""
+        out = []
+        for v in views:
+            new = None if v.recrop is None else v.recrop(np.asarray(v.world_to_camera, np.float64) @ model_to_world)
+            out.append(v if new is None else replace(v, candidates=tuple(v.candidates) + (new,)))
+        return out
 
     def prepare_crops(self, views: Sequence[View]):
         """Crops, crop intrinsics and cropped predictions (torch) of ``views``: predicted points
@@ -381,6 +402,9 @@ class MultiViewRefiner:
 
         inits = self.initial_poses(views)
         joint = self.joint_initial_pose(views, inits)
+        if cfg.recrop and joint is not None and joint.ok and any(v.recrop is not None for v in views):
+            views = self.recropped(views, joint.pose)
+            joint = self.joint_initial_pose(views, inits, [joint.pose])
         joint_ok = joint is not None and joint.ok
         chosen = [0] * len(views)
         if joint_ok:           # a view whose other detection candidate agrees with the group takes it

@@ -10,13 +10,14 @@ the object being refined (world = the model's frame), optionally with added nois
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..data.bop import BopModels, BopScene
-from ..data.predictions import prediction_path, read_prediction
+from ..data.predictions import crop_to_image, prediction_path, read_prediction
 from ..data.results import PoseEstimate
 from ..errors import InputError
 from ..eval.metrics import symmetry_transformations
@@ -41,15 +42,26 @@ class GroupReport:
     init_time_s: float
     views: list = field(default_factory=list)
     start: str | None = None          # the starting pose: "view" (reference's own PnP) or "joint"
+    group_detect: dict | None = None  # the multi-view detection vote: score, evidence per view, detect_time_s
 
     def to_json(self) -> dict:
         return {"im_ids": self.im_ids, "ref_im_id": self.ref_im_id, "ref_scores": self.ref_scores,
                 "loss_init": _num(self.loss_init), "loss_final": _num(self.loss_final), "iterations": self.iterations,
-                "time_s": self.time_s, "init_time_s": self.init_time_s, "start": self.start, "views": self.views}
+                "time_s": self.time_s, "init_time_s": self.init_time_s, "start": self.start,
+                "group_detect": self.group_detect, "views": self.views}
 
 
 def _num(x):
     return None if x is None or not np.isfinite(x) else float(x)
+
+
+def _recrop(detector, name, intrinsics, center, image_size):
+    """The view's ``View.recrop``: the detector's prediction where a model-to-camera pose puts the
+    object's ``center``, image-sized."""
+    def recrop(model_to_camera):
+        c = detector.predict_at(name, intrinsics, model_to_camera[:3, :3] @ center + model_to_camera[:3, 3])
+        return None if c is None else crop_to_image(*c, *image_size)
+    return recrop
 
 
 def symmetries_for(info, steps: int) -> np.ndarray | None:
@@ -63,7 +75,8 @@ def symmetries_for(info, steps: int) -> np.ndarray | None:
 def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4, strategy: str = "random",
                  seed: int = 0, config: RefineConfig = RefineConfig(), pred_dir=None, init_poses: dict | None = None,
                  relative_poses: str = "auto", rel_noise_rot: float = 0.0, rel_noise_trans: float = 0.0,
-                 im_ids=None, refiner: MultiViewRefiner | None = None, progress: bool = False, log=print):
+                 im_ids=None, refiner: MultiViewRefiner | None = None, group_detector=None, progress: bool = False,
+                 log=print):
     """Refine ``obj_id`` in every image of ``scene`` in groups of ``views``.
 
     Args:
@@ -73,6 +86,10 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4
             the paper's protocol) or ``auto`` (extrinsics when present, else gt).
         rel_noise_rot, rel_noise_trans: relative-pose noise (deg, fraction of the diameter).
         im_ids: restrict to these images.
+        group_detector: a :class:`mirefine.nets.group_detect.GroupDetector`: per group, the object's
+            centre is voted from the views' detection heatmaps (kept in the prediction files) and
+            each view's crop around it is offered to the joint PnP as one more candidate; the
+            views also get the detector's re-crop at the joint pose (``RefineConfig.recrop``).
 
     Returns ``(estimates, reports)``: a :class:`PoseEstimate` per image of every group that got
     a pose, and a :class:`GroupReport` per group.
@@ -134,11 +151,25 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4
                 centre = (np.linalg.inv(T[0]) @ np.r_[g[:3, :3] @ model.center + g[:3, 3], 1.0])[:3]
             T = perturb_extrinsics(T, rel_noise_rot, rel_noise_trans, model.diameter, centre, rng, keep=(0,))
         group_views_ = []
+        preds = [read_prediction(prediction_path(pred_dir, im_id, obj_id), scene.image_size) for im_id in ids]
+        extra, detect_info = [[] for _ in ids], None
+        if group_detector is not None:
+            t0 = time.perf_counter()
+            det, crops = group_detector(ids, [p.detect_prob for p in preds], [scene.cameras[i].intrinsics for i in ids], T)
+            w, h = scene.image_size
+            for k, c in enumerate(crops):
+                if c is not None:
+                    extra[k].append(crop_to_image(*c, w, h))
+            if det is not None:
+                detect_info = {"score": det.score, "evidence": [float(e) for e in det.evidence],
+                               "crops": sum(c is not None for c in crops), "detect_time_s": time.perf_counter() - t0}
         for k, im_id in enumerate(ids):
-            pred = read_prediction(prediction_path(pred_dir, im_id, obj_id), scene.image_size)
             init = None if init_poses is None else init_poses.get(im_id)
-            group_views_.append(View(pred.nocs, pred.mask, scene.cameras[im_id].intrinsics, T[k], init, name=im_id,
-                                     candidates=tuple(pred.candidates())))
+            intr = scene.cameras[im_id].intrinsics
+            group_views_.append(View(preds[k].nocs, preds[k].mask, intr, T[k], init, name=im_id,
+                                     candidates=tuple(preds[k].candidates()) + tuple(extra[k]),
+                                     recrop=None if group_detector is None else
+                                     _recrop(group_detector, im_id, intr, model.center, scene.image_size)))
         res = refiner.refine(group_views_)
         init_time = res.timings.get("init", 0.0)
         refine_time = res.timings.get("total", 0.0) - init_time
@@ -155,7 +186,8 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4
                 ref_scores["joint"] = _num(res.reference_choice.joint_score)
         reports.append(GroupReport(ids, ids[res.reference] if res.ok else None, ref_scores, res.loss_init,
                                    res.loss_final, res.iterations, refine_time, init_time, view_info,
-                                   res.reference_choice.source if res.reference_choice is not None else None))
+                                   res.reference_choice.source if res.reference_choice is not None else None,
+                                   detect_info))
         if not res.ok:
             log(f"group {ids}: no view had an initial pose; no estimate written")
             continue
