@@ -6,7 +6,9 @@ real LM-O predictions kept by ``benchmarks/real_lmo.py --pred-cache DIR``:
 Groups of ``--views`` random views (the refiner's grouping, relative cameras from the object's
 ground truth as in the paper); ADD(-S) < 10% of the diameter over all annotated instances.
 Columns: ``PnP`` (each view alone), ``joint`` (one pose per group from every view's main
-prediction), ``joint+cand`` (each view may count with another of its detection candidates).
+prediction), ``joint+cand`` (each view may count with another of its detection candidates),
+``joint+group`` (also with the crop around the group's voted centre, :mod:`mirefine.nets.group_detect`;
+needs the heatmaps that prediction files keep and ``--checkpoint``'s network for the crops).
 """
 from __future__ import annotations
 
@@ -32,16 +34,21 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--iterations", type=int, default=None, help="MultiViewPnPConfig.iterations (default: its default)")
     ap.add_argument("--max-points", type=int, default=None, help="MultiViewPnPConfig.max_points_per_view")
+    ap.add_argument("--checkpoint", type=Path, default=None, help="network for the group crops (default: bundled)")
+    ap.add_argument("--no-group", action="store_true", help="leave out the joint+group column")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "joint_pnp.json")
     args = ap.parse_args()
 
     from mirefine.data.bop import BopModels, BopScene
-    from mirefine.data.predictions import prediction_path, read_prediction
+    from mirefine.data.predictions import crop_to_image, prediction_path, read_prediction
     from mirefine.errors import InputError
     from mirefine.geometry import invert_rigid
     from mirefine.init.multiview_pnp import MultiViewPnPConfig, multiview_pnp
     from mirefine.init.pnp import PnPConfig, pnp_from_nocs
     from mirefine.refine.grouping import group_views
+    from mirefine.nets.group_detect import GroupDetector
+    from mirefine.nets.predict import BUNDLED_CHECKPOINT
+    from mirefine.nets.train import load_network
     from mirefine.refine.scene_run import symmetries_for
 
     config = MultiViewPnPConfig()
@@ -52,6 +59,8 @@ def main() -> None:
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")
     table, t0 = {}, time.perf_counter()
+    net = None if args.no_group else load_network(args.checkpoint or BUNDLED_CHECKPOINT)
+    columns = ["joint", "joint+cand"] + ([] if args.no_group else ["joint+group"])
     for o in args.objects:
         info, model = models.info[o], models.load(o)
         gts = scene.gt_of(o)
@@ -68,18 +77,25 @@ def main() -> None:
         w2c = {i: gts[i].model_to_camera for i in frames}
         sym = symmetries_for(info, 36)
         row = {"PnP": success_rate(own, gts, model, info.is_symmetric)}
-        for name, with_candidates in (("joint", False), ("joint+cand", True)):
+        detector = None if net is None else GroupDetector(net, o, model.diameter, scene.load_rgb)
+        w, h = scene.image_size
+        for name in columns:
             vals, seconds = [], []
             for seed in args.seeds:
                 est = {}
                 for g in group_views(np.stack([w2c[i] for i in frames]), args.views, "random", seed):
                     ids = [frames[k] for k in g]
                     t = time.perf_counter()
+                    cands = [preds[i].candidates() if name != "joint" else [] for i in ids]
+                    if name == "joint+group":
+                        _, crops = detector(ids, [preds[i].detect_prob for i in ids],
+                                            [scene.cameras[i].intrinsics for i in ids], [w2c[i] for i in ids])
+                        cands = [c + ([] if g is None else [crop_to_image(*g, w, h)]) for c, g in zip(cands, crops)]
                     r = multiview_pnp([preds[i].nocs for i in ids], [preds[i].mask for i in ids],
                                       [scene.cameras[i].intrinsics for i in ids], [w2c[i] for i in ids], model,
                                       replace(config, seed=seed),
                                       [invert_rigid(w2c[i]) @ own[i] for i in ids if i in own],
-                                      [preds[i].candidates() if with_candidates else [] for i in ids], sym)
+                                      cands, sym)
                     seconds.append(time.perf_counter() - t)
                     if r.ok:
                         est.update({i: w2c[i] @ r.pose for i in ids})
@@ -87,10 +103,10 @@ def main() -> None:
             row[name] = float(np.mean(vals))
             row[name + "_s_per_group"] = float(np.median(seconds))
         table[o] = row
-        print(f"obj {o:>2} {NAMES.get(o, ''):<12} PnP {row['PnP']:5.1f}  joint {row['joint']:5.1f}  "
-              f"joint+cand {row['joint+cand']:5.1f}  ({row['joint+cand_s_per_group']:.2f} s per group)", flush=True)
-    mean = {k: float(np.mean([r[k] for r in table.values()])) for k in ("PnP", "joint", "joint+cand")}
-    print(f"mean             PnP {mean['PnP']:5.1f}  joint {mean['joint']:5.1f}  joint+cand {mean['joint+cand']:5.1f}")
+        print(f"obj {o:>2} {NAMES.get(o, ''):<12} PnP {row['PnP']:5.1f}  "
+              + "  ".join(f"{c} {row[c]:5.1f} ({row[c + '_s_per_group']:.2f} s/group)" for c in columns), flush=True)
+    mean = {k: float(np.mean([r[k] for r in table.values()])) for k in ["PnP"] + columns}
+    print("mean             " + "  ".join(f"{k} {v:5.1f}" for k, v in mean.items()))
     doc = {"benchmark": "joint_pnp", "pred_cache": str(args.pred_cache), "config": asdict(config), "views": args.views, "seeds": args.seeds,
            "objects": table, "mean": mean, "seconds": time.perf_counter() - t0}
     print(f"wrote {write_json(args.out, doc)}")

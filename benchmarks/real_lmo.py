@@ -36,17 +36,19 @@ KEYS = ["recall", "mask_iou", "PnP", "DR1", "DR2", "DR4_start", "DR4", "DR4_clos
 
 
 def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, gt_dir=None, log=print,
-             predict_config=None, refine_config=None, pred_cache=None) -> dict:
+             predict_config=None, refine_config=None, pred_cache=None, group_detect: bool = True) -> dict:
     """Per-object rows (see the module docstring) for the frames ``im_ids`` (default all);
     ``predict_config``: the :class:`PredictConfig` of the predictions (default: its defaults);
     ``refine_config``: the :class:`RefineConfig` (default: its defaults); ``pred_cache``: a
     folder that keeps the predictions (and detected boxes) for a later run with the same
-    checkpoint and predict settings (checked against its ``cache.json``)."""
+    checkpoint and predict settings (checked against its ``cache.json``); ``group_detect``: offer
+    the joint PnP each view's crop around the group's voted centre (:mod:`mirefine.nets.group_detect`)."""
     from dataclasses import asdict, replace
 
     from mirefine.data.predictions import prediction_path, read_prediction
     from mirefine.errors import InputError
     from mirefine.data.scene_tools import render_scene_gt
+    from mirefine.nets.group_detect import GroupDetector
     from mirefine.nets.predict import PredictConfig, detected_instances, predict_scene
     from mirefine.nets.train import load_network
     from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
@@ -108,6 +110,8 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
 
             pnp = pnp_poses(scene, pred_dir, obj_id, gts, model, config.pnp)
             refiner = MultiViewRefiner(model, config, symmetries=symmetries_for(info, config.symmetry_steps))
+            detector = GroupDetector(net, obj_id, model.diameter, scene.load_rgb, predict_config=predict_config) \
+                if group_detect else None
             row = {"frames": len(gts), "recall": 100 * recall, "mask_iou": float(np.mean(ious)),
                    "nocs_err_mm": float(np.median(nocs_err)) if nocs_err else None,
                    "PnP": success(pnp), "PnP_detected": success(pnp, detected)}
@@ -122,7 +126,8 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
                 for seed in run_seeds:
                     est, _ = refine_scene(models, scene, obj_id, views=n, strategy=strategy, seed=seed,
                                           config=run_refiner.config, pred_dir=pred_dir, relative_poses="gt",
-                                          refiner=run_refiner, im_ids=sorted(gts), log=lambda m: None)
+                                          refiner=run_refiner, im_ids=sorted(gts), group_detector=detector,
+                                          log=lambda m: None)
                     poses = {e.im_id: e.model_to_camera for e in est}
                     vals.append(success(poses))
                     vals_det.append(success(poses, detected))
@@ -162,6 +167,8 @@ def main() -> None:
                     help="keep the predictions in this folder and reuse them on a later run with the same settings")
     ap.add_argument("--no-joint-init", action="store_true",
                     help="start only from the views' own PnP poses (the paper's initialization)")
+    ap.add_argument("--no-group-detect", action="store_true",
+                    help="no multi-view detection vote (each view keeps only its own detector's candidates)")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "real_lmo.json")
     args = ap.parse_args()
 
@@ -180,11 +187,12 @@ def main() -> None:
 
     refine_config = RefineConfig(joint_init=not args.no_joint_init)
     table = evaluate(models, scene, args.checkpoint, args.objects, args.seeds, predict_config=predict_config,
-                     refine_config=refine_config, pred_cache=args.pred_cache)
+                     refine_config=refine_config, pred_cache=args.pred_cache, group_detect=not args.no_group_detect)
     print_table(table, f"real LM-O frames, network {args.checkpoint} (ADD(-S) success %, all instances)")
     doc = {"benchmark": "real_lmo", "checkpoint": str(args.checkpoint), "objects": table, "mean": mean_row(table),
            "paper": PAPER_LMO, "paper_objects": PAPER_LMO_OBJECTS, "seeds": args.seeds,
-           "predict_config": asdict(predict_config), "joint_init": refine_config.joint_init, "seconds": time.perf_counter() - t0}
+           "predict_config": asdict(predict_config), "joint_init": refine_config.joint_init,
+           "group_detect": not args.no_group_detect, "seconds": time.perf_counter() - t0}
     print(f"wrote {write_json(args.out, doc)}")
 
 
