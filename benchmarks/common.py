@@ -23,6 +23,16 @@ def add_lmo_arguments(ap) -> None:
     ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
 
 
+def add_cached_group_arguments(ap) -> None:
+    """The arguments of the benchmarks that work on cached real predictions in view groups:
+    ``--lmo``, ``--pred-cache``, ``--objects``, ``--views``, ``--seeds``."""
+    ap.add_argument("--lmo", type=Path, default=default_lmo(), help="the LM-O folder (BOP format)")
+    ap.add_argument("--pred-cache", type=Path, required=True, help="predictions kept by real_lmo.py --pred-cache")
+    ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
+    ap.add_argument("--views", type=int, default=4)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+
+
 def add_predict_arguments(ap) -> None:
     """``--mask-threshold`` and ``--input-noise``: :class:`PredictConfig` fields a benchmark may
     override (default: the config's own defaults); :func:`predict_config_from` reads them."""

@@ -8,7 +8,9 @@ ground truth as in the paper); ADD(-S) < 10% of the diameter over all annotated 
 Columns: ``PnP`` (each view alone), ``joint`` (one pose per group from every view's main
 prediction), ``joint+cand`` (each view may count with another of its detection candidates),
 ``joint+group`` (also with the crop around the group's voted centre, :mod:`mirefine.nets.group_detect`;
-needs the heatmaps that prediction files keep and ``--checkpoint``'s network for the crops).
+needs the heatmaps that prediction files keep and ``--checkpoint``'s network for the crops),
+``joint+group+recrop`` (then each view cropped again where that pose puts the object and the joint
+PnP once more, as the refiner does: ``RefineConfig.recrop``; this is the refiner's start candidate).
 """
 from __future__ import annotations
 
@@ -22,20 +24,16 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import NAMES, default_lmo, success_rate, write_json  # noqa: E402
+from benchmarks.common import NAMES, add_cached_group_arguments, success_rate, write_json  # noqa: E402
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--lmo", type=Path, default=default_lmo())
-    ap.add_argument("--pred-cache", type=Path, required=True, help="predictions kept by real_lmo.py --pred-cache")
-    ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
-    ap.add_argument("--views", type=int, default=4)
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    add_cached_group_arguments(ap)
     ap.add_argument("--iterations", type=int, default=None, help="MultiViewPnPConfig.iterations (default: its default)")
     ap.add_argument("--max-points", type=int, default=None, help="MultiViewPnPConfig.max_points_per_view")
     ap.add_argument("--checkpoint", type=Path, default=None, help="network for the group crops (default: bundled)")
-    ap.add_argument("--no-group", action="store_true", help="leave out the joint+group column")
+    ap.add_argument("--no-group", action="store_true", help="leave out the joint+group columns")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "joint_pnp.json")
     args = ap.parse_args()
 
@@ -60,7 +58,7 @@ def main() -> None:
     scene = BopScene(args.lmo / "test" / "000002")
     table, t0 = {}, time.perf_counter()
     net = None if args.no_group else load_network(args.checkpoint or BUNDLED_CHECKPOINT)
-    columns = ["joint", "joint+cand"] + ([] if args.no_group else ["joint+group"])
+    columns = ["joint", "joint+cand"] + ([] if args.no_group else ["joint+group", "joint+group+recrop"])
     for o in args.objects:
         info, model = models.info[o], models.load(o)
         gts = scene.gt_of(o)
@@ -86,16 +84,25 @@ def main() -> None:
                 for g in group_views(np.stack([w2c[i] for i in frames]), args.views, "random", seed):
                     ids = [frames[k] for k in g]
                     t = time.perf_counter()
+                    intr = [scene.cameras[i].intrinsics for i in ids]
                     cands = [preds[i].candidates() if name != "joint" else [] for i in ids]
-                    if name == "joint+group":
-                        _, crops = detector(ids, [preds[i].detect_prob for i in ids],
-                                            [scene.cameras[i].intrinsics for i in ids], [w2c[i] for i in ids])
+                    if name.startswith("joint+group"):
+                        _, crops = detector(ids, [preds[i].detect_prob for i in ids], intr, [w2c[i] for i in ids])
                         cands = [c + ([] if g is None else [crop_to_image(*g, w, h)]) for c, g in zip(cands, crops)]
-                    r = multiview_pnp([preds[i].nocs for i in ids], [preds[i].mask for i in ids],
-                                      [scene.cameras[i].intrinsics for i in ids], [w2c[i] for i in ids], model,
-                                      replace(config, seed=seed),
-                                      [invert_rigid(w2c[i]) @ own[i] for i in ids if i in own],
-                                      cands, sym)
+                    hyps = [invert_rigid(w2c[i]) @ own[i] for i in ids if i in own]
+
+                    def joint(extra=()):
+                        return multiview_pnp([preds[i].nocs for i in ids], [preds[i].mask for i in ids], intr,
+                                             [w2c[i] for i in ids], model, replace(config, seed=seed),
+                                             hyps + list(extra), cands, sym)
+                    r = joint()
+                    if name == "joint+group+recrop" and r.ok:          # as the refiner's RefineConfig.recrop does
+                        for k, i in enumerate(ids):
+                            P = w2c[i] @ r.pose
+                            c = detector.predict_at(i, intr[k], P[:3, :3] @ model.center + P[:3, 3])
+                            if c is not None:
+                                cands[k] = cands[k] + [crop_to_image(*c, w, h)]
+                        r = joint([r.pose])
                     seconds.append(time.perf_counter() - t)
                     if r.ok:
                         est.update({i: w2c[i] @ r.pose for i in ids})

@@ -25,11 +25,12 @@ Once the joint PnP has a pose, :meth:`GroupDetector.predict_at` crops each view 
 pose puts the object (the refiner's re-crop, ``RefineConfig.recrop``), and the joint PnP runs once
 more with those crops as further candidates.
 
-Measured on the 50 real LM-O frames (random 4-view groups, 3 seeds; a hit: the centre's projection
-within a quarter of the projected diameter of the truth's and its depth within 20%): the vote hits
-ape 55%, duck 56%, holepuncher 80%, can 13% of the views, against 45%, 43%, 46%, 4% for the
-single-view detector's winning box; on the cat it hits 20% (its detector 45%), which is why the
-vote adds a candidate rather than replacing the view's own detection.
+Measured on the 50 real LM-O frames (``benchmarks/group_detect.py``: random 4-view groups, 3
+seeds; a hit: the centre's projection within a quarter of the projected diameter of the truth's,
+and for the vote its depth within 20%): the vote hits ape 54%, duck 56%, holepuncher 81% of the
+views, against 45%, 43%, 46% for the single-view detector's winning box; on the cat it hits 22%
+(its detector 45%), and on can, driller, eggbox and glue 0-5%. So the vote adds a candidate
+rather than replacing the view's own detections, and the joint PnP decides.
 """
 from __future__ import annotations
 
