@@ -33,16 +33,19 @@ PAPER_LMO = {"PnP": 27.0, "DR1": 28.9, "DR2": 60.41, "DR4": 74.82, "DR4_closest"
 PAPER_LMO_OBJECTS = {1: (26.1, 79.81), 5: (37.8, 88.05), 6: (6.3, 41.82), 8: (43.7, 98.67), 9: (23.4, 87.01),
                      10: (22.7, 43.08), 11: (43.0, 75.57), 12: (12.9, 84.51)}
 KEYS = ["recall", "mask_iou", "PnP", "DR1", "DR2", "DR4_start", "DR4", "DR4_closest", "DR4_furthest", "PnP_detected", "DR4_detected"]
+#: The refinement runs (columns) of a row, each with a ``_detected`` twin.
+RUNS = ("DR1", "DR2", "DR4_start", "DR4", "DR4_closest", "DR4_furthest")
 
 
 def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, gt_dir=None, log=print,
-             predict_config=None, refine_config=None, pred_cache=None, group_detect: bool = True) -> dict:
+             predict_config=None, refine_config=None, pred_cache=None, group_detect: bool = True, runs=None) -> dict:
     """Per-object rows (see the module docstring) for the frames ``im_ids`` (default all);
     ``predict_config``: the :class:`PredictConfig` of the predictions (default: its defaults);
     ``refine_config``: the :class:`RefineConfig` (default: its defaults); ``pred_cache``: a
     folder that keeps the predictions (and detected boxes) for a later run with the same
     checkpoint and predict settings (checked against its ``cache.json``); ``group_detect``: offer
-    the joint PnP each view's crop around the group's voted centre (:mod:`mirefine.nets.group_detect`)."""
+    the joint PnP each view's crop around the group's voted centre (:mod:`mirefine.nets.group_detect`);
+    ``runs``: the columns to run of ``RUNS`` (default all; the per-object statistics always)."""
     from dataclasses import asdict, replace
 
     from mirefine.data.predictions import prediction_path, read_prediction
@@ -118,10 +121,13 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
             # the starting pose the refinement gets (reference choice, no optimization): same renderer
             start_only = copy.copy(refiner)
             start_only.config = replace(config, iterations=0, keep_better=False)
-            runs = [(1, "random", seeds[:1], refiner, ""), (2, "random", seeds, refiner, ""),
+            plan = [(1, "random", seeds[:1], refiner, ""), (2, "random", seeds, refiner, ""),
                     (4, "random", seeds, start_only, "_start"), (4, "random", seeds, refiner, ""),
                     (4, "closest", seeds[:1], refiner, ""), (4, "furthest", seeds[:1], refiner, "")]
-            for n, strategy, run_seeds, run_refiner, suffix in runs:
+            for n, strategy, run_seeds, run_refiner, suffix in plan:
+                key = (f"DR{n}" if strategy == "random" else f"DR{n}_{strategy}") + suffix
+                if runs is not None and key not in runs:
+                    continue
                 vals, vals_det = [], []
                 for seed in run_seeds:
                     est, _ = refine_scene(models, scene, obj_id, views=n, strategy=strategy, seed=seed,
@@ -131,20 +137,19 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
                     poses = {e.im_id: e.model_to_camera for e in est}
                     vals.append(success(poses))
                     vals_det.append(success(poses, detected))
-                key = (f"DR{n}" if strategy == "random" else f"DR{n}_{strategy}") + suffix
                 row[key] = float(np.mean(vals))
                 row[key + "_detected"] = float(np.mean(vals_det))
             row["seconds"] = time.perf_counter() - t0
             table[obj_id] = row
             log(f"obj {obj_id:>2} {NAMES.get(obj_id, ''):<12} recall {row['recall']:5.1f}  IoU {row['mask_iou']:.2f}  "
                 f"NOCS err {row['nocs_err_mm'] if row['nocs_err_mm'] is None else round(row['nocs_err_mm'], 1)} mm  "
-                f"PnP {row['PnP']:5.1f}  DR1 {row['DR1']:5.1f}  DR2 {row['DR2']:5.1f}  DR4 {row['DR4']:5.1f}  "
-                f"(detected-only DR4 {row['DR4_detected']:5.1f})")
+                f"PnP {row['PnP']:5.1f}  " + "  ".join(f"{k} {row[k]:5.1f}" for k in RUNS if k in row))
     return table
 
 
 def mean_row(table: dict) -> dict:
-    return {k: float(np.mean([r[k] for r in table.values()])) for k in KEYS if table}
+    return {k: float(np.mean([r[k] for r in table.values()])) for k in KEYS
+            if table and all(k in r for r in table.values())}
 
 
 def print_table(table: dict, title: str) -> None:
@@ -152,9 +157,9 @@ def print_table(table: dict, title: str) -> None:
     cols = ["recall", "mask_iou", "PnP", "DR1", "DR2", "DR4_start", "DR4", "DR4_closest", "DR4_furthest", "DR4_detected"]
     print(f"{'object':<14}" + "".join(f"{c:>14}" for c in cols))
     for o, r in table.items():
-        print(f"{NAMES.get(o, o):<14}" + "".join(f"{r[c]:>14.2f}" for c in cols))
+        print(f"{NAMES.get(o, o):<14}" + "".join(f"{r.get(c, float('nan')):>14.2f}" for c in cols))
     m = mean_row(table)
-    print(f"{'mean':<14}" + "".join(f"{m[c]:>14.2f}" for c in cols))
+    print(f"{'mean':<14}" + "".join(f"{m.get(c, float('nan')):>14.2f}" for c in cols))
     print(f"{'paper':<14}" + "".join(f"{PAPER_LMO.get(c, float('nan')):>14.1f}" for c in cols))
 
 
@@ -167,6 +172,8 @@ def main() -> None:
                     help="keep the predictions in this folder and reuse them on a later run with the same settings")
     ap.add_argument("--no-joint-init", action="store_true",
                     help="start only from the views' own PnP poses (the paper's initialization)")
+    ap.add_argument("--runs", nargs="+", default=None, choices=RUNS,
+                    help="run only these columns (and their _detected twins; default all)")
     ap.add_argument("--no-group-detect", action="store_true",
                     help="no multi-view detection vote (each view keeps only its own detector's candidates)")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "real_lmo.json")
@@ -187,12 +194,13 @@ def main() -> None:
 
     refine_config = RefineConfig(joint_init=not args.no_joint_init)
     table = evaluate(models, scene, args.checkpoint, args.objects, args.seeds, predict_config=predict_config,
-                     refine_config=refine_config, pred_cache=args.pred_cache, group_detect=not args.no_group_detect)
+                     refine_config=refine_config, pred_cache=args.pred_cache, group_detect=not args.no_group_detect,
+                     runs=args.runs)
     print_table(table, f"real LM-O frames, network {args.checkpoint} (ADD(-S) success %, all instances)")
     doc = {"benchmark": "real_lmo", "checkpoint": str(args.checkpoint), "objects": table, "mean": mean_row(table),
            "paper": PAPER_LMO, "paper_objects": PAPER_LMO_OBJECTS, "seeds": args.seeds,
            "predict_config": asdict(predict_config), "joint_init": refine_config.joint_init,
-           "group_detect": not args.no_group_detect, "seconds": time.perf_counter() - t0}
+           "group_detect": not args.no_group_detect, "runs": args.runs or list(RUNS), "seconds": time.perf_counter() - t0}
     print(f"wrote {write_json(args.out, doc)}")
 
 

@@ -27,7 +27,7 @@ more with those crops as further candidates.
 
 Measured on the 50 real LM-O frames (``benchmarks/group_detect.py``: random 4-view groups, 3
 seeds; a hit: the centre's projection within a quarter of the projected diameter of the truth's,
-and for the vote its depth within 20%): the vote hits ape 54%, duck 56%, holepuncher 81% of the
+and for the vote its depth within 20%): the vote hits ape 54%, duck 53%, holepuncher 81% of the
 views, against 45%, 43%, 46% for the single-view detector's winning box; on the cat it hits 22%
 (its detector 45%), and on can, driller, eggbox and glue 0-5%. So the vote adds a candidate
 rather than replacing the view's own detections, and the joint PnP decides.
@@ -57,6 +57,12 @@ class GroupDetectConfig:
         crop_fill: the crop's side is the projected diameter over this (the synthetic training
             crops span 0.35-0.9 of the crop with the object's diameter).
         min_views: the vote needs heatmaps of at least this many views.
+        min_spread_deg: the vote needs two of those views whose optical axes are at least this
+            many degrees apart. Views from nearly one direction cannot triangulate: the vote then
+            only finds the strongest blob, which is often a neighbouring object that is static
+            too, so its crops agree across the views and can outvote the object. On the real
+            LM-O frames the paper's "closest" 4-view groups span a median 19-20 deg (random
+            groups 64-67 deg, at least 26 deg).
     """
 
     seed_threshold: float = 0.3
@@ -67,6 +73,7 @@ class GroupDetectConfig:
     box_fraction: float = 0.2
     crop_fill: float = 0.6
     min_views: int = 2
+    min_spread_deg: float = 30.0
 
     def __post_init__(self):
         if not 0.0 < self.seed_threshold < 1.0:
@@ -79,6 +86,8 @@ class GroupDetectConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise InputError(f"GroupDetectConfig.{name} must be > 0, got {v!r}")
+        if not (np.isfinite(self.min_spread_deg) and 0.0 <= self.min_spread_deg <= 180.0):
+            raise InputError(f"GroupDetectConfig.min_spread_deg must be in [0, 180], got {self.min_spread_deg!r}")
 
 
 @dataclass(frozen=True)
@@ -101,6 +110,13 @@ def heatmap_intrinsics(full: Intrinsics, heat_shape) -> np.ndarray:
     return np.array([[full.fx * sx, 0.0, (full.cx + 0.5) * sx - 0.5],
                      [0.0, full.fy * sy, (full.cy + 0.5) * sy - 0.5],
                      [0.0, 0.0, 1.0]])
+
+
+def axes_spread_deg(world_to_camera) -> float:
+    """The largest angle (degrees) between two cameras' optical axes (0 for one camera)."""
+    axes = np.asarray(world_to_camera, np.float64)[:, 2, :3]          # each camera's z axis in world coordinates
+    axes = axes / np.linalg.norm(axes, axis=1, keepdims=True)
+    return float(np.degrees(np.arccos(np.clip((axes @ axes.T).min(), -1.0, 1.0))))
 
 
 def _integral(prob: np.ndarray) -> np.ndarray:
@@ -133,7 +149,8 @@ def vote_center(heatmaps, intrinsics, world_to_camera, diameter: float,
         world_to_camera: ``(V, 4, 4)`` the views' cameras (units of ``diameter``).
         diameter: the object's diameter.
 
-    Returns None when fewer than ``min_views`` views have a heatmap or no pixel seeds.
+    Returns None when fewer than ``min_views`` views have a heatmap, when their optical axes
+    span less than ``min_spread_deg``, or when no pixel seeds.
     """
     cfg = config
     V = len(heatmaps)
@@ -144,15 +161,16 @@ def vote_center(heatmaps, intrinsics, world_to_camera, diameter: float,
     if not (np.isfinite(diameter) and diameter > 0):
         raise InputError(f"vote_center: diameter must be > 0, got {diameter!r}")
     have = [k for k in range(V) if heatmaps[k] is not None]
-    if len(have) < cfg.min_views:
-        return None
-    mats, integrals = {}, {}
     for k in have:
         hm = np.asarray(heatmaps[k])
         if hm.ndim != 2 or not np.all(np.isfinite(hm)):
             raise InputError(f"vote_center: heatmap {k} must be a finite 2D map, got shape {hm.shape}")
-        mats[k] = heatmap_intrinsics(intrinsics[k], hm.shape)
-        integrals[k] = _integral(hm)
+    if len(have) < cfg.min_views or axes_spread_deg(w2c[have]) < cfg.min_spread_deg:
+        return None
+    mats, integrals = {}, {}
+    for k in have:
+        mats[k] = heatmap_intrinsics(intrinsics[k], np.shape(heatmaps[k]))
+        integrals[k] = _integral(np.asarray(heatmaps[k]))
     seeds = []
     for k in have:
         hm, K = np.asarray(heatmaps[k], np.float32), mats[k]
@@ -225,6 +243,14 @@ class GroupDetector:
         self.net, self.obj_id, self.diameter, self.load_rgb = net, int(obj_id), float(diameter), load_rgb
         self.config = config
         self.predict_config = PredictConfig() if predict_config is None else predict_config
+
+    def spread_ok(self, world_to_camera) -> bool:
+        """Whether the group's optical axes span ``min_spread_deg`` (see :class:`GroupDetectConfig`):
+        below it neither the vote nor the re-crop is used (a re-crop at a wrong joint pose frames
+        the same neighbouring object in every view, and from one direction their predictions
+        agree well enough to outvote the object: real LM-O "closest" groups, holepuncher 56% ->
+        40% with the re-crop)."""
+        return axes_spread_deg(world_to_camera) >= self.config.min_spread_deg
 
     def __call__(self, names, heatmaps, intrinsics, world_to_camera):
         det = vote_center(heatmaps, intrinsics, world_to_camera, self.diameter, self.config)

@@ -90,6 +90,7 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4
             centre is voted from the views' detection heatmaps (kept in the prediction files) and
             each view's crop around it is offered to the joint PnP as one more candidate; the
             views also get the detector's re-crop at the joint pose (``RefineConfig.recrop``).
+            Neither for a group whose views span less than ``min_spread_deg``.
 
     Returns ``(estimates, reports)``: a :class:`PoseEstimate` per image of every group that got
     a pose, and a :class:`GroupReport` per group.
@@ -163,13 +164,14 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4
             if det is not None:
                 detect_info = {"score": det.score, "evidence": [float(e) for e in det.evidence],
                                "crops": sum(c is not None for c in crops), "detect_time_s": time.perf_counter() - t0}
+        recrop_ok = group_detector is not None and group_detector.spread_ok(T)
         for k, im_id in enumerate(ids):
             init = None if init_poses is None else init_poses.get(im_id)
             intr = scene.cameras[im_id].intrinsics
             group_views_.append(View(preds[k].nocs, preds[k].mask, intr, T[k], init, name=im_id,
                                      candidates=tuple(preds[k].candidates()) + tuple(extra[k]),
-                                     recrop=None if group_detector is None else
-                                     _recrop(group_detector, im_id, intr, model.center, scene.image_size)))
+                                     recrop=_recrop(group_detector, im_id, intr, model.center, scene.image_size)
+                                     if recrop_ok else None))
         res = refiner.refine(group_views_)
         init_time = res.timings.get("init", 0.0)
         refine_time = res.timings.get("total", 0.0) - init_time
