@@ -98,18 +98,19 @@ def test_vote_recovers_the_centre_through_stronger_single_view_clutter(seed):
 
 
 def test_views_from_nearly_one_direction_do_not_vote(oracle_net):
-    """Four cameras within a few degrees of each other cannot triangulate: no vote, and the
-    detector declines the re-crop too (``min_spread_deg``)."""
+    """With ``min_spread_deg``, four cameras within a few degrees of each other (which cannot
+    triangulate) get no vote, and the detector declines the re-crop too; off by default."""
     centre = np.array([0.0, 0.0, 0.0])
     T = np.stack([look_at(np.array([10.0 * k, -400.0, -600.0]), centre) for k in range(4)])
     uv, z = project(T[0], centre)
     heats = [disc_heatmap([(project(T[k], centre)[0], 0.4 * K.fx * DIAMETER / z, 1.0)]) for k in range(4)]
-    cfg = GroupDetectConfig()
+    cfg = GroupDetectConfig(min_spread_deg=30)
     assert axes_spread_deg(T) < 5
     assert vote_center(heats, [K] * 4, T, DIAMETER, cfg) is None
-    assert vote_center(heats, [K] * 4, T, DIAMETER, GroupDetectConfig(min_spread_deg=0)) is not None
-    det = GroupDetector(oracle_net(), 1, DIAMETER, lambda name: None)
+    assert vote_center(heats, [K] * 4, T, DIAMETER) is not None
+    det = GroupDetector(oracle_net(), 1, DIAMETER, lambda name: None, cfg)
     assert not det.spread_ok(T) and det.spread_ok(group(0)[1])
+    assert GroupDetector(oracle_net(), 1, DIAMETER, lambda name: None).spread_ok(T)
     assert np.isclose(axes_spread_deg(np.stack([np.eye(4), look_at(np.array([0.0, 0, -1]), np.array([1.0, 0, -1]))])), 90)
 
 

@@ -27,7 +27,7 @@ more with those crops as further candidates.
 
 Measured on the 50 real LM-O frames (``benchmarks/group_detect.py``: random 4-view groups, 3
 seeds; a hit: the centre's projection within a quarter of the projected diameter of the truth's,
-and for the vote its depth within 20%): the vote hits ape 54%, duck 53%, holepuncher 81% of the
+and for the vote its depth within 20%): the vote hits ape 54%, duck 56%, holepuncher 81% of the
 views, against 45%, 43%, 46% for the single-view detector's winning box; on the cat it hits 22%
 (its detector 45%), and on can, driller, eggbox and glue 0-5%. So the vote adds a candidate
 rather than replacing the view's own detections, and the joint PnP decides.
@@ -57,12 +57,13 @@ class GroupDetectConfig:
         crop_fill: the crop's side is the projected diameter over this (the synthetic training
             crops span 0.35-0.9 of the crop with the object's diameter).
         min_views: the vote needs heatmaps of at least this many views.
-        min_spread_deg: the vote needs two of those views whose optical axes are at least this
-            many degrees apart. Views from nearly one direction cannot triangulate: the vote then
-            only finds the strongest blob, which is often a neighbouring object that is static
-            too, so its crops agree across the views and can outvote the object. On the real
-            LM-O frames the paper's "closest" 4-view groups span a median 19-20 deg (random
-            groups 64-67 deg, at least 26 deg).
+        min_spread_deg: the vote (and the re-crop) need two of those views whose optical axes
+            are at least this many degrees apart (0: off, the default). Views from nearly one
+            direction cannot triangulate, so there the vote only finds the strongest blob, often
+            a neighbouring object that is static too. Measured with 30 deg on the real LM-O
+            frames (the paper's "closest" groups span a median 19-28 deg, random 4-view groups
+            68-78 deg): closest-group DR4 holepuncher 32% -> 48%, but duck 16% -> 8%, cat 49% ->
+            33%; mean closest 21.3% -> 20.3%, furthest 31.8% -> 30.8%. Not worth it by default.
     """
 
     seed_threshold: float = 0.3
@@ -73,7 +74,7 @@ class GroupDetectConfig:
     box_fraction: float = 0.2
     crop_fill: float = 0.6
     min_views: int = 2
-    min_spread_deg: float = 30.0
+    min_spread_deg: float = 0.0
 
     def __post_init__(self):
         if not 0.0 < self.seed_threshold < 1.0:
@@ -245,11 +246,8 @@ class GroupDetector:
         self.predict_config = PredictConfig() if predict_config is None else predict_config
 
     def spread_ok(self, world_to_camera) -> bool:
-        """Whether the group's optical axes span ``min_spread_deg`` (see :class:`GroupDetectConfig`):
-        below it neither the vote nor the re-crop is used (a re-crop at a wrong joint pose frames
-        the same neighbouring object in every view, and from one direction their predictions
-        agree well enough to outvote the object: real LM-O "closest" groups, holepuncher 56% ->
-        40% with the re-crop)."""
+        """Whether the group's optical axes span ``min_spread_deg`` (see :class:`GroupDetectConfig`);
+        below it neither the vote nor the re-crop is used."""
         return axes_spread_deg(world_to_camera) >= self.config.min_spread_deg
 
     def __call__(self, names, heatmaps, intrinsics, world_to_camera):

@@ -90,7 +90,7 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4
             centre is voted from the views' detection heatmaps (kept in the prediction files) and
             each view's crop around it is offered to the joint PnP as one more candidate; the
             views also get the detector's re-crop at the joint pose (``RefineConfig.recrop``).
-            Neither for a group whose views span less than ``min_spread_deg``.
+            Neither for a group whose views span less than its ``min_spread_deg`` (default 0).
 
     Returns ``(estimates, reports)``: a :class:`PoseEstimate` per image of every group that got
     a pose, and a :class:`GroupReport` per group.
