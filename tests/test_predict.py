@@ -134,3 +134,25 @@ def test_box_iou_against_bop_boxes():
     assert abs(box_iou((9.5, 19.5, 24.5, 59.5), (10, 20, 30, 40)) - 0.5) < 1e-12
     assert abs(box_iou((24.5, 19.5, 54.5, 59.5), (10, 20, 30, 40)) - 1 / 3) < 1e-12
     assert box_iou((100, 100, 110, 110), (10, 20, 30, 40)) == 0.0
+
+
+def test_refine_with_group_detection_notes_files_without_heatmaps(tiny_scene, tmp_path, oracle_net):
+    """Prediction files made without the heatmap still refine with a group detector: the vote is
+    skipped (said once in the log), the re-crop still runs."""
+    from mirefine.data.bop import BopModels
+    from mirefine.nets.group_detect import GroupDetector
+    from mirefine.nets.predict import PredictConfig
+    from mirefine.refine.refiner import RefineConfig
+    from mirefine.refine.scene_run import refine_scene
+
+    models_dir, scene_dir, ckpt, _ = tiny_scene
+    scene, models = BopScene(scene_dir), BopModels(models_dir)
+    out = tmp_path / "no_heat"
+    predict_scene(scene, 1, ckpt, out, cfg=PredictConfig(keep_heatmap=False))
+    assert read_prediction(prediction_path(out, 0, 1)).detect_prob is None
+    msgs = []
+    est, reports = refine_scene(models, scene, 1, views=2, pred_dir=out, config=RefineConfig(iterations=2),
+                                group_detector=GroupDetector(oracle_net(), 1, models.info[1].diameter, scene.load_rgb),
+                                log=msgs.append)
+    assert sum("hold no detection heatmap" in m for m in msgs) == 1
+    assert len(reports) == 2 and all(r.group_detect is None for r in reports)

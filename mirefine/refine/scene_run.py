@@ -134,6 +134,7 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4
     refiner = refiner or MultiViewRefiner(model, config, symmetries=symmetries_for(info, config.symmetry_steps))
     rng = np.random.default_rng(seed)
     estimates, reports = [], []
+    warned = False
     iterator = groups
     if progress:
         from tqdm import tqdm
@@ -154,6 +155,10 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4
         group_views_ = []
         preds = [read_prediction(prediction_path(pred_dir, im_id, obj_id), scene.image_size) for im_id in ids]
         extra, detect_info = [[] for _ in ids], None
+        if group_detector is not None and not warned and all(p.detect_prob is None for p in preds):
+            log(f"note: the prediction files of {ids} hold no detection heatmap (detect_prob; made by an older "
+                "`mirefine predict`): no multi-view vote for them, only the re-crop at the joint pose")
+            warned = True
         if group_detector is not None:
             t0 = time.perf_counter()
             det, crops = group_detector(ids, [p.detect_prob for p in preds], [scene.cameras[i].intrinsics for i in ids], T)
