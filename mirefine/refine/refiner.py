@@ -94,7 +94,8 @@ class RefineConfig:
             e.g. :meth:`mirefine.nets.group_detect.GroupDetector.predict_at`), crop each view
             again where the joint PnP's pose puts the object and run the joint PnP once more with
             those predictions as further candidates (and the first pose as a hypothesis). Real
-            LM-O, 4 detected objects: joint PnP success 61.3% -> 64.0% (duck +5, holepuncher +5).
+            LM-O (``benchmarks/joint_pnp.py``): joint PnP success, mean of 8 objects, 31.0% ->
+            33.0% (duck 59.9 -> 65.3, holepuncher 68.0 -> 73.3, glue 2.7 -> 8.0, the rest equal).
         backend: the renderer: ``"mitsuba"`` (Mitsuba 3 through Dr.Jit, the default) or
             ``"softras"`` (the PyTorch soft rasterizer baseline, :mod:`mirefine.render.softras`).
             Same loss, initialization and optimizer for both.
