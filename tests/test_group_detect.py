@@ -174,3 +174,22 @@ def test_bad_input_is_named():
         GroupDetectConfig(crop_fill=0.0)
     with pytest.raises(InputError, match=r"min_spread_deg must be in \[0, 180\]"):
         GroupDetectConfig(min_spread_deg=-1.0)
+
+
+def test_group_detector_reads_each_image_once_for_its_crops(oracle_net):
+    centre, T, _ = group(5, views=3)
+    reads = []
+    img = np.zeros((480, 640, 3), np.uint8)
+
+    def load(name):
+        reads.append(name)
+        return img
+
+    det = GroupDetector(oracle_net(), 1, DIAMETER, load)
+    for name in (0, 1, 2, 0, 1, 2):                                # the vote's crops, then the re-crops
+        det.predict_at(name, K, T[name, :3, :3] @ centre + T[name, :3, 3])
+    assert reads == [0, 1, 2]
+    for name in range(3, 3 + 8):                                   # older images leave the cache
+        det.image(name)
+    det.image(0)
+    assert reads[-1] == 0 and len(reads) == 3 + 8 + 1

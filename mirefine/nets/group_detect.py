@@ -227,6 +227,10 @@ def crop_for_box(box, crop_fill: float, size: int) -> Crop:
     return Crop(cx - 0.5 * side, cy - 0.5 * side, side, int(size))
 
 
+#: Images a :class:`GroupDetector` keeps (two 4-view groups; 0.9 MB each at 640x480).
+IMAGE_CACHE = 8
+
+
 class GroupDetector:
     """The vote plus the network's prediction on each view's crop around the voted centre.
 
@@ -241,7 +245,8 @@ class GroupDetector:
 
         if int(obj_id) not in net.config.obj_ids:
             raise InputError(f"the network serves objects {list(net.config.obj_ids)}, not obj_id {obj_id}")
-        self.net, self.obj_id, self.diameter, self.load_rgb = net, int(obj_id), float(diameter), load_rgb
+        self.net, self.obj_id, self.diameter, self._load_rgb = net, int(obj_id), float(diameter), load_rgb
+        self._images: dict = {}           # the last IMAGE_CACHE images: a group's vote crops and re-crops read each once
         self.config = config
         self.predict_config = PredictConfig() if predict_config is None else predict_config
 
@@ -256,6 +261,16 @@ class GroupDetector:
             return None, [None] * len(names)
         return det, [None if box is None else self.predict_box(name, box) for name, box in zip(names, det.boxes)]
 
+    def image(self, name) -> np.ndarray:
+        """View ``name``'s image, read once while it is among the last ``IMAGE_CACHE`` asked for."""
+        if name in self._images:
+            self._images[name] = self._images.pop(name)                   # most recent last
+        else:
+            self._images[name] = self._load_rgb(name)
+            while len(self._images) > IMAGE_CACHE:
+                self._images.pop(next(iter(self._images)))
+        return self._images[name]
+
     def predict_box(self, name, box):
         """The network's ``(Crop, mask, nocs)`` on the crop framing ``box`` (the object's projected
         diameter) in view ``name``, or None when the mask has under ``min_pixels`` pixels."""
@@ -263,7 +278,7 @@ class GroupDetector:
 
         pc = self.predict_config
         crop = crop_for_box(box, self.config.crop_fill, pc.crop_size)
-        prob, nocs = run_network(self.net, crop.sample_bilinear(self.load_rgb(name)), self.obj_id, pc.input_noise)
+        prob, nocs = run_network(self.net, crop.sample_bilinear(self.image(name)), self.obj_id, pc.input_noise)
         mask = prob > pc.mask_threshold
         return (crop, mask, np.clip(nocs, 0.0, 1.0)) if mask.sum() >= pc.min_pixels else None
 
