@@ -297,7 +297,7 @@ def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
                             checkpoint_every=max(1, config.steps // 4), val_fraction=0.02)
     with torch_threads(train_threads) if train_threads else contextlib.nullcontext():
         summary = train(folders, out_dir / "train", train_cfg, progress=progress, log=log, init_checkpoint=checkpoint,
-                        folder_weights=weights)
+                        folder_weights=weights, models_dir=models.path)
     t_train = time.perf_counter() - t1
     doc = {"scene": str(scene.path), "checkpoint": str(checkpoint), "im_ids": ids, "obj_ids": obj_ids,
            "relative_poses": relative_poses, "config": asdict(config),

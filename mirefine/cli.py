@@ -276,9 +276,9 @@ def cmd_train(args) -> int:
                          checkpoint_every=args.checkpoint_every, pretrained=not args.no_pretrained,
                          blur_prob=args.blur_prob, blur_sigma=tuple(args.blur_sigma), noise_std=args.noise_std,
                          noise_prob=args.noise_prob, gamma=args.gamma, brightness=args.brightness,
-                         contrast=args.contrast)
+                         contrast=args.contrast, symmetry_aware=not args.no_symmetry_aware)
     train(args.data, args.output, config, resume=not args.no_resume, progress=not args.quiet,
-          init_checkpoint=args.init, folder_weights=args.weights)
+          init_checkpoint=args.init, folder_weights=args.weights, models_dir=args.models)
     return 0
 
 
@@ -474,6 +474,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--brightness", type=_fraction, default=0.3, help="brightness jitter amplitude")
     p.add_argument("--contrast", type=_fraction, default=0.3, help="contrast jitter amplitude")
     p.add_argument("--no-pretrained", action="store_true", help="random encoder init instead of ImageNet")
+    p.add_argument("--models", type=Path, default=None,
+                   help="BOP models folder whose models_info.json gives the symmetries (default: the one synth.json records)")
+    p.add_argument("--no-symmetry-aware", action="store_true",
+                   help="plain NOCS targets for symmetric objects too (default: the loss takes each crop's nearest symmetric twin)")
     p.add_argument("--init", type=Path, default=None, help="model.pt to fine-tune (keeps its network settings)")
     p.add_argument("--weights", type=_fraction, nargs="+", default=None,
                    help="sampling weight per --data folder (default: every crop equally likely)")

@@ -41,15 +41,15 @@ synth5() {
 synth5 1 5 8 10 & A=$!
 synth5 6 9 11 12 & B=$!
 wait $A $B
-$BIN train --data data/synth/obj{1,5,6,8,9,10,11,12} -o runs/lmo --steps "$STEPS" --checkpoint-every 400 --quiet
+$BIN train --data data/synth/obj{1,5,6,8,9,10,11,12} -o runs/lmo --steps "$STEPS" --checkpoint-every 400 --no-symmetry-aware --quiet
 if [ "$EXTEND_TO" -gt "$STEPS" ]; then
-  $BIN train --data data/synth/obj{1,5,6,8,9,10,11,12} -o runs/lmo --steps "$EXTEND_TO" --checkpoint-every 400 --quiet
+  $BIN train --data data/synth/obj{1,5,6,8,9,10,11,12} -o runs/lmo --steps "$EXTEND_TO" --checkpoint-every 400 --no-symmetry-aware --quiet
 fi
 $BIN train --data data/synth/obj{1,5,6,8,9,10,11,12} --init runs/lmo/model.pt -o runs/lmo_blur --steps 1000 \
-  --lr 3e-4 --blur-prob 0.9 --blur-sigma 0.7 2.0 --checkpoint-every 250 --quiet
+  --lr 3e-4 --blur-prob 0.9 --blur-sigma 0.7 2.0 --checkpoint-every 250 --no-symmetry-aware --quiet
 $BIN train --data data/synth5/obj{1,5,6,8,9,10,11,12} --init runs/lmo_blur/model.pt -o runs/lmo_s5 --steps 2000 \
   --lr 5e-4 --blur-prob 0.5 --blur-sigma 0.5 1.5 --noise-std 0.02 --noise-prob 0.5 --gamma 0.3 \
-  --checkpoint-every 250 --quiet
+  --checkpoint-every 250 --no-symmetry-aware --quiet
 mkdir -p checkpoints
 cp runs/lmo_s5/model.pt checkpoints/lmo.pt
 cp runs/lmo_s5/train.json checkpoints/lmo.train.json

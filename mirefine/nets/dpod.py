@@ -151,19 +151,34 @@ def build_network(config: NetConfig = NetConfig()):
     return DPODNet(config)
 
 
-def network_loss(mask_logits, nocs_logits, gt_mask, gt_nocs, mask_weight: float = 1.0):
+def network_loss(mask_logits, nocs_logits, gt_mask, gt_nocs, mask_weight: float = 1.0, nocs_maps=None):
     """Binary cross-entropy on the mask + per-axis cross-entropy on the NOCS bins of object pixels.
 
-    ``gt_mask (B, S, S)`` bool, ``gt_nocs (B, S, S, 3)`` in [0, 1].
+    ``gt_mask (B, S, S)`` bool, ``gt_nocs (B, S, S, 3)`` in [0, 1]. ``nocs_maps (B, K, 3, 4)``:
+    each crop's symmetric twins of its target as NOCS-space maps ``[A | b]``
+    (:mod:`mirefine.nets.symmetry`, identity first, padded with repeats); the NOCS term of a crop
+    is then its smallest over the ``K`` twins. None: the plain targets.
     """
+    import torch
     import torch.nn.functional as F
 
     bins = nocs_logits.shape[2]
     l_mask = F.binary_cross_entropy_with_logits(mask_logits, gt_mask.float())
-    target = nocs_to_bins(gt_nocs.permute(0, 3, 1, 2), bins)                     # (B, 3, S, S)
-    ce = F.cross_entropy(nocs_logits.permute(0, 2, 1, 3, 4), target, reduction="none")   # (B, 3, S, S)
-    on = gt_mask[:, None].float()
-    l_nocs = (ce * on).sum() / on.sum().clamp(min=1) / 3.0
+    on = gt_mask[:, None].float()                                                # (B, 1, S, S)
+    logits = nocs_logits.permute(0, 2, 1, 3, 4)                                  # (B, bins, 3, S, S)
+
+    def crop_sums(nocs):                                                         # (B,) summed CE
+        target = nocs_to_bins(nocs.permute(0, 3, 1, 2), bins)                    # (B, 3, S, S)
+        return (F.cross_entropy(logits, target, reduction="none") * on).sum((1, 2, 3))
+
+    if nocs_maps is None or nocs_maps.shape[1] == 1:                              # K = 1: the identity
+        sums = crop_sums(gt_nocs)
+    else:
+        from .symmetry import twin_targets
+
+        twins = twin_targets(gt_nocs, nocs_maps)
+        sums = torch.stack([crop_sums(twins[:, k]) for k in range(twins.shape[1])], 1).min(1).values
+    l_nocs = sums.sum() / on.sum().clamp(min=1) / 3.0
     return mask_weight * l_mask + l_nocs, {"mask": float(l_mask.detach()), "nocs": float(l_nocs.detach())}
 
 

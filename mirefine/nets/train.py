@@ -10,6 +10,9 @@ uses a CUDA GPU when one is present.
 Augmentation (on the fly, seeded): colour (brightness, contrast, saturation, per-channel gain),
 Gaussian blur, sensor noise, and cut-outs (random rectangles of random colour that also remove
 the covered pixels from the target mask: the network learns to leave occluders out).
+
+Symmetric objects (models_info.json symmetries) are trained with a symmetry-aware NOCS loss: each
+crop's loss is its smallest over the target's symmetric twins (:mod:`mirefine.nets.symmetry`).
 """
 from __future__ import annotations
 
@@ -51,6 +54,11 @@ class TrainConfig:
             contrast of the shading as lighting and camera response do.
         cutouts: maximum number of random occluding rectangles per crop; ``cutout_size``: their
             maximum side as a fraction of the crop.
+        symmetry_aware: for objects with symmetries in models_info.json, the NOCS loss of a crop
+            is its smallest over the target's symmetric twins (:mod:`mirefine.nets.symmetry`);
+            the objects' models_info.json comes from ``train(models_dir=...)`` (``--models``) or
+            from the synth folders' synth.json. The bundled checkpoint predates it (trained on the
+            plain targets; ``scripts/train_lmo.sh`` passes ``--no-symmetry-aware``).
         seed: seeds data order and augmentation.
     """
 
@@ -73,6 +81,7 @@ class TrainConfig:
     gamma: float = 0.0
     cutouts: int = 2
     cutout_size: float = 0.35
+    symmetry_aware: bool = True
     seed: int = 0
 
     def __post_init__(self):
@@ -183,7 +192,7 @@ def augment(images, masks, nocs, cfg: TrainConfig, gen):
 
 
 def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = True, progress: bool = False,
-          log=print, init_checkpoint=None, folder_weights=None) -> dict:
+          log=print, init_checkpoint=None, folder_weights=None, models_dir=None) -> dict:
     """Train on the crops of ``folders``; writes checkpoint.pt, model.pt, train.json, loss.png.
 
     Args:
@@ -191,6 +200,8 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
             decoder width, objects) are kept, and the crops' objects must be among its objects.
         folder_weights: one weight per folder; a batch draws a folder's crops with probability
             proportional to its weight (default: every crop equally likely).
+        models_dir: a BOP models folder whose models_info.json gives the objects' symmetries
+            (``config.symmetry_aware``; default: the folder each synth folder records).
     """
     import torch
 
@@ -198,6 +209,15 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
     out_dir.mkdir(parents=True, exist_ok=True)
     data = load_crops(folders)
     obj_ids = tuple(sorted(int(o) for o in np.unique(data.obj_id)))
+    twins = None
+    if config.symmetry_aware:
+        from .symmetry import symmetry_maps_for, twin_targets
+
+        maps = symmetry_maps_for(obj_ids, folders, models_dir)
+        k_max = max(len(v) for v in maps.values())
+        if k_max > 1:                                   # pad with the identity: a repeat changes no minimum
+            twins = {o: np.concatenate([v, np.repeat(v[:1], k_max - len(v), 0)]) for o, v in maps.items()}
+            log("symmetry-aware NOCS loss for objects " + ", ".join(f"{o} ({len(v)} twins)" for o, v in maps.items() if len(v) > 1))
     rng = np.random.default_rng(config.seed)
     order = rng.permutation(len(data))
     n_val = max(1, int(round(config.val_fraction * len(data)))) if len(data) > 1 else 0
@@ -253,6 +273,9 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
         n = torch.as_tensor(data.nocs[idx].astype(np.float32) / 65535.0)
         return x, m, n, data.obj_id[idx].tolist()
 
+    def twin_maps(o):
+        return None if twins is None else torch.as_tensor(np.stack([twins[int(k)] for k in o]))
+
     def validate() -> float:
         if len(val_idx) == 0:
             return float("nan")
@@ -264,8 +287,16 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
                 ml, nl = net(x.to(device), o)
                 pred = decode_bins(nl).permute(0, 2, 3, 1).cpu()
                 on = m & (torch.sigmoid(ml).cpu() > 0.5)
-                if on.any():
-                    errs.append(float((pred[on] - n[on]).abs().mean()))
+                if not on.any():
+                    continue
+                maps = twin_maps(o)
+                if maps is None:
+                    err = (pred - n).abs().mean(-1)                              # (B, S, S)
+                else:                                                            # each crop's nearest twin
+                    per_twin = (pred[:, None] - twin_targets(n, maps)).abs().mean(-1)   # (B, K, S, S)
+                    best = (per_twin * on[:, None]).sum((2, 3)).argmin(1)
+                    err = per_twin[torch.arange(len(best)), best]
+                errs.append(float(err[on].mean()))
         net.train()
         return float(np.mean(errs)) if errs else float("nan")
 
@@ -284,7 +315,8 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
         x, m, n, o = batch(idx)
         x, m, n = augment(x, m, n, config, gen)
         ml, nl = net(x.to(device), o)
-        loss, parts = network_loss(ml, nl, m.to(device), n.to(device))
+        maps = twin_maps(o)
+        loss, parts = network_loss(ml, nl, m.to(device), n.to(device), nocs_maps=None if maps is None else maps.to(device))
         opt.zero_grad()
         loss.backward()
         opt.step()
