@@ -5,7 +5,8 @@
 Detection is taken out of the picture: every real instance is cropped around its ground-truth
 visible mask (rendered from the labels, the crop framed as ``mirefine predict`` frames a detected
 box), and every synthetic crop is used as rendered. Per object and per domain it reports the
-network's mask IoU, its median NOCS error (mm, on the pixels both masks share) and the ADD(-S)
+network's mask IoU, its median NOCS error (mm, on the pixels both masks share; for a symmetric
+object against the nearest symmetric twin of the target) and the ADD(-S)
 success of PnP on the crop. The gap between the two columns is the sim-to-real gap; the
 synthetic column alone says how well the network has learned its training distribution.
 Held-out synthetic crops must not be in the training data (``mirefine synth --seed 1`` beside
@@ -26,8 +27,18 @@ sys.path.insert(0, str(REPO))
 from benchmarks.common import NAMES, add_lmo_arguments, add_predict_arguments, predict_config_from, write_json  # noqa: E402
 
 
-def score_crop(net, model, symmetric: bool, patch, K, gt_mask, gt_nocs, gt_pose, obj_id: int, cfg):
-    """``(mask IoU, median NOCS error mm or None, PnP success bool)`` of one crop."""
+def nocs_twins(info) -> np.ndarray:
+    """``(S, 4, 4)`` inverses of the object's symmetry transforms, identity first: a network may
+    predict, at a pixel showing model point x, any ``S^-1 x`` (see :mod:`mirefine.nets.symmetry`)."""
+    from mirefine.eval.metrics import symmetry_transformations
+
+    return np.linalg.inv(symmetry_transformations(info.symmetries_discrete, info.symmetries_continuous, info.diameter))
+
+
+def score_crop(net, model, info, patch, K, gt_mask, gt_nocs, gt_pose, obj_id: int, cfg):
+    """``(mask IoU, median NOCS error mm or None, PnP success bool)`` of one crop; ``info``: the
+    object's models_info entry. For a symmetric object the NOCS error is against the nearest of
+    the target's symmetric twins (the crop's median, minimised over the twins)."""
     from mirefine.eval.metrics import linemod_correct
     from mirefine.init.pnp import pnp_from_nocs
     from mirefine.nets.predict import run_network
@@ -39,10 +50,11 @@ def score_crop(net, model, symmetric: bool, patch, K, gt_mask, gt_nocs, gt_pose,
     both = mask & gt_mask
     err = None
     if both.any():
-        err = float(np.median(np.linalg.norm(model.from_nocs(nocs[both]) - model.from_nocs(gt_nocs[both]), axis=1)))
+        pred, truth = model.from_nocs(nocs[both]), model.from_nocs(gt_nocs[both])
+        err = min(float(np.median(np.linalg.norm(pred - (truth @ S[:3, :3].T + S[:3, 3]), axis=1))) for S in nocs_twins(info))
     res = pnp_from_nocs(np.clip(nocs, 0.0, 1.0), mask, model, K)
     ok = bool(res.ok and linemod_correct(res.pose[:3, :3], res.pose[:3, 3], gt_pose[:3, :3], gt_pose[:3, 3],
-                                         model.vertices, model.diameter, symmetric))
+                                         model.vertices, model.diameter, info.is_symmetric))
     return iou, err, ok
 
 
@@ -56,7 +68,7 @@ def summarize(rows: list) -> dict:
 def real_rows(net, models, scene, obj_id: int, gt_dir: Path, min_visible_px: int, cfg) -> list:
     from mirefine.refine.crops import crop_around_mask
 
-    model, symmetric = models.load(obj_id), models.info[obj_id].is_symmetric
+    model, info = models.load(obj_id), models.info[obj_id]
     rows = []
     for im_id, g in sorted(scene.gt_of(obj_id).items()):
         truth = np.load(gt_dir / f"{im_id:06d}_{obj_id:06d}.npz")
@@ -64,7 +76,7 @@ def real_rows(net, models, scene, obj_id: int, gt_dir: Path, min_visible_px: int
             continue
         crop = crop_around_mask(truth["mask"], size=cfg.crop_size, margin=cfg.crop_margin)
         patch = crop.sample_bilinear(scene.load_rgb(im_id))
-        rows.append(score_crop(net, model, symmetric, patch, crop.intrinsics(scene.cameras[im_id].intrinsics),
+        rows.append(score_crop(net, model, info, patch, crop.intrinsics(scene.cameras[im_id].intrinsics),
                                crop.sample(truth["mask"]), crop.sample(truth["nocs"]), g.model_to_camera, obj_id, cfg))
     return rows
 
@@ -86,14 +98,14 @@ def synth_rows(net, models, folder: Path, limit: int, cfg) -> tuple[int, list]:
         obj_id = int(ids[0])
         if obj_id not in loaded:
             loaded[obj_id] = models.load(obj_id)
-        model, symmetric = loaded[obj_id], models.info[obj_id].is_symmetric
+        model, info = loaded[obj_id], models.info[obj_id]
         for i in range(len(sh["rgb"])):
             if len(rows) >= limit:
                 return obj_id, rows
             K = sh["K"][i]
             size = sh["rgb"].shape[1]
             nocs = sh["nocs"][i].astype(np.float32) / (NOCS_SCALE if sh["nocs"].dtype != np.float32 else 1.0)
-            rows.append(score_crop(net, model, symmetric, sh["rgb"][i], Intrinsics(K[0, 0], K[1, 1], K[0, 2], K[1, 2], size, size),
+            rows.append(score_crop(net, model, info, sh["rgb"][i], Intrinsics(K[0, 0], K[1, 1], K[0, 2], K[1, 2], size, size),
                                    sh["mask"][i].astype(bool), nocs, sh["pose"][i], obj_id, cfg))
     return obj_id, rows
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from benchmarks.domain_gap import real_rows, summarize  # noqa: E402
+from benchmarks.domain_gap import nocs_twins, real_rows, summarize  # noqa: E402
 
 
 def test_ground_truth_crops_score_perfectly_with_an_oracle(tmp_path, default_model, rgb_scene_writer, oracle_net):
@@ -29,3 +29,13 @@ def test_ground_truth_crops_score_perfectly_with_an_oracle(tmp_path, default_mod
     blind = summarize([(0.0, None, False)] * 3)
     assert blind == {"crops": 3, "mask_iou": 0.0, "nocs_err_mm": None, "PnP": 0.0}
     assert np.isfinite(blind["mask_iou"])
+
+
+def test_nocs_error_of_a_symmetric_object_is_against_the_nearest_twin(lmo_dir):
+    from mirefine.data.bop import BopModels
+
+    info = BopModels(lmo_dir / "models").info
+    assert len(nocs_twins(info[1])) == 1
+    twins = nocs_twins(info[11])                          # the glue: identity and the half turn's inverse
+    assert len(twins) == 2 and np.allclose(twins[0], np.eye(4))
+    np.testing.assert_allclose(twins[1] @ info[11].symmetries_discrete[0], np.eye(4), atol=1e-9)
