@@ -33,6 +33,30 @@ def add_cached_group_arguments(ap) -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
 
 
+def add_group_detect_arguments(ap) -> None:
+    """``--group-set FIELD=VALUE ...``: :class:`GroupDetectConfig` fields to override;
+    :func:`group_detect_config_from` reads them."""
+    ap.add_argument("--group-set", nargs="*", default=[], metavar="FIELD=VALUE",
+                    help="GroupDetectConfig fields to override (e.g. hypotheses=3)")
+
+
+def group_detect_config_from(args):
+    """The :class:`GroupDetectConfig` of :func:`add_group_detect_arguments`' arguments."""
+    from dataclasses import asdict
+
+    from mirefine.errors import InputError
+    from mirefine.nets.group_detect import GroupDetectConfig
+
+    defaults = asdict(GroupDetectConfig())
+    over = {}
+    for item in args.group_set:
+        key, _, value = item.partition("=")
+        if key not in defaults or not value:
+            raise InputError(f"--group-set {item!r}: expected FIELD=VALUE with FIELD one of {sorted(defaults)}")
+        over[key] = type(defaults[key])(float(value))
+    return GroupDetectConfig(**over)
+
+
 def add_predict_arguments(ap) -> None:
     """``--mask-threshold`` and ``--input-noise``: :class:`PredictConfig` fields a benchmark may
     override (default: the config's own defaults); :func:`predict_config_from` reads them."""

@@ -7,8 +7,9 @@ Groups of ``--views`` random views (the refiner's grouping; relative cameras fro
 ground truth, as in the paper). A view is a **hit** when the object's centre as the method places
 it projects within a quarter of the projected diameter of the true centre's projection. Columns:
 ``winner`` (the detector's chosen box's centre), ``any candidate`` (the winner or one of the kept
-candidates), ``vote`` (the voted 3D centre; it must also have the depth within 20%). No network
-runs: the vote uses the heatmaps only.
+candidates), ``vote`` (the voted 3D centre; it must also have the depth within 20%), ``any centre``
+(one of the ``GroupDetectConfig.hypotheses`` voted centres; ``--group-set hypotheses=3``). No
+network runs: the vote uses the heatmaps only.
 """
 from __future__ import annotations
 
@@ -21,13 +22,14 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import NAMES, add_cached_group_arguments, write_json  # noqa: E402
+from benchmarks.common import (NAMES, add_cached_group_arguments, add_group_detect_arguments,  # noqa: E402
+                               group_detect_config_from, write_json)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_cached_group_arguments(ap)
-    ap.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE", help="GroupDetectConfig fields to override")
+    add_group_detect_arguments(ap)
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "group_detect.json")
     args = ap.parse_args()
 
@@ -36,18 +38,11 @@ def main() -> None:
     from mirefine.data.bop import BopModels, BopScene
     from mirefine.data.predictions import prediction_path, read_prediction
     from mirefine.errors import InputError
-    from mirefine.nets.group_detect import GroupDetectConfig, vote_center
+    from mirefine.nets.group_detect import vote_centers
     from mirefine.refine.crops import crop_around_mask
     from mirefine.refine.grouping import group_views
 
-    defaults = asdict(GroupDetectConfig())
-    over = {}
-    for item in args.set:
-        key, _, value = item.partition("=")
-        if key not in defaults or not value:
-            raise InputError(f"--set {item!r}: expected FIELD=VALUE with FIELD one of {sorted(defaults)}")
-        over[key] = type(defaults[key])(float(value))
-    config = GroupDetectConfig(**over)
+    config = group_detect_config_from(args)
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")
     table, t0, seconds = {}, time.perf_counter(), []
@@ -80,26 +75,30 @@ def main() -> None:
             winner[i] = centres[0] is not None and near(i, centres[0])
             anyc[i] = any(c is not None and near(i, c) for c in centres)
         w2c = {i: gts[i].model_to_camera for i in frames}
-        hits = {"winner": [], "any candidate": [], "vote": []}
+        hits = {"winner": [], "any candidate": [], "vote": [], "any centre": []}
         for seed in args.seeds:
             for g in group_views(np.stack([w2c[i] for i in frames]), args.views, "random", seed):
                 ids = [frames[k] for k in g]
                 t = time.perf_counter()
-                det = vote_center([preds[i].detect_prob for i in ids], [scene.cameras[i].intrinsics for i in ids],
+                found = vote_centers([preds[i].detect_prob for i in ids], [scene.cameras[i].intrinsics for i in ids],
                                   [w2c[i] for i in ids], model.diameter, config)
                 seconds.append(time.perf_counter() - t)
                 for k, i in enumerate(ids):
                     hits["winner"].append(winner[i])
                     hits["any candidate"].append(anyc[i])
-                    ok = False
-                    if det is not None and det.boxes[k] is not None:
-                        x0, y0, x1, y1 = det.boxes[k]
-                        c = w2c[i][:3, :3] @ det.center + w2c[i][:3, 3]
-                        ok = near(i, (0.5 * (x0 + x1), 0.5 * (y0 + y1))) and abs(c[2] - truth[i][1]) < 0.2 * truth[i][1]
-                    hits["vote"].append(ok)
+                    oks = []
+                    for det in found:
+                        ok = False
+                        if det.boxes[k] is not None:
+                            x0, y0, x1, y1 = det.boxes[k]
+                            c = w2c[i][:3, :3] @ det.center + w2c[i][:3, 3]
+                            ok = near(i, (0.5 * (x0 + x1), 0.5 * (y0 + y1))) and abs(c[2] - truth[i][1]) < 0.2 * truth[i][1]
+                        oks.append(ok)
+                    hits["vote"].append(bool(oks) and oks[0])
+                    hits["any centre"].append(any(oks))
         table[o] = {k: 100.0 * float(np.mean(v)) for k, v in hits.items()}
         print(f"obj {o:>2} {NAMES.get(o, ''):<12} " + "  ".join(f"{k} {v:5.1f}" for k, v in table[o].items()), flush=True)
-    mean = {k: float(np.mean([r[k] for r in table.values()])) for k in ("winner", "any candidate", "vote")}
+    mean = {k: float(np.mean([r[k] for r in table.values()])) for k in hits}
     print("mean             " + "  ".join(f"{k} {v:5.1f}" for k, v in mean.items())
           + f"   (vote: {np.median(seconds):.2f} s per group, median)")
     doc = {"benchmark": "group_detect", "pred_cache": str(args.pred_cache), "config": asdict(config),

@@ -24,7 +24,8 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import NAMES, add_cached_group_arguments, success_rate, write_json  # noqa: E402
+from benchmarks.common import (NAMES, add_cached_group_arguments, add_group_detect_arguments,  # noqa: E402
+                               group_detect_config_from, success_rate, write_json)
 
 
 def main() -> None:
@@ -34,6 +35,7 @@ def main() -> None:
     ap.add_argument("--max-points", type=int, default=None, help="MultiViewPnPConfig.max_points_per_view")
     ap.add_argument("--checkpoint", type=Path, default=None, help="network for the group crops (default: bundled)")
     ap.add_argument("--no-group", action="store_true", help="leave out the joint+group columns")
+    add_group_detect_arguments(ap)
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "joint_pnp.json")
     args = ap.parse_args()
 
@@ -58,6 +60,7 @@ def main() -> None:
     scene = BopScene(args.lmo / "test" / "000002")
     table, t0 = {}, time.perf_counter()
     net = None if args.no_group else load_network(args.checkpoint or BUNDLED_CHECKPOINT)
+    group_config = group_detect_config_from(args)
     columns = ["joint", "joint+cand"] + ([] if args.no_group else ["joint+group", "joint+group+recrop"])
     for o in args.objects:
         info, model = models.info[o], models.load(o)
@@ -75,7 +78,7 @@ def main() -> None:
         w2c = {i: gts[i].model_to_camera for i in frames}
         sym = symmetries_for(info, 36)
         row = {"PnP": success_rate(own, gts, model, info.is_symmetric)}
-        detector = None if net is None else GroupDetector(net, o, model.diameter, scene.load_rgb)
+        detector = None if net is None else GroupDetector(net, o, model.diameter, scene.load_rgb, group_config)
         w, h = scene.image_size
         for name in columns:
             vals, seconds = [], []
@@ -88,7 +91,7 @@ def main() -> None:
                     cands = [preds[i].candidates() if name != "joint" else [] for i in ids]
                     if name.startswith("joint+group"):
                         _, crops = detector(ids, [preds[i].detect_prob for i in ids], intr, [w2c[i] for i in ids])
-                        cands = [c + ([] if g is None else [crop_to_image(*g, w, h)]) for c, g in zip(cands, crops)]
+                        cands = [c + [crop_to_image(*g, w, h) for g in view] for c, view in zip(cands, crops)]
                     hyps = [invert_rigid(w2c[i]) @ own[i] for i in ids if i in own]
 
                     def joint(extra=()):
@@ -114,7 +117,8 @@ def main() -> None:
               + "  ".join(f"{c} {row[c]:5.1f} ({row[c + '_s_per_group']:.2f} s/group)" for c in columns), flush=True)
     mean = {k: float(np.mean([r[k] for r in table.values()])) for k in ["PnP"] + columns}
     print("mean             " + "  ".join(f"{k} {v:5.1f}" for k, v in mean.items()))
-    doc = {"benchmark": "joint_pnp", "pred_cache": str(args.pred_cache), "config": asdict(config), "views": args.views, "seeds": args.seeds,
+    doc = {"benchmark": "joint_pnp", "pred_cache": str(args.pred_cache), "config": asdict(config),
+           "group_detect_config": asdict(group_config), "views": args.views, "seeds": args.seeds,
            "objects": table, "mean": mean, "seconds": time.perf_counter() - t0}
     print(f"wrote {write_json(args.out, doc)}")
 

@@ -23,8 +23,8 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import (NAMES, add_lmo_arguments, add_predict_arguments, pnp_poses,  # noqa: E402
-                               predict_config_from, success_rate, write_json)
+from benchmarks.common import (NAMES, add_group_detect_arguments, add_lmo_arguments, add_predict_arguments,  # noqa: E402
+                               group_detect_config_from, pnp_poses, predict_config_from, success_rate, write_json)
 
 #: The paper's Occlusion table (LM-O, synthetic training, correctly detected objects): mean ADD
 #: success of its pipeline without refinement ("PnP"), DR1, and random / closest / furthest groups.
@@ -38,20 +38,22 @@ RUNS = ("DR1", "DR2", "DR4_start", "DR4", "DR4_closest", "DR4_furthest")
 
 
 def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, gt_dir=None, log=print,
-             predict_config=None, refine_config=None, pred_cache=None, group_detect: bool = True, runs=None) -> dict:
+             predict_config=None, refine_config=None, pred_cache=None, group_detect: bool = True, runs=None,
+             group_config=None) -> dict:
     """Per-object rows (see the module docstring) for the frames ``im_ids`` (default all);
     ``predict_config``: the :class:`PredictConfig` of the predictions (default: its defaults);
     ``refine_config``: the :class:`RefineConfig` (default: its defaults); ``pred_cache``: a
     folder that keeps the predictions (and detected boxes) for a later run with the same
     checkpoint and predict settings (checked against its ``cache.json``); ``group_detect``: offer
-    the joint PnP each view's crop around the group's voted centre (:mod:`mirefine.nets.group_detect`);
+    the joint PnP each view's crop around the group's voted centre (:mod:`mirefine.nets.group_detect`),
+    with ``group_config`` (a :class:`GroupDetectConfig`; default its defaults);
     ``runs``: the columns to run of ``RUNS`` (default all; the per-object statistics always)."""
     from dataclasses import asdict, replace
 
     from mirefine.data.predictions import prediction_path, read_prediction
     from mirefine.errors import InputError
     from mirefine.data.scene_tools import render_scene_gt
-    from mirefine.nets.group_detect import GroupDetector
+    from mirefine.nets.group_detect import GroupDetectConfig, GroupDetector
     from mirefine.nets.predict import PredictConfig, detected_instances, predict_scene
     from mirefine.nets.train import load_network
     from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
@@ -113,7 +115,8 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
 
             pnp = pnp_poses(scene, pred_dir, obj_id, gts, model, config.pnp)
             refiner = MultiViewRefiner(model, config, symmetries=symmetries_for(info, config.symmetry_steps))
-            detector = GroupDetector(net, obj_id, model.diameter, scene.load_rgb, predict_config=predict_config) \
+            detector = GroupDetector(net, obj_id, model.diameter, scene.load_rgb, predict_config=predict_config,
+                                     config=GroupDetectConfig() if group_config is None else group_config) \
                 if group_detect else None
             row = {"frames": len(gts), "recall": 100 * recall, "mask_iou": float(np.mean(ious)),
                    "nocs_err_mm": float(np.median(nocs_err)) if nocs_err else None,
@@ -176,6 +179,7 @@ def main() -> None:
                     help="run only these columns (and their _detected twins; default all)")
     ap.add_argument("--no-group-detect", action="store_true",
                     help="no multi-view detection vote (each view keeps only its own detector's candidates)")
+    add_group_detect_arguments(ap)
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "real_lmo.json")
     args = ap.parse_args()
 
@@ -195,12 +199,13 @@ def main() -> None:
     refine_config = RefineConfig(joint_init=not args.no_joint_init)
     table = evaluate(models, scene, args.checkpoint, args.objects, args.seeds, predict_config=predict_config,
                      refine_config=refine_config, pred_cache=args.pred_cache, group_detect=not args.no_group_detect,
-                     runs=args.runs)
+                     runs=args.runs, group_config=group_detect_config_from(args))
     print_table(table, f"real LM-O frames, network {args.checkpoint} (ADD(-S) success %, all instances)")
     doc = {"benchmark": "real_lmo", "checkpoint": str(args.checkpoint), "objects": table, "mean": mean_row(table),
            "paper": PAPER_LMO, "paper_objects": PAPER_LMO_OBJECTS, "seeds": args.seeds,
            "predict_config": asdict(predict_config), "joint_init": refine_config.joint_init,
-           "group_detect": not args.no_group_detect, "runs": args.runs or list(RUNS), "seconds": time.perf_counter() - t0}
+           "group_detect": not args.no_group_detect, "group_detect_config": asdict(group_detect_config_from(args)),
+           "runs": args.runs or list(RUNS), "seconds": time.perf_counter() - t0}
     print(f"wrote {write_json(args.out, doc)}")
 
 

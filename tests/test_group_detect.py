@@ -5,7 +5,7 @@ import pytest
 from mirefine.errors import InputError
 from mirefine.geometry import Intrinsics
 from mirefine.nets.group_detect import (GroupDetectConfig, GroupDetector, axes_spread_deg, crop_for_box,
-                                        heatmap_intrinsics, vote_center)
+                                        heatmap_intrinsics, vote_center, vote_centers)
 
 K = Intrinsics(fx=572.4, fy=573.6, cx=325.3, cy=242.0, width=640, height=480)
 DIAMETER = 100.0
@@ -145,16 +145,38 @@ def test_group_detector_predicts_each_views_crop(oracle_net):
         img[(uu - uv[0]) ** 2 + (vv - uv[1]) ** 2 <= r ** 2] = (200, 100, 50)
         images.append(img)
         heats.append(disc_heatmap([(uv, r, 1.0)]))
-    det, crops = GroupDetector(oracle_net(), 1, DIAMETER, lambda name: images[name])(
+    found, crops = GroupDetector(oracle_net(), 1, DIAMETER, lambda name: images[name])(
         [0, 1, 2], [heats[0], heats[1], None], [K] * 3, T)
-    assert det is not None and all(c is not None for c in crops)
-    for k, (crop, mask, nocs) in enumerate(crops):
+    assert len(found) == 1 and all(len(c) == 1 for c in crops)
+    for k, ((crop, mask, nocs),) in enumerate(crops):
         full = crop.paste(mask, 640, 480, fill=False)
         truth = images[k].mean(-1) > 50
         assert (full & truth).sum() / (full | truth).sum() > 0.9
         assert np.allclose(nocs[mask].mean(0), np.array([200, 100, 50]) / 255, atol=0.05)
     with pytest.raises(InputError, match=r"serves objects \[1\], not obj_id 3"):
         GroupDetector(oracle_net(), 3, DIAMETER, lambda name: images[name])
+
+
+def test_a_static_neighbour_that_wins_the_vote_leaves_the_object_second():
+    """A neighbouring object 2.5 diameters away that every view marks more strongly is static
+    too, so it wins the vote; with ``hypotheses=3`` the object is the second centre (within 25%
+    of the diameter in 3D: the depth samples are 7% apart), and every kept centre is
+    ``separation`` diameters from the better ones."""
+    centre, T, _ = group(4)
+    neighbour = centre + np.array([250.0, 0.0, 0.0])
+    heats = []
+    for k in range(len(T)):
+        (uv, z), (un, zn) = project(T[k], centre), project(T[k], neighbour)
+        heats.append(disc_heatmap([(uv, 0.4 * K.fx * DIAMETER / z, 0.8), (un, 0.4 * K.fx * DIAMETER / zn, 1.0)]))
+    assert np.linalg.norm(vote_center(heats, [K] * 4, T, DIAMETER).center - neighbour) < 0.25 * DIAMETER
+    found = vote_centers(heats, [K] * 4, T, DIAMETER, GroupDetectConfig(hypotheses=3))
+    assert 2 <= len(found) <= 3 and found[0].score >= found[1].score
+    assert np.linalg.norm(found[0].center - neighbour) < 0.25 * DIAMETER
+    assert np.linalg.norm(found[1].center - centre) < 0.25 * DIAMETER
+    for a in range(len(found)):
+        for b in range(a):
+            assert np.linalg.norm(found[a].center - found[b].center) >= DIAMETER
+    assert vote_centers([None] * 4, [K] * 4, T, DIAMETER, GroupDetectConfig(hypotheses=3)) == []
 
 
 def test_bad_input_is_named():
@@ -172,6 +194,10 @@ def test_bad_input_is_named():
         GroupDetectConfig(depths=0)
     with pytest.raises(InputError, match="crop_fill must be > 0"):
         GroupDetectConfig(crop_fill=0.0)
+    with pytest.raises(InputError, match="hypotheses must be a positive integer"):
+        GroupDetectConfig(hypotheses=0)
+    with pytest.raises(InputError, match="separation must be > 0"):
+        GroupDetectConfig(separation=-1.0)
     with pytest.raises(InputError, match=r"min_spread_deg must be in \[0, 180\]"):
         GroupDetectConfig(min_spread_deg=-1.0)
 

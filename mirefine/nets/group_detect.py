@@ -15,9 +15,11 @@ up in the others. The vote:
    ``c``'s projection, half-side ``box_fraction`` times the object's projected diameter (the square
    stays inside the object's silhouette, so it asks "is the object's middle here, at this scale?").
    A centre behind a camera or projecting outside its image has no evidence there.
-3. **Vote**: the hypothesis with the largest evidence summed over the views.
+3. **Vote**: the hypothesis with the largest evidence summed over the views; with ``hypotheses``
+   > 1 also the next best ones, each ``separation`` diameters from the better ones (a static
+   neighbour that the network marks more strongly wins the vote just as the object would).
 
-Each view then gets a crop around the voted centre's projection (side: the projected diameter over
+Each view then gets a crop around each voted centre's projection (side: the projected diameter over
 ``crop_fill``, the network's training framing) and the network's prediction on it, which the
 refiner offers to the joint multi-view PnP as one more candidate of that view
 (:mod:`mirefine.init.multiview_pnp` picks, per view, the prediction the group agrees with).
@@ -64,6 +66,11 @@ class GroupDetectConfig:
             frames (the paper's "closest" groups span a median 19-28 deg, random 4-view groups
             68-78 deg): closest-group DR4 holepuncher 32% -> 48%, but duck 16% -> 8%, cat 49% ->
             33%; mean closest 21.3% -> 20.3%, furthest 31.8% -> 30.8%. Not worth it by default.
+        hypotheses: how many voted centres to keep, best first; each gives every view one more
+            crop candidate for the joint PnP, which takes a crop only where the group agrees.
+            A static neighbouring object that the network also marks wins the vote as the object
+            does, and the object is then often the second or third centre.
+        separation: a kept centre is at least this many diameters from every better one.
     """
 
     seed_threshold: float = 0.3
@@ -75,15 +82,17 @@ class GroupDetectConfig:
     crop_fill: float = 0.6
     min_views: int = 2
     min_spread_deg: float = 0.0
+    hypotheses: int = 1
+    separation: float = 1.0
 
     def __post_init__(self):
         if not 0.0 < self.seed_threshold < 1.0:
             raise InputError(f"GroupDetectConfig.seed_threshold must be in (0, 1), got {self.seed_threshold!r}")
-        for name in ("seed_stride", "depths", "min_views"):
+        for name in ("seed_stride", "depths", "min_views", "hypotheses"):
             v = getattr(self, name)
             if int(v) != v or v < 1:
                 raise InputError(f"GroupDetectConfig.{name} must be a positive integer, got {v!r}")
-        for name in ("min_diameter_px", "max_diameter_fraction", "box_fraction", "crop_fill"):
+        for name in ("min_diameter_px", "max_diameter_fraction", "box_fraction", "crop_fill", "separation"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise InputError(f"GroupDetectConfig.{name} must be > 0, got {v!r}")
@@ -141,7 +150,16 @@ def _square_mean(integral: np.ndarray, u, v, half) -> np.ndarray:
 
 def vote_center(heatmaps, intrinsics, world_to_camera, diameter: float,
                 config: GroupDetectConfig = GroupDetectConfig()) -> GroupDetection | None:
-    """The object centre that the views' heatmaps agree on (see the module docstring).
+    """The object centre that the views' heatmaps agree on best (the first of :func:`vote_centers`),
+    or None."""
+    found = vote_centers(heatmaps, intrinsics, world_to_camera, diameter, config)
+    return found[0] if found else None
+
+
+def vote_centers(heatmaps, intrinsics, world_to_camera, diameter: float,
+                 config: GroupDetectConfig = GroupDetectConfig()) -> list:
+    """Up to ``config.hypotheses`` object centres the views' heatmaps agree on, best first, each
+    ``config.separation`` diameters from the better ones (see the module docstring).
 
     Args:
         heatmaps: per view a ``(h, w)`` detection probability map in [0, 1] (any resolution; it
@@ -150,8 +168,8 @@ def vote_center(heatmaps, intrinsics, world_to_camera, diameter: float,
         world_to_camera: ``(V, 4, 4)`` the views' cameras (units of ``diameter``).
         diameter: the object's diameter.
 
-    Returns None when fewer than ``min_views`` views have a heatmap, when their optical axes
-    span less than ``min_spread_deg``, or when no pixel seeds.
+    Returns a list of :class:`GroupDetection`, empty when fewer than ``min_views`` views have a
+    heatmap, when their optical axes span less than ``min_spread_deg``, or when no pixel seeds.
     """
     cfg = config
     V = len(heatmaps)
@@ -167,7 +185,7 @@ def vote_center(heatmaps, intrinsics, world_to_camera, diameter: float,
         if hm.ndim != 2 or not np.all(np.isfinite(hm)):
             raise InputError(f"vote_center: heatmap {k} must be a finite 2D map, got shape {hm.shape}")
     if len(have) < cfg.min_views or axes_spread_deg(w2c[have]) < cfg.min_spread_deg:
-        return None
+        return []
     mats, integrals = {}, {}
     for k in have:
         mats[k] = heatmap_intrinsics(intrinsics[k], np.shape(heatmaps[k]))
@@ -189,7 +207,7 @@ def vote_center(heatmaps, intrinsics, world_to_camera, diameter: float,
         c2w = np.linalg.inv(w2c[k])
         seeds.append(c2w[:3, :3] @ pts + c2w[:3, 3:])
     if not seeds:
-        return None
+        return []
     X = np.concatenate(seeds, axis=1)
     per_view = np.zeros((V, X.shape[1]))
     for k in have:
@@ -202,10 +220,17 @@ def vote_center(heatmaps, intrinsics, world_to_camera, diameter: float,
         half = cfg.box_fraction * mats[k][0, 0] * diameter / zs
         per_view[k] = np.where(front, _square_mean(integrals[k], u, v, half), 0.0)
     total = per_view.sum(0)
-    best = int(np.argmax(total))
-    center = X[:, best]
-    boxes = tuple(projected_box(intrinsics[k], w2c[k, :3, :3] @ center + w2c[k, :3, 3], diameter) for k in range(V))
-    return GroupDetection(center, float(total[best]), per_view[:, best].copy(), boxes)
+    open_ = np.ones(X.shape[1], bool)
+    found = []
+    while len(found) < cfg.hypotheses and open_.any():
+        best = int(np.flatnonzero(open_)[np.argmax(total[open_])])
+        if found and total[best] <= 0:
+            break
+        center = X[:, best].copy()
+        boxes = tuple(projected_box(intrinsics[k], w2c[k, :3, :3] @ center + w2c[k, :3, 3], diameter) for k in range(V))
+        found.append(GroupDetection(center, float(total[best]), per_view[:, best].copy(), boxes))
+        open_ &= np.linalg.norm(X - center[:, None], axis=0) >= cfg.separation * diameter
+    return found
 
 
 def projected_box(intrinsics: Intrinsics, point, diameter: float):
@@ -236,7 +261,9 @@ class GroupDetector:
 
     ``net``: the correspondence network; ``load_rgb(name)``: a view's image (uint8 RGB) from its
     name (the refiner's ``View.name``, e.g. an im_id). Calling it with a group's names, heatmaps,
-    intrinsics and cameras returns ``(detection or None, per view (Crop, mask, nocs) or None)``.
+    intrinsics and cameras returns ``(detections, per view a list of (Crop, mask, nocs))``: the
+    voted centres best first (:func:`vote_centers`; empty when there is no vote) and each view's
+    crops around them (one per centre that is in front of the camera and leaves a mask).
     """
 
     def __init__(self, net, obj_id: int, diameter: float, load_rgb, config: GroupDetectConfig = GroupDetectConfig(),
@@ -256,10 +283,12 @@ class GroupDetector:
         return axes_spread_deg(world_to_camera) >= self.config.min_spread_deg
 
     def __call__(self, names, heatmaps, intrinsics, world_to_camera):
-        det = vote_center(heatmaps, intrinsics, world_to_camera, self.diameter, self.config)
-        if det is None:
-            return None, [None] * len(names)
-        return det, [None if box is None else self.predict_box(name, box) for name, box in zip(names, det.boxes)]
+        found = vote_centers(heatmaps, intrinsics, world_to_camera, self.diameter, self.config)
+        crops = []
+        for k, name in enumerate(names):
+            view = [self.predict_box(name, det.boxes[k]) for det in found if det.boxes[k] is not None]
+            crops.append([c for c in view if c is not None])
+        return found, crops
 
     def image(self, name) -> np.ndarray:
         """View ``name``'s image, read once while it is among the last ``IMAGE_CACHE`` asked for."""

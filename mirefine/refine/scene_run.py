@@ -161,14 +161,14 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4
             warned = True
         if group_detector is not None:
             t0 = time.perf_counter()
-            det, crops = group_detector(ids, [p.detect_prob for p in preds], [scene.cameras[i].intrinsics for i in ids], T)
+            found, crops = group_detector(ids, [p.detect_prob for p in preds], [scene.cameras[i].intrinsics for i in ids], T)
             w, h = scene.image_size
-            for k, c in enumerate(crops):
-                if c is not None:
-                    extra[k].append(crop_to_image(*c, w, h))
-            if det is not None:
-                detect_info = {"score": det.score, "evidence": [float(e) for e in det.evidence],
-                               "crops": sum(c is not None for c in crops), "detect_time_s": time.perf_counter() - t0}
+            for k, view_crops in enumerate(crops):
+                extra[k].extend(crop_to_image(*c, w, h) for c in view_crops)
+            if found:
+                detect_info = {"score": found[0].score, "evidence": [float(e) for e in found[0].evidence],
+                               "scores": [d.score for d in found], "crops": sum(len(c) for c in crops),
+                               "detect_time_s": time.perf_counter() - t0}
         recrop_ok = group_detector is not None and group_detector.spread_ok(T)
         for k, im_id in enumerate(ids):
             init = None if init_poses is None else init_poses.get(im_id)
