@@ -69,7 +69,13 @@ class GroupDetectConfig:
         hypotheses: how many voted centres to keep, best first; each gives every view one more
             crop candidate for the joint PnP, which takes a crop only where the group agrees.
             A static neighbouring object that the network also marks wins the vote as the object
-            does, and the object is then often the second or third centre.
+            does, and the object is then often the second or third centre. Measured with 3 on the
+            real LM-O frames (``benchmarks/group_detect.py --group-set hypotheses=3``): one of the
+            3 centres hits the object in 34.7% of the views against 27.2% for the best alone
+            (cat 21.8 -> 41.5%, duck 55.8 -> 66.7%, holepuncher 81.3 -> 93.3%, ape 53.9 -> 62.4%).
+            But on the ape the joint PnP gained nothing from the extra crops (63.1% -> 63.1%; with
+            the re-crop 63.1% -> 60.3%, ``benchmarks/joint_pnp.py``) at several times the time
+            per group, so the default stays 1; the other objects' runs did not fit this session.
         separation: a kept centre is at least this many diameters from every better one.
     """
 
