@@ -73,9 +73,11 @@ class GroupDetectConfig:
             real LM-O frames (``benchmarks/group_detect.py --group-set hypotheses=3``): one of the
             3 centres hits the object in 34.7% of the views against 27.2% for the best alone
             (cat 21.8 -> 41.5%, duck 55.8 -> 66.7%, holepuncher 81.3 -> 93.3%, ape 53.9 -> 62.4%).
-            But on the ape the joint PnP gained nothing from the extra crops (63.1% -> 63.1%; with
-            the re-crop 63.1% -> 60.3%, ``benchmarks/joint_pnp.py``) at several times the time
-            per group, so the default stays 1; the other objects' runs did not fit this session.
+            But the joint PnP then takes a wrong crop more often than it gains a right one: its
+            success with the re-crop (the refiner's start; ``benchmarks/joint_pnp.py --group-set
+            hypotheses=3``) went ape 63.1 -> 60.3%, cat 54.4 -> 49.0%, duck 65.3 -> 59.9%,
+            holepuncher 73.3 -> 76.0% (mean 64.0 -> 61.3%) at 2.3-2.4 s per group instead of
+            1.4-1.7 s. So the default stays 1.
         separation: a kept centre is at least this many diameters from every better one.
     """
 
