@@ -167,17 +167,20 @@ def network_loss(mask_logits, nocs_logits, gt_mask, gt_nocs, mask_weight: float 
     on = gt_mask[:, None].float()                                                # (B, 1, S, S)
     logits = nocs_logits.permute(0, 2, 1, 3, 4)                                  # (B, bins, 3, S, S)
 
-    def crop_sums(nocs):                                                         # (B,) summed CE
-        target = nocs_to_bins(nocs.permute(0, 3, 1, 2), bins)                    # (B, 3, S, S)
-        return (F.cross_entropy(logits, target, reduction="none") * on).sum((1, 2, 3))
+    def crop_sums(nocs, rows=slice(None)):                                      # summed CE per crop
+        target = nocs_to_bins(nocs.permute(0, 3, 1, 2), bins)                    # (b, 3, S, S)
+        return (F.cross_entropy(logits[rows], target, reduction="none") * on[rows]).sum((1, 2, 3))
 
-    if nocs_maps is None or nocs_maps.shape[1] == 1:                              # K = 1: the identity
-        sums = crop_sums(gt_nocs)
-    else:
+    sums = crop_sums(gt_nocs)                                                    # the identity twin
+    if nocs_maps is not None and nocs_maps.shape[1] > 1:
         from .symmetry import twin_targets
 
-        twins = twin_targets(gt_nocs, nocs_maps)
-        sums = torch.stack([crop_sums(twins[:, k]) for k in range(twins.shape[1])], 1).min(1).values
+        # only crops whose object has a twin other than the identity pay for the other twins
+        rows = torch.nonzero((nocs_maps[:, 1:] != nocs_maps[:, :1]).flatten(1).any(1)).flatten()
+        if len(rows):
+            twins = twin_targets(gt_nocs[rows], nocs_maps[rows])
+            other = torch.stack([crop_sums(twins[:, k], rows) for k in range(1, twins.shape[1])], 1).min(1).values
+            sums = sums.index_put((rows,), torch.minimum(sums[rows], other))
     l_nocs = sums.sum() / on.sum().clamp(min=1) / 3.0
     return mask_weight * l_mask + l_nocs, {"mask": float(l_mask.detach()), "nocs": float(l_nocs.detach())}
 
