@@ -251,7 +251,8 @@ def cmd_synth(args) -> int:
     config = SynthConfig(size=args.size, spp=args.spp, shard_size=args.shard_size, clutter=args.clutter,
                          distractors=args.distractors, smooth_shading=args.smooth_shading,
                          auto_exposure=None if args.auto_exposure is None else tuple(args.auto_exposure),
-                         table_uv_scale=args.table_uv_scale)
+                         table_uv_scale=args.table_uv_scale, marker_board=args.marker_board,
+                         clutter_spread=args.clutter_spread)
     synthesize(BopModels(args.models), args.obj_id, args.count, args.output, config, seed=args.seed,
                progress=not args.quiet, backgrounds=args.backgrounds)
     return 0
@@ -443,6 +444,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--auto-exposure", type=float, nargs=2, default=None, metavar=("LOW", "HIGH"),
                    help="scale each render so its 99th-percentile luminance lands in [LOW, HIGH] (linear)")
     p.add_argument("--table-uv-scale", type=float, default=6.0, help="repeats of the table photograph over the table")
+    p.add_argument("--marker-board", type=float, default=0.0,
+                   help="share of layouts whose table is a procedural board of ArUco markers (0: photographs only)")
+    p.add_argument("--clutter-spread", type=float, default=1.0,
+                   help="scale of the clutter's random distance from the target (smaller: tighter, more occlusion)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_synth)

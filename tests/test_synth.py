@@ -219,6 +219,8 @@ def test_auto_exposure_sets_the_bright_level(lmo_dir):
     ("auto_exposure", (0.0, 1.0), r"auto_exposure must be None or \(low, high\)"),
     ("auto_exposure", (0.9, 0.5), r"auto_exposure must be None or \(low, high\)"),
     ("table_uv_scale", 0.0, "table_uv_scale must be positive"),
+    ("marker_board", 1.5, r"marker_board must be a share in \[0, 1\]"),
+    ("clutter_spread", -0.1, "clutter_spread must be non-negative"),
 ])
 def test_synth_config_errors(field, value, message):
     with pytest.raises(InputError, match=message):
@@ -235,10 +237,56 @@ def test_folder_made_before_a_setting_existed_resumes(lmo_dir, tmp_path):
     cfg = SynthConfig(size=16, spp=1, shard_size=1, clutter=0)
     synthesize(models, 9, 1, out, cfg, log=lambda m: None)
     manifest = json.loads((out / "synth.json").read_text())
-    for key in ("smooth_shading", "auto_exposure", "table_uv_scale"):
+    for key in ("smooth_shading", "auto_exposure", "table_uv_scale", "marker_board", "clutter_spread"):
         del manifest["config"][key]
     (out / "synth.json").write_text(json.dumps(manifest))
     assert synthesize(models, 9, 2, out, cfg, log=lambda m: None)["written"] == 1
     with pytest.raises(InputError, match="made with other settings"):
         synthesize(models, 9, 3, out, SynthConfig(size=16, spp=1, shard_size=1, clutter=0, smooth_shading=2),
                    log=lambda m: None)
+
+
+def _decoded_markers(texture):
+    """Ids of the ArUco markers OpenCV's detector reads in a (H, W, 3) float texture."""
+    import cv2
+
+    gray = (np.clip(texture.mean(axis=2), 0, 1) * 255).astype(np.uint8)
+    gray = cv2.copyMakeBorder(cv2.resize(gray, None, fx=2, fy=2, interpolation=cv2.INTER_NEAREST),
+                              20, 20, 20, 20, cv2.BORDER_CONSTANT, value=int(gray.max()))
+    detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_250))
+    _, ids, _ = detector.detectMarkers(gray)
+    return [] if ids is None else sorted(int(i) for i in ids.ravel())
+
+
+def test_marker_board_texture_holds_real_markers():
+    """The board is a 3 x 3 grid of genuine ArUco markers (OpenCV's detector decodes all 9), dark
+    on a light board, seeded."""
+    from mirefine.data.synth import marker_board_texture
+
+    tex = marker_board_texture(np.random.default_rng(4), 256)
+    assert tex.shape == (256, 256, 3) and tex.dtype == np.float32 and 0.0 < tex.min() and tex.max() < 1.0
+    assert len(_decoded_markers(tex)) == 9
+    lum = tex.mean(axis=2)
+    assert np.quantile(lum, 0.1) < 0.2 and np.quantile(lum, 0.9) > 0.55
+    np.testing.assert_array_equal(tex, marker_board_texture(np.random.default_rng(4), 256))
+
+
+def test_marker_board_table_and_tight_clutter(lmo_dir):
+    """``marker_board=1`` puts a marker board on the table at every layout; ``clutter_spread=0``
+    sets each neighbour's centre exactly where its footprint touches the target's."""
+    from mirefine.data.synth import SynthGenerator
+
+    models = BopModels(lmo_dir / "models")
+    gen = SynthGenerator(models, 9, SynthConfig(size=32, spp=1, clutter=1, marker_board=1.0, clutter_spread=0.0))
+    rng = np.random.default_rng(3)
+    for _ in range(2):
+        gen._relayout(rng)
+        table = np.array(gen.params["table.bsdf.reflectance.data"])
+        assert len(_decoded_markers(table)) == 9
+        rest = gen._clutter_rest[0]
+        moved = np.array(gen.params["clutter_0.vertex_positions"]).reshape(-1, 3)
+        A, *_ = np.linalg.lstsq(np.c_[rest, np.ones(len(rest))], moved, rcond=None)   # moved = [v 1] A
+        neighbour = gen.clutter_models[0]
+        centre = np.r_[neighbour.center, 1.0] @ A
+        expected = 0.5 * (gen.target.diameter + neighbour.diameter)
+        assert abs(np.linalg.norm(centre[:2]) - expected) < 1e-3 * expected

@@ -66,6 +66,12 @@ class SynthConfig:
             does (the real LM-O frames are bright; unscaled renders of these scenes are dim).
         table_uv_scale: how many times the table's photograph repeats over the 3 m table (larger:
             finer background detail in the crop).
+        marker_board: the share of layouts whose table wears a procedural board of fiducial markers
+            (a 3 x 3 grid of random ArUco markers per texture tile, as in the capture setups of
+            LINEMOD-like datasets) instead of a photograph; 0 keeps the photographs only.
+        clutter_spread: scales the random part of the clutter's and the boxes' distance from the
+            target (1: up to one diameter of the neighbour beyond touching; smaller packs them
+            tighter, so they occlude the target more often).
     """
 
     size: int = 128
@@ -87,6 +93,8 @@ class SynthConfig:
     smooth_shading: int = 0
     auto_exposure: tuple | None = None
     table_uv_scale: float = 6.0
+    marker_board: float = 0.0
+    clutter_spread: float = 1.0
 
     def __post_init__(self):
         for name in ("size", "spp", "shard_size", "relayout_every"):
@@ -102,6 +110,10 @@ class SynthConfig:
                                  f"got {self.auto_exposure!r}")
         if not self.table_uv_scale > 0:
             raise InputError(f"SynthConfig.table_uv_scale must be positive, got {self.table_uv_scale!r}")
+        if not 0.0 <= self.marker_board <= 1.0:
+            raise InputError(f"SynthConfig.marker_board must be a share in [0, 1], got {self.marker_board!r}")
+        if not self.clutter_spread >= 0:
+            raise InputError(f"SynthConfig.clutter_spread must be non-negative, got {self.clutter_spread!r}")
 
 
 def _camera_to_mitsuba(w2c: np.ndarray):
@@ -123,6 +135,26 @@ def _table_texture(rng, size=256) -> np.ndarray:
     stripes = np.sin(np.linspace(0, rng.uniform(5, 60), size))[None, :, None] * rng.uniform(0, 0.15)
     img = img * rng.uniform(0.3, 0.9) + stripes + rng.normal(size=(size, size, 1)) * 0.03
     return np.clip(img, 0.02, 0.98).astype(np.float32)
+
+
+def marker_board_texture(rng, size=256, grid=3) -> np.ndarray:
+    """A board of fiducial markers: a ``grid`` x ``grid`` tiling of random 4x4 ArUco markers
+    (OpenCV's dictionary) on a white board, in a random grey-to-white tint, with mild grain."""
+    import cv2
+
+    dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_250)
+    cell = size // grid
+    side = int(round(cell * rng.uniform(0.6, 0.8)))
+    board = np.ones((size, size), dtype=np.float32)
+    for i in range(grid):
+        for j in range(grid):
+            m = cv2.aruco.generateImageMarker(dictionary, int(rng.integers(250)), side).astype(np.float32) / 255.0
+            o = (cell - side) // 2
+            board[i * cell + o:i * cell + o + side, j * cell + o:j * cell + o + side] = m
+    white, black = rng.uniform(0.6, 0.95), rng.uniform(0.02, 0.12)
+    tint = rng.uniform(0.9, 1.0, size=3).astype(np.float32)
+    img = (black + (white - black) * board)[..., None] * tint + rng.normal(size=(size, size, 1)) * 0.02
+    return np.clip(img, 0.01, 0.99).astype(np.float32)
 
 
 def laplacian_smooth(values: np.ndarray, edges: np.ndarray, passes: int) -> np.ndarray:
@@ -280,7 +312,7 @@ class SynthGenerator:
     def _place_around(self, rng, radius: float, footprint: float, half_height: float, offset_xy=(0.0, 0.0)):
         """A pose on the table around the target: random yaw, at a random distance, resting at z = 0."""
         ang = rng.uniform(0, 2 * np.pi)
-        dist = 0.5 * self.target.diameter + 0.5 * footprint + rng.uniform(0.0, 1.0) * radius
+        dist = 0.5 * self.target.diameter + 0.5 * footprint + rng.uniform(0.0, 1.0) * radius * self.config.clutter_spread
         a = rng.uniform(0, 2 * np.pi)
         P = np.eye(4)
         P[:3, :3] = [[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]]
@@ -305,7 +337,11 @@ class SynthGenerator:
             v = (self._box_rest[k] * half) @ P[:3, :3].T + P[:3, 3]
             self.params[f"box_{k}.vertex_positions"] = mi.Float(v.astype(np.float32).reshape(-1))
             self.params[f"box_{k}.bsdf.reflectance.data"] = mi.TensorXf(self._texture(rng, self.BOX_TEXTURE))
-        self.params["table.bsdf.reflectance.data"] = mi.TensorXf(self._texture(rng, self.TEXTURE))
+        if cfg.marker_board > 0 and rng.uniform() < cfg.marker_board:
+            table = marker_board_texture(rng, self.TEXTURE)
+        else:
+            table = self._texture(rng, self.TEXTURE)
+        self.params["table.bsdf.reflectance.data"] = mi.TensorXf(table)
         self.params.update()
 
     def _camera(self, rng):
