@@ -204,6 +204,7 @@ def main() -> None:
     doc = {"benchmark": "real_lmo", "checkpoint": str(args.checkpoint), "objects": table, "mean": mean_row(table),
            "paper": PAPER_LMO, "paper_objects": PAPER_LMO_OBJECTS, "seeds": args.seeds,
            "predict_config": asdict(predict_config), "joint_init": refine_config.joint_init,
+           "joint_pnp_config": asdict(refine_config.joint_pnp),
            "group_detect": not args.no_group_detect, "group_detect_config": asdict(group_detect_config_from(args)),
            "runs": args.runs or list(RUNS), "seconds": time.perf_counter() - t0}
     print(f"wrote {write_json(args.out, doc)}")

@@ -58,7 +58,7 @@ def test_recovers_the_ground_truth_from_clean_predictions(default_model):
     res = run(sc)
     assert res.ok, res.reason
     assert res.points == [600] * 4 and min(res.inlier_fraction) > 0.9
-    assert 0 <= res.best_view < 4 and res.hypotheses == MultiViewPnPConfig().iterations
+    assert 0 <= res.best_view < 4 and res.hypotheses == MultiViewPnPConfig().iterations + 4   # + each view's own RANSAC
     for i in range(4):
         est, gt = in_camera(sc, res.pose, i), sc.gt_poses[i]
         assert rotation_error_deg(est[:3, :3], gt[:3, :3]) < 0.5
@@ -103,7 +103,7 @@ def test_views_without_correspondences_are_left_out_and_hypotheses_are_scored(de
     # no minimal samples: the given hypothesis (view 0's PnP, carried) is all there is
     own = pnp_from_nocs(sc.pred_nocs[0], sc.pred_mask[0], default_model, sc.cameras.intrinsics[0])
     hyp = invert_rigid(sc.cameras.world_to_camera[0]) @ own.pose
-    res = run(sc, MultiViewPnPConfig(iterations=0), hypotheses=[hyp])
+    res = run(sc, MultiViewPnPConfig(iterations=0, subview_ransac=0), hypotheses=[hyp])
     assert res.ok and res.points[1] == 0 and res.inlier_fraction[1] == 0.0 and res.best_view == 0
     assert res.hypotheses == 1
     sc.pred_mask[0][:] = False
@@ -170,6 +170,45 @@ def test_each_view_counts_with_the_detection_candidate_that_agrees(default_model
     with pytest.raises(InputError, match=r"candidates must hold one list per view \(4\), got 2"):
         multiview_pnp(list(sc.pred_nocs), list(sc.pred_mask), list(sc.cameras.intrinsics),
                       list(sc.cameras.world_to_camera), default_model, candidates=cands[:2])
+
+
+def test_the_pose_more_views_support_beats_a_cheaper_one_that_one_view_supports(default_model):
+    """The real LM-O failure (a static neighbour that one view's detector mistakes for the object):
+    one view carries a clean candidate of the object at a wrong pose, a diameter away, which fits
+    it perfectly; every view's own prediction is noisy. That view's MSAC cost (0.75: three views at
+    the cap) is lower than the truth's (0.82), so ranking by cost alone takes the wrong pose;
+    ranking first by the number of views with ``support_fraction`` inliers takes the truth, which
+    all 4 views support."""
+    from mirefine.data.synthetic import render_truth
+    from mirefine.geometry import Cameras
+    from mirefine.rotations import axis_angle_to_matrix
+
+    sc = make_scenario(default_model, CameraRig(views=4), Corruption(noise=8.0, smooth_noise=6.0, occlusion=0.25),
+                       seed=3)
+    wrong = np.eye(4)
+    wrong[:3, :3] = axis_angle_to_matrix(np.array([0.0, 2.5, 0.0]))
+    c = default_model.center
+    wrong[:3, 3] = c - wrong[:3, :3] @ c + np.array([1.0, 0.3, 0.0]) * default_model.diameter
+    nocs, mask = render_truth(default_model, Cameras(tuple(sc.cameras.intrinsics[:1]),
+                                                     sc.cameras.world_to_camera[:1] @ wrong))
+    cands = [[(nocs[0], mask[0])], [], [], []]
+
+    def solve(need):
+        res = multiview_pnp(list(sc.pred_nocs), list(sc.pred_mask), list(sc.cameras.intrinsics),
+                            list(sc.cameras.world_to_camera), default_model, MultiViewPnPConfig(min_support_views=need),
+                            candidates=cands)
+        est, gt = in_camera(sc, res.pose, 0), sc.gt_poses[0]
+        return res, add(est[:3, :3], est[:3, 3], gt[:3, :3], gt[:3, 3], default_model.vertices) / default_model.diameter
+
+    by_cost, err = solve(1)
+    assert by_cost.choice[0] == 1 and err > 1.0 and by_cost.cost < 0.78              # measured 1.09, 0.75
+    by_support, err = solve(MultiViewPnPConfig().min_support_views)
+    assert by_support.choice == [0, 0, 0, 0] and min(by_support.inlier_fraction) > 0.2   # measured 0.25-0.41
+    assert err < 0.08 and by_support.cost > by_cost.cost                                # measured 0.04, 0.82
+    with pytest.raises(InputError, match="min_support_views must be an integer >= 1"):
+        MultiViewPnPConfig(min_support_views=0)
+    with pytest.raises(InputError, match=r"support_fraction must be in \[0, 1\]"):
+        MultiViewPnPConfig(support_fraction=1.5)
 
 
 def test_refining_from_the_joint_pose_recovers_what_the_paper_start_cannot(default_model):

@@ -10,16 +10,25 @@ view's PnP) and gives the differentiable refinement a start inside its basin mor
 Algorithm (LO-RANSAC over a generalized camera):
 
 1. Per view, the masked pixels and their de-normalized predicted NOCS (subsampled, seeded).
-2. Hypotheses: the caller's poses (e.g. each view's own PnP carried into the world) and
-   ``iterations`` minimal samples, each ``sample_size`` correspondences from one view, solved
-   by EPnP and carried into the world.
+2. Hypotheses: the caller's poses (e.g. each view's own PnP carried into the world), each
+   prediction's own RANSAC PnP (``subview_ransac`` iterations; every detection candidate too)
+   and ``iterations`` minimal samples, each ``sample_size`` correspondences from one view,
+   solved by EPnP and carried into the world.
 3. Score (MSAC, every view weighted alike): per view the mean of ``min(e, thr)^2 / thr^2``
    over its points, ``e`` the reprojection error in pixels; lower is better. A view may bring
    several predictions (the detector's other candidates): it counts with its best one, so the
    group picks, per view, the detection that agrees with the others.
+   **Support first**: a hypothesis pays 1 for each view short of ``min_support_views`` (at most
+   the group's used views) in which ``support_fraction`` of the points are inliers, so a pose
+   that more views support ranks before a cheaper one that fewer views support. On the real
+   LM-O frames (the can, 13 groups) the joint PnP's wrong poses lay at 1.2-3.3x the object's
+   depth, fitting one or two views' candidates (a neighbour the network mistakes for the object)
+   almost perfectly (inlier fraction 0.8-1.0) and the other views not at all; their MSAC cost
+   (0.69-0.81) was often below the truth's, which three or four views support with 0.2-0.8
+   inliers each.
 4. Local optimization of the ``local_optimizations`` best hypotheses: Levenberg-Marquardt on
    the inliers' reprojection errors in all views (every view weighted alike), in rounds that
-   re-select the inliers; the lowest cost after it wins.
+   re-select the inliers; the lowest ranked cost after it wins.
 """
 from __future__ import annotations
 
@@ -52,6 +61,16 @@ class MultiViewPnPConfig:
             points gave the same success as 200 and 1,500 (53.0% vs 53.3%) in half the time.
         max_symmetries: a symmetric object's predictions are also read in up to this many of
             its other symmetric frames (see :func:`multiview_pnp`).
+        subview_ransac: RANSAC iterations of each prediction's own PnP (each view's and each
+            detection candidate's), whose pose is one more hypothesis (0: none). The minimal
+            samples alone rarely draw an all-inlier sample from a right candidate among the 20-30
+            predictions of a 4-view group with candidates.
+        min_support_views, support_fraction: a hypothesis ranks after every hypothesis that more
+            views support, up to this many views (1: by MSAC cost alone), a view supporting it
+            when this fraction of its points are inliers (see the module docstring).
+            Measured on the real LM-O frames (the refiner's starting pose, DR4 random, the
+            stage-6 network's cached predictions; ``benchmarks/real_lmo.py``): see the README's
+            "support-first joint PnP".
         seed: seeds the subsampling and the minimal samples.
     """
 
@@ -64,16 +83,22 @@ class MultiViewPnPConfig:
     min_inlier_fraction: float = 0.1
     max_points_per_view: int = 600
     max_symmetries: int = 7
+    subview_ransac: int = 50
+    min_support_views: int = 2
+    support_fraction: float = 0.2
     seed: int = 0
 
     def __post_init__(self):
         if not (np.isfinite(self.reprojection_error) and self.reprojection_error > 0):
             raise InputError(f"MultiViewPnPConfig.reprojection_error must be > 0 pixels, got {self.reprojection_error!r}")
         for name, low in (("iterations", 0), ("sample_size", 4), ("local_optimizations", 1), ("lm_rounds", 1),
-                          ("min_points", 4), ("max_points_per_view", 4), ("max_symmetries", 0)):
+                          ("min_points", 4), ("max_points_per_view", 4), ("max_symmetries", 0),
+                          ("subview_ransac", 0), ("min_support_views", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or int(v) != v or v < low:
                 raise InputError(f"MultiViewPnPConfig.{name} must be an integer >= {low}, got {v!r}")
+        if not 0 <= self.support_fraction <= 1:
+            raise InputError(f"MultiViewPnPConfig.support_fraction must be in [0, 1], got {self.support_fraction!r}")
         if not 0 <= self.min_inlier_fraction <= 1:
             raise InputError(f"MultiViewPnPConfig.min_inlier_fraction must be in [0, 1], got {self.min_inlier_fraction!r}")
 
@@ -91,6 +116,8 @@ class MultiViewPnPResult:
         hypotheses: hypotheses scored.
         choice: per view the prediction that counted: 0 the main one, k its candidate k - 1;
             -1 for a view left out.
+        cost: the winner's MSAC cost (see the module docstring; lower is better; nan when no
+            hypothesis was scored).
     """
 
     pose: np.ndarray | None
@@ -100,6 +127,7 @@ class MultiViewPnPResult:
     reprojection_rmse: list = field(default_factory=list)
     hypotheses: int = 0
     choice: list = field(default_factory=list)
+    cost: float = float("nan")
 
     @property
     def ok(self) -> bool:
@@ -145,17 +173,22 @@ class _Group:
         return out / np.maximum(self.counts, 1)
 
     def msac(self, poses: np.ndarray, thr: float):
-        """MSAC cost ``(H,)`` (every view weighted alike; per view its best alternative) and the
-        chosen sub-view per view ``(H, V)``."""
-        per_sub = self.per_subview_mean((np.minimum(self.errors(poses), thr) / thr) ** 2)
+        """MSAC cost ``(H,)`` (every view weighted alike; per view its best alternative), the
+        chosen sub-view per view ``(H, V)`` and per view the inlier fraction of its best-supported
+        alternative ``(H, V)``."""
+        e = self.errors(poses)
+        per_sub = self.per_subview_mean((np.minimum(e, thr) / thr) ** 2)
+        inl_sub = self.per_subview_mean((e < thr).astype(np.float64))
         per_view = np.full((len(poses), self.n_owners), np.inf)
+        support = np.zeros((len(poses), self.n_owners))
         choice = np.zeros((len(poses), self.n_owners), dtype=int)
         for s in range(len(self.K)):
             o = self.owner[s]
             better = per_sub[:, s] < per_view[:, o]
             per_view[better, o] = per_sub[better, s]
             choice[better, o] = s
-        return per_view.mean(axis=1), choice
+            support[:, o] = np.maximum(support[:, o], inl_sub[:, s])
+        return per_view.mean(axis=1), choice, support
 
 
 def multiview_pnp(nocs_maps, masks, intrinsics, world_to_camera, model: ObjectModel,
@@ -194,7 +227,7 @@ def multiview_pnp(nocs_maps, masks, intrinsics, world_to_camera, model: ObjectMo
             raise InputError(f"multiview_pnp: symmetries must be (S, 4, 4), got {sym.shape}")
         keep = np.unique(np.linspace(1, len(sym) - 1, min(config.max_symmetries, len(sym) - 1)).round().astype(int))
         frames += list(sym[keep])
-    xyz, uv, view, Ks, w2cs, owner, alt, used, points = [], [], [], [], [], [], [], [], []
+    xyz, uv, view, Ks, w2cs, owner, alt, used, points, frame_of = [], [], [], [], [], [], [], [], [], []
     for f in range(n_views):
         intr = intrinsics[f]
         if not isinstance(intr, Intrinsics):
@@ -210,7 +243,8 @@ def multiview_pnp(nocs_maps, masks, intrinsics, world_to_camera, model: ObjectMo
             if len(p2) > config.max_points_per_view:
                 pick = rng.choice(len(p2), config.max_points_per_view, replace=False)
                 p2, p3 = p2[pick], p3[pick]
-            for S in frames:                         # the prediction read in each symmetric frame
+            for j, S in enumerate(frames):           # the prediction read in each symmetric frame
+                frame_of.append(j)
                 xyz.append(p3 @ S[:3, :3].T + S[:3, 3])
                 uv.append(p2)
                 view.append(np.full(len(p2), len(Ks)))
@@ -234,6 +268,26 @@ def multiview_pnp(nocs_maps, masks, intrinsics, world_to_camera, model: ObjectMo
     starts = np.concatenate([[0], np.cumsum(g.counts).astype(int)])
     order = np.argsort(g.view, kind="stable")                  # points of sub-view k: order[starts[k]:starts[k+1]]
     cv2.setRNGSeed(int(config.seed))
+
+    def carried(k, ok, rvec, tvec):
+        if not ok or not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
+            return
+        T_cam = np.eye(4)
+        T_cam[:3, :3] = cv2.Rodrigues(rvec)[0]
+        T_cam[:3, 3] = np.asarray(tvec).reshape(3)
+        if T_cam[2, 3] > 0:
+            hyps.append(np.linalg.inv(g.w2c[k]) @ T_cam)
+
+    if config.subview_ransac:                 # each alternative's own PnP (in its identity frame)
+        for k in np.flatnonzero(np.asarray(frame_of) == 0):
+            idx = order[starts[k]:starts[k + 1]]
+            try:
+                ok, rvec, tvec, _ = cv2.solvePnPRansac(g.xyz[idx], g.uv[idx], g.K[k], None,
+                                                       iterationsCount=int(config.subview_ransac),
+                                                       reprojectionError=thr, flags=cv2.SOLVEPNP_EPNP)
+            except cv2.error:
+                continue
+            carried(k, ok, rvec, tvec)
     for _ in range(int(config.iterations)):
         k = int(rng.integers(len(g.K)))
         idx = order[starts[k] + rng.choice(int(g.counts[k]), config.sample_size, replace=False)]
@@ -241,19 +295,20 @@ def multiview_pnp(nocs_maps, masks, intrinsics, world_to_camera, model: ObjectMo
             ok, rvec, tvec = cv2.solvePnP(g.xyz[idx], g.uv[idx], g.K[k], None, flags=cv2.SOLVEPNP_EPNP)
         except cv2.error:
             continue
-        if not ok or not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
-            continue
-        T_cam = np.eye(4)
-        T_cam[:3, :3] = cv2.Rodrigues(rvec)[0]
-        T_cam[:3, 3] = tvec.reshape(3)
-        if T_cam[2, 3] <= 0:
-            continue
-        hyps.append(np.linalg.inv(g.w2c[k]) @ T_cam)
+        carried(k, ok, rvec, tvec)
     if not hyps:
         empty.reason = "no hypothesis could be formed"
         return empty
     H = np.stack(hyps)
-    cost = np.concatenate([g.msac(H[i:i + 64], thr)[0] for i in range(0, len(H), 64)])
+    need = min(int(config.min_support_views), g.n_owners)
+
+    def ranked(poses):
+        """MSAC cost plus 1 for each view short of ``need`` that has ``support_fraction`` of its
+        points within the threshold (the cost is at most 1, so more support always ranks first)."""
+        c, _, support = g.msac(poses, thr)
+        return c + np.maximum(need - (support >= config.support_fraction).sum(axis=1), 0)
+
+    cost = np.concatenate([ranked(H[i:i + 64]) for i in range(0, len(H), 64)])
 
     # ---- local optimization of the best few
     best_pose, best_cost = None, np.inf
@@ -261,19 +316,20 @@ def multiview_pnp(nocs_maps, masks, intrinsics, world_to_camera, model: ObjectMo
         if not np.isfinite(cost[h]):
             continue
         pose = _local_optimization(g, H[h], thr, config.lm_rounds, model.center)
-        c = g.msac(pose[None], thr)[0][0]
+        c = ranked(pose[None])[0]
         if c < best_cost:
             best_pose, best_cost = pose, c
     if best_pose is None:
         empty.reason = "every hypothesis puts the object behind a camera"
         empty.hypotheses = len(H)
         return empty
-    chosen = g.msac(best_pose[None], thr)[1][0]                 # sub-view per used view
+    best_msac, chosen, _ = g.msac(best_pose[None], thr)
+    chosen = chosen[0]                                          # sub-view per used view
     e = g.errors(best_pose[None])[0]
     inl = e < thr
     frac_sub = g.per_subview_mean(inl[None].astype(np.float64))[0]
     out = MultiViewPnPResult(best_pose, "", points, [0.0] * n_views, [float("nan")] * n_views, len(H),
-                             [-1] * n_views)
+                             [-1] * n_views, float(best_msac[0]))
     for k, f in enumerate(used):
         sv = chosen[k]
         sel = (g.view == sv) & inl
