@@ -71,6 +71,7 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
         pred_dir = Path(tmp) / "pred" if pred_cache is None else Path(pred_cache)
         key = {"checkpoint": str(checkpoint), "checkpoint_bytes": Path(checkpoint).stat().st_size,
                "predict_config": asdict(predict_config)}
+        key = json.loads(json.dumps(key))               # as cache.json holds it (tuples become lists)
         if pred_cache is not None:
             pred_dir.mkdir(parents=True, exist_ok=True)
             stamp = pred_dir / "cache.json"

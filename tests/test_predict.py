@@ -156,3 +156,63 @@ def test_refine_with_group_detection_notes_files_without_heatmaps(tiny_scene, tm
                                 log=msgs.append)
     assert sum("hold no detection heatmap" in m for m in msgs) == 1
     assert len(reports) == 2 and all(r.group_detect is None for r in reports)
+
+
+def test_weak_candidates_add_faint_blobs_once_and_never_the_main_prediction():
+    """Blobs below detect_threshold become extra boxes, largest first per threshold; a faint halo
+    around a strong blob (the same box, grown) and a blob already taken are not repeated."""
+    from mirefine.nets.predict import PredictConfig, detect_candidates, weak_candidates
+
+    prob = np.zeros((48, 64), np.float32)
+    prob[10:20, 10:20] = 0.9                       # strong: a detection at 0.5
+    prob[10:21, 10:21] = np.maximum(prob[10:21, 10:21], 0.35)  # its halo at 0.3: box IoU 100/121
+    prob[30:40, 40:52] = 0.35                      # faint: only at 0.3 and below
+    prob[5:9, 50:56] = 0.2                         # fainter: only at 0.15
+    prob[40:44, 5:9] = 0.2                         # fainter and smaller
+    cfg = PredictConfig(min_pixels=4)
+    strong = detect_candidates(None, np.zeros((48, 64, 3), np.uint8), 1, cfg, prob=prob)
+    assert strong == [(9.5, 9.5, 19.5, 19.5)]
+    weak = weak_candidates(prob, 64, 48, strong, cfg)
+    assert weak == [(39.5, 29.5, 51.5, 39.5), (49.5, 4.5, 55.5, 8.5), (4.5, 39.5, 8.5, 43.5)]
+    assert weak_candidates(prob, 64, 48, strong, PredictConfig(min_pixels=4, weak_candidates=1)) == weak[:2]
+    assert weak_candidates(prob, 128, 96, [], PredictConfig(min_pixels=4, weak_thresholds=(0.3,)))[0] == \
+        (2 * 10 - 0.5, 2 * 10 - 0.5, 2 * 21 - 0.5, 2 * 21 - 0.5)           # image coordinates, halo box
+    assert weak_candidates(prob, 64, 48, strong, PredictConfig(weak_thresholds=())) == []
+    with pytest.raises(InputError, match=r"weak_thresholds must be numbers in \(0, detect_threshold 0.5\)"):
+        PredictConfig(weak_thresholds=(0.6,))
+    with pytest.raises(InputError, match="weak_candidates must be an integer >= 0"):
+        PredictConfig(weak_candidates=-1)
+    with pytest.raises(InputError, match=r"weak_overlap must be in \(0, 1\]"):
+        PredictConfig(weak_overlap=0.0)
+
+
+def test_weak_candidates_reach_the_prediction_file_as_candidates_only(tiny_scene, oracle_net, default_model):
+    """A dim copy of the object (below detect_threshold, above a weak threshold) is not detected and
+    does not become the main prediction, but its crop comes back among the candidates."""
+    from mirefine.nets.predict import PredictConfig
+
+    class DimAwareOracle(oracle_net):
+        def __call__(self, x, obj_ids):
+            import torch
+
+            logits, nocs = super().__call__(x, obj_ids)
+            lum = x.mean(1)
+            dim = (lum > 0.2 / 8) & (lum <= 0.2)                        # the object at 1/8 brightness
+            # faint on the whole image (probability 0.35), clear on a crop of it (the network's input size)
+            seen = torch.logit(torch.tensor(0.35)) if x.shape[-1] != 128 else torch.tensor(10.0)
+            return torch.where(dim, seen, logits), nocs
+
+    _, scene_dir, _, sc = tiny_scene
+    scene = BopScene(scene_dir)
+    img = (scene.load_rgb(0) // 8).astype(np.uint8)                    # the whole object dim
+    cfg = PredictConfig(input_noise=0.0)
+    nocs, mask, box, others = predict_image(DimAwareOracle(), img, 1, cfg, model=default_model,
+                                            intrinsics=scene.cameras[0].intrinsics, return_candidates=True)
+    assert box is None and not mask.any()                               # no detection at 0.5
+    assert len(others) == 1
+    crop, crop_mask, _ = others[0]
+    pasted = crop.paste(crop_mask, 640, 480, fill=False)
+    assert (pasted & sc.gt_mask[0]).sum() / sc.gt_mask[0].sum() > 0.9
+    _, _, _, none = predict_image(DimAwareOracle(), img, 1, PredictConfig(input_noise=0.0, weak_thresholds=()),
+                                  model=default_model, intrinsics=scene.cameras[0].intrinsics, return_candidates=True)
+    assert none == []

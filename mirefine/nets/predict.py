@@ -61,6 +61,17 @@ class PredictConfig:
         keep_heatmap: write the detection heatmap (at half the detection resolution, float16:
             150 KB for 640x480) into the prediction file, for the refiner's multi-view detection
             vote (:mod:`mirefine.nets.group_detect`).
+        weak_thresholds: lower detection thresholds (each below ``detect_threshold``) whose blobs
+            become further candidates for the refiner's joint multi-view PnP only (kept with the
+            losing candidates; never the view's main prediction, so recall and single-view PnP
+            do not change). An occluded object often leaves the heatmap between 0.15 and 0.5,
+            or its blob merges with a neighbour's at 0.5. On the 50 real LM-O frames (stage-6
+            network) some blob box had IoU >= 0.5 with the true box in these shares of the frames
+            (ape, can, cat, driller): 64, 46, 59, 12% at 0.5 (5 blobs); adding 2 blobs at 0.3
+            and 2 at 0.15 (the default): 64, 72, 61, 44%; 3 and 3: 64, 72, 65, 46%.
+        weak_candidates: at most this many blobs per weak threshold, largest first, each one
+            whose box overlaps no earlier candidate's with IoU >= ``weak_overlap``.
+        weak_overlap: see ``weak_candidates``.
     """
 
     detect_width: int = 640
@@ -73,6 +84,9 @@ class PredictConfig:
     input_noise: float = 0.0
     keep_candidates: bool = True
     keep_heatmap: bool = True
+    weak_thresholds: tuple = (0.3, 0.15)
+    weak_candidates: int = 2
+    weak_overlap: float = 0.7
 
     def __post_init__(self):
         if not (np.isfinite(self.input_noise) and 0.0 <= self.input_noise <= 1.0):
@@ -82,6 +96,14 @@ class PredictConfig:
                              f"detect_threshold {self.detect_threshold!r}")
         if int(self.candidates) != self.candidates or self.candidates < 1:
             raise InputError(f"PredictConfig.candidates must be a positive integer, got {self.candidates!r}")
+        if isinstance(self.weak_candidates, bool) or int(self.weak_candidates) != self.weak_candidates \
+                or self.weak_candidates < 0:
+            raise InputError(f"PredictConfig.weak_candidates must be an integer >= 0, got {self.weak_candidates!r}")
+        if not all(isinstance(t, (int, float)) and 0.0 < t < self.detect_threshold for t in self.weak_thresholds):
+            raise InputError(f"PredictConfig.weak_thresholds must be numbers in (0, detect_threshold "
+                             f"{self.detect_threshold}), got {self.weak_thresholds!r}")
+        if not 0.0 < self.weak_overlap <= 1.0:
+            raise InputError(f"PredictConfig.weak_overlap must be in (0, 1], got {self.weak_overlap!r}")
 
 
 def run_network(net, image_uint8: np.ndarray, obj_id: int, input_noise: float = 0.0, seed: int = 0):
@@ -120,27 +142,61 @@ def stored_heatmap(prob: np.ndarray) -> np.ndarray:
     return cv2.resize(prob.astype(np.float32), (max(1, w // 2), max(1, h // 2)), interpolation=cv2.INTER_AREA)
 
 
-def detect_candidates(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = PredictConfig(), prob=None) -> list:
-    """Up to ``cfg.candidates`` boxes ``(x0, y0, x1, y1)`` of the detection mask's blobs, largest
-    first, in full-image coordinates (pixel 0's left edge is -0.5); blobs under ``min_pixels`` are
-    dropped. ``prob``: the :func:`detection_heatmap` when already computed."""
+def _blob_boxes(prob: np.ndarray, threshold: float, min_pixels: int, width: int, height: int) -> list:
+    """Boxes ``(x0, y0, x1, y1)`` in image coordinates of the blobs of ``prob > threshold`` with at
+    least ``min_pixels`` pixels, largest first."""
     import cv2
 
-    h, w = rgb.shape[:2]
-    if prob is None:
-        prob = detection_heatmap(net, rgb, obj_id, cfg)
     dh, dw = prob.shape
-    blobs = (prob > cfg.detect_threshold).astype(np.uint8)
+    blobs = (prob > threshold).astype(np.uint8)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(blobs, connectivity=8)
-    sx, sy = w / dw, h / dh
+    sx, sy = width / dw, height / dh
     boxes = []
     for k in 1 + np.argsort(-stats[1:, cv2.CC_STAT_AREA], kind="stable"):
-        if stats[k, cv2.CC_STAT_AREA] < cfg.min_pixels or len(boxes) >= cfg.candidates:
+        if stats[k, cv2.CC_STAT_AREA] < min_pixels:
             break
         x, y, bw, bh = stats[k, :4]
         # blob columns x .. x+bw-1 span edges [x - 0.5, x + bw - 0.5] at detection resolution
         boxes.append((x * sx - 0.5, y * sy - 0.5, (x + bw) * sx - 0.5, (y + bh) * sy - 0.5))
     return boxes
+
+
+def detect_candidates(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = PredictConfig(), prob=None) -> list:
+    """Up to ``cfg.candidates`` boxes ``(x0, y0, x1, y1)`` of the detection mask's blobs, largest
+    first, in full-image coordinates (pixel 0's left edge is -0.5); blobs under ``min_pixels`` are
+    dropped. ``prob``: the :func:`detection_heatmap` when already computed."""
+    h, w = rgb.shape[:2]
+    if prob is None:
+        prob = detection_heatmap(net, rgb, obj_id, cfg)
+    return _blob_boxes(prob, cfg.detect_threshold, cfg.min_pixels, w, h)[: cfg.candidates]
+
+
+def weak_candidates(prob: np.ndarray, width: int, height: int, taken=(), cfg: PredictConfig = PredictConfig()) -> list:
+    """The further boxes of ``cfg.weak_thresholds`` (see :class:`PredictConfig`): per threshold up to
+    ``cfg.weak_candidates`` blobs, largest first, whose box overlaps none of ``taken`` (the boxes
+    already chosen) nor an earlier weak box with IoU >= ``cfg.weak_overlap``. ``prob``: the
+    :func:`detection_heatmap`; ``width, height``: the image's size."""
+    chosen = [tuple(b) for b in taken]
+    out = []
+    for t in cfg.weak_thresholds:
+        added = 0
+        for box in _blob_boxes(prob, t, cfg.min_pixels, width, height):
+            if added >= cfg.weak_candidates:
+                break
+            if all(_box_box_iou(box, c) < cfg.weak_overlap for c in chosen):
+                chosen.append(box)
+                out.append(box)
+                added += 1
+    return out
+
+
+def _box_box_iou(a, b) -> float:
+    """IoU of two boxes ``(x0, y0, x1, y1)``."""
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
 
 
 def detect(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = PredictConfig()):
@@ -166,7 +222,8 @@ def predict_image(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = Predic
     ``model`` (an ``ObjectModel``) and ``intrinsics`` (the image's): verify the candidate boxes by
     the PnP-RANSAC inliers of their crops' predictions (see the module docstring); without them the
     largest blob is taken. ``return_candidates``: also return the other verified candidates as
-    ``(Crop, mask, nocs)`` crops (a 4th item; for the multi-view PnP to choose from). ``prob``:
+    ``(Crop, mask, nocs)`` crops (a 4th item; for the multi-view PnP to choose from), followed by
+    the crops of the :func:`weak_candidates` boxes (never the main prediction). ``prob``:
     the :func:`detection_heatmap` when already computed.
     """
     from ..init.pnp import pnp_from_nocs
@@ -174,9 +231,12 @@ def predict_image(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = Predic
     h, w = rgb.shape[:2]
     nocs = np.zeros((h, w, 3), np.float32)
     mask = np.zeros((h, w), bool)
+    if prob is None:
+        prob = detection_heatmap(net, rgb, obj_id, cfg)
     boxes = detect_candidates(net, rgb, obj_id, cfg, prob)
     if not boxes:
-        return (nocs, mask, None, []) if return_candidates else (nocs, mask, None)
+        return (nocs, mask, None, _weak_crops(net, rgb, obj_id, cfg, prob, boxes)) if return_candidates \
+            else (nocs, mask, None)
     verify = model is not None and intrinsics is not None and len(boxes) > 1
     tried = []
     for box in boxes if verify else boxes[:1]:
@@ -196,7 +256,18 @@ def predict_image(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = Predic
     if not return_candidates:
         return out
     others = [(c, m, np.clip(n, 0.0, 1.0)) for k, (_, _, c, m, n) in enumerate(tried) if k != best and m.any()]
-    return out + (others,)
+    return out + (others + _weak_crops(net, rgb, obj_id, cfg, prob, boxes),)
+
+
+def _weak_crops(net, rgb, obj_id: int, cfg: PredictConfig, prob, boxes) -> list:
+    """The network's ``(Crop, mask, nocs)`` on each :func:`weak_candidates` box (empty masks left out)."""
+    h, w = rgb.shape[:2]
+    out = []
+    for box in weak_candidates(prob, w, h, boxes, cfg):
+        crop, crop_mask, crop_nocs = _predict_box(net, rgb, box, obj_id, cfg)
+        if crop_mask.any():
+            out.append((crop, crop_mask, np.clip(crop_nocs, 0.0, 1.0)))
+    return out
 
 
 def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: PredictConfig = PredictConfig(),
