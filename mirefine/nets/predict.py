@@ -69,6 +69,8 @@ class PredictConfig:
             network) some blob box had IoU >= 0.5 with the true box in these shares of the frames
             (ape, can, cat, driller): 64, 46, 59, 12% at 0.5 (5 blobs); adding 2 blobs at 0.3
             and 2 at 0.15 (the default): 64, 72, 61, 44%; 3 and 3: 64, 72, 65, 46%.
+            DR4 random (seeds 0-2, the README's "Weak-threshold candidates"): mean 43.1 -> 44.7%
+            (can 34.7 -> 45.3, glue 16.0 -> 21.3, holepuncher 74.7 -> 80.0; ape, cat, duck 3-5 lower).
         weak_candidates: at most this many blobs per weak threshold, largest first, each one
             whose box overlaps no earlier candidate's with IoU >= ``weak_overlap``.
         weak_overlap: see ``weak_candidates``.
