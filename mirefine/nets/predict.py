@@ -319,12 +319,7 @@ def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: Predic
 def box_iou(box, bbox_obj) -> float:
     """IoU of a detected box ``(x0, y0, x1, y1)`` (pixel edges) and a BOP ``bbox_obj`` ``(x, y, w, h)``."""
     x, y, bw, bh = bbox_obj
-    gx0, gy0, gx1, gy1 = x - 0.5, y - 0.5, x + bw - 0.5, y + bh - 0.5
-    ix = max(0.0, min(box[2], gx1) - max(box[0], gx0))
-    iy = max(0.0, min(box[3], gy1) - max(box[1], gy0))
-    inter = ix * iy
-    union = (box[2] - box[0]) * (box[3] - box[1]) + (gx1 - gx0) * (gy1 - gy0) - inter
-    return inter / union if union > 0 else 0.0
+    return _box_box_iou(box, (x - 0.5, y - 0.5, x + bw - 0.5, y + bh - 0.5))
 
 
 def detected_instances(scene, obj_id: int, records, iou_threshold: float = 0.5) -> set:
