@@ -54,8 +54,10 @@ def run_demo(out_dir, views: int = 4, seed: int = 3, overwrite: bool = False, co
         rows.append((i, result.views[i].status, errors(before), errors(after)))
     log("")
     rc = result.reference_choice
-    start = ("the joint multi-view PnP" if rc.source == "joint" else "its own PnP") + \
-        (f", agreement {rc.agreement_joint:.2f} joint vs {rc.agreement_view:.2f} view" if np.isfinite(rc.agreement_joint) else "")
+    start = ("its own PnP" if rc.source != "joint" else "the joint multi-view PnP" if rc.joint_rank <= 0
+             else f"the joint multi-view PnP's runner-up {rc.joint_rank}") + \
+        (f", agreement {rc.agreement_joint:.2f} joint vs {rc.agreement_view:.2f} view" if np.isfinite(rc.agreement_joint) else "") + \
+        (f" (runners-up {', '.join(f'{a:.2f}' for a in rc.agreement_alternatives)})" if rc.agreement_alternatives else "")
     log(f"reference view: {result.reference} (scores {np.round(rc.scores, 1).tolist()}), start: {start}; "
         f"{result.iterations} iterations, {result.timings['total']:.2f} s (PnP {result.timings['init']:.2f} s)")
     log(f"{'view':>4} {'status':>13} | {'PnP: rot':>9} {'trans':>8} {'ADD':>7} | {'refined: rot':>13} {'trans':>8} {'ADD':>7}")

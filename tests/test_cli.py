@@ -133,7 +133,9 @@ def test_refine_cli_on_a_generated_bop_scene(tiny_bop, tmp_path, capsys):
     report = json.loads(out.with_suffix(".json").read_text())
     assert len(report["groups"]) == 2
     g = report["groups"][0]
-    assert set(g) >= {"im_ids", "ref_im_id", "ref_scores", "loss_init", "loss_final", "iterations", "time_s", "views"}
+    assert set(g) >= {"im_ids", "ref_im_id", "ref_scores", "loss_init", "loss_final", "iterations", "time_s", "views",
+                      "start", "start_rank"}
+    assert all((g["start"] == "joint") == isinstance(g["start_rank"], int) for g in report["groups"])
     assert {v["status"] for g in report["groups"] for v in g["views"]} <= {"used", "pnp_failed", "dropped_wrong"}
     good = sum(add(r.R, r.t, sc.gt_poses[r.im_id][:3, :3], sc.gt_poses[r.im_id][:3, 3],
                    sc.model.vertices) < 0.1 * sc.model.diameter for r in rows)

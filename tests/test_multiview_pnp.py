@@ -298,3 +298,107 @@ def test_refiner_recrops_each_view_where_the_joint_pose_puts_the_object(default_
     asked.clear()
     off = MultiViewRefiner(default_model, RefineConfig(iterations=5, recrop=False)).refine(views)
     assert not asked and off.views[wrong].candidate == 0
+
+
+def _distractor(sc, default_model, seed=0):
+    """Per view a candidate where another object stands (a diameter away, turned), its NOCS
+    scrambled: the joint PnP may take it, no render at any pose explains it."""
+    from mirefine.data.synthetic import render_truth
+    from mirefine.geometry import Cameras
+    from mirefine.rotations import axis_angle_to_matrix
+
+    wrong = np.eye(4)
+    wrong[:3, :3] = axis_angle_to_matrix(np.array([0.0, 2.5, 0.0]))
+    c = default_model.center
+    wrong[:3, 3] = c - wrong[:3, :3] @ c + np.array([1.0, 0.3, 0.0]) * default_model.diameter
+    nocs, mask = render_truth(default_model, Cameras(tuple(sc.cameras.intrinsics), sc.cameras.world_to_camera @ wrong))
+    rng = np.random.default_rng(seed)
+    cands = []
+    for n, m in zip(nocs, mask):
+        n = n.copy()
+        n[m] = n[m][rng.permutation(int(m.sum()))]
+        cands.append((n, m))
+    return wrong, cands
+
+
+def _fake_joint(refiner, winner, choice, alternatives, n_views):
+    """The refiner's joint PnP replaced by a fixed outcome (winner pose and its choice, runners-up)."""
+    from mirefine.init.multiview_pnp import MultiViewPnPResult
+
+    res = MultiViewPnPResult(winner, "", [500] * n_views, [0.9] * n_views, [1.0] * n_views, 10, list(choice), 0.3,
+                             list(alternatives))
+    refiner.joint_initial_pose = lambda views, inits, hypotheses=(): res
+    return res
+
+
+def test_each_start_is_scored_with_its_own_predictions(default_model):
+    """The real LM-O ape failure: the joint PnP's winner is wrong, fitted to a candidate in every
+    view that no render explains (another object), and every view's own prediction is right.
+    - The paper's start (the best view's own PnP) is scored with the main predictions, so it beats
+      the wrong winner, and the refinement uses the main predictions (candidate 0 everywhere).
+      Scored with the winner's choice of candidates, as before, it explained nothing either and
+      the tie went to the joint pose.
+    - With the truth among the joint PnP's runners-up (and the views' own PnP failing) the
+      runner-up wins by rendering: ``joint_rank`` 1."""
+    from mirefine.init.multiview_pnp import JointHypothesis
+
+    sc = make_scenario(default_model, CameraRig(views=4), MILD, seed=5)
+    wrong, cands = _distractor(sc, default_model)
+    truth = invert_rigid(sc.cameras.world_to_camera[0]) @ sc.gt_poses[0]
+    views = [replace(v, candidates=(cands[i],)) for i, v in enumerate(sc.views())]
+
+    def err(res):
+        est, gt = res.poses[0], sc.gt_poses[0]
+        return add(est[:3, :3], est[:3, 3], gt[:3, :3], gt[:3, 3], default_model.vertices) / default_model.diameter
+
+    refiner = MultiViewRefiner(default_model, RefineConfig(iterations=5))
+    _fake_joint(refiner, wrong, [1, 1, 1, 1], [], 4)
+    res = refiner.refine(views)
+    rc = res.reference_choice
+    assert rc.source == "view" and rc.joint_rank == -1, rc
+    assert rc.agreement_view > 0.8 and rc.agreement_joint < 0.1, rc       # measured 0.99 and 0.00
+    assert [v.candidate for v in res.views] == [0] * 4 and all(v.status == "used" for v in res.views)
+    assert err(res) < 0.05
+
+    lost = MultiViewRefiner(default_model, RefineConfig(iterations=5, pnp=PnPConfig(min_inliers=10 ** 6)))
+    _fake_joint(lost, wrong, [1, 1, 1, 1], [JointHypothesis(truth, [0] * 4, [0.5] * 4, [2.0] * 4, 0.5)], 4)
+    res = lost.refine(views)
+    rc = res.reference_choice
+    assert rc.source == "joint" and rc.joint_rank == 1, rc
+    assert rc.agreement_alternatives[0] > 0.8 > 0.1 > rc.agreement_joint, rc
+    assert [v.candidate for v in res.views] == [0] * 4 and err(res) < 0.05
+
+
+def test_the_joint_pnp_keeps_distinct_runners_up(default_model):
+    """Two poses that the views support: the truth (each view's main prediction) and a clean
+    candidate in every view at another pose. The winner and its runner-up are those two, each
+    with its own choice of predictions per view; near-duplicates of the winner are not kept."""
+    from mirefine.data.synthetic import render_truth
+    from mirefine.geometry import Cameras
+    from mirefine.init.multiview_pnp import _pose_distance
+
+    sc = make_scenario(default_model, CameraRig(views=4), MILD, seed=5)
+    wrong, cands = _distractor(sc, default_model)
+    nocs, mask = render_truth(default_model, Cameras(tuple(sc.cameras.intrinsics), sc.cameras.world_to_camera @ wrong))
+    clean = [[(n, m)] for n, m in zip(nocs, mask)]
+    truth = invert_rigid(sc.cameras.world_to_camera[0]) @ sc.gt_poses[0]
+    res = multiview_pnp(list(sc.pred_nocs), list(sc.pred_mask), list(sc.cameras.intrinsics),
+                        list(sc.cameras.world_to_camera), default_model, candidates=clean)
+    assert res.ok and len(res.alternatives) >= 1
+    poses = [res.pose] + [a.pose for a in res.alternatives]
+    choices = [res.choice] + [a.choice for a in res.alternatives]
+    d = lambda T, U: _pose_distance(T, U, default_model.center, default_model.diameter)
+    near_truth = [k for k, T in enumerate(poses) if d(T, truth) < 0.05]
+    near_wrong = [k for k, T in enumerate(poses) if d(T, wrong) < 0.05]
+    assert len(near_truth) == 1 and len(near_wrong) == 1, [(d(T, truth), d(T, wrong)) for T in poses]
+    assert choices[near_truth[0]] == [0] * 4 and choices[near_wrong[0]] == [1] * 4
+    assert all(d(poses[a], poses[b]) > MultiViewPnPConfig().alternative_distance
+               for a in range(len(poses)) for b in range(a))
+    none = multiview_pnp(list(sc.pred_nocs), list(sc.pred_mask), list(sc.cameras.intrinsics),
+                         list(sc.cameras.world_to_camera), default_model, MultiViewPnPConfig(alternatives=0),
+                         candidates=clean)
+    assert none.alternatives == [] and np.allclose(none.pose, res.pose)
+    with pytest.raises(InputError, match="alternatives must be an integer >= 0"):
+        MultiViewPnPConfig(alternatives=-1)
+    with pytest.raises(InputError, match="alternative_distance must be >= 0"):
+        MultiViewPnPConfig(alternative_distance=float("nan"))

@@ -29,6 +29,12 @@ Algorithm (LO-RANSAC over a generalized camera):
 4. Local optimization of the ``local_optimizations`` best hypotheses: Levenberg-Marquardt on
    the inliers' reprojection errors in all views (every view weighted alike), in rounds that
    re-select the inliers; the lowest ranked cost after it wins.
+5. **Runners-up** (``alternatives``): the next best hypotheses that are distinct from those
+   (``alternative_distance``) are optimized too, and the distinct optimized poses after the
+   winner are returned with their own choice of predictions per view. The ranked cost cannot
+   tell every wrong pose from the truth (a neighbour that the network takes for the object in
+   all 4 views fits them); the refiner renders each of them and keeps the one that explains
+   most of the views' predicted pixels (:class:`mirefine.refine.refiner.ReferenceChoice`).
 """
 from __future__ import annotations
 
@@ -71,6 +77,12 @@ class MultiViewPnPConfig:
             Measured on the real LM-O frames (the refiner's starting pose, DR4 random, the
             stage-6 network's cached predictions; ``benchmarks/real_lmo.py``): see the README's
             "support-first joint PnP".
+        alternatives: the runners-up of the local optimization kept beside the winner (at most
+            ``local_optimizations - 1``), each at least ``alternative_distance`` diameters from
+            the winner and from each other and passing ``min_inlier_fraction``; the refiner
+            scores them by rendering (:attr:`MultiViewPnPResult.alternatives`).
+        alternative_distance: see ``alternatives`` (centre shift plus rotation angle times the
+            radius, in diameters).
         seed: seeds the subsampling and the minimal samples.
     """
 
@@ -86,6 +98,8 @@ class MultiViewPnPConfig:
     subview_ransac: int = 50
     min_support_views: int = 2
     support_fraction: float = 0.2
+    alternatives: int = 3
+    alternative_distance: float = 0.1
     seed: int = 0
 
     def __post_init__(self):
@@ -93,14 +107,34 @@ class MultiViewPnPConfig:
             raise InputError(f"MultiViewPnPConfig.reprojection_error must be > 0 pixels, got {self.reprojection_error!r}")
         for name, low in (("iterations", 0), ("sample_size", 4), ("local_optimizations", 1), ("lm_rounds", 1),
                           ("min_points", 4), ("max_points_per_view", 4), ("max_symmetries", 0),
-                          ("subview_ransac", 0), ("min_support_views", 1)):
+                          ("subview_ransac", 0), ("min_support_views", 1), ("alternatives", 0)):
             v = getattr(self, name)
             if isinstance(v, bool) or int(v) != v or v < low:
                 raise InputError(f"MultiViewPnPConfig.{name} must be an integer >= {low}, got {v!r}")
         if not 0 <= self.support_fraction <= 1:
             raise InputError(f"MultiViewPnPConfig.support_fraction must be in [0, 1], got {self.support_fraction!r}")
+        if not (np.isfinite(self.alternative_distance) and self.alternative_distance >= 0):
+            raise InputError(f"MultiViewPnPConfig.alternative_distance must be >= 0, got {self.alternative_distance!r}")
         if not 0 <= self.min_inlier_fraction <= 1:
             raise InputError(f"MultiViewPnPConfig.min_inlier_fraction must be in [0, 1], got {self.min_inlier_fraction!r}")
+
+
+@dataclass
+class JointHypothesis:
+    """One model-to-world ``pose`` of the joint PnP with, per view, the prediction that counted
+    (``choice``: 0 the main one, k its candidate k - 1, -1 left out), its ``inlier_fraction`` and
+    ``reprojection_rmse`` (px), and the MSAC ``cost``."""
+
+    pose: np.ndarray
+    choice: list
+    inlier_fraction: list
+    reprojection_rmse: list
+    cost: float
+
+    @property
+    def best_view(self) -> int:
+        """The view with the largest inlier fraction."""
+        return int(np.argmax(self.inlier_fraction))
 
 
 @dataclass
@@ -118,6 +152,8 @@ class MultiViewPnPResult:
             -1 for a view left out.
         cost: the winner's MSAC cost (see the module docstring; lower is better; nan when no
             hypothesis was scored).
+        alternatives: the locally optimized runners-up (:class:`JointHypothesis`, best ranked
+            first; see ``MultiViewPnPConfig.alternatives``); empty on failure.
     """
 
     pose: np.ndarray | None
@@ -128,6 +164,7 @@ class MultiViewPnPResult:
     hypotheses: int = 0
     choice: list = field(default_factory=list)
     cost: float = float("nan")
+    alternatives: list = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -310,40 +347,69 @@ def multiview_pnp(nocs_maps, masks, intrinsics, world_to_camera, model: ObjectMo
 
     cost = np.concatenate([ranked(H[i:i + 64]) for i in range(0, len(H), 64)])
 
-    # ---- local optimization of the best few
-    best_pose, best_cost = None, np.inf
-    for h in np.argsort(cost)[: config.local_optimizations]:
-        if not np.isfinite(cost[h]):
-            continue
+    # ---- local optimization of the best few (the winner is the best of them), and for the
+    # runners-up of the next best hypotheses up to ``alternatives`` that are distinct from those
+    order = [h for h in np.argsort(cost) if np.isfinite(cost[h])]
+    seeds, extra = order[: config.local_optimizations], []
+    for h in order[config.local_optimizations:]:
+        if len(extra) >= config.alternatives:
+            break
+        if all(_pose_distance(H[h], H[q], model.center, model.diameter) > config.alternative_distance
+               for q in seeds + extra):
+            extra.append(h)
+    optimized = []
+    for k, h in enumerate(seeds + extra):
         pose = _local_optimization(g, H[h], thr, config.lm_rounds, model.center)
-        c = ranked(pose[None])[0]
-        if c < best_cost:
-            best_pose, best_cost = pose, c
-    if best_pose is None:
-        empty.reason = "every hypothesis puts the object behind a camera"
+        if np.all(np.isfinite(pose)):
+            optimized.append((k >= len(seeds), float(ranked(pose[None])[0]), k, pose))
+    if not any(not extra_ for extra_, *_ in optimized):         # no seed survived
+        empty.reason = "no hypothesis survived the local optimization (each put the object behind a camera or was non-finite)"
         empty.hypotheses = len(H)
         return empty
-    best_msac, chosen, _ = g.msac(best_pose[None], thr)
+    optimized.sort(key=lambda t: t[:3])       # the best of the seeds first, then by rank
+    optimized = optimized[:1] + sorted(optimized[1:], key=lambda t: t[1:3])
+    kept = []                                  # the winner first, then distinct runners-up
+    for _, _, _, pose in optimized:
+        if all(_pose_distance(pose, q.pose, model.center, model.diameter) > config.alternative_distance for q in kept):
+            q = _hypothesis(g, pose, thr, used, alt, n_views)
+            if not kept or np.mean([q.inlier_fraction[f] for f in used]) >= config.min_inlier_fraction:
+                kept.append(q)
+    best = kept[0]
+    out = MultiViewPnPResult(best.pose, "", points, best.inlier_fraction, best.reprojection_rmse, len(H),
+                             best.choice, best.cost, kept[1: 1 + config.alternatives])
+    mean_frac = float(np.mean([out.inlier_fraction[f] for f in used]))
+    if mean_frac < config.min_inlier_fraction:
+        out.pose = None
+        out.alternatives = []
+        out.reason = f"no consensus (inlier fraction {mean_frac:.3f} < {config.min_inlier_fraction})"
+    return out
+
+
+def _hypothesis(g: _Group, pose: np.ndarray, thr: float, used: list, alt: list, n_views: int) -> "JointHypothesis":
+    """A pose's per-view choice of prediction, inlier fractions and RMS (views left out: -1, 0, nan)."""
+    msac, chosen, _ = g.msac(pose[None], thr)
     chosen = chosen[0]                                          # sub-view per used view
-    e = g.errors(best_pose[None])[0]
+    e = g.errors(pose[None])[0]
     inl = e < thr
     frac_sub = g.per_subview_mean(inl[None].astype(np.float64))[0]
-    out = MultiViewPnPResult(best_pose, "", points, [0.0] * n_views, [float("nan")] * n_views, len(H),
-                             [-1] * n_views, float(best_msac[0]))
+    out = JointHypothesis(pose, [-1] * n_views, [0.0] * n_views, [float("nan")] * n_views, float(msac[0]))
     for k, f in enumerate(used):
         sv = chosen[k]
         sel = (g.view == sv) & inl
         out.inlier_fraction[f] = float(frac_sub[sv])
         out.reprojection_rmse[f] = float(np.sqrt(np.mean(e[sel] ** 2))) if sel.any() else float("nan")
         out.choice[f] = int(alt[sv])
-    mean_frac = float(np.mean([out.inlier_fraction[f] for f in used]))
-    if mean_frac < config.min_inlier_fraction:
-        out.pose = None
-        out.reason = f"no consensus (inlier fraction {mean_frac:.3f} < {config.min_inlier_fraction})"
-    elif not np.all(np.isfinite(best_pose)):
-        out.pose = None
-        out.reason = "non-finite solution"
     return out
+
+
+def _pose_distance(T_a: np.ndarray, T_b: np.ndarray, centre, diameter: float) -> float:
+    """How far apart two model-to-world poses put the object, in diameters: the centre's shift plus
+    the rotation angle times the radius."""
+    c = np.asarray(centre, np.float64)
+    shift = np.linalg.norm((T_a[:3, :3] @ c + T_a[:3, 3]) - (T_b[:3, :3] @ c + T_b[:3, 3]))
+    dR = T_a[:3, :3] @ T_b[:3, :3].T
+    angle = np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))
+    return float((shift + 0.5 * diameter * angle) / diameter)
 
 
 def _local_optimization(g: _Group, pose: np.ndarray, thr: float, rounds: int, centre_model,

@@ -39,7 +39,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..geometry import Cameras, Intrinsics, as_rigid, invert_rigid
-from ..init.multiview_pnp import MultiViewPnPConfig, MultiViewPnPResult, multiview_pnp
+from ..init.multiview_pnp import JointHypothesis, MultiViewPnPConfig, MultiViewPnPResult, multiview_pnp
 from ..init.pnp import PnPConfig, PnPResult, pnp_from_nocs
 from ..models import DEFAULT_FACE_COUNT, ObjectModel
 from .crops import crop_around_mask
@@ -205,10 +205,13 @@ class ReferenceChoice:
     """Outcome of the reference selection: ``index`` into the group's views, the per-candidate
     ``scores`` (nan for non-candidates), and per candidate x frame the ``losses`` and ``ious``.
     ``source``: where the starting pose came from, ``"view"`` (the reference view's own PnP)
-    or ``"joint"`` (the joint PnP, whose score is ``joint_score``; nan when it was not run).
-    Between the best view's pose and the joint one the larger agreement (mean over the views of
-    the fraction of their predicted pixels explained, :meth:`MultiViewRefiner.view_agreement`) decides:
-    ``agreement_view``, ``agreement_joint`` (nan when there was no such choice)."""
+    or ``"joint"`` (a pose of the joint PnP, whose score is ``joint_score``; nan when it was not
+    run): ``joint_rank`` 0 its winner, k its k-th runner-up (``MultiViewPnPResult.alternatives``),
+    -1 for a view's pose. Among the best view's pose (scored with each view's main prediction)
+    and the joint poses (each with the predictions it chose) the largest agreement (mean over the
+    views of the fraction of their predicted pixels explained, :meth:`MultiViewRefiner.view_agreement`)
+    decides: ``agreement_view``, ``agreement_joint`` (the winner's), ``agreement_alternatives``
+    (the runners-up's); nan when there was no such choice."""
 
     index: int
     scores: np.ndarray
@@ -218,6 +221,8 @@ class ReferenceChoice:
     joint_score: float = float("nan")
     agreement_view: float = float("nan")
     agreement_joint: float = float("nan")
+    joint_rank: int = -1
+    agreement_alternatives: list = field(default_factory=list)
 
 
 @dataclass
@@ -372,6 +377,11 @@ class MultiViewRefiner:
             pred_points = symmetric_variants(pred_points, self.symmetries)
         return crops, tuple(intr), pred_points, torch.as_tensor(np.stack(masks), dtype=torch.float32)
 
+    def _world(self, views: Sequence[View]):
+        """:meth:`prepare_crops` of ``views`` and their ``(V, 4, 4)`` world-to-camera transforms."""
+        crops, intr, pred_points, pred_mask = self.prepare_crops(views)
+        return crops, intr, pred_points, pred_mask, np.stack([np.asarray(v.world_to_camera, np.float64) for v in views])
+
     def evaluate(self, model_to_world, cameras: Cameras, pred_points, pred_mask, scale=None, weights=None):
         """Render at ``model_to_world`` and evaluate the loss (with grad if the pose has one)."""
         out = self.renderer.render(model_to_world, cameras)
@@ -407,20 +417,24 @@ class MultiViewRefiner:
             views = self.recropped(views, joint.pose)
             joint = self.joint_initial_pose(views, inits, [joint.pose])
         joint_ok = joint is not None and joint.ok
-        chosen = [0] * len(views)
-        if joint_ok:           # a view whose other detection candidate agrees with the group takes it
-            for i, c in enumerate(joint.choice):
-                if c > 0:
-                    nocs, mask = views[i].candidates[c - 1]
-                    views[i] = replace(views[i], nocs=nocs, mask=mask)
-                    chosen[i] = c
+        main_views = list(views)           # each view's own (main) prediction: the paper's start's world
+        # the joint PnP's winner and its runners-up, each with the predictions it chose per view
+        hyps = [] if not joint_ok else [JointHypothesis(joint.pose, joint.choice, joint.inlier_fraction,
+                                                        joint.reprojection_rmse, joint.cost)] + list(joint.alternatives)
+
+        def with_choice(choice):
+            return [v if c <= 0 else replace(v, nocs=v.candidates[c - 1][0], mask=v.candidates[c - 1][1])
+                    for v, c in zip(main_views, choice)]
+
+        if hyps:               # a view whose other detection candidate agrees with the group takes it
+            views = with_choice(hyps[0].choice)
         t_init = time.perf_counter()
         reports = []
         for i, (v, r) in enumerate(zip(views, inits)):
             status = "no_prediction" if r is None else ("used" if r.ok else "pnp_failed")
             if status != "used" and joint_ok and joint.points[i] > 0:
                 status = "used"                      # its correspondences (or a candidate's) took part in the joint PnP
-            reports.append(ViewReport(i, v.name, status, r, candidate=chosen[i]))
+            reports.append(ViewReport(i, v.name, status, r))
         active = [i for i, r in enumerate(reports) if r.status == "used"]
         result = RefineResult(ok=False, initial_poses=[None if r is None or not r.ok else r.pose for r in inits],
                               views=reports, joint=joint)
@@ -429,44 +443,73 @@ class MultiViewRefiner:
                               "total": time.perf_counter() - t_start}
             return result
 
-        sub = [views[i] for i in active]
-        crops, intr, pred_points, pred_mask = self.prepare_crops(sub)
-        w2c = np.stack([np.asarray(v.world_to_camera, dtype=np.float64) for v in sub])
-
-        # ---- reference frame: the best of the views' own PnP poses and the joint PnP
-        own = [k for k, i in enumerate(active) if inits[i] is not None and inits[i].ok]
-        candidates = [invert_rigid(w2c[k]) @ inits[active[k]].pose for k in own]
-        if joint_ok:
-            candidates.append(joint.pose)
-        cand_scores, cand_losses, cand_ious = score_candidates(self, candidates, w2c, intr, pred_points, pred_mask,
-                                                               ref_scale)
+        # ---- reference frame: the views' own PnP poses (the paper's start) and the joint PnP's
+        # poses, each scored with its own predictions: the views' own poses with each view's main
+        # prediction, a joint pose with the candidates it chose. Scored with the joint winner's
+        # choice, a right own pose lost to a wrong joint pose whose candidates (another object,
+        # consistently mistaken in all 4 views) it could not explain (real LM-O, the ape).
+        swapped = any(c > 0 for h in hyps for i, c in enumerate(h.choice) if i in active)
+        paper_active = [i for i in active if np.asarray(main_views[i].mask, bool).any()] if swapped else active
+        paper_world = self._world([main_views[i] for i in paper_active]) if paper_active else None
+        own = [k for k, i in enumerate(paper_active) if inits[i] is not None and inits[i].ok]
         n = len(active)
         scores_v, losses_v, ious_v = np.full(n, np.nan), np.full((n, n), np.nan), np.full((n, n), np.nan)
-        scores_v[own], losses_v[own], ious_v[own] = cand_scores[:len(own)], cand_losses[:len(own)], cand_ious[:len(own)]
-        # the paper's pick among the views' own poses; then, beyond the paper, that pose or the
-        # joint one, whichever agrees with more of each view's predicted pixels (mean over the
-        # views, all counted alike: the paper's score leaves out the frames a candidate misses,
-        # which favours a pose that explains one view and no other)
-        paper = own[int(np.argmin(cand_scores[:len(own)]))] if own and np.isfinite(cand_scores[:len(own)]).any() \
-            else (own[0] if own else None)
-        agree_view = agree_joint = float("nan")
-        source = "view"
-        if joint_ok:
-            world = Cameras(intr, w2c)
-            agree_joint = float(self.view_agreement(joint.pose, world, pred_points, pred_mask).mean())
-            if paper is not None:
-                agree_view = float(self.view_agreement(invert_rigid(w2c[paper]) @ inits[active[paper]].pose, world,
-                                                       pred_points, pred_mask).mean())
-            if paper is None or agree_joint >= agree_view:
-                source = "joint"
+        paper = None
+        if own:
+            p_crops, p_intr, p_points, p_mask, p_w2c = paper_world
+            cand_scores, cand_losses, cand_ious = score_candidates(
+                self, [invert_rigid(p_w2c[k]) @ inits[paper_active[k]].pose for k in own], p_w2c, p_intr, p_points,
+                p_mask, ref_scale)
+            rows = [active.index(paper_active[k]) for k in own]
+            cols = [active.index(i) for i in paper_active]
+            scores_v[rows] = cand_scores
+            losses_v[np.ix_(rows, cols)], ious_v[np.ix_(rows, cols)] = cand_losses, cand_ious
+            # the paper's pick among the views' own poses (index into paper_active)
+            paper = own[int(np.argmin(cand_scores))] if np.isfinite(cand_scores).any() else own[0]
+        # then, beyond the paper, the pose that agrees with more of each view's predicted pixels
+        # (mean over the views, all counted alike, a view without a main prediction explaining
+        # nothing for the paper's pose: the paper's score leaves out the frames a candidate
+        # misses, which favours a pose that explains one view and no other); ties go to the joint
+        # winner, then to the better ranked runner-up
+        agree_view = joint_score = float("nan")
+        agree_hyps = []
+        source, rank, world = "view", -1, paper_world
+        for k, h in enumerate(hyps):
+            w = self._world([with_choice(h.choice)[i] for i in active])
+            agree_hyps.append(float(self.view_agreement(h.pose, Cameras(w[1], w[4]), w[2], w[3]).mean()))
+            if rank < 0 or agree_hyps[-1] > agree_hyps[rank]:
+                rank, world = k, w
+        if paper is not None and hyps:
+            p_crops, p_intr, p_points, p_mask, p_w2c = paper_world
+            agree_view = float(self.view_agreement(invert_rigid(p_w2c[paper]) @ inits[paper_active[paper]].pose,
+                                                   Cameras(p_intr, p_w2c), p_points, p_mask).sum() / n)
+        if hyps and (paper is None or agree_hyps[rank] >= agree_view):
+            source = "joint"
         if source == "joint":
-            ref_local = active.index(joint.best_view)
-            T_pr = w2c[ref_local] @ joint.pose
+            h = hyps[rank]
+            views = with_choice(h.choice)
+            for i in active:
+                reports[i].candidate = max(h.choice[i], 0)
+            crops, intr, pred_points, pred_mask, w2c = world
+            joint_score = float(score_candidates(self, [h.pose], w2c, intr, pred_points, pred_mask, ref_scale)[0][0])
+            ref_local = active.index(h.best_view)
+            T_pr = w2c[ref_local] @ h.pose
         else:
+            views = main_views                       # the paper's start refines with the main predictions
+            if swapped:
+                keep = [active.index(i) for i in paper_active]
+                scores_v, losses_v, ious_v = scores_v[keep], losses_v[np.ix_(keep, keep)], ious_v[np.ix_(keep, keep)]
+                for i in active:
+                    if i not in paper_active:
+                        reports[i].status = "no_prediction"
+                active = paper_active
+            crops, intr, pred_points, pred_mask, w2c = paper_world
             ref_local = paper
             T_pr = inits[active[ref_local]].pose
-        choice = ReferenceChoice(ref_local, scores_v, losses_v, ious_v, source,
-                                 float(cand_scores[-1]) if joint_ok else float("nan"), agree_view, agree_joint)
+        sub = [views[i] for i in active]
+        choice = ReferenceChoice(ref_local, scores_v, losses_v, ious_v, source, joint_score, agree_view,
+                                 agree_hyps[0] if hyps else float("nan"), max(rank, 0) if source == "joint" else -1,
+                                 agree_hyps[1:])
         ref = active[ref_local]
         t_ref = time.perf_counter()
 
@@ -551,8 +594,7 @@ class MultiViewRefiner:
         result.reference = ref
         result.pose_reference = T_final
         result.poses = poses
-        result.reference_choice = ReferenceChoice(ref, scores, losses, ious, choice.source, choice.joint_score,
-                                                  choice.agreement_view, choice.agreement_joint)
+        result.reference_choice = replace(choice, index=ref, scores=scores, losses=losses, ious=ious)
         result.timings = {"init": t_init - t_start, "reference": t_ref - t_init, "refine": t_opt - t_ref,
                           "total": time.perf_counter() - t_start}
         return result

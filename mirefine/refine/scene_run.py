@@ -43,11 +43,13 @@ class GroupReport:
     views: list = field(default_factory=list)
     start: str | None = None          # the starting pose: "view" (reference's own PnP) or "joint"
     group_detect: dict | None = None  # the multi-view detection vote: score, evidence per view, detect_time_s
+    start_rank: int | None = None     # "joint": 0 the joint PnP's winner, k its k-th runner-up
 
     def to_json(self) -> dict:
         return {"im_ids": self.im_ids, "ref_im_id": self.ref_im_id, "ref_scores": self.ref_scores,
                 "loss_init": _num(self.loss_init), "loss_final": _num(self.loss_final), "iterations": self.iterations,
                 "time_s": self.time_s, "init_time_s": self.init_time_s, "start": self.start,
+                "start_rank": self.start_rank,
                 "group_detect": self.group_detect, "views": self.views}
 
 
@@ -194,7 +196,9 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4
         reports.append(GroupReport(ids, ids[res.reference] if res.ok else None, ref_scores, res.loss_init,
                                    res.loss_final, res.iterations, refine_time, init_time, view_info,
                                    res.reference_choice.source if res.reference_choice is not None else None,
-                                   detect_info))
+                                   detect_info,
+                                   res.reference_choice.joint_rank if res.reference_choice is not None and
+                                   res.reference_choice.source == "joint" else None))
         if not res.ok:
             log(f"group {ids}: no view had an initial pose; no estimate written")
             continue
