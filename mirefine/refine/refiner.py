@@ -14,7 +14,10 @@ Per group of views of one static object:
 3. **Reference frame** (:func:`select_reference`): each view's initial pose is carried into every
    view by the relative camera transforms and scored by the paper's criterion. Beyond the
    paper, the group's joint PnP (:mod:`mirefine.init.multiview_pnp`: one RANSAC over every
-   view's correspondences) is scored beside them as one more candidate, and the best wins.
+   view's correspondences) gives its winner and distinct runners-up; the paper's pick and those
+   are rendered, each against its own predictions (the views' main ones for the paper's pick,
+   the detection candidates a joint pose chose), and the one that explains most of the views'
+   predicted pixels starts the refinement (:class:`ReferenceChoice`).
 4. **Wrong views**: a view whose residual at the reference pose is far above the reference
    view's (or whose masks barely overlap) is dropped (weight 0) and flagged; checked again
    during the optimization, so a view can come back.
