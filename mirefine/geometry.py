@@ -208,6 +208,17 @@ def invert_rigid(T) -> np.ndarray:
     return out
 
 
+def pose_change(T_a, T_b, radius: float, centre=(0.0, 0.0, 0.0)) -> float:
+    """How far two poses ``(4, 4)`` of one object are apart: the shift of the model-frame point
+    ``centre`` plus the rotation angle times ``radius`` (a bound on the displacement of the points
+    within ``radius`` of ``centre``)."""
+    c = np.asarray(centre, np.float64)
+    shift = np.linalg.norm((T_a[:3, :3] @ c + T_a[:3, 3]) - (T_b[:3, :3] @ c + T_b[:3, 3]))
+    dR = T_a[:3, :3] @ T_b[:3, :3].T
+    angle = np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))
+    return float(shift + angle * radius)
+
+
 def pose_from_bop(cam_R_m2c: Sequence[float], cam_t_m2c: Sequence[float]) -> np.ndarray:
     """Model-to-camera 4x4 transform from BOP's ``cam_R_m2c`` (9 numbers, row-major) and ``cam_t_m2c``."""
     return rigid(cam_R_m2c, cam_t_m2c, "cam_R_m2c/cam_t_m2c")

@@ -136,3 +136,19 @@ def test_cameras_validate_views():
     bad[1, :3, :3] *= 2
     with pytest.raises(InputError, match=r"world_to_camera\[1\] rotation is not orthonormal"):
         Cameras((LMO_K, LMO_K), bad)
+
+
+def test_pose_change_is_the_centre_shift_plus_the_angle_at_the_radius():
+    from mirefine.geometry import pose_change
+    from mirefine.rotations import axis_angle_to_matrix
+
+    c = np.array([10.0, -5.0, 30.0])
+    turn = np.eye(4)
+    turn[:3, :3] = axis_angle_to_matrix(np.array([0.0, 0.0, 0.3]))
+    turn[:3, 3] = c - turn[:3, :3] @ c                      # rotates about c: c stays put
+    assert pose_change(turn, np.eye(4), 50.0, c) == pytest.approx(0.3 * 50.0)
+    assert pose_change(turn, np.eye(4), 50.0) == pytest.approx(np.linalg.norm(turn[:3, 3]) + 0.3 * 50.0)
+    shift = np.eye(4)
+    shift[:3, 3] = [3.0, 4.0, 0.0]
+    assert pose_change(shift, np.eye(4), 50.0, c) == pytest.approx(5.0)
+    assert pose_change(shift @ turn, shift @ turn, 50.0, c) == pytest.approx(0.0, abs=1e-6)

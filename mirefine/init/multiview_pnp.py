@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from ..geometry import Intrinsics, as_rigid
+from ..geometry import Intrinsics, as_rigid, pose_change
 from ..models import ObjectModel
 from ..rotations import axis_angle_to_matrix
 from .pnp import checked_correspondences
@@ -77,10 +77,11 @@ class MultiViewPnPConfig:
             Measured on the real LM-O frames (the refiner's starting pose, DR4 random, the
             stage-6 network's cached predictions; ``benchmarks/real_lmo.py``): see the README's
             "support-first joint PnP".
-        alternatives: the runners-up of the local optimization kept beside the winner (at most
-            ``local_optimizations - 1``), each at least ``alternative_distance`` diameters from
-            the winner and from each other and passing ``min_inlier_fraction``; the refiner
-            scores them by rendering (:attr:`MultiViewPnPResult.alternatives`).
+        alternatives: at most this many runners-up kept beside the winner: locally optimized
+            poses (of the best hypotheses and of up to this many next ones that are distinct
+            from them), each at least ``alternative_distance`` diameters from the winner and from
+            each other and passing ``min_inlier_fraction``; the refiner scores them by rendering
+            (:attr:`MultiViewPnPResult.alternatives`).
         alternative_distance: see ``alternatives`` (centre shift plus rotation angle times the
             radius, in diameters).
         seed: seeds the subsampling and the minimal samples.
@@ -403,13 +404,9 @@ def _hypothesis(g: _Group, pose: np.ndarray, thr: float, used: list, alt: list, 
 
 
 def _pose_distance(T_a: np.ndarray, T_b: np.ndarray, centre, diameter: float) -> float:
-    """How far apart two model-to-world poses put the object, in diameters: the centre's shift plus
-    the rotation angle times the radius."""
-    c = np.asarray(centre, np.float64)
-    shift = np.linalg.norm((T_a[:3, :3] @ c + T_a[:3, 3]) - (T_b[:3, :3] @ c + T_b[:3, 3]))
-    dR = T_a[:3, :3] @ T_b[:3, :3].T
-    angle = np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))
-    return float((shift + 0.5 * diameter * angle) / diameter)
+    """How far apart two model-to-world poses put the object, in diameters
+    (:func:`mirefine.geometry.pose_change` about its centre, at its radius)."""
+    return pose_change(T_a, T_b, 0.5 * diameter, centre) / diameter
 
 
 def _local_optimization(g: _Group, pose: np.ndarray, thr: float, rounds: int, centre_model,

@@ -41,7 +41,7 @@ from typing import Sequence
 import numpy as np
 
 from ..errors import InputError
-from ..geometry import Cameras, Intrinsics, as_rigid, invert_rigid
+from ..geometry import Cameras, Intrinsics, as_rigid, invert_rigid, pose_change
 from ..init.multiview_pnp import JointHypothesis, MultiViewPnPConfig, MultiViewPnPResult, multiview_pnp
 from ..init.pnp import PnPConfig, PnPResult, pnp_from_nocs
 from ..models import DEFAULT_FACE_COUNT, ObjectModel
@@ -553,7 +553,7 @@ class MultiViewRefiner:
             result.iterations = it + 1
             Tn = T.detach().numpy()
             if prev_T is not None:
-                move = _pose_change(prev_T, Tn, radius) / diameter
+                move = pose_change(prev_T, Tn, radius) / diameter
                 still = still + 1 if move < cfg.early_stop_tol else 0
                 if still >= cfg.early_stop_patience:
                     result.converged = True
@@ -683,10 +683,3 @@ def select_reference(refiner: MultiViewRefiner, candidate_poses, world_to_camera
     scores, losses, ious = score_candidates(refiner, m2w, world_to_camera, intrinsics, pred_points, pred_mask, scale)
     index = int(np.argmin(scores)) if np.isfinite(scores).any() else 0
     return ReferenceChoice(index, scores, losses, ious)
-
-
-def _pose_change(T_a, T_b, radius: float) -> float:
-    """Largest displacement of a point at ``radius`` from the object's origin between two poses."""
-    dR = T_a[:3, :3] @ T_b[:3, :3].T
-    angle = np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))
-    return float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]) + angle * radius)
