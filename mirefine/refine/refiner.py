@@ -477,8 +477,12 @@ class MultiViewRefiner:
         agree_view = joint_score = float("nan")
         agree_hyps = []
         source, rank, world = "view", -1, paper_world
+        worlds = {(0,) * n: paper_world} if paper_active == active else {}   # by the choice on the active views
         for k, h in enumerate(hyps):
-            w = self._world([with_choice(h.choice)[i] for i in active])
+            key = tuple(max(h.choice[i], 0) for i in active)
+            if key not in worlds:
+                worlds[key] = self._world([with_choice(h.choice)[i] for i in active])
+            w = worlds[key]
             agree_hyps.append(float(self.view_agreement(h.pose, Cameras(w[1], w[4]), w[2], w[3]).mean()))
             if rank < 0 or agree_hyps[-1] > agree_hyps[rank]:
                 rank, world = k, w
