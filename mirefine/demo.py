@@ -54,7 +54,8 @@ def run_demo(out_dir, views: int = 4, seed: int = 3, overwrite: bool = False, co
         rows.append((i, result.views[i].status, errors(before), errors(after)))
     log("")
     rc = result.reference_choice
-    start = ("its own PnP" if rc.source != "joint" else "the joint multi-view PnP" if rc.joint_rank <= 0
+    start = (("its own PnP" if rc.index == rc.paper_index else f"its own PnP (the paper's pick: view {rc.paper_index})")
+             if rc.source != "joint" else "the joint multi-view PnP" if rc.joint_rank <= 0
              else f"the joint multi-view PnP's runner-up {rc.joint_rank}") + \
         (f", agreement {rc.agreement_joint:.2f} joint vs {rc.agreement_view:.2f} view" if np.isfinite(rc.agreement_joint) else "") + \
         (f" (runners-up {', '.join(f'{a:.2f}' for a in rc.agreement_alternatives)})" if rc.agreement_alternatives else "")

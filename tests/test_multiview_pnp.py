@@ -402,3 +402,45 @@ def test_the_joint_pnp_keeps_distinct_runners_up(default_model):
         MultiViewPnPConfig(alternatives=-1)
     with pytest.raises(InputError, match="alternative_distance must be >= 0"):
         MultiViewPnPConfig(alternative_distance=float("nan"))
+
+
+def test_every_views_own_pose_enters_the_contest(default_model):
+    """The paper's score sums each frame's loss and leaves out the frames a pose misses, so a
+    wrong pose that explains one view exactly and no other can win it. Here view 0's prediction
+    is the object at a pose nearer to its camera (a clean render: its own PnP fits it exactly,
+    and carried into the other views it misses their predictions), the paper's pick; the joint
+    PnP is wrong as well (scrambled candidates). Every view's own pose enters the contest by
+    rendering: one of views 1-3 (the truth, explaining three views of four) wins over the
+    paper's pick (one of four). With ``every_view_start=False`` the paper's pick refines."""
+    from mirefine.data.synthetic import render_truth
+    from mirefine.geometry import Cameras
+
+    sc = make_scenario(default_model, CameraRig(views=4), MILD, seed=5)
+    wrong, cands = _distractor(sc, default_model)
+    near = sc.gt_poses[0].copy()
+    near[:3, 3] *= 0.6                         # nearer to camera 0 on its ray: far from the object in the others
+    near = invert_rigid(sc.cameras.world_to_camera[0]) @ near
+    nocs, mask = render_truth(default_model, Cameras(tuple(sc.cameras.intrinsics), sc.cameras.world_to_camera @ near))
+    views = [replace(v, candidates=(cands[i],)) for i, v in enumerate(sc.views())]
+    views[0] = replace(views[0], nocs=nocs[0], mask=mask[0])
+
+    def err(res):
+        est, gt = res.poses[0], sc.gt_poses[0]
+        return add(est[:3, :3], est[:3, 3], gt[:3, :3], gt[:3, 3], default_model.vertices) / default_model.diameter
+
+    results = {}
+    for every in (True, False):
+        refiner = MultiViewRefiner(default_model, RefineConfig(iterations=5, every_view_start=every))
+        _fake_joint(refiner, wrong, [1, 1, 1, 1], [], 4)
+        results[every] = refiner.refine(views)
+    rc = results[True].reference_choice
+    # measured: paper scores [24.6, 858, 859, 802], agreements [0.25, 0.68, 0.70, 0.75]
+    assert rc.paper_index == 0 and rc.scores[0] < 0.1 * rc.scores[1:].min(), rc
+    assert rc.source == "view" and rc.index == int(np.nanargmax(rc.agreement_views)) != 0, rc
+    assert rc.agreement_views[0] < 0.3 < 0.6 < rc.agreement_views[1:].min() and rc.agreement_joint < 0.05, rc
+    assert err(results[True]) < 0.05                            # measured 0.004
+    off = results[False].reference_choice
+    assert off.source == "view" and off.index == off.paper_index == 0, off
+    assert np.isnan(off.agreement_views[1:]).all() and off.agreement_view == pytest.approx(rc.agreement_views[0])
+    assert err(results[False]) > 1.0                            # measured 2.3 diameters off
+

@@ -14,10 +14,10 @@ Per group of views of one static object:
 3. **Reference frame** (:func:`select_reference`): each view's initial pose is carried into every
    view by the relative camera transforms and scored by the paper's criterion. Beyond the
    paper, the group's joint PnP (:mod:`mirefine.init.multiview_pnp`: one RANSAC over every
-   view's correspondences) gives its winner and distinct runners-up; the paper's pick and those
-   are rendered, each against its own predictions (the views' main ones for the paper's pick,
-   the detection candidates a joint pose chose), and the one that explains most of the views'
-   predicted pixels starts the refinement (:class:`ReferenceChoice`).
+   view's correspondences) gives its winner and distinct runners-up; the views' own poses (the
+   paper's pick among them) and those are rendered, each against its own predictions (the views'
+   main ones for the views' poses, the detection candidates a joint pose chose), and the one
+   that explains most of the views' predicted pixels starts the refinement (:class:`ReferenceChoice`).
 4. **Wrong views**: a view whose residual at the reference pose is far above the reference
    view's (or whose masks barely overlap) is dropped (weight 0) and flagged; checked again
    during the optimization, so a view can come back.
@@ -86,6 +86,10 @@ class RefineConfig:
         keep_better: return the initial (reference) pose instead of the refined one when it
             agrees better with the predictions (see :meth:`MultiViewRefiner.agreement`): a
             safeguard for single views, where depth is weakly constrained.
+        every_view_start: when the joint PnP ran, every view's own PnP pose (each scored with
+            the main predictions) enters the start's contest by agreement, not only the paper's
+            pick. The paper's score sums each frame's loss and leaves out the frames a pose misses,
+            so a wrong pose that fits one view exactly and no other can win it.
         symmetry_steps: continuous symmetries are discretized into this many rotations for the
             loss's symmetric variants.
         pnp: settings of the initial PnP.
@@ -126,6 +130,7 @@ class RefineConfig:
     wrong_view_checks: tuple = (10, 25)
     early_stop_tol: float = 2e-4
     keep_better: bool = True
+    every_view_start: bool = True
     early_stop_patience: int = 5
     symmetry_steps: int = 36
     pnp: PnPConfig = PnPConfig()
@@ -210,11 +215,14 @@ class ReferenceChoice:
     ``source``: where the starting pose came from, ``"view"`` (the reference view's own PnP)
     or ``"joint"`` (a pose of the joint PnP, whose score is ``joint_score``; nan when it was not
     run): ``joint_rank`` 0 its winner, k its k-th runner-up (``MultiViewPnPResult.alternatives``),
-    -1 for a view's pose. Among the best view's pose (scored with each view's main prediction)
+    -1 for a view's pose. Among the views' own poses (scored with each view's main prediction)
     and the joint poses (each with the predictions it chose) the largest agreement (mean over the
     views of the fraction of their predicted pixels explained, :meth:`MultiViewRefiner.view_agreement`)
-    decides: ``agreement_view``, ``agreement_joint`` (the winner's), ``agreement_alternatives``
-    (the runners-up's); nan when there was no such choice."""
+    decides: ``agreement_view`` (the best view's pose), ``agreement_joint`` (the winner's),
+    ``agreement_alternatives`` (the runners-up's); nan when there was no such choice.
+    ``agreement_views``: per view the agreement of its own pose (nan where it was not rendered;
+    only the paper's pick's unless ``RefineConfig.every_view_start``); ``paper_index``: the
+    paper's pick (the view with the best ``scores``), -1 when no view had a pose of its own."""
 
     index: int
     scores: np.ndarray
@@ -226,6 +234,8 @@ class ReferenceChoice:
     agreement_joint: float = float("nan")
     joint_rank: int = -1
     agreement_alternatives: list = field(default_factory=list)
+    agreement_views: np.ndarray = None
+    paper_index: int = -1
 
 
 @dataclass
@@ -486,10 +496,18 @@ class MultiViewRefiner:
             agree_hyps.append(float(self.view_agreement(h.pose, Cameras(w[1], w[4]), w[2], w[3]).mean()))
             if rank < 0 or agree_hyps[-1] > agree_hyps[rank]:
                 rank, world = k, w
+        agree_views = np.full(n, np.nan)
+        start_view = paper                   # the view whose own pose starts (index into paper_active)
         if paper is not None and hyps:
             p_crops, p_intr, p_points, p_mask, p_w2c = paper_world
-            agree_view = float(self.view_agreement(invert_rigid(p_w2c[paper]) @ inits[paper_active[paper]].pose,
-                                                   Cameras(p_intr, p_w2c), p_points, p_mask).sum() / n)
+            rendered = own if cfg.every_view_start else [paper]
+            for k in rendered:
+                agree_views[active.index(paper_active[k])] = float(self.view_agreement(
+                    invert_rigid(p_w2c[k]) @ inits[paper_active[k]].pose, Cameras(p_intr, p_w2c), p_points,
+                    p_mask).sum() / n)
+            # the best agreeing view's own pose; ties go to the paper's pick
+            start_view = max(rendered, key=lambda k: (agree_views[active.index(paper_active[k])], k == paper))
+            agree_view = float(agree_views[active.index(paper_active[start_view])])
         if hyps and (paper is None or agree_hyps[rank] >= agree_view):
             source = "joint"
         if source == "joint":
@@ -506,17 +524,18 @@ class MultiViewRefiner:
             if swapped:
                 keep = [active.index(i) for i in paper_active]
                 scores_v, losses_v, ious_v = scores_v[keep], losses_v[np.ix_(keep, keep)], ious_v[np.ix_(keep, keep)]
+                agree_views = agree_views[keep]
                 for i in active:
                     if i not in paper_active:
                         reports[i].status = "no_prediction"
                 active = paper_active
             crops, intr, pred_points, pred_mask, w2c = paper_world
-            ref_local = paper
+            ref_local = start_view
             T_pr = inits[active[ref_local]].pose
         sub = [views[i] for i in active]
         choice = ReferenceChoice(ref_local, scores_v, losses_v, ious_v, source, joint_score, agree_view,
                                  agree_hyps[0] if hyps else float("nan"), max(rank, 0) if source == "joint" else -1,
-                                 agree_hyps[1:])
+                                 agree_hyps[1:], agree_views, -1 if paper is None else paper_active[paper])
         ref = active[ref_local]
         t_ref = time.perf_counter()
 
@@ -593,6 +612,8 @@ class MultiViewRefiner:
         poses = np.stack([w2c_all[f] @ invert_rigid(ref_from_world) @ T_final for f in range(len(views))])
         scores = np.full(len(views), np.nan)
         scores[active] = choice.scores
+        agreements = np.full(len(views), np.nan)
+        agreements[active] = choice.agreement_views
         losses = np.full((len(views), len(views)), np.nan)
         ious = np.full((len(views), len(views)), np.nan)
         losses[np.ix_(active, active)] = choice.losses
@@ -601,7 +622,8 @@ class MultiViewRefiner:
         result.reference = ref
         result.pose_reference = T_final
         result.poses = poses
-        result.reference_choice = replace(choice, index=ref, scores=scores, losses=losses, ious=ious)
+        result.reference_choice = replace(choice, index=ref, scores=scores, losses=losses, ious=ious,
+                                          agreement_views=agreements)
         result.timings = {"init": t_init - t_start, "reference": t_ref - t_init, "refine": t_opt - t_ref,
                           "total": time.perf_counter() - t_start}
         return result
@@ -686,4 +708,4 @@ def select_reference(refiner: MultiViewRefiner, candidate_poses, world_to_camera
     m2w = [invert_rigid(world_to_camera[r]) @ T_r for r, T_r in enumerate(candidate_poses)]
     scores, losses, ious = score_candidates(refiner, m2w, world_to_camera, intrinsics, pred_points, pred_mask, scale)
     index = int(np.argmin(scores)) if np.isfinite(scores).any() else 0
-    return ReferenceChoice(index, scores, losses, ious)
+    return ReferenceChoice(index, scores, losses, ious, paper_index=index)
