@@ -234,7 +234,7 @@ class ReferenceChoice:
     agreement_joint: float = float("nan")
     joint_rank: int = -1
     agreement_alternatives: list = field(default_factory=list)
-    agreement_views: np.ndarray = None
+    agreement_views: np.ndarray | None = None
     paper_index: int = -1
 
 
@@ -470,9 +470,9 @@ class MultiViewRefiner:
         paper = None
         if own:
             p_crops, p_intr, p_points, p_mask, p_w2c = paper_world
+            own_poses = {k: invert_rigid(p_w2c[k]) @ inits[paper_active[k]].pose for k in own}   # model-to-world
             cand_scores, cand_losses, cand_ious = score_candidates(
-                self, [invert_rigid(p_w2c[k]) @ inits[paper_active[k]].pose for k in own], p_w2c, p_intr, p_points,
-                p_mask, ref_scale)
+                self, [own_poses[k] for k in own], p_w2c, p_intr, p_points, p_mask, ref_scale)
             rows = [active.index(paper_active[k]) for k in own]
             cols = [active.index(i) for i in paper_active]
             scores_v[rows] = cand_scores
@@ -500,14 +500,14 @@ class MultiViewRefiner:
         start_view = paper                   # the view whose own pose starts (index into paper_active)
         if paper is not None and hyps:
             p_crops, p_intr, p_points, p_mask, p_w2c = paper_world
+            p_cams = Cameras(p_intr, p_w2c)
+            slot = {k: active.index(paper_active[k]) for k in own}        # index into agree_views
             rendered = own if cfg.every_view_start else [paper]
             for k in rendered:
-                agree_views[active.index(paper_active[k])] = float(self.view_agreement(
-                    invert_rigid(p_w2c[k]) @ inits[paper_active[k]].pose, Cameras(p_intr, p_w2c), p_points,
-                    p_mask).sum() / n)
+                agree_views[slot[k]] = float(self.view_agreement(own_poses[k], p_cams, p_points, p_mask).sum() / n)
             # the best agreeing view's own pose; ties go to the paper's pick
-            start_view = max(rendered, key=lambda k: (agree_views[active.index(paper_active[k])], k == paper))
-            agree_view = float(agree_views[active.index(paper_active[start_view])])
+            start_view = max(rendered, key=lambda k: (agree_views[slot[k]], k == paper))
+            agree_view = float(agree_views[slot[start_view]])
         if hyps and (paper is None or agree_hyps[rank] >= agree_view):
             source = "joint"
         if source == "joint":
