@@ -444,3 +444,50 @@ def test_every_views_own_pose_enters_the_contest(default_model):
     assert np.isnan(off.agreement_views[1:]).all() and off.agreement_view == pytest.approx(rc.agreement_views[0])
     assert err(results[False]) > 1.0                            # measured 2.3 diameters off
 
+
+
+def test_a_view_the_start_misses_predicts_again_where_the_start_puts_the_object(default_model):
+    """The real LM-O single-view failure: views 1-3 detected another object (the distractor, its
+    NOCS scrambled), so the start (view 0's own pose; the joint PnP is faked wrong) misses their
+    predictions and the refinement would rest on view 0 alone. With ``recrop_missed`` each of
+    them predicts again on the crop where the start puts the object (here an ideal network that
+    finds the object when the crop's centre is within a third of a diameter of it) and refines
+    with that; view 0, which the start explains, is not asked. Without it they keep the
+    distractor's maps."""
+    sc = make_scenario(default_model, CameraRig(views=4), MILD, seed=5)
+    wrong, cands = _distractor(sc, default_model)
+    asked = []
+
+    def recrop_for(i):
+        def recrop(model_to_camera):
+            gt = sc.gt_poses[i]
+            centre = lambda T: T[:3, :3] @ default_model.center + T[:3, 3]
+            asked.append(i)
+            near = np.linalg.norm(centre(model_to_camera) - centre(gt)) < default_model.diameter / 3
+            return (sc.gt_nocs[i], sc.gt_mask[i]) if near else None
+        return recrop
+
+    views = [replace(v, recrop=recrop_for(i)) for i, v in enumerate(sc.views())]
+    for i in (1, 2, 3):
+        views[i] = replace(views[i], nocs=cands[i][0], mask=cands[i][1])
+
+    def err(res):
+        est, gt = res.poses[0], sc.gt_poses[0]
+        return add(est[:3, :3], est[:3, 3], gt[:3, :3], gt[:3, 3], default_model.vertices) / default_model.diameter
+
+    results = {}
+    for on in (True, False):
+        refiner = MultiViewRefiner(default_model, RefineConfig(iterations=30, recrop=False, recrop_missed=on))
+        _fake_joint(refiner, wrong, [0, 0, 0, 0], [], 4)
+        asked.clear()
+        results[on] = (refiner.refine(views), sorted(asked))
+    res, asked_on = results[True]
+    assert res.ok and res.reference_choice.source == "view" and res.reference == 0, res.reference_choice
+    assert asked_on == [1, 2, 3]
+    assert [v.recropped for v in res.views] == [False, True, True, True]
+    assert all(v.status == "used" and v.iou > 0.8 for v in res.views), [(v.status, v.iou) for v in res.views]
+    assert err(res) < 0.01                                       # measured 0.0018
+    off, asked_off = results[False]
+    assert err(off) > 5 * err(res)                               # measured 0.018: view 0 alone
+    assert asked_off == [] and not any(v.recropped for v in off.views)
+    assert [v.status for v in off.views] == ["used"] + ["dropped_wrong"] * 3 and max(v.iou for v in off.views[1:]) < 0.25

@@ -103,6 +103,11 @@ class RefineConfig:
             those predictions as further candidates (and the first pose as a hypothesis). Real
             LM-O (``benchmarks/joint_pnp.py``): joint PnP success, mean of 8 objects, 31.0% ->
             33.0% (duck 59.9 -> 65.3, holepuncher 68.0 -> 73.3, glue 2.7 -> 8.0, the rest equal).
+        recrop_missed: a view whose prediction the start misses (predicted and rendered masks'
+            IoU below ``wrong_view_min_iou``, so the refinement would drop it) and that carries a
+            ``recrop`` predicts again on the crop where the start puts the object, and refines with
+            that prediction instead. Such a view's detection found another object; without it the
+            refinement often rested on one view, where depth is weakly constrained.
         backend: the renderer: ``"mitsuba"`` (Mitsuba 3 through Dr.Jit, the default) or
             ``"softras"`` (the PyTorch soft rasterizer baseline, :mod:`mirefine.render.softras`).
             Same loss, initialization and optimizer for both.
@@ -137,6 +142,7 @@ class RefineConfig:
     joint_init: bool = True
     joint_pnp: MultiViewPnPConfig = MultiViewPnPConfig()
     recrop: bool = True
+    recrop_missed: bool = True
     backend: str = "mitsuba"
     softras: SoftRasConfig = SoftRasConfig()
     mask_gradient: bool = False
@@ -192,7 +198,8 @@ class ViewReport:
     ``score``: agreement in [0, 1], the fraction of the predicted mask where the render overlaps
     and the residual is below ``RefineConfig.score_scale`` (5% of the diameter).
     ``candidate``: the prediction used, 0 for the view's main one, k for ``View.candidates[k - 1]``
-    (chosen by the joint PnP).
+    (chosen by the joint PnP). ``recropped``: the start missed that prediction and the view's
+    re-crop at the start replaced it (``RefineConfig.recrop_missed``).
     """
 
     index: int
@@ -206,6 +213,7 @@ class ViewReport:
     score: float = 0.0
     flagged_at: list = field(default_factory=list)
     candidate: int = 0
+    recropped: bool = False
 
 
 @dataclass
@@ -367,6 +375,36 @@ class MultiViewRefiner:
             new = None if v.recrop is None else v.recrop(np.asarray(v.world_to_camera, np.float64) @ model_to_world)
             out.append(v if new is None else replace(v, candidates=tuple(v.candidates) + (new,)))
         return out
+
+    def recrop_missed(self, views: Sequence[View], active: Sequence[int], ref_local: int, T_ref: np.ndarray,
+                      world):
+        """``views`` where each active view whose prediction the start ``T_ref`` (model to the
+        camera of ``active[ref_local]``) misses takes its :attr:`View.recrop` prediction at the
+        start instead (``RefineConfig.recrop_missed``). ``world`` is :meth:`_world` of the active
+        views. Returns the views, the active views' world (rebuilt when a view changed) and the
+        indices of the views that changed."""
+        import torch
+
+        if not any(views[i].recrop is not None for i in active):
+            return list(views), world, []
+        crops, intr, pred_points, pred_mask, w2c = world
+        T_world = invert_rigid(w2c[ref_local]) @ np.asarray(T_ref, dtype=np.float64)
+        with torch.no_grad():
+            terms, _ = self.evaluate(torch.as_tensor(T_world), Cameras(intr, w2c), pred_points, pred_mask)
+        iou = terms.iou.numpy()
+        views, swapped = list(views), []
+        for k, i in enumerate(active):
+            v = views[i]
+            if v.recrop is None or iou[k] >= self.config.wrong_view_min_iou:
+                continue
+            new = v.recrop(np.asarray(v.world_to_camera, dtype=np.float64) @ T_world)
+            if new is None or not np.asarray(new[1], bool).any():
+                continue
+            views[i] = replace(v, nocs=new[0], mask=new[1])
+            swapped.append(i)
+        if swapped:
+            world = self._world([views[i] for i in active])
+        return views, world, swapped
 
     def prepare_crops(self, views: Sequence[View]):
         """Crops, crop intrinsics and cropped predictions (torch) of ``views``: predicted points
@@ -532,6 +570,12 @@ class MultiViewRefiner:
             crops, intr, pred_points, pred_mask, w2c = paper_world
             ref_local = start_view
             T_pr = inits[active[ref_local]].pose
+        if cfg.recrop_missed:
+            views, world_now, swapped = self.recrop_missed(views, active, ref_local, T_pr,
+                                                           (crops, intr, pred_points, pred_mask, w2c))
+            crops, intr, pred_points, pred_mask, w2c = world_now
+            for i in swapped:
+                reports[i].recropped = True
         sub = [views[i] for i in active]
         choice = ReferenceChoice(ref_local, scores_v, losses_v, ious_v, source, joint_score, agree_view,
                                  agree_hyps[0] if hyps else float("nan"), max(rank, 0) if source == "joint" else -1,
@@ -542,53 +586,8 @@ class MultiViewRefiner:
         # ---- optimization in the reference camera frame
         xi = np.stack([w2c[f] @ invert_rigid(w2c[ref_local]) for f in range(len(sub))])   # ref -> f
         cams = Cameras(intr, xi)
-        centre = T_pr[:3, :3] @ self.model.center + T_pr[:3, 3]
-        d6 = torch.tensor([1.0, 0, 0, 0, 1.0, 0], dtype=torch.float64, requires_grad=True)
-        tau = torch.zeros(3, dtype=torch.float64, requires_grad=True)
-        opt = torch.optim.Adam([{"params": [d6], "lr": cfg.lr_rotation}, {"params": [tau], "lr": cfg.lr_translation}])
-        n_it = int(cfg.iterations)
-        final = cfg.lr_final_fraction
-        sched = torch.optim.lr_scheduler.LambdaLR(
-            opt, lambda k: final + (1 - final) * 0.5 * (1 + np.cos(np.pi * min(k, n_it) / max(n_it, 1))))
-        weights = np.ones(len(sub))
-        radius = 0.5 * diameter
-        still = 0
-        prev_T = None
-        for it in range(n_it + 1):
-            T = compose_update(d6, tau, T_pr, centre, diameter)
-            if it in cfg.wrong_view_checks:
-                weights = self._check_views(T.detach(), cams, pred_points, pred_mask, ref_local, ref_scale,
-                                            weights, [reports[i] for i in active], it)
-            if it == n_it:
-                break
-            terms, _ = self.evaluate(T, cams, pred_points, pred_mask, weights=weights)
-            result.loss_history.append(float(terms.total.detach()))
-            result.scale_history.append(terms.scale)
-            inside = terms.residuals[(terms.residuals > 0) & (torch.as_tensor(weights)[:, None, None] > 0)]
-            result.residual_history.append(float(inside.median()) if inside.numel() else float("nan"))
-            opt.zero_grad()
-            terms.total.backward()
-            grads_ok = all(torch.isfinite(p.grad).all() for p in (d6, tau) if p.grad is not None)
-            if not grads_ok:
-                raise FloatingPointError(f"non-finite gradient at iteration {it}")
-            opt.step()
-            sched.step()
-            result.iterations = it + 1
-            Tn = T.detach().numpy()
-            if prev_T is not None:
-                move = pose_change(prev_T, Tn, radius) / diameter
-                still = still + 1 if move < cfg.early_stop_tol else 0
-                if still >= cfg.early_stop_patience:
-                    result.converged = True
-                    break
-            prev_T = Tn
-        T_final = compose_update(d6, tau, T_pr, centre, diameter).detach().numpy()
-        if cfg.keep_better:
-            agree = [self.agreement(T, cams, pred_points, pred_mask, weights) for T in (T_pr, T_final)]
-            result.agreement_init, result.agreement_final = agree
-            if agree[0] > agree[1]:
-                T_final = T_pr.copy()
-                result.kept_initial = True
+        T_final, weights = self.optimize(T_pr, cams, pred_points, pred_mask, ref_local,
+                                         [reports[i] for i in active], result)
         t_opt = time.perf_counter()
         with torch.no_grad():
             terms, out = self.evaluate(torch.as_tensor(T_final), cams, pred_points, pred_mask, weights=weights)
@@ -627,6 +626,66 @@ class MultiViewRefiner:
         result.timings = {"init": t_init - t_start, "reference": t_ref - t_init, "refine": t_opt - t_ref,
                           "total": time.perf_counter() - t_start}
         return result
+
+    def optimize(self, T_pr: np.ndarray, cams: Cameras, pred_points, pred_mask, ref_local: int,
+                 reports: Sequence, result: RefineResult):
+        """Gradient descent on ``T_delta`` from the start ``T_pr`` (model-to-reference-camera),
+        ``cams`` carrying the reference camera into each view. Fills ``result``'s histories,
+        ``iterations``, ``converged`` and agreements; flags wrong views in ``reports``.
+        Returns the refined model-to-reference pose and the final view weights."""
+        import torch
+
+        cfg = self.config
+        diameter = self.model.diameter
+        ref_scale = cfg.reference_scale * diameter
+        centre = T_pr[:3, :3] @ self.model.center + T_pr[:3, 3]
+        d6 = torch.tensor([1.0, 0, 0, 0, 1.0, 0], dtype=torch.float64, requires_grad=True)
+        tau = torch.zeros(3, dtype=torch.float64, requires_grad=True)
+        opt = torch.optim.Adam([{"params": [d6], "lr": cfg.lr_rotation}, {"params": [tau], "lr": cfg.lr_translation}])
+        n_it = int(cfg.iterations)
+        final = cfg.lr_final_fraction
+        sched = torch.optim.lr_scheduler.LambdaLR(
+            opt, lambda k: final + (1 - final) * 0.5 * (1 + np.cos(np.pi * min(k, n_it) / max(n_it, 1))))
+        weights = np.ones(len(cams.intrinsics))
+        radius = 0.5 * diameter
+        still = 0
+        prev_T = None
+        for it in range(n_it + 1):
+            T = compose_update(d6, tau, T_pr, centre, diameter)
+            if it in cfg.wrong_view_checks:
+                weights = self._check_views(T.detach(), cams, pred_points, pred_mask, ref_local, ref_scale,
+                                            weights, reports, it)
+            if it == n_it:
+                break
+            terms, _ = self.evaluate(T, cams, pred_points, pred_mask, weights=weights)
+            result.loss_history.append(float(terms.total.detach()))
+            result.scale_history.append(terms.scale)
+            inside = terms.residuals[(terms.residuals > 0) & (torch.as_tensor(weights)[:, None, None] > 0)]
+            result.residual_history.append(float(inside.median()) if inside.numel() else float("nan"))
+            opt.zero_grad()
+            terms.total.backward()
+            grads_ok = all(torch.isfinite(p.grad).all() for p in (d6, tau) if p.grad is not None)
+            if not grads_ok:
+                raise FloatingPointError(f"non-finite gradient at iteration {it}")
+            opt.step()
+            sched.step()
+            result.iterations = it + 1
+            Tn = T.detach().numpy()
+            if prev_T is not None:
+                move = pose_change(prev_T, Tn, radius) / diameter
+                still = still + 1 if move < cfg.early_stop_tol else 0
+                if still >= cfg.early_stop_patience:
+                    result.converged = True
+                    break
+            prev_T = Tn
+        T_final = compose_update(d6, tau, T_pr, centre, diameter).detach().numpy()
+        if cfg.keep_better:
+            agree = [self.agreement(T, cams, pred_points, pred_mask, weights) for T in (T_pr, T_final)]
+            result.agreement_init, result.agreement_final = agree
+            if agree[0] > agree[1]:
+                T_final = T_pr.copy()
+                result.kept_initial = True
+        return T_final, weights
 
     def agreement(self, model_to_world, cams, pred_points, pred_mask, weights) -> float:
         """Fraction of the used views' predicted pixels that the render overlaps with a residual

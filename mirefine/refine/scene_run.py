@@ -187,6 +187,7 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4
             view_info.append({"im_id": ids[k], "status": rep.status,
                               "pnp": None if rep.pnp is None else (rep.pnp.reason or "ok"),
                               "score": rep.score, "iou": rep.iou, "candidate": rep.candidate,
+                              "recropped": rep.recropped,
                               "residual_median_mm": _num(rep.residual_median), "flagged_at": rep.flagged_at})
         ref_scores = {}
         if res.reference_choice is not None:
