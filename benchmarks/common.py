@@ -85,6 +85,28 @@ def success_rate(poses: dict, gts: dict, model, symmetric: bool, only=None) -> f
     return 100.0 * float(np.mean(ok)) if ok else 0.0
 
 
+def library_versions() -> dict:
+    """The versions of the libraries whose arithmetic the real-frame numbers depend on. The
+    predictions are deterministic for one machine and these versions, not across them: the ape's
+    50-frame predictions made with OpenCV 4.14 and 5.1 on one machine differ (detection recall
+    44.7 against 46.8%), so a prediction cache is keyed on them and each result records them."""
+    import cv2
+    import drjit
+    import mitsuba
+    import torch
+
+    return {"numpy": np.__version__, "opencv": cv2.__version__, "torch": torch.__version__,
+            "mitsuba": mitsuba.__version__, "drjit": drjit.__version__}
+
+
+def environment() -> dict:
+    """Where a benchmark ran: the platform, the CPU count and :func:`library_versions`."""
+    import platform
+
+    return {"platform": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count(),
+            **library_versions()}
+
+
 def write_json(path: Path, doc: dict) -> Path:
     """Write a benchmark's JSON atomically (creating its folder)."""
     from mirefine.io import atomic_path

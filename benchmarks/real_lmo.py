@@ -24,7 +24,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 from benchmarks.common import (NAMES, add_group_detect_arguments, add_lmo_arguments, add_predict_arguments,  # noqa: E402
-                               group_detect_config_from, pnp_poses, predict_config_from, success_rate, write_json)
+                               environment, group_detect_config_from, library_versions, pnp_poses,
+                               predict_config_from, success_rate, write_json)
 
 #: The paper's Occlusion table (LM-O, synthetic training, correctly detected objects): mean ADD
 #: success of its pipeline without refinement ("PnP"), DR1, and random / closest / furthest groups.
@@ -44,7 +45,7 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
     ``predict_config``: the :class:`PredictConfig` of the predictions (default: its defaults);
     ``refine_config``: the :class:`RefineConfig` (default: its defaults); ``pred_cache``: a
     folder that keeps the predictions (and detected boxes) for a later run with the same
-    checkpoint and predict settings (checked against its ``cache.json``); ``group_detect``: offer
+    checkpoint, predict settings and library versions (checked against its ``cache.json``); ``group_detect``: offer
     the joint PnP each view's crop around the group's voted centre (:mod:`mirefine.nets.group_detect`),
     with ``group_config`` (a :class:`GroupDetectConfig`; default its defaults);
     ``runs``: the columns to run of ``RUNS`` (default all; the per-object statistics always)."""
@@ -70,7 +71,7 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
             render_scene_gt(models, scene, gt_dir, im_ids=sorted(wanted))
         pred_dir = Path(tmp) / "pred" if pred_cache is None else Path(pred_cache)
         key = {"checkpoint": str(checkpoint), "checkpoint_bytes": Path(checkpoint).stat().st_size,
-               "predict_config": asdict(predict_config)}
+               "predict_config": asdict(predict_config), "versions": library_versions()}
         key = json.loads(json.dumps(key))               # as cache.json holds it (tuples become lists)
         if pred_cache is not None:
             pred_dir.mkdir(parents=True, exist_ok=True)
@@ -78,8 +79,8 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
             if stamp.is_file():
                 old = {k: v for k, v in json.loads(stamp.read_text()).items() if k in key}
                 if old != key:
-                    raise InputError(f"{stamp}: the cached predictions were made with other settings; use another "
-                                     f"--pred-cache folder (cached {old}, now {key})")
+                    raise InputError(f"{stamp}: the cached predictions were made with other settings or library "
+                                     f"versions; use another --pred-cache folder (cached {old}, now {key})")
             else:
                 stamp.write_text(json.dumps(key, indent=1))
         for obj_id in objects:
@@ -207,7 +208,7 @@ def main() -> None:
            "predict_config": asdict(predict_config), "joint_init": refine_config.joint_init,
            "joint_pnp_config": asdict(refine_config.joint_pnp),
            "group_detect": not args.no_group_detect, "group_detect_config": asdict(group_detect_config_from(args)),
-           "runs": args.runs or list(RUNS), "seconds": time.perf_counter() - t0}
+           "runs": args.runs or list(RUNS), "seconds": time.perf_counter() - t0, "environment": environment()}
     print(f"wrote {write_json(args.out, doc)}")
 
 

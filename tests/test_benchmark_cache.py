@@ -1,0 +1,49 @@
+"""The real-frame benchmark's prediction cache: keyed on the checkpoint, the predict settings and
+the library versions whose arithmetic the predictions depend on; any other cache is refused."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+from benchmarks.common import library_versions  # noqa: E402
+from benchmarks.real_lmo import evaluate  # noqa: E402
+
+from mirefine.errors import InputError  # noqa: E402
+
+CHECKPOINT = REPO / "checkpoints" / "lmo.pt"
+NO_FRAMES = SimpleNamespace(im_ids=[])            # no object is evaluated: only the cache's stamp is checked
+
+
+def run(tmp_path, cache):
+    return evaluate(None, NO_FRAMES, CHECKPOINT, [], im_ids=[], gt_dir=tmp_path, pred_cache=cache)
+
+
+def test_a_new_cache_records_the_library_versions_and_is_reused(tmp_path):
+    cache = tmp_path / "cache"
+    assert run(tmp_path, cache) == {}
+    stamp = json.loads((cache / "cache.json").read_text())
+    assert stamp["versions"] == library_versions() and set(stamp["versions"]) >= {"opencv", "torch", "numpy"}
+    assert run(tmp_path, cache) == {}             # the same settings and versions: accepted
+
+
+@pytest.mark.parametrize("edit", ["drop", "opencv"])
+def test_a_cache_made_with_other_library_versions_is_refused(tmp_path, edit):
+    cache = tmp_path / "cache"
+    run(tmp_path, cache)
+    stamp_path = cache / "cache.json"
+    stamp = json.loads(stamp_path.read_text())
+    if edit == "drop":                            # a cache from before the versions were recorded
+        del stamp["versions"]
+    else:
+        stamp["versions"]["opencv"] = "4.14.0"
+    stamp_path.write_text(json.dumps(stamp))
+    with pytest.raises(InputError, match=r"cache\.json: the cached predictions were made with other settings or "
+                                         r"library versions; use another --pred-cache folder"):
+        run(tmp_path, cache)
+    assert json.loads(stamp_path.read_text()) == stamp          # the refused stamp is left as it was
