@@ -89,7 +89,11 @@ class RefineConfig:
         every_view_start: when the joint PnP ran, every view's own PnP pose (each scored with
             the main predictions) enters the start's contest by agreement, not only the paper's
             pick. The paper's score sums each frame's loss and leaves out the frames a pose misses,
-            so a wrong pose that fits one view exactly and no other can win it.
+            so a wrong pose that fits one view exactly and no other can win it. Off by default:
+            on the real LM-O frames (DR4 random, 8 objects x 3 seeds, two sets of cached
+            predictions) it changed one start in all, and that one cost the ape a group; it
+            renders 3 more poses per 4-view group. The synthetic case it guards against is
+            ``test_every_views_own_pose_enters_the_contest``.
         symmetry_steps: continuous symmetries are discretized into this many rotations for the
             loss's symmetric variants.
         pnp: settings of the initial PnP.
@@ -135,7 +139,7 @@ class RefineConfig:
     wrong_view_checks: tuple = (10, 25)
     early_stop_tol: float = 2e-4
     keep_better: bool = True
-    every_view_start: bool = True
+    every_view_start: bool = False
     early_stop_patience: int = 5
     symmetry_steps: int = 36
     pnp: PnPConfig = PnPConfig()
