@@ -45,9 +45,10 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
     ``predict_config``: the :class:`PredictConfig` of the predictions (default: its defaults);
     ``refine_config``: the :class:`RefineConfig` (default: its defaults); ``pred_cache``: a
     folder that keeps the predictions (and detected boxes) for a later run with the same
-    checkpoint, predict settings and library versions (checked against its ``cache.json``); ``group_detect``: offer
-    the joint PnP each view's crop around the group's voted centre (:mod:`mirefine.nets.group_detect`),
-    with ``group_config`` (a :class:`GroupDetectConfig`; default its defaults);
+    checkpoint, predict settings and library versions (checked against its ``cache.json``);
+    ``group_detect``: offer the joint PnP each view's crop around the group's voted centre
+    (:mod:`mirefine.nets.group_detect`), with ``group_config`` (a :class:`GroupDetectConfig`;
+    default its defaults);
     ``runs``: the columns to run of ``RUNS`` (default all; the per-object statistics always)."""
     from dataclasses import asdict, replace
 

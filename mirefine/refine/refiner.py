@@ -90,10 +90,10 @@ class RefineConfig:
             the main predictions) enters the start's contest by agreement, not only the paper's
             pick. The paper's score sums each frame's loss and leaves out the frames a pose misses,
             so a wrong pose that fits one view exactly and no other can win it. Off by default:
-            on the real LM-O frames (DR4 random, 8 objects x 3 seeds, two sets of cached
-            predictions) it changed one start in all, and that one cost the ape a group; it
-            renders 3 more poses per 4-view group. The synthetic case it guards against is
-            ``test_every_views_own_pose_enters_the_contest``.
+            on the real LM-O frames (DR4 random, 8 objects x 3 seeds, about 300 groups) it
+            changed the result of one group, which it lost (the ape's), and on another set of
+            predictions it cost the ape another; it renders 3 more poses per 4-view group. The
+            synthetic case it guards against is ``test_every_views_own_pose_enters_the_contest``.
         symmetry_steps: continuous symmetries are discretized into this many rotations for the
             loss's symmetric variants.
         pnp: settings of the initial PnP.
