@@ -20,7 +20,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import NAMES, add_lmo_arguments, success_rate, write_json  # noqa: E402
+from benchmarks.common import NAMES, add_lmo_arguments, environment, success_rate, write_json  # noqa: E402
 from benchmarks.real_lmo import evaluate, mean_row, print_table  # noqa: E402
 
 
@@ -109,7 +109,8 @@ def main() -> None:
         print(f"  >= {k} agreeing views: {row['labels']:>3} labels, {row['correct']:>3} correct")
     out = {"benchmark": "autolabel_lmo", "checkpoint": str(args.checkpoint), "split_a": split_a, "split_b": split_b,
            "autolabel": doc, "label_quality": label_quality, "keep_rule": keep_rule, "before": before, "after": after,
-           "mean_before": mean_row(before), "mean_after": mean_row(after), "seconds": time.perf_counter() - t0}
+           "mean_before": mean_row(before), "mean_after": mean_row(after), "seconds": time.perf_counter() - t0,
+           "environment": environment()}
     print(f"wrote {write_json(args.out, out)}")
 
 

@@ -24,7 +24,8 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import NAMES, add_lmo_arguments, add_predict_arguments, predict_config_from, write_json  # noqa: E402
+from benchmarks.common import (NAMES, add_lmo_arguments, add_predict_arguments, environment,  # noqa: E402
+                               predict_config_from, write_json)
 
 
 def nocs_twins(info) -> np.ndarray:
@@ -161,7 +162,8 @@ def main() -> None:
     print(line)
     doc = {"benchmark": "domain_gap", "checkpoint": str(args.checkpoint), "synth_val": [str(f) for f in args.synth_val],
            "objects": table, "mean": mean, "min_visible_px": args.min_visible_px,
-           "mask_threshold": cfg.mask_threshold, "input_noise": cfg.input_noise, "seconds": time.perf_counter() - t0}
+           "mask_threshold": cfg.mask_threshold, "input_noise": cfg.input_noise, "seconds": time.perf_counter() - t0,
+           "environment": environment()}
     print(f"wrote {write_json(args.out, doc)}")
 
 

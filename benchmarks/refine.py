@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import resource
 import sys
 import time
@@ -26,7 +25,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import NAMES, default_lmo, write_json  # noqa: E402
+from benchmarks.common import NAMES, default_lmo, environment, write_json  # noqa: E402
 
 SYMMETRIC = {10, 11}
 
@@ -133,8 +132,7 @@ def main() -> None:
     doc = {"benchmark": "refine", "trials": args.trials, "objects": per_object, "mean_success": mean, "targets": checks,
            "config": {k: getattr(config, k) for k in ("iterations", "lr_rotation", "lr_translation", "render_size",
                                                        "faces", "reference_scale")},
-           "rig": {"distance_mm": rig.distance, "spread_deg": rig.spread_deg}, "platform": platform.platform(),
-           "cpu_count": os.cpu_count()}
+           "rig": {"distance_mm": rig.distance, "spread_deg": rig.spread_deg}, "environment": environment()}
     print(f"wrote {write_json(args.out, doc)}")
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import resource
 import subprocess
 import sys
@@ -120,12 +119,12 @@ def main() -> None:
         verdict = "meets" if four["forward_backward_ms_median"] <= 25.0 else "MISSES"
         print(f"target: 4-view forward+backward <= 25 ms in steady state: {verdict} "
               f"({four['forward_backward_ms_median']:.1f} ms)")
-    result = {"benchmark": "render", "model": model.name, "faces": int(len(model.faces)), "size": args.size,
-              "repeats": args.repeats, "torch_threads": 1, "cpu_count": os.cpu_count(),
-              "platform": platform.platform(), "peak_rss_mb": peak_rss_mb,
-              "cold_first_forward_backward_ms_4views": cold, "rows": rows}
-    from benchmarks.common import write_json
+    from benchmarks.common import environment, write_json
 
+    result = {"benchmark": "render", "model": model.name, "faces": int(len(model.faces)), "size": args.size,
+              "repeats": args.repeats, "torch_threads": 1, "environment": environment(),
+              "peak_rss_mb": peak_rss_mb,
+              "cold_first_forward_backward_ms_4views": cold, "rows": rows}
     write_json(args.out, result)
     print(f"wrote {args.out}")
 
