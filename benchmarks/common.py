@@ -58,17 +58,25 @@ def group_detect_config_from(args):
 
 
 def add_predict_arguments(ap) -> None:
-    """``--mask-threshold`` and ``--input-noise``: :class:`PredictConfig` fields a benchmark may
-    override (default: the config's own defaults); :func:`predict_config_from` reads them."""
+    """``--mask-threshold``, ``--input-noise`` and ``--crop-variants``: :class:`PredictConfig` fields a
+    benchmark may override (default: the config's own defaults); :func:`predict_config_from` reads them."""
     ap.add_argument("--mask-threshold", type=float, default=None, help="mask probability (default: PredictConfig's)")
     ap.add_argument("--input-noise", type=float, default=None, help="PredictConfig.input_noise (default: its default)")
+    ap.add_argument("--crop-variants", nargs="*", default=None, metavar="SCALE,DX,DY",
+                    help="PredictConfig.crop_variants, test-time crop variants, e.g. 0.87,0,0 1.15,0,0 (default: none)")
 
 
 def predict_config_from(args):
     """The :class:`PredictConfig` of :func:`add_predict_arguments`' arguments."""
+    from mirefine.errors import InputError
     from mirefine.nets.predict import PredictConfig
 
-    over = {k: getattr(args, k) for k in ("mask_threshold", "input_noise") if getattr(args, k) is not None}
+    over = {k: getattr(args, k) for k in ("mask_threshold", "input_noise") if getattr(args, k, None) is not None}
+    if getattr(args, "crop_variants", None) is not None:
+        try:
+            over["crop_variants"] = tuple(tuple(float(x) for x in v.split(",")) for v in args.crop_variants)
+        except ValueError:
+            raise InputError(f"--crop-variants takes SCALE,DX,DY triples of numbers, got {args.crop_variants}") from None
     return PredictConfig(**over)
 
 

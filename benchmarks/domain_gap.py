@@ -7,7 +7,8 @@ visible mask (rendered from the labels, the crop framed as ``mirefine predict`` 
 box), and every synthetic crop is used as rendered. Per object and per domain it reports the
 network's mask IoU, its median NOCS error (mm, on the pixels both masks share; for a symmetric
 object against the nearest symmetric twin of the target) and the ADD(-S)
-success of PnP on the crop. The gap between the two columns is the sim-to-real gap; the
+success of PnP on the crop (``--crop-variants``, test-time crop variants, apply to the real crops,
+which are cut from whole images; the synthetic crops are used as stored). The gap between the two columns is the sim-to-real gap; the
 synthetic column alone says how well the network has learned its training distribution.
 Held-out synthetic crops must not be in the training data (``mirefine synth --seed 1`` beside
 training crops made with seed 0 gives other images).
@@ -36,15 +37,17 @@ def nocs_twins(info) -> np.ndarray:
     return np.linalg.inv(symmetry_transformations(info.symmetries_discrete, info.symmetries_continuous, info.diameter))
 
 
-def score_crop(net, model, info, patch, K, gt_mask, gt_nocs, gt_pose, obj_id: int, cfg):
+def score_crop(net, model, info, patch, K, gt_mask, gt_nocs, gt_pose, obj_id: int, cfg, predicted=None):
     """``(mask IoU, median NOCS error mm or None, PnP success bool)`` of one crop; ``info``: the
     object's models_info entry. For a symmetric object the NOCS error is against the nearest of
-    the target's symmetric twins (the crop's median, minimised over the twins)."""
+    the target's symmetric twins (the crop's median, minimised over the twins). ``predicted``:
+    the network's ``(mask probability, NOCS)`` on the crop when already computed (else it runs on
+    ``patch``)."""
     from mirefine.eval.metrics import linemod_correct
     from mirefine.init.pnp import pnp_from_nocs
     from mirefine.nets.predict import run_network
 
-    prob, nocs = run_network(net, patch, obj_id, cfg.input_noise)
+    prob, nocs = run_network(net, patch, obj_id, cfg.input_noise) if predicted is None else predicted
     mask = prob > cfg.mask_threshold
     union = (mask | gt_mask).sum()
     iou = float((mask & gt_mask).sum() / union) if union else 0.0
@@ -67,6 +70,7 @@ def summarize(rows: list) -> dict:
 
 
 def real_rows(net, models, scene, obj_id: int, gt_dir: Path, min_visible_px: int, cfg) -> list:
+    from mirefine.nets.predict import predict_crop
     from mirefine.refine.crops import crop_around_mask
 
     model, info = models.load(obj_id), models.info[obj_id]
@@ -76,9 +80,10 @@ def real_rows(net, models, scene, obj_id: int, gt_dir: Path, min_visible_px: int
         if truth["mask"].sum() < min_visible_px:
             continue
         crop = crop_around_mask(truth["mask"], size=cfg.crop_size, margin=cfg.crop_margin)
-        patch = crop.sample_bilinear(scene.load_rgb(im_id))
-        rows.append(score_crop(net, model, info, patch, crop.intrinsics(scene.cameras[im_id].intrinsics),
-                               crop.sample(truth["mask"]), crop.sample(truth["nocs"]), g.model_to_camera, obj_id, cfg))
+        rgb = scene.load_rgb(im_id)
+        rows.append(score_crop(net, model, info, None, crop.intrinsics(scene.cameras[im_id].intrinsics),
+                               crop.sample(truth["mask"]), crop.sample(truth["nocs"]), g.model_to_camera, obj_id, cfg,
+                               predicted=predict_crop(net, rgb, crop, obj_id, cfg)))
     return rows
 
 
@@ -162,7 +167,8 @@ def main() -> None:
     print(line)
     doc = {"benchmark": "domain_gap", "checkpoint": str(args.checkpoint), "synth_val": [str(f) for f in args.synth_val],
            "objects": table, "mean": mean, "min_visible_px": args.min_visible_px,
-           "mask_threshold": cfg.mask_threshold, "input_noise": cfg.input_noise, "seconds": time.perf_counter() - t0,
+           "mask_threshold": cfg.mask_threshold, "input_noise": cfg.input_noise,
+           "crop_variants": [list(v) for v in cfg.crop_variants], "seconds": time.perf_counter() - t0,
            "environment": environment()}
     print(f"wrote {write_json(args.out, doc)}")
 

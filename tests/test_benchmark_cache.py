@@ -47,3 +47,19 @@ def test_a_cache_made_with_other_library_versions_is_refused(tmp_path, edit):
                                          r"library versions; use another --pred-cache folder"):
         run(tmp_path, cache)
     assert json.loads(stamp_path.read_text()) == stamp          # the refused stamp is left as it was
+
+
+def test_predict_arguments_parse_crop_variants_and_name_a_bad_one():
+    import argparse
+
+    from benchmarks.common import add_predict_arguments, predict_config_from
+
+    ap = argparse.ArgumentParser()
+    add_predict_arguments(ap)
+    assert predict_config_from(ap.parse_args([])).crop_variants == ()
+    cfg = predict_config_from(ap.parse_args(["--crop-variants", "0.87,0,0", "1,0.07,-0.07"]))
+    assert cfg.crop_variants == ((0.87, 0.0, 0.0), (1.0, 0.07, -0.07))
+    with pytest.raises(InputError, match=r"--crop-variants takes SCALE,DX,DY triples of numbers"):
+        predict_config_from(ap.parse_args(["--crop-variants", "0.87,a,0"]))
+    with pytest.raises(InputError, match=r"crop_variants must hold \(scale > 0, dx, dy\) triples"):
+        predict_config_from(ap.parse_args(["--crop-variants", "0.87,0"]))

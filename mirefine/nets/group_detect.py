@@ -311,11 +311,11 @@ class GroupDetector:
     def predict_box(self, name, box):
         """The network's ``(Crop, mask, nocs)`` on the crop framing ``box`` (the object's projected
         diameter) in view ``name``, or None when the mask has under ``min_pixels`` pixels."""
-        from .predict import run_network
+        from .predict import predict_crop
 
         pc = self.predict_config
         crop = crop_for_box(box, self.config.crop_fill, pc.crop_size)
-        prob, nocs = run_network(self.net, crop.sample_bilinear(self.image(name)), self.obj_id, pc.input_noise)
+        prob, nocs = predict_crop(self.net, self.image(name), crop, self.obj_id, pc)
         mask = prob > pc.mask_threshold
         return (crop, mask, np.clip(nocs, 0.0, 1.0)) if mask.sum() >= pc.min_pixels else None
 

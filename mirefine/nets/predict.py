@@ -74,6 +74,19 @@ class PredictConfig:
         weak_candidates: at most this many blobs per weak threshold, largest first, each one
             whose box overlaps no earlier candidate's with IoU >= ``weak_overlap``.
         weak_overlap: see ``weak_candidates``.
+        crop_variants: test-time augmentation of every crop: each ``(scale, dx, dy)`` is one more
+            crop of the same image, its side ``scale`` times the crop's and its centre moved by
+            ``(dx, dy)`` crop sides; the network runs on each, and the mask probabilities and the
+            NOCS bin probabilities are resampled into the crop's pixels and averaged (the NOCS
+            weighted by each variant's mask probability) before decoding (:func:`predict_crop`;
+            the variants run as one batch). Empty (the default): the crop alone. Measured with the
+            bundled network and 4 variants, ``((0.87, 0, 0), (1.15, 0, 0), (1, 0.07, 0.07),
+            (1, -0.07, -0.07))``: on ground-truth crops of the real LM-O frames the median NOCS
+            error fell for 5 of the 8 objects (ape 9.0 -> 8.6 mm, duck 7.3 -> 6.6) but rose for the
+            can (24.5 -> 29.3), mean 19.5 -> 19.6 mm; DR4 random 47.9 -> 49.5% on grouping seeds
+            0-2 but 49.2 -> 49.0% on seeds 3-4, single-view PnP 4.1 -> 2.8%, at about 2.5x the
+            prediction time and 1.25x the refinement time (the README's "Test-time crop variants").
+            So it stays off.
     """
 
     detect_width: int = 640
@@ -89,8 +102,13 @@ class PredictConfig:
     weak_thresholds: tuple = (0.3, 0.15)
     weak_candidates: int = 2
     weak_overlap: float = 0.7
+    crop_variants: tuple = ()
 
     def __post_init__(self):
+        for v in self.crop_variants:
+            if len(v) != 3 or not all(isinstance(x, (int, float)) and np.isfinite(x) for x in v) or not v[0] > 0:
+                raise InputError(f"PredictConfig.crop_variants must hold (scale > 0, dx, dy) triples of numbers, "
+                                 f"got {v!r}")
         if not (np.isfinite(self.input_noise) and 0.0 <= self.input_noise <= 1.0):
             raise InputError(f"PredictConfig.input_noise must be in [0, 1], got {self.input_noise!r}")
         if not 0.0 < self.mask_threshold < 1.0 or not 0.0 < self.detect_threshold < 1.0:
@@ -122,6 +140,47 @@ def run_network(net, image_uint8: np.ndarray, obj_id: int, input_noise: float = 
     with torch.no_grad():
         m, n = net(x, [obj_id])
     return torch.sigmoid(m)[0].numpy(), decode_bins(n)[0].permute(1, 2, 0).numpy()
+
+
+def predict_crop(net, rgb: np.ndarray, crop: Crop, obj_id: int, cfg: PredictConfig = PredictConfig()):
+    """``(mask probability (S, S), NOCS (S, S, 3))`` of the network on ``crop`` of the image ``rgb``
+    (uint8), with the test-time crop variants of ``cfg.crop_variants`` averaged in (see
+    :class:`PredictConfig`); without variants exactly :func:`run_network` on the crop."""
+    if not cfg.crop_variants:
+        return run_network(net, crop.sample_bilinear(rgb), obj_id, cfg.input_noise)
+    import torch
+    import torch.nn.functional as F
+
+    from .dpod import decode_bins
+
+    S = crop.size
+    variants = []
+    for scale, dx, dy in ((1.0, 0.0, 0.0),) + tuple(cfg.crop_variants):
+        side = crop.side * scale
+        cx = crop.x0 + 0.5 * crop.side + dx * crop.side
+        cy = crop.y0 + 0.5 * crop.side + dy * crop.side
+        variants.append(Crop(cx - 0.5 * side, cy - 0.5 * side, side, S))
+    x = torch.stack([torch.as_tensor(var.sample_bilinear(rgb), dtype=torch.float32).permute(2, 0, 1)
+                     for var in variants]) / 255.0
+    if cfg.input_noise > 0:                   # each variant's noise seeded by its index (the crop's: 0, as run_network)
+        noise = [torch.randn(x.shape[1:], generator=torch.Generator().manual_seed(k)) for k in range(len(variants))]
+        x = (x + torch.stack(noise) * cfg.input_noise).clamp(0.0, 1.0)
+    with torch.no_grad():                      # one batch: the variants side by side
+        m, n = net(x, [obj_id] * len(variants))
+    maps = torch.cat([torch.sigmoid(m)[:, None], torch.softmax(n, dim=2).flatten(1, 2)], 1)   # (K, 1 + 3 bins, S, S)
+    # the crop's pixel centres (full-image coordinates) in each variant's normalized coordinates,
+    # align_corners=False: the variant's pixel j has its centre at x0 + (j + 0.5) side / S
+    u, v = (torch.as_tensor(a, dtype=torch.float32) for a in crop.sample_coordinates())
+    grid = torch.stack([torch.stack([2.0 * (u - var.x0) / var.side - 1.0, 2.0 * (v - var.y0) / var.side - 1.0], -1)
+                        for var in variants])                                            # (K, S, S, 2)
+    res = F.grid_sample(maps, grid, mode="bilinear", align_corners=False, padding_mode="border")
+    inside = (grid.abs() <= 1.0).all(-1).float()                                         # (K, S, S)
+    prob_sum, weight_sum = (res[:, 0] * inside).sum(0), inside.sum(0)
+    bins_sum = (res[:, 1:].reshape(len(variants), 3, -1, S, S) * (res[:, 0] * inside)[:, None, None]).sum(0)
+    prob = prob_sum / weight_sum.clamp(min=1.0)          # the crop itself covers every pixel: weight >= 1
+    p = bins_sum / bins_sum.sum(1, keepdim=True).clamp(min=1e-12)
+    nocs = decode_bins(torch.log(p.clamp(min=1e-12)))
+    return prob.numpy(), nocs.permute(1, 2, 0).numpy()
 
 
 def detection_heatmap(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = PredictConfig()) -> np.ndarray:
@@ -213,7 +272,7 @@ def _predict_box(net, rgb: np.ndarray, box, obj_id: int, cfg: PredictConfig):
     side = max(x1 - x0, y1 - y0) * (1 + cfg.crop_margin)
     cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
     crop = Crop(cx - side / 2, cy - side / 2, side, cfg.crop_size)
-    prob, crop_nocs = run_network(net, crop.sample_bilinear(rgb), obj_id, cfg.input_noise)
+    prob, crop_nocs = predict_crop(net, rgb, crop, obj_id, cfg)
     return crop, prob > cfg.mask_threshold, crop_nocs
 
 
