@@ -85,7 +85,7 @@ class PredictConfig:
             error fell for 5 of the 8 objects (ape 9.0 -> 8.6 mm, duck 7.3 -> 6.6) but rose for the
             can (24.5 -> 29.3), mean 19.5 -> 19.6 mm; DR4 random 47.9 -> 49.5% on grouping seeds
             0-2 but 49.2 -> 49.0% on seeds 3-4, single-view PnP 4.1 -> 2.8%, at about 2.5x the
-            prediction time and 1.25x the refinement time (the README's "Test-time crop variants").
+            prediction time and 1.26x the refinement time (the README's "Test-time crop variants").
             So it stays off.
     """
 
