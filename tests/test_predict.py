@@ -281,3 +281,44 @@ def test_crop_variants_are_checked():
         PredictConfig(crop_variants=((0.0, 0.0, 0.0),))
     with pytest.raises(InputError, match=r"crop_variants must hold"):
         PredictConfig(crop_variants=((1.0, 0.0),))
+
+
+def test_detection_heatmap_samples_the_image_where_its_pixels_are_when_enlarged(oracle_net):
+    """Detection wider than the image: the image is enlarged bilinearly, so each heatmap pixel sees
+    the image at its own centre (a network whose mask probability is the luminance, on a steep
+    ramp, reads the ramp's value there: to 0.001 at twice the width, to 0.003 at 2.5x, where the
+    uint8 image rounds; area averaging misplaced the samples by a quarter pixel at twice the width,
+    0.004 on this ramp, and by up to 0.9 px at other ratios)."""
+    import torch
+
+    from mirefine.nets.predict import PredictConfig, detection_heatmap
+
+    class LuminanceNet(oracle_net):
+        def __call__(self, x, obj_ids):
+            logits, nocs = super().__call__(x, obj_ids)
+            return torch.logit(x.mean(1).clamp(1e-4, 1 - 1e-4)), nocs
+
+    u = np.arange(320, dtype=float)
+    ramp = np.clip(4.0 * u, 0, 252)                                          # 4 levels per pixel, then flat
+    img = np.repeat(np.repeat(ramp[None, :, None], 240, 0), 3, 2).astype(np.uint8)
+    for width, tol in ((640, 0.001), (800, 0.003)):
+        prob = detection_heatmap(LuminanceNet(), img, 1, PredictConfig(detect_width=width))
+        scale = 320 / prob.shape[1]
+        at = (np.arange(prob.shape[1]) + 0.5) * scale - 0.5                   # image coordinate of each column
+        inside = (at > 2) & (at < 60)
+        assert np.abs(prob[120, inside] - 4.0 * at[inside] / 255).max() < tol, width
+
+
+def test_detection_boxes_stay_centred_when_the_image_is_enlarged_or_shrunk(oracle_net):
+    """Detection at another width than the image's: the box of a bright rectangle keeps its centre
+    when the image is enlarged (bilinear; within 0.3 px) or shrunk (area averaging; within the
+    1 px that the coarser detection grid allows)."""
+    from mirefine.nets.predict import PredictConfig, detect
+
+    img = np.zeros((240, 320, 3), np.uint8)
+    img[61:122, 101:190] = (200, 120, 60)                                     # centre (145, 91)
+    for width, tol in ((160, 1.0), (320, 0.3), (640, 0.3), (800, 0.3)):
+        box = detect(oracle_net(), img, 1, PredictConfig(detect_width=width))
+        assert box is not None
+        centre = (0.5 * (box[0] + box[2]), 0.5 * (box[1] + box[3]))
+        assert abs(centre[0] - 145.0) <= tol and abs(centre[1] - 91.0) <= tol, (width, centre)

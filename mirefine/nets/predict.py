@@ -39,7 +39,8 @@ class PredictConfig:
         detect_width: the image is resized to this width for detection (height in proportion,
             both rounded to multiples of 16). On the 50 real LM-O frames (every second frame, 8
             objects) the largest blob's box reached IoU >= 0.5 in 10% of the instances at 416 px,
-            16% at 640 px (native) and 13% at 832 px.
+            16% at 640 px (native) and 13% at 832 px (measured when an enlarged image was
+            resampled by area averaging; it is enlarged bilinearly now, shrunk by area averaging).
         candidates: how many of the largest blobs are verified by PnP (1: the largest blob, no
             verification). Verifying 5 raised that share from 16% to 20% (the best of the 5
             would give 31%); pooling the blobs of 416 and 640 px gained nothing.
@@ -191,7 +192,10 @@ def detection_heatmap(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = Pr
     h, w = rgb.shape[:2]
     dw = max(16, int(round(cfg.detect_width / 16)) * 16)
     dh = max(16, int(round(cfg.detect_width * h / w / 16)) * 16)
-    small = rgb if (dw, dh) == (w, h) else cv2.resize(rgb, (dw, dh), interpolation=cv2.INTER_AREA)
+    # area averaging to shrink; bilinear to enlarge (INTER_AREA enlarges by near-nearest copying,
+    # which misplaces the samples by up to 0.9 px)
+    interp = cv2.INTER_AREA if dw <= w and dh <= h else cv2.INTER_LINEAR
+    small = rgb if (dw, dh) == (w, h) else cv2.resize(rgb, (dw, dh), interpolation=interp)
     return run_network(net, small, obj_id, cfg.input_noise)[0]
 
 
