@@ -37,17 +37,15 @@ def nocs_twins(info) -> np.ndarray:
     return np.linalg.inv(symmetry_transformations(info.symmetries_discrete, info.symmetries_continuous, info.diameter))
 
 
-def score_crop(net, model, info, patch, K, gt_mask, gt_nocs, gt_pose, obj_id: int, cfg, predicted=None):
-    """``(mask IoU, median NOCS error mm or None, PnP success bool)`` of one crop; ``info``: the
-    object's models_info entry. For a symmetric object the NOCS error is against the nearest of
-    the target's symmetric twins (the crop's median, minimised over the twins). ``predicted``:
-    the network's ``(mask probability, NOCS)`` on the crop when already computed (else it runs on
-    ``patch``)."""
+def score_crop(model, info, predicted, K, gt_mask, gt_nocs, gt_pose, cfg):
+    """``(mask IoU, median NOCS error mm or None, PnP success bool)`` of the network's
+    ``predicted`` ``(mask probability, NOCS)`` on one crop; ``info``: the object's models_info
+    entry. For a symmetric object the NOCS error is against the nearest of the target's symmetric
+    twins (the crop's median, minimised over the twins)."""
     from mirefine.eval.metrics import linemod_correct
     from mirefine.init.pnp import pnp_from_nocs
-    from mirefine.nets.predict import run_network
 
-    prob, nocs = run_network(net, patch, obj_id, cfg.input_noise) if predicted is None else predicted
+    prob, nocs = predicted
     mask = prob > cfg.mask_threshold
     union = (mask | gt_mask).sum()
     iou = float((mask & gt_mask).sum() / union) if union else 0.0
@@ -81,16 +79,17 @@ def real_rows(net, models, scene, obj_id: int, gt_dir: Path, min_visible_px: int
             continue
         crop = crop_around_mask(truth["mask"], size=cfg.crop_size, margin=cfg.crop_margin)
         rgb = scene.load_rgb(im_id)
-        rows.append(score_crop(net, model, info, None, crop.intrinsics(scene.cameras[im_id].intrinsics),
-                               crop.sample(truth["mask"]), crop.sample(truth["nocs"]), g.model_to_camera, obj_id, cfg,
-                               predicted=predict_crop(net, rgb, crop, obj_id, cfg)))
+        rows.append(score_crop(model, info, predict_crop(net, rgb, crop, obj_id, cfg),
+                               crop.intrinsics(scene.cameras[im_id].intrinsics), crop.sample(truth["mask"]),
+                               crop.sample(truth["nocs"]), g.model_to_camera, cfg))
     return rows
 
 
 def synth_rows(net, models, folder: Path, limit: int, cfg) -> tuple[int, list]:
     from mirefine.data.synth import NOCS_SCALE, load_shard
-    from mirefine.geometry import Intrinsics
     from mirefine.errors import InputError
+    from mirefine.geometry import Intrinsics
+    from mirefine.nets.predict import run_network
 
     shards = sorted(Path(folder).glob("shard_*.npz"))
     if not shards:
@@ -111,8 +110,9 @@ def synth_rows(net, models, folder: Path, limit: int, cfg) -> tuple[int, list]:
             K = sh["K"][i]
             size = sh["rgb"].shape[1]
             nocs = sh["nocs"][i].astype(np.float32) / (NOCS_SCALE if sh["nocs"].dtype != np.float32 else 1.0)
-            rows.append(score_crop(net, model, info, sh["rgb"][i], Intrinsics(K[0, 0], K[1, 1], K[0, 2], K[1, 2], size, size),
-                                   sh["mask"][i].astype(bool), nocs, sh["pose"][i], obj_id, cfg))
+            rows.append(score_crop(model, info, run_network(net, sh["rgb"][i], obj_id, cfg.input_noise),
+                                   Intrinsics(K[0, 0], K[1, 1], K[0, 2], K[1, 2], size, size),
+                                   sh["mask"][i].astype(bool), nocs, sh["pose"][i], cfg))
     return obj_id, rows
 
 
