@@ -252,7 +252,7 @@ def cmd_synth(args) -> int:
                          distractors=args.distractors, smooth_shading=args.smooth_shading,
                          auto_exposure=None if args.auto_exposure is None else tuple(args.auto_exposure),
                          table_uv_scale=args.table_uv_scale, marker_board=args.marker_board,
-                         clutter_spread=args.clutter_spread)
+                         clutter_spread=args.clutter_spread, on_top=args.on_top)
     synthesize(BopModels(args.models), args.obj_id, args.count, args.output, config, seed=args.seed,
                progress=not args.quiet, backgrounds=args.backgrounds)
     return 0
@@ -448,6 +448,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="share of layouts whose table is a procedural board of ArUco markers (0: photographs only)")
     p.add_argument("--clutter-spread", type=float, default=1.0,
                    help="scale of the clutter's random distance from the target (smaller: tighter, more occlusion)")
+    p.add_argument("--on-top", type=float, default=0.0,
+                   help="share of layouts in which one neighbour rests on the target's top (0: none)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_synth)

@@ -221,6 +221,7 @@ def test_auto_exposure_sets_the_bright_level(lmo_dir):
     ("table_uv_scale", 0.0, "table_uv_scale must be positive"),
     ("marker_board", 1.5, r"marker_board must be a share in \[0, 1\]"),
     ("clutter_spread", -0.1, "clutter_spread must be non-negative"),
+    ("on_top", 1.2, r"on_top must be a share in \[0, 1\]"),
 ])
 def test_synth_config_errors(field, value, message):
     with pytest.raises(InputError, match=message):
@@ -237,7 +238,7 @@ def test_folder_made_before_a_setting_existed_resumes(lmo_dir, tmp_path):
     cfg = SynthConfig(size=16, spp=1, shard_size=1, clutter=0)
     synthesize(models, 9, 1, out, cfg, log=lambda m: None)
     manifest = json.loads((out / "synth.json").read_text())
-    for key in ("smooth_shading", "auto_exposure", "table_uv_scale", "marker_board", "clutter_spread"):
+    for key in ("smooth_shading", "auto_exposure", "table_uv_scale", "marker_board", "clutter_spread", "on_top"):
         del manifest["config"][key]
     (out / "synth.json").write_text(json.dumps(manifest))
     assert synthesize(models, 9, 2, out, cfg, log=lambda m: None)["written"] == 1
@@ -290,3 +291,49 @@ def test_marker_board_table_and_tight_clutter(lmo_dir):
         centre = np.r_[neighbour.center, 1.0] @ A
         expected = 0.5 * (gen.target.diameter + neighbour.diameter)
         assert abs(np.linalg.norm(centre[:2]) - expected) < 1e-3 * expected
+
+
+def _moved_affine(gen, k):
+    rest = gen._clutter_rest[k]
+    moved = np.array(gen.params[f"clutter_{k}.vertex_positions"]).reshape(-1, 3)
+    A, *_ = np.linalg.lstsq(np.c_[rest, np.ones(len(rest))], moved, rcond=None)   # moved = [v 1] A
+    return rest, moved, A
+
+
+def test_on_top_rests_a_neighbour_on_the_target_and_occludes_it(lmo_dir):
+    """``on_top=1``: one neighbour stands upright on the target's top (its lowest point at the
+    target's height, its centre within a quarter footprint of the target's axis), the others stay
+    on the table, and seen from above it hides part of the target's mask; ``on_top=0`` never."""
+    import torch
+
+    from mirefine.data.synth import SynthGenerator
+
+    models = BopModels(lmo_dir / "models")
+    cfg = SynthConfig(size=48, spp=1, clutter=2, on_top=1.0, elevation_deg=(89.0, 89.5), look_jitter=0.0,
+                      fill=(0.8, 0.8))
+    gen = SynthGenerator(models, 9, cfg)
+    height, quarter = gen.target.bbox_size[2], 0.25 * gen.target.bbox_size[:2]
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        gen._relayout(rng)
+        lows = []
+        for k, neighbour in enumerate(gen.clutter_models):
+            _, moved, A = _moved_affine(gen, k)
+            np.testing.assert_allclose(A[:3, 2], [0.0, 0.0, 1.0], atol=1e-5)       # upright
+            lows.append(moved[:, 2].min())
+            if abs(lows[-1] - height) < 1e-3 * height:
+                centre = np.r_[neighbour.center, 1.0] @ A
+                assert np.all(np.abs(centre[:2]) <= quarter + 1e-3)
+        on_target = [abs(z - height) < 1e-3 * height for z in lows]
+        assert sum(on_target) == 1 and all(abs(z) < 1e-3 for z, top in zip(lows, on_target) if not top)
+        rgb, nocs, mask, pose, K = gen.render_one(rng)
+        with torch.no_grad():
+            from mirefine.geometry import Cameras, Intrinsics
+
+            full = gen.truth.render(pose, Cameras.single(Intrinsics.from_matrix(K, 48, 48))).mask[0].numpy() > 0.5
+        assert mask.sum() < 0.9 * full.sum() and not (mask & ~full).any()
+
+    flat = SynthGenerator(models, 9, SynthConfig(size=16, spp=1, clutter=2, on_top=0.0))
+    for _ in range(3):
+        flat._relayout(rng)
+        assert all(abs(_moved_affine(flat, k)[1][:, 2].min()) < 1e-3 for k in range(2))

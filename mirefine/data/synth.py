@@ -72,6 +72,12 @@ class SynthConfig:
         clutter_spread: scales the random part of the clutter's and the boxes' distance from the
             target (1: up to one diameter of the neighbour beyond touching; smaller packs them
             tighter, so they occlude the target more often).
+        on_top: the share of layouts in which one neighbour rests on the target's top instead of
+            on the table (as in capture setups where objects are stacked: in the LM-O frames a toy
+            car sits on the eggbox), so the network sees the target occluded from above; the
+            neighbour is a random one of the clutter models no larger than the target (the
+            smallest when none is), placed upright at a random yaw, its centre within a quarter of
+            the target's footprint of the target's axis. 0 keeps every neighbour on the table.
     """
 
     size: int = 128
@@ -95,6 +101,7 @@ class SynthConfig:
     table_uv_scale: float = 6.0
     marker_board: float = 0.0
     clutter_spread: float = 1.0
+    on_top: float = 0.0
 
     def __post_init__(self):
         for name in ("size", "spp", "shard_size", "relayout_every"):
@@ -114,6 +121,8 @@ class SynthConfig:
             raise InputError(f"SynthConfig.marker_board must be a share in [0, 1], got {self.marker_board!r}")
         if not self.clutter_spread >= 0:
             raise InputError(f"SynthConfig.clutter_spread must be non-negative, got {self.clutter_spread!r}")
+        if not 0.0 <= self.on_top <= 1.0:
+            raise InputError(f"SynthConfig.on_top must be a share in [0, 1], got {self.on_top!r}")
 
 
 def _camera_to_mitsuba(w2c: np.ndarray):
@@ -320,12 +329,37 @@ class SynthGenerator:
         P[:3, 3] = [dist * np.cos(ang) - off[0], dist * np.sin(ang) - off[1], half_height]
         return P
 
+    def _place_on_top(self, rng, model):
+        """A pose resting ``model`` upright on the target's top (z = its height), at a random yaw, its
+        centre within a quarter of the target's footprint of the target's vertical axis."""
+        a = rng.uniform(0, 2 * np.pi)
+        P = np.eye(4)
+        P[:3, :3] = [[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]]
+        where = rng.uniform(-0.25, 0.25, size=2) * self.target.bbox_size[:2]
+        P[:2, 3] = where - P[:2, :2] @ model.center[:2]
+        P[2, 3] = self.target.bbox_size[2] - model.bbox_min[2]
+        return P
+
+    def _on_top_index(self, rng):
+        """Which clutter model rests on the target in this layout (None: all stay on the table)."""
+        cfg = self.config
+        if not self.clutter_models or cfg.on_top <= 0 or rng.uniform() >= cfg.on_top:
+            return None
+        sizes = np.array([m.diameter for m in self.clutter_models])
+        fitting = np.flatnonzero(sizes <= self.target.diameter)
+        return int(rng.choice(fitting)) if len(fitting) else int(np.argmin(sizes))
+
     def _relayout(self, rng):
-        """New places for the clutter and the boxes (on the table, around the target), new textures."""
+        """New places for the clutter and the boxes (on the table, around the target, one neighbour
+        on the target's top in a share ``on_top`` of the layouts), new textures."""
         mi = self.mi
         cfg = self.config
+        on_top = self._on_top_index(rng)
         for k, m in enumerate(self.clutter_models):
-            P = self._place_around(rng, m.diameter, m.diameter, -m.bbox_min[2], m.center[:2])
+            if k == on_top:
+                P = self._place_on_top(rng, m)
+            else:
+                P = self._place_around(rng, m.diameter, m.diameter, -m.bbox_min[2], m.center[:2])
             v = self._clutter_rest[k] @ P[:3, :3].T + P[:3, 3]
             self.params[f"clutter_{k}.vertex_positions"] = mi.Float(v.astype(np.float32).reshape(-1))
             if self._clutter_rest_normals is not None:
