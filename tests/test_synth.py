@@ -284,9 +284,7 @@ def test_marker_board_table_and_tight_clutter(lmo_dir):
         gen._relayout(rng)
         table = np.array(gen.params["table.bsdf.reflectance.data"])
         assert len(_decoded_markers(table)) == 9
-        rest = gen._clutter_rest[0]
-        moved = np.array(gen.params["clutter_0.vertex_positions"]).reshape(-1, 3)
-        A, *_ = np.linalg.lstsq(np.c_[rest, np.ones(len(rest))], moved, rcond=None)   # moved = [v 1] A
+        _, _, A = _moved_affine(gen, 0)
         neighbour = gen.clutter_models[0]
         centre = np.r_[neighbour.center, 1.0] @ A
         expected = 0.5 * (gen.target.diameter + neighbour.diameter)
@@ -294,6 +292,8 @@ def test_marker_board_table_and_tight_clutter(lmo_dir):
 
 
 def _moved_affine(gen, k):
+    """``(rest, moved, A)`` of clutter model ``k``: its rest and current vertices and the affine map
+    between them (moved = [rest 1] A)."""
     rest = gen._clutter_rest[k]
     moved = np.array(gen.params[f"clutter_{k}.vertex_positions"]).reshape(-1, 3)
     A, *_ = np.linalg.lstsq(np.c_[rest, np.ones(len(rest))], moved, rcond=None)   # moved = [v 1] A
@@ -307,6 +307,7 @@ def test_on_top_rests_a_neighbour_on_the_target_and_occludes_it(lmo_dir):
     import torch
 
     from mirefine.data.synth import SynthGenerator
+    from mirefine.geometry import Cameras, Intrinsics
 
     models = BopModels(lmo_dir / "models")
     cfg = SynthConfig(size=48, spp=1, clutter=2, on_top=1.0, elevation_deg=(89.0, 89.5), look_jitter=0.0,
@@ -328,8 +329,6 @@ def test_on_top_rests_a_neighbour_on_the_target_and_occludes_it(lmo_dir):
         assert sum(on_target) == 1 and all(abs(z) < 1e-3 for z, top in zip(lows, on_target) if not top)
         rgb, nocs, mask, pose, K = gen.render_one(rng)
         with torch.no_grad():
-            from mirefine.geometry import Cameras, Intrinsics
-
             full = gen.truth.render(pose, Cameras.single(Intrinsics.from_matrix(K, 48, 48))).mask[0].numpy() > 0.5
         assert mask.sum() < 0.9 * full.sum() and not (mask & ~full).any()
 
