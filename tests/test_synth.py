@@ -284,7 +284,7 @@ def test_marker_board_table_and_tight_clutter(lmo_dir):
         gen._relayout(rng)
         table = np.array(gen.params["table.bsdf.reflectance.data"])
         assert len(_decoded_markers(table)) == 9
-        _, _, A = _moved_affine(gen, 0)
+        _, A = _moved_affine(gen, 0)
         neighbour = gen.clutter_models[0]
         centre = np.r_[neighbour.center, 1.0] @ A
         expected = 0.5 * (gen.target.diameter + neighbour.diameter)
@@ -292,12 +292,12 @@ def test_marker_board_table_and_tight_clutter(lmo_dir):
 
 
 def _moved_affine(gen, k):
-    """``(rest, moved, A)`` of clutter model ``k``: its rest and current vertices and the affine map
-    between them (moved = [rest 1] A)."""
+    """``(moved, A)`` of clutter model ``k``: its current vertices and the affine map from its rest
+    vertices to them (moved = [rest 1] A)."""
     rest = gen._clutter_rest[k]
     moved = np.array(gen.params[f"clutter_{k}.vertex_positions"]).reshape(-1, 3)
-    A, *_ = np.linalg.lstsq(np.c_[rest, np.ones(len(rest))], moved, rcond=None)   # moved = [v 1] A
-    return rest, moved, A
+    A, *_ = np.linalg.lstsq(np.c_[rest, np.ones(len(rest))], moved, rcond=None)
+    return moved, A
 
 
 def test_on_top_rests_a_neighbour_on_the_target_and_occludes_it(lmo_dir):
@@ -319,7 +319,7 @@ def test_on_top_rests_a_neighbour_on_the_target_and_occludes_it(lmo_dir):
         gen._relayout(rng)
         lows = []
         for k, neighbour in enumerate(gen.clutter_models):
-            _, moved, A = _moved_affine(gen, k)
+            moved, A = _moved_affine(gen, k)
             np.testing.assert_allclose(A[:3, 2], [0.0, 0.0, 1.0], atol=1e-5)       # upright
             lows.append(moved[:, 2].min())
             if abs(lows[-1] - height) < 1e-3 * height:
@@ -335,4 +335,4 @@ def test_on_top_rests_a_neighbour_on_the_target_and_occludes_it(lmo_dir):
     flat = SynthGenerator(models, 9, SynthConfig(size=16, spp=1, clutter=2, on_top=0.0))
     for _ in range(3):
         flat._relayout(rng)
-        assert all(abs(_moved_affine(flat, k)[1][:, 2].min()) < 1e-3 for k in range(2))
+        assert all(abs(_moved_affine(flat, k)[0][:, 2].min()) < 1e-3 for k in range(2))

@@ -125,6 +125,14 @@ class SynthConfig:
             raise InputError(f"SynthConfig.on_top must be a share in [0, 1], got {self.on_top!r}")
 
 
+def _yaw(angle: float) -> np.ndarray:
+    """A 4x4 rotation by ``angle`` (rad) about the table's vertical (z) axis."""
+    c, s = np.cos(angle), np.sin(angle)
+    P = np.eye(4)
+    P[:2, :2] = [[c, -s], [s, c]]
+    return P
+
+
 def _camera_to_mitsuba(w2c: np.ndarray):
     """Mitsuba ``to_world`` of an OpenCV world-to-camera transform (Mitsuba's camera has x left, y up)."""
     import mitsuba as mi
@@ -322,9 +330,7 @@ class SynthGenerator:
         """A pose on the table around the target: random yaw, at a random distance, resting at z = 0."""
         ang = rng.uniform(0, 2 * np.pi)
         dist = 0.5 * self.target.diameter + 0.5 * footprint + rng.uniform(0.0, 1.0) * radius * self.config.clutter_spread
-        a = rng.uniform(0, 2 * np.pi)
-        P = np.eye(4)
-        P[:3, :3] = [[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]]
+        P = _yaw(rng.uniform(0, 2 * np.pi))
         off = P[:2, :2] @ np.asarray(offset_xy, dtype=float)
         P[:3, 3] = [dist * np.cos(ang) - off[0], dist * np.sin(ang) - off[1], half_height]
         return P
@@ -332,9 +338,7 @@ class SynthGenerator:
     def _place_on_top(self, rng, model):
         """A pose resting ``model`` upright on the target's top (z = its height), at a random yaw, its
         centre within a quarter of the target's footprint of the target's vertical axis."""
-        a = rng.uniform(0, 2 * np.pi)
-        P = np.eye(4)
-        P[:3, :3] = [[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]]
+        P = _yaw(rng.uniform(0, 2 * np.pi))
         where = rng.uniform(-0.25, 0.25, size=2) * self.target.bbox_size[:2]
         P[:2, 3] = where - P[:2, :2] @ model.center[:2]
         P[2, 3] = self.target.bbox_size[2] - model.bbox_min[2]
