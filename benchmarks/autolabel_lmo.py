@@ -52,6 +52,8 @@ def main() -> None:
     ap.add_argument("--work", type=Path, default=None, help="keep the autolabel run here (default: a temporary folder)")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "autolabel_lmo.json")
     args = ap.parse_args()
+    if isinstance(args.checkpoint, list):
+        ap.error("--checkpoint: autolabeling fine-tunes one network; give one checkpoint, not an ensemble")
 
     import torch
 

@@ -25,7 +25,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import (NAMES, add_lmo_arguments, add_predict_arguments, environment,  # noqa: E402
+from benchmarks.common import (NAMES, add_lmo_arguments, add_predict_arguments, checkpoint_label, environment,  # noqa: E402
                                predict_config_from, write_json)
 
 
@@ -147,7 +147,7 @@ def main() -> None:
         render_scene_gt(models, scene, tmp)
         for o in args.objects:
             table[o]["real"] = summarize(real_rows(net, models, scene, o, Path(tmp), args.min_visible_px, cfg))
-    print(f"\nnetwork {args.checkpoint} on ground-truth crops (real LM-O frames vs held-out synthetic crops)")
+    print(f"\nnetwork {checkpoint_label(args.checkpoint)} on ground-truth crops (real LM-O frames vs held-out synthetic crops)")
     cols = [("mask_iou", "IoU", "{:.2f}"), ("nocs_err_mm", "NOCS mm", "{:.1f}"), ("PnP", "PnP %", "{:.1f}")]
     print(f"{'object':<13}" + "".join(f"{d + ' ' + h:>16}" for d in ("synth", "real") for _, h, _ in cols) + f"{'real n':>8}")
     fmt = lambda v, f: f"{'-':>16}" if v is None else f"{f.format(v):>16}"  # noqa: E731
@@ -165,7 +165,7 @@ def main() -> None:
         for k, _, f in cols:
             line += fmt(mean[d].get(k), f)
     print(line)
-    doc = {"benchmark": "domain_gap", "checkpoint": str(args.checkpoint), "synth_val": [str(f) for f in args.synth_val],
+    doc = {"benchmark": "domain_gap", "checkpoint": checkpoint_label(args.checkpoint), "synth_val": [str(f) for f in args.synth_val],
            "objects": table, "mean": mean, "min_visible_px": args.min_visible_px,
            "mask_threshold": cfg.mask_threshold, "input_noise": cfg.input_noise,
            "crop_variants": [list(v) for v in cfg.crop_variants], "seconds": time.perf_counter() - t0,

@@ -23,7 +23,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import (NAMES, add_group_detect_arguments, add_lmo_arguments, add_predict_arguments,  # noqa: E402
+from benchmarks.common import (NAMES, add_group_detect_arguments, add_lmo_arguments, add_predict_arguments, checkpoint_label,  # noqa: E402
                                environment, group_detect_config_from, library_versions, pnp_poses,
                                predict_config_from, success_rate, write_json)
 
@@ -71,7 +71,10 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
             gt_dir = Path(tmp) / "gt"
             render_scene_gt(models, scene, gt_dir, im_ids=sorted(wanted))
         pred_dir = Path(tmp) / "pred" if pred_cache is None else Path(pred_cache)
-        key = {"checkpoint": str(checkpoint), "checkpoint_bytes": Path(checkpoint).stat().st_size,
+        paths = checkpoint if isinstance(checkpoint, (list, tuple)) else [checkpoint]
+        key = {"checkpoint": checkpoint_label(checkpoint),
+               "checkpoint_bytes": [Path(c).stat().st_size for c in paths] if len(paths) > 1
+               else Path(checkpoint).stat().st_size,
                "predict_config": asdict(predict_config), "versions": library_versions()}
         key = json.loads(json.dumps(key))               # as cache.json holds it (tuples become lists)
         if pred_cache is not None:
@@ -203,8 +206,8 @@ def main() -> None:
     table = evaluate(models, scene, args.checkpoint, args.objects, args.seeds, predict_config=predict_config,
                      refine_config=refine_config, pred_cache=args.pred_cache, group_detect=not args.no_group_detect,
                      runs=args.runs, group_config=group_detect_config_from(args))
-    print_table(table, f"real LM-O frames, network {args.checkpoint} (ADD(-S) success %, all instances)")
-    doc = {"benchmark": "real_lmo", "checkpoint": str(args.checkpoint), "objects": table, "mean": mean_row(table),
+    print_table(table, f"real LM-O frames, network {checkpoint_label(args.checkpoint)} (ADD(-S) success %, all instances)")
+    doc = {"benchmark": "real_lmo", "checkpoint": checkpoint_label(args.checkpoint), "objects": table, "mean": mean_row(table),
            "paper": PAPER_LMO, "paper_objects": PAPER_LMO_OBJECTS, "seeds": args.seeds,
            "predict_config": asdict(predict_config), "joint_init": refine_config.joint_init,
            "joint_pnp_config": asdict(refine_config.joint_pnp),

@@ -63,3 +63,14 @@ def test_predict_arguments_parse_crop_variants_and_name_a_bad_one():
         predict_config_from(ap.parse_args(["--crop-variants", "0.87,a,0"]))
     with pytest.raises(InputError, match=r"crop_variants must hold \(scale > 0, dx, dy\) triples"):
         predict_config_from(ap.parse_args(["--crop-variants", "0.87,0"]))
+
+
+def test_an_ensembles_cache_names_every_checkpoint_and_refuses_one_network(tmp_path):
+    cache = tmp_path / "cache"
+    pair = [CHECKPOINT, CHECKPOINT]
+    assert evaluate(None, NO_FRAMES, pair, [], im_ids=[], gt_dir=tmp_path, pred_cache=cache) == {}
+    stamp = json.loads((cache / "cache.json").read_text())
+    assert stamp["checkpoint"] == [str(CHECKPOINT)] * 2
+    assert stamp["checkpoint_bytes"] == [CHECKPOINT.stat().st_size] * 2
+    with pytest.raises(InputError, match=r"cache\.json: the cached predictions were made with other settings"):
+        run(tmp_path, cache)                      # one network's run does not take the ensemble's predictions

@@ -97,6 +97,34 @@ def test_predict_scene_writes_image_sized_files(tiny_scene, tmp_path):
         predict_scene(BopScene(scene_dir), 5, ckpt, tmp_path / "x")
 
 
+def test_predict_cli_with_an_ensemble_of_checkpoints(tiny_scene, tmp_path, capsys):
+    """``--checkpoint A B`` predicts with both networks' averaged probabilities: one network twice
+    predicts as that network; networks for other objects are refused with both files named."""
+    import shutil
+
+    models_dir, scene_dir, ckpt, _ = tiny_scene
+    twin = tmp_path / "twin.pt"
+    shutil.copy(ckpt, twin)
+    base = ["predict", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--quiet"]
+    assert main(base + ["--checkpoint", str(ckpt), "-o", str(tmp_path / "one")]) == 0
+    assert main(base + ["--checkpoint", str(ckpt), str(twin), "-o", str(tmp_path / "two")]) == 0
+    for i in range(4):
+        a = read_prediction(prediction_path(tmp_path / "one", i, 1))
+        b = read_prediction(prediction_path(tmp_path / "two", i, 1))
+        assert (a.mask != b.mask).mean() < 1e-3
+        both = a.mask & b.mask
+        assert np.allclose(a.nocs[both], b.nocs[both], atol=1e-4)
+    import torch
+
+    state = torch.load(ckpt, weights_only=False)
+    state["net_config"]["obj_ids"] = [1, 5]
+    state["model"]["embed.weight"] = torch.cat([state["model"]["embed.weight"]] * 2)
+    torch.save(state, tmp_path / "other.pt")
+    assert main(base + ["--checkpoint", str(ckpt), str(tmp_path / "other.pt"), "-o", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "other.pt serves objects [1, 5]" in err and "an ensemble's networks must agree" in err
+
+
 def test_pipeline_cli_end_to_end_and_errors(tiny_scene, tmp_path, capsys, monkeypatch):
     models_dir, scene_dir, ckpt, _ = tiny_scene
     out = tmp_path / "res.csv"

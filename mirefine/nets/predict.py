@@ -340,12 +340,16 @@ def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: Predic
     """Write the prediction file of ``obj_id`` for every image of ``scene`` (or of ``im_ids``;
     reads ``rgb/`` and ``scene_camera.json`` only). ``net``: an already loaded network instead of
     ``checkpoint``; ``model``: the object's ``ObjectModel``, to verify the detection candidates by
-    PnP (see :func:`predict_image`). Returns per image the detected box (or None)."""
+    PnP (see :func:`predict_image`); ``checkpoint`` may be a list of checkpoints, whose ensemble
+    predicts (:mod:`mirefine.nets.ensemble`). Returns per image the detected box (or None)."""
     from ..data.predictions import prediction_path, write_prediction
     from ..io import check_output_path
     from .train import load_network
 
-    checkpoint = Path(checkpoint) if checkpoint is not None else BUNDLED_CHECKPOINT
+    if isinstance(checkpoint, (list, tuple)):           # several checkpoints: their ensemble
+        checkpoint = [Path(c) for c in checkpoint]
+    else:
+        checkpoint = Path(checkpoint) if checkpoint is not None else BUNDLED_CHECKPOINT
     if net is None and checkpoint == BUNDLED_CHECKPOINT and not checkpoint.is_file():
         raise InputError(f"the bundled checkpoint {checkpoint} is missing from this copy of mirefine: restore it "
                          "(git checkout checkpoints/lmo.pt), rebuild it with scripts/train_lmo.sh, or pass --checkpoint")

@@ -363,9 +363,19 @@ def save_model(net, path) -> Path:
 
 
 def load_network(path, obj_id: int | None = None):
-    """A network from ``model.pt``; with ``obj_id``, checks the network serves that object."""
+    """A network from ``model.pt``; with ``obj_id``, checks the network serves that object.
+    ``path`` may also be a list of checkpoints: then their ensemble (:mod:`mirefine.nets.ensemble`;
+    a list of one is that one network)."""
     import torch
 
+    if isinstance(path, (list, tuple)):
+        if not path:
+            raise InputError("no checkpoint given: the list of checkpoints is empty")
+        if len(path) == 1:
+            return load_network(path[0], obj_id)
+        from .ensemble import build_ensemble
+
+        return build_ensemble([load_network(p, obj_id) for p in path], names=[str(p) for p in path])
     path = Path(path)
     if not path.is_file():
         raise InputError(f"checkpoint not found: {path}")
