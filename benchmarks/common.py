@@ -1,7 +1,6 @@
 """What the benchmarks share: where the LM-O data is, the ADD(-S) success rate, JSON output."""
 from __future__ import annotations
 
-import argparse
 import json
 import os
 from pathlib import Path
@@ -17,13 +16,6 @@ def default_lmo() -> Path:
     return Path(os.environ.get("MIREFINE_LMO", REPO.parent / "shared" / "data" / "lmo"))
 
 
-class _Checkpoints(argparse.Action):
-    """``--checkpoint P [P ...]``: one path stays a ``Path``, several become a list (an ensemble)."""
-
-    def __call__(self, parser, namespace, values, option_string=None):
-        setattr(namespace, self.dest, values[0] if len(values) == 1 else list(values))
-
-
 def checkpoint_label(checkpoint):
     """``checkpoint`` (a path or a list of paths) as results JSON records it."""
     return [str(c) for c in checkpoint] if isinstance(checkpoint, (list, tuple)) else str(checkpoint)
@@ -32,7 +24,9 @@ def checkpoint_label(checkpoint):
 def add_lmo_arguments(ap) -> None:
     """The arguments every real-LM-O benchmark takes: ``--lmo``, ``--checkpoint``, ``--objects``."""
     ap.add_argument("--lmo", type=Path, default=default_lmo(), help="the LM-O folder (BOP format)")
-    ap.add_argument("--checkpoint", required=True, type=Path, nargs="+", action=_Checkpoints,
+    from mirefine.cli import CheckpointPaths
+
+    ap.add_argument("--checkpoint", required=True, type=Path, nargs="+", action=CheckpointPaths,
                     help="network model.pt (several: their ensemble, mirefine.nets.ensemble)")
     ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
 

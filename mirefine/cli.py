@@ -39,7 +39,7 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
-class _Checkpoints(argparse.Action):
+class CheckpointPaths(argparse.Action):
     """``--checkpoint P [P ...]``: one path stays a ``Path``; several become a list, whose networks
     predict as one ensemble (:mod:`mirefine.nets.ensemble`)."""
 
@@ -398,7 +398,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--group-detect", action="store_true",
                    help="also vote the object's centre from the views' detection heatmaps and offer each view's "
                         "crop around it to the joint PnP (needs the network: --checkpoint)")
-    p.add_argument("--checkpoint", type=Path, nargs="+", action=_Checkpoints, default=None,
+    p.add_argument("--checkpoint", type=Path, nargs="+", action=CheckpointPaths, default=None,
                    help="network for --group-detect's crops (default: the bundled one; several: their ensemble)")
     p.add_argument("--lr-rot", type=_fraction, default=0.02)
     p.add_argument("--lr-trans", type=_fraction, default=0.01, help="in diameters per step")
@@ -528,7 +528,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--models", required=True, type=Path)
         p.add_argument("--scene", required=True, type=Path)
         p.add_argument("--obj-id", required=True, type=int)
-        p.add_argument("--checkpoint", type=Path, nargs="+", action=_Checkpoints, default=None,
+        p.add_argument("--checkpoint", type=Path, nargs="+", action=CheckpointPaths, default=None,
                        help="model.pt of `mirefine train` (default: bundled; several: their ensemble)")
         p.add_argument("--overwrite", action="store_true")
         p.add_argument("--quiet", action="store_true")
