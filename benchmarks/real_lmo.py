@@ -71,9 +71,9 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
             gt_dir = Path(tmp) / "gt"
             render_scene_gt(models, scene, gt_dir, im_ids=sorted(wanted))
         pred_dir = Path(tmp) / "pred" if pred_cache is None else Path(pred_cache)
-        paths = checkpoint if isinstance(checkpoint, (list, tuple)) else [checkpoint]
+        several = isinstance(checkpoint, (list, tuple))    # an ensemble: every member's size
         key = {"checkpoint": checkpoint_label(checkpoint),
-               "checkpoint_bytes": [Path(c).stat().st_size for c in paths] if len(paths) > 1
+               "checkpoint_bytes": [Path(c).stat().st_size for c in checkpoint] if several
                else Path(checkpoint).stat().st_size,
                "predict_config": asdict(predict_config), "versions": library_versions()}
         key = json.loads(json.dumps(key))               # as cache.json holds it (tuples become lists)
