@@ -7,6 +7,10 @@ split A (predict + multi-view refinement; split A's ground truth gives only the 
 transforms) and fine-tunes on those labels (mixed with the synthetic crops); both networks are
 then evaluated on split B only (``benchmarks/real_lmo.py``'s evaluation). The labels' own
 accuracy on split A is scored too (evaluation only: nothing trains on that score).
+
+``--label-split B`` swaps the halves (label B, evaluate A); ``benchmarks/autolabel_folds.py``
+combines the two runs into figures over every frame, each scored by the network that never saw
+its labels.
 """
 from __future__ import annotations
 
@@ -21,7 +25,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 from benchmarks.common import NAMES, add_lmo_arguments, environment, success_rate, write_json  # noqa: E402
-from benchmarks.real_lmo import evaluate, mean_row, print_table  # noqa: E402
+from benchmarks.real_lmo import RUNS, evaluate, mean_row, print_table  # noqa: E402
 
 
 def keep_rule_table(candidates: list, scene, models, views: int) -> dict:
@@ -50,6 +54,13 @@ def main() -> None:
     ap.add_argument("--pred-cache", type=Path, default=None,
                     help="the synthetic-only network's predictions, kept by benchmarks/real_lmo.py --pred-cache")
     ap.add_argument("--work", type=Path, default=None, help="keep the autolabel run here (default: a temporary folder)")
+    ap.add_argument("--label-split", choices=("A", "B"), default="A",
+                    help="the half that is autolabeled and fine-tuned on (default A, the declared split); the other "
+                         "half is the one evaluated. B swaps the roles, so that two runs evaluate every frame once, "
+                         "each with a network that never saw its labels (benchmarks/autolabel_folds.py "
+                         "combines the two)")
+    ap.add_argument("--runs", nargs="+", default=None, choices=RUNS,
+                    help="evaluate only these columns (default all; PnP and the per-object statistics always)")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "autolabel_lmo.json")
     args = ap.parse_args()
     if isinstance(args.checkpoint, list):
@@ -64,7 +75,10 @@ def main() -> None:
 
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")
-    split_a, split_b = declared_split(scene.im_ids, 0.5)
+    labeled, held_out = declared_split(scene.im_ids, 0.5)      # split A, split B
+    if args.label_split == "B":                                  # label the second half, evaluate on the first
+        labeled, held_out = held_out, labeled
+    other = "A" if args.label_split == "B" else "B"
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         work = args.work or Path(tmp) / "autolabel"
@@ -73,22 +87,24 @@ def main() -> None:
             print(f"re-using the autolabel run in {work}")
         else:
             try:
-                doc = autolabel(models, scene, args.checkpoint, work, obj_ids=args.objects, im_ids=split_a,
+                doc = autolabel(models, scene, args.checkpoint, work, obj_ids=args.objects, im_ids=labeled,
                                 config=AutolabelConfig(views=args.views, steps=args.steps), synth_folders=args.synth,
                                 relative_poses="gt", train_threads=os.cpu_count())
             except InputError as exc:                 # e.g. no label kept: say so, score the network as it is
                 print(f"autolabel produced no fine-tuned network: {exc}")
-                before = evaluate(models, scene, args.checkpoint, args.objects, args.seeds, im_ids=split_b)
-                print_table(before, f"split B ({len(split_b)} frames): synthetic-only network {args.checkpoint}")
+                before = evaluate(models, scene, args.checkpoint, args.objects, args.seeds, im_ids=held_out,
+                                  runs=args.runs)
+                print_table(before, f"split {other} ({len(held_out)} frames): synthetic-only network {args.checkpoint}")
                 write_json(args.out, {"benchmark": "autolabel_lmo", "checkpoint": str(args.checkpoint),
-                                      "split_a": split_a, "split_b": split_b, "autolabel_error": str(exc),
+                                      "labeled_frames": labeled, "evaluated_frames": held_out,
+                                      "autolabel_error": str(exc),
                                       "before": before, "mean_before": mean_row(before),
                                       "seconds": time.perf_counter() - t0})
                 return
         labels = BopScene(work / "labels" / scene.path.name)
         label_quality = {}
         for o in args.objects:
-            gts = {i: g for i, g in scene.gt_of(o).items() if i in split_a}
+            gts = {i: g for i, g in scene.gt_of(o).items() if i in labeled}
             poses = {i: g.model_to_camera for i, g in labels.gt_of(o).items()}
             model = models.load(o)
             label_quality[o] = {"labels": len(poses), "instances": len(gts),
@@ -96,12 +112,14 @@ def main() -> None:
                                 "correct_of_labeled": success_rate(poses, gts, model, models.info[o].is_symmetric,
                                                                    set(poses)) if poses else None}
         keep_rule = keep_rule_table(doc.get("candidates", []), scene, models, args.views)
-        before = evaluate(models, scene, args.checkpoint, args.objects, args.seeds, im_ids=split_b,
-                          pred_cache=args.pred_cache)
-        after = evaluate(models, scene, work / "train" / "model.pt", args.objects, args.seeds, im_ids=split_b)
-    print_table(before, f"split B ({len(split_b)} frames): synthetic-only network {args.checkpoint}")
-    print_table(after, f"split B ({len(split_b)} frames): fine-tuned on split A's autolabels")
-    print("\nautolabels on split A (ADD(-S) < 10% of the diameter vs the ground truth, evaluation only):")
+        before = evaluate(models, scene, args.checkpoint, args.objects, args.seeds, im_ids=held_out,
+                          pred_cache=args.pred_cache, runs=args.runs)
+        after = evaluate(models, scene, work / "train" / "model.pt", args.objects, args.seeds, im_ids=held_out,
+                         runs=args.runs)
+    print_table(before, f"split {other} ({len(held_out)} frames): synthetic-only network {args.checkpoint}")
+    print_table(after, f"split {other} ({len(held_out)} frames): fine-tuned on split {args.label_split}'s autolabels")
+    print(f"\nautolabels on split {args.label_split} "
+          "(ADD(-S) < 10% of the diameter vs the ground truth, evaluation only):")
     for o, q in label_quality.items():
         of_labels = "-" if q["correct_of_labeled"] is None else f"{q['correct_of_labeled']:.1f}"
         print(f"  {NAMES.get(o, o):<12} {q['labels']:>3} labels for {q['instances']:>3} instances; correct: "
@@ -109,7 +127,9 @@ def main() -> None:
     print("\ncandidate labels (views passing --min-iou) by how many views of their group pass it:")
     for k, row in keep_rule.items():
         print(f"  >= {k} agreeing views: {row['labels']:>3} labels, {row['correct']:>3} correct")
-    out = {"benchmark": "autolabel_lmo", "checkpoint": str(args.checkpoint), "split_a": split_a, "split_b": split_b,
+    out = {"benchmark": "autolabel_lmo", "checkpoint": str(args.checkpoint), "label_split": args.label_split,
+           "labeled_frames": labeled, "evaluated_frames": held_out, "seeds": args.seeds,
+           "runs": args.runs or list(RUNS),
            "autolabel": doc, "label_quality": label_quality, "keep_rule": keep_rule, "before": before, "after": after,
            "mean_before": mean_row(before), "mean_after": mean_row(after), "seconds": time.perf_counter() - t0,
            "environment": environment()}

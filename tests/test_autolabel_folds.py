@@ -1,0 +1,75 @@
+"""Two-fold autolabeling's combination (benchmarks/autolabel_folds.py): instance-weighted rates,
+detected-only rates weighted by the detected instances, and the checks that the two results are
+the two folds of one experiment."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+from benchmarks.autolabel_folds import check_folds, combine_tables, mean_of  # noqa: E402
+
+from mirefine.errors import InputError  # noqa: E402
+
+
+def row(frames, recall, dr4, dr4_det, pnp=0.0):
+    return {"frames": frames, "recall": recall, "mask_iou": recall / 100, "PnP": pnp, "DR4": dr4,
+            "PnP_detected": pnp, "DR4_detected": dr4_det, "nocs_err_mm": 9.0}
+
+
+def fold(split, labeled, evaluated, before, after):
+    return {"label_split": split, "labeled_frames": labeled, "evaluated_frames": evaluated, "checkpoint": "c.pt",
+            "seeds": [0, 1, 2], "runs": ["DR4"], "before": before, "after": after, "seconds": 5.0}
+
+
+def test_rates_are_weighted_by_instances_and_detected_only_by_detections():
+    # 10 instances at 50% DR4 and 30 at 10%: 4 of 40 = 20% (not the 30% of a plain mean)
+    first = {"1": row(10, 40.0, 50.0, 100.0)}        # 4 detected, all right
+    second = {"1": row(30, 20.0, 10.0, 50.0)}        # 6 detected, 3 right
+    t = combine_tables(first, second)
+    assert t[1]["frames"] == 40
+    assert t[1]["DR4"] == pytest.approx((0.5 * 10 + 0.1 * 30) / 40 * 100)
+    assert t[1]["recall"] == pytest.approx(10 / 40 * 100)
+    assert t[1]["DR4_detected"] == pytest.approx((4 + 3) / 10 * 100)
+    assert "nocs_err_mm" not in t[1]                 # a median does not combine; left out, not averaged
+
+
+def test_an_object_in_one_half_only_keeps_its_rates_and_the_mean_is_over_objects():
+    t = combine_tables({"1": row(10, 40.0, 50.0, 100.0)}, {"1": row(10, 40.0, 30.0, 50.0),
+                                                            "5": row(5, 0.0, 0.0, 0.0)})
+    assert t[5]["DR4"] == 0.0 and t[5]["DR4_detected"] == 0.0       # nothing detected: 0, not a division by 0
+    assert mean_of(t)["DR4"] == pytest.approx((40.0 + 0.0) / 2)
+
+
+def test_the_folds_must_label_opposite_complementary_halves():
+    a = fold("A", [1, 2], [3, 4], {}, {})
+    b = fold("B", [3, 4], [1, 2], {}, {})
+    check_folds(a, b)
+    with pytest.raises(InputError, match="label splits A and A"):
+        check_folds(a, a)
+    with pytest.raises(InputError, match="the frames one labels must be the frames the other evaluates"):
+        check_folds(a, fold("B", [3], [1, 2, 4], {}, {}))
+    with pytest.raises(InputError, match="differ in seeds"):
+        check_folds(a, {**b, "seeds": [0]})
+    with pytest.raises(InputError, match=r"b\.json: not an autolabel_lmo\.py result with a --label-split"):
+        check_folds(a, {"before": {}}, names=("a.json", "b.json"))
+
+
+def test_the_script_writes_the_combined_json(tmp_path):
+    a = fold("A", [1, 2], [3, 4], {"1": row(10, 40.0, 50.0, 100.0)}, {"1": row(10, 50.0, 60.0, 100.0)})
+    b = fold("B", [3, 4], [1, 2], {"1": row(30, 20.0, 10.0, 50.0)}, {"1": row(30, 20.0, 20.0, 50.0)})
+    (tmp_path / "a.json").write_text(json.dumps(a))
+    (tmp_path / "b.json").write_text(json.dumps(b))
+    out = tmp_path / "folds.json"
+    res = subprocess.run([sys.executable, str(REPO / "benchmarks" / "autolabel_folds.py"), str(tmp_path / "a.json"),
+                          str(tmp_path / "b.json"), "--out", str(out)], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(out.read_text())
+    assert doc["mean_before"]["DR4"] == pytest.approx(20.0)
+    assert doc["mean_after"]["DR4"] == pytest.approx((6 + 6) / 40 * 100)
+    assert "ape" in res.stdout
