@@ -72,7 +72,9 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
             render_scene_gt(models, scene, gt_dir, im_ids=sorted(wanted))
         pred_dir = Path(tmp) / "pred" if pred_cache is None else Path(pred_cache)
         several = isinstance(checkpoint, (list, tuple))    # an ensemble: every member's size
-        key = {"checkpoint": checkpoint_label(checkpoint),
+        # the absolute paths: a relative and an absolute path to one checkpoint key the same cache
+        key = {"checkpoint": checkpoint_label([Path(c).resolve() for c in checkpoint] if several
+                                              else Path(checkpoint).resolve()),
                "checkpoint_bytes": [Path(c).stat().st_size for c in checkpoint] if several
                else Path(checkpoint).stat().st_size,
                "predict_config": asdict(predict_config), "versions": library_versions()}

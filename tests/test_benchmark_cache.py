@@ -74,3 +74,12 @@ def test_an_ensembles_cache_names_every_checkpoint_and_refuses_one_network(tmp_p
     assert stamp["checkpoint_bytes"] == [CHECKPOINT.stat().st_size] * 2
     with pytest.raises(InputError, match=r"cache\.json: the cached predictions were made with other settings"):
         run(tmp_path, cache)                      # one network's run does not take the ensemble's predictions
+
+
+def test_a_relative_and_an_absolute_path_to_one_checkpoint_key_the_same_cache(tmp_path, monkeypatch):
+    cache = tmp_path / "cache"
+    run(tmp_path, cache)                          # made with the absolute path
+    monkeypatch.chdir(REPO)
+    relative = CHECKPOINT.relative_to(REPO)
+    assert evaluate(None, NO_FRAMES, relative, [], im_ids=[], gt_dir=tmp_path, pred_cache=cache) == {}
+    assert json.loads((cache / "cache.json").read_text())["checkpoint"] == str(CHECKPOINT.resolve())
