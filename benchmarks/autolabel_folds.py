@@ -21,10 +21,12 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 from benchmarks.common import NAMES, write_json  # noqa: E402
+from benchmarks.real_lmo import KEYS, mean_row  # noqa: E402
 
 from mirefine.errors import InputError  # noqa: E402
 
-BY_INSTANCES = ("recall", "mask_iou", "PnP", "DR1", "DR2", "DR4_start", "DR4", "DR4_closest", "DR4_furthest")
+DETECTED_ONLY = ("PnP_detected", "DR4_detected")
+BY_INSTANCES = tuple(k for k in KEYS if k not in DETECTED_ONLY)
 
 
 def check_folds(first: dict, second: dict, names=("first", "second")) -> None:
@@ -57,17 +59,12 @@ def combine_tables(first: dict, second: dict) -> dict:
             if all(k in r for r in rows):
                 row[k] = sum(r[k] * r["frames"] for r in rows) / frames
         detected = [r["recall"] * r["frames"] / 100 for r in rows]
-        for k in ("PnP_detected", "DR4_detected"):
+        for k in DETECTED_ONLY:
             if all(k in r for r in rows):
                 n = sum(detected)
                 row[k] = sum(r[k] * d for r, d in zip(rows, detected)) / n if n else 0.0
         out[int(o)] = row
     return out
-
-
-def mean_of(table: dict) -> dict:
-    keys = [k for k in BY_INSTANCES + ("PnP_detected", "DR4_detected") if table and all(k in r for r in table.values())]
-    return {k: sum(r[k] for r in table.values()) / len(table) for k in keys}
 
 
 def main() -> None:
@@ -84,13 +81,13 @@ def main() -> None:
     check_folds(*docs, names=[str(p) for p in args.results])
     before = combine_tables(docs[0]["before"], docs[1]["before"])
     after = combine_tables(docs[0]["after"], docs[1]["after"])
-    cols = [k for k in ("recall", "mask_iou", "PnP", "DR4", "DR4_detected") if k in mean_of(before)]
+    cols = [k for k in ("recall", "mask_iou", "PnP", "DR4", "DR4_detected") if k in mean_row(before)]
     print(f"\nevery frame, each half evaluated by the network fine-tuned on the other half's autolabels "
           f"(seeds {docs[0]['seeds']}): synthetic-only -> fine-tuned")
     print(f"{'object':<14}" + "".join(f"{c:>22}" for c in cols))
     for o in before:
         print(f"{NAMES.get(o, o):<14}" + "".join(f"{before[o][c]:>12.2f} -> {after[o][c]:>6.2f}" for c in cols))
-    mb, ma = mean_of(before), mean_of(after)
+    mb, ma = mean_row(before), mean_row(after)
     print(f"{'mean':<14}" + "".join(f"{mb[c]:>12.2f} -> {ma[c]:>6.2f}" for c in cols))
     out = {"benchmark": "autolabel_folds", "results": [str(p) for p in args.results],
            "checkpoint": docs[0]["checkpoint"], "seeds": docs[0]["seeds"], "runs": docs[0]["runs"],

@@ -12,7 +12,8 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.autolabel_folds import check_folds, combine_tables, mean_of  # noqa: E402
+from benchmarks.autolabel_folds import check_folds, combine_tables  # noqa: E402
+from benchmarks.real_lmo import mean_row  # noqa: E402
 
 from mirefine.errors import InputError  # noqa: E402
 
@@ -43,7 +44,7 @@ def test_an_object_in_one_half_only_keeps_its_rates_and_the_mean_is_over_objects
     t = combine_tables({"1": row(10, 40.0, 50.0, 100.0)}, {"1": row(10, 40.0, 30.0, 50.0),
                                                             "5": row(5, 0.0, 0.0, 0.0)})
     assert t[5]["DR4"] == 0.0 and t[5]["DR4_detected"] == 0.0       # nothing detected: 0, not a division by 0
-    assert mean_of(t)["DR4"] == pytest.approx((40.0 + 0.0) / 2)
+    assert mean_row(t)["DR4"] == pytest.approx((40.0 + 0.0) / 2)
 
 
 def test_the_folds_must_label_opposite_complementary_halves():
