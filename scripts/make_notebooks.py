@@ -94,18 +94,106 @@ NOTEBOOKS = {
         ("code", "print('median residual (mm) every 10 iterations:', np.round(result.residual_history[::10], 2))\n"
                  "assert result.residual_history[-1] < result.residual_history[0]"),
     ],
+    "02_from_images.ipynb": [
+        ("markdown", "# From RGB images to poses: four real LM-O frames\n\n"
+                     "The whole pipeline on real photographs: the bundled network (trained on synthetic renders only) "
+                     "detects the object and predicts its NOCS and mask in each image, the group's joint PnP starts "
+                     "the pose, and the multi-view refinement finishes it. As in the paper, the ground truth gives "
+                     "the group's relative camera transforms (LM-O has no camera motion of its own) and scores the "
+                     "result; nothing else reads it. Needs the shared LM-O data (`$MIREFINE_LMO` or "
+                     "`../shared/data/lmo` beside the repository)."),
+        ("code", "import os, tempfile, pathlib\n"
+                 "import numpy as np, cv2\n"
+                 "from IPython.display import Image, display\n"
+                 "import mirefine\n"
+                 "from mirefine.threads import torch_threads\n"
+                 "from mirefine.data.bop import BopModels, BopScene\n"
+                 "from mirefine.data.predictions import prediction_path, read_prediction\n"
+                 "from mirefine.nets.predict import BUNDLED_CHECKPOINT, predict_scene\n"
+                 "from mirefine.nets.group_detect import GroupDetector\n"
+                 "from mirefine.nets.train import load_network\n"
+                 "from mirefine.init.pnp import PnPConfig, pnp_from_nocs\n"
+                 "from mirefine.refine.scene_run import refine_scene\n"
+                 "from mirefine.eval.metrics import add\n"
+                 "from mirefine.io import nocs_to_rgb8, save_png\n"
+                 "from mirefine.viz import BLUE, GREEN, draw_outlines, full_masks, zoom\n\n"
+                 "LMO = pathlib.Path(os.environ.get('MIREFINE_LMO', pathlib.Path(mirefine.__file__).resolve().parents[2] / 'shared' / 'data' / 'lmo'))\n"
+                 "models, scene = BopModels(LMO / 'models'), BopScene(LMO / 'test' / '000002')\n"
+                 "OBJ, IM_IDS = 1, [110, 153, 219, 263]          # the ape; four frames spread over the sequence\n"
+                 "model = models.load(OBJ)\n"
+                 "out = pathlib.Path(tempfile.mkdtemp(prefix='mirefine-nb-'))   # predictions go here, never into the data\n"
+                 "print(model)"),
+        ("markdown", "## 1. Detect and predict in each image (no ground truth read)\n"
+                     "Top: the detector's box (white) and the predicted NOCS inside the predicted mask, pasted over "
+                     "the photo. Bottom: the same around the prediction, enlarged."),
+        ("code", "net = load_network(BUNDLED_CHECKPOINT, obj_id=OBJ)\n"
+                 "with torch_threads(1):\n"
+                 "    records = predict_scene(scene, OBJ, out_dir=out / 'pred', im_ids=IM_IDS, net=net, model=model)\n"
+                 "preds = {i: read_prediction(prediction_path(out / 'pred', i, OBJ)) for i in IM_IDS}\n"
+                 "tiles = []\n"
+                 "for r in records:\n"
+                 "    rgb, p = scene.load_rgb(r['im_id']), preds[r['im_id']]\n"
+                 "    tile = np.where(p.mask[..., None], nocs_to_rgb8(p.nocs, p.mask), rgb // 2)\n"
+                 "    if r['box'] is not None:\n"
+                 "        x0, y0, x1, y1 = (int(round(v)) for v in r['box'])\n"
+                 "        cv2.rectangle(tile, (x0, y0), (x1, y1), (255, 255, 255), 2)\n"
+                 "    tiles.append(np.concatenate([tile[::2, ::2], zoom(tile, p.mask, size=320)], 0))\n"
+                 "    print(f\"image {r['im_id']}: box {np.round(r['box']).astype(int).tolist() if r['box'] else None}, {r['pixels']} mask pixels\")\n"
+                 "display(Image(filename=str(save_png(out / 'predictions.png', np.concatenate(tiles, 1)))))"),
+        ("markdown", "## 2. Each view alone: PnP on its own correspondences\n"
+                     "ADD in % of the diameter (success below 10%). One view's NOCS are rarely good enough."),
+        ("code", "gt = scene.gt_of(OBJ)\n"
+                 "def add_pct(T, im_id):\n"
+                 "    G = gt[im_id].model_to_camera\n"
+                 "    return 100 * add(T[:3, :3], T[:3, 3], G[:3, :3], G[:3, 3], model.vertices) / model.diameter\n"
+                 "single = {}\n"
+                 "for i in IM_IDS:\n"
+                 "    r = pnp_from_nocs(preds[i].nocs, preds[i].mask, model, scene.cameras[i].intrinsics, PnPConfig())\n"
+                 "    single[i] = add_pct(r.pose, i) if r.ok else float('nan')\n"
+                 "    print(f'image {i}: PnP ' + (f'ADD {single[i]:6.1f}%' if r.ok else f'failed ({r.reason})'))"),
+        ("markdown", "## 3. The four views together: joint PnP, multi-view detection, refinement"),
+        ("code", "detector = GroupDetector(net, OBJ, model.diameter, scene.load_rgb)\n"
+                 "with torch_threads(1):\n"
+                 "    estimates, reports = refine_scene(models, scene, OBJ, views=4, pred_dir=out / 'pred', im_ids=IM_IDS,\n"
+                 "                                      group_detector=detector, log=print)\n"
+                 "report = reports[0]\n"
+                 "print('start:', report.start, '| reference image', report.ref_im_id, '|', report.iterations, 'iterations,',\n"
+                 "      round(report.init_time_s + report.time_s, 1), 's')\n"
+                 "refined = {e.im_id: add_pct(e.model_to_camera, e.im_id) for e in estimates}\n"
+                 "for v in sorted(report.views, key=lambda v: v['im_id']):\n"
+                 "    i = v['im_id']\n"
+                 "    print(f\"image {i}: {v['status']:>13}, mask IoU {v['iou']:.2f} | PnP alone {single[i]:6.1f}% -> refined {refined[i]:5.1f}%\")\n"
+                 "assert all(refined[i] < 10 for i in IM_IDS), refined"),
+        ("markdown", "## 4. Pictures: ground truth (green) and the refined pose (blue)"),
+        ("code", "poses = np.stack([e.model_to_camera for e in sorted(estimates, key=lambda e: e.im_id)])\n"
+                 "est = full_masks(model, poses, [scene.cameras[i].intrinsics for i in IM_IDS])\n"
+                 "true = full_masks(model, np.stack([gt[i].model_to_camera for i in IM_IDS]), [scene.cameras[i].intrinsics for i in IM_IDS])\n"
+                 "panels = []\n"
+                 "for k, i in enumerate(IM_IDS):\n"
+                 "    ys, xs = np.nonzero(true[k] | est[k])\n"
+                 "    y0, y1, x0, x1 = max(ys.min() - 40, 0), ys.max() + 40, max(xs.min() - 40, 0), xs.max() + 40\n"
+                 "    pic = draw_outlines(scene.load_rgb(i), [(true[k], GREEN), (est[k], BLUE)], 2)[y0:y1, x0:x1]\n"
+                 "    panels.append(cv2.resize(pic, (240, 240), interpolation=cv2.INTER_AREA))\n"
+                 "display(Image(filename=str(save_png(out / 'overlays.png', np.concatenate(panels, 1)))))"),
+    ],
 }
 
 
-def to_notebook(cells):
+#: Notebooks that read the shared LM-O data; the test skips them where it is missing.
+NEEDS_LMO = {"02_from_images.ipynb"}
+
+
+def to_notebook(cells, needs=()):
     out = []
     for kind, src in cells:
         cell = {"cell_type": kind, "metadata": {}, "source": src.splitlines(keepends=True)}
         if kind == "code":
             cell.update(outputs=[], execution_count=None)
         out.append(cell)
-    return {"cells": out, "metadata": {"kernelspec": {"display_name": "Python 3", "language": "python",
-                                                      "name": "python3"}},
+    metadata = {"kernelspec": {"display_name": "Python 3", "language": "python", "name": "python3"}}
+    if needs:
+        metadata["mirefine"] = {"needs": sorted(needs)}
+    return {"cells": out, "metadata": metadata,
             "nbformat": 4, "nbformat_minor": 5}
 
 
@@ -113,7 +201,7 @@ def main():
     folder = Path(__file__).resolve().parent.parent / "notebooks"
     folder.mkdir(exist_ok=True)
     for name, cells in NOTEBOOKS.items():
-        (folder / name).write_text(json.dumps(to_notebook(cells), indent=1) + "\n")
+        (folder / name).write_text(json.dumps(to_notebook(cells, {"lmo"} if name in NEEDS_LMO else ()), indent=1) + "\n")
         print("wrote", folder / name)
 
 

@@ -12,8 +12,11 @@ def test_there_are_notebooks():
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
-def test_notebook_runs(path):
-    cells = json.loads(path.read_text())["cells"]
+def test_notebook_runs(path, request, monkeypatch):
+    notebook = json.loads(path.read_text())
+    if "lmo" in notebook["metadata"].get("mirefine", {}).get("needs", []):
+        monkeypatch.setenv("MIREFINE_LMO", str(request.getfixturevalue("lmo_dir")))   # skips without the data
+    cells = notebook["cells"]
     namespace = {"__name__": "__notebook__"}
     for i, cell in enumerate(cells):
         if cell["cell_type"] != "code":
