@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
-from .io import atomic_path
+from .io import atomic_path, make_dir
 
 
 @dataclass(frozen=True)
@@ -233,7 +233,7 @@ def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
         if not Path(f).is_dir():
             raise InputError(f"synthetic crop folder {f} does not exist")
     refine_config = refine_config or RefineConfig()
-    out_dir.mkdir(parents=True, exist_ok=True)
+    make_dir(out_dir, "autolabel output folder", scene.input_paths())
     pred_dir = out_dir / "pred"
     labels: dict = {}
     per_object = {}

@@ -96,6 +96,19 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def _refine_outputs(args, scene) -> tuple[Path, Path]:
+    """``refine``'s results CSV and the report beside it, checked before any work: neither may
+    replace an input (the scene's files and images, the predictions, ``--init``)."""
+    from .io import check_output_path
+
+    inputs = [*scene.input_paths(), args.pred if args.pred is not None else scene.path / "pred",
+              None if args.init == "pnp" else args.init]
+    out = check_output_path(args.output, args.overwrite, inputs=inputs, what="--output")
+    if out.suffix != ".csv":
+        raise MirefineError(f"--output {out}: expected a .csv file name (BOP results format)")
+    return out, check_output_path(out.with_suffix(".json"), args.overwrite, inputs=inputs, what="report")
+
+
 def cmd_refine(args) -> int:
     from .data.bop import BopModels, BopScene
     from .data.results import read_results, write_results
@@ -103,18 +116,20 @@ def cmd_refine(args) -> int:
     from .refine.refiner import RefineConfig
     from .refine.scene_run import refine_scene
 
-    out = check_output_path(args.output, args.overwrite, what="--output")
-    if out.suffix != ".csv":
-        raise MirefineError(f"--output {out}: expected a .csv file name (BOP results format)")
-    report_path = check_output_path(out.with_suffix(".json"), args.overwrite, what="report")
     models = BopModels(args.models)
     scene = BopScene(args.scene)
+    out, report_path = _refine_outputs(args, scene)
     init = None
     if args.init != "pnp":
+        if not Path(args.init).is_file():
+            raise MirefineError(f"--init {args.init}: expected 'pnp' or an existing BOP results CSV; no such file")
         init = {e.im_id: e.model_to_camera for e in read_results(args.init) if e.obj_id == args.obj_id
                 and e.scene_id == scene.scene_id}
         if not init:
             raise MirefineError(f"--init {args.init}: no pose of obj_id {args.obj_id} in scene {scene.scene_id}")
+    if args.command == "refine" and args.checkpoint is not None and not args.group_detect:
+        raise MirefineError("--checkpoint is used only by --group-detect (the multi-view detection); add "
+                            "--group-detect or leave --checkpoint out")
     config = RefineConfig(iterations=args.iters, lr_rotation=args.lr_rot, lr_translation=args.lr_trans,
                           render_size=args.crop_size, backend=args.backend, joint_init=not args.no_joint_init)
     detector = None
@@ -158,19 +173,29 @@ def cmd_eval(args) -> int:
     models = BopModels(args.models)
     scene = BopScene(args.scene)
     targets = load_targets(args.targets) if args.targets else None
-    if args.output:
-        check_output_path(args.output, args.overwrite, what="--output")
-    if args.plot:
-        check_output_path(args.plot, args.overwrite, what="--plot")
+    inputs = [*args.results, args.targets, *scene.input_paths(), models.path]
+    for path, what in ((args.output, "--output"), (args.plot, "--plot")):
+        if path:
+            check_output_path(path, args.overwrite, inputs=inputs, what=what)
+    error_paths = {}
+    if args.errors:
+        error_paths = {p: Path(args.errors) if len(args.results) == 1 else
+                       Path(args.errors).with_name(f"{Path(args.errors).stem}_{Path(p).stem}.csv") for p in args.results}
+        for p in error_paths.values():              # all checked before the first is written
+            check_output_path(p, args.overwrite, inputs=inputs, what="--errors")
     evaluations = {}
     for path in args.results:
         estimates = read_results(path)
         rows = compute_errors(models, scene, estimates, targets)
-        evaluations[path] = summarize(rows, models)
+        if not rows:
+            raise MirefineError(f"nothing to evaluate: no target of scene {scene.scene_id} is left "
+                                f"({'--targets ' + str(args.targets) if args.targets else scene.path / 'scene_gt.json'})")
+        if not any(r.has_estimate for r in rows):
+            print(f"note: {path} holds no estimate for any target of scene {scene.scene_id} "
+                  f"(its rows are for scene(s) {sorted({e.scene_id for e in estimates}) or 'none'}); every target fails")
+        evaluations[path] = summarize(rows, models, has_vsd=scene.has_depth())
         if args.errors:
-            epath = Path(args.errors) if len(args.results) == 1 else \
-                Path(args.errors).with_name(f"{Path(args.errors).stem}_{Path(path).stem}.csv")
-            write_errors(epath, rows, args.overwrite)
+            write_errors(error_paths[path], rows, args.overwrite)
     names = [Path(p).stem for p in args.results]
     objs = sorted({o for ev in evaluations.values() for o in ev.per_object})
     any_ev = next(iter(evaluations.values()))
@@ -270,7 +295,9 @@ def cmd_backgrounds(args) -> int:
     from .data.backgrounds import build_bank, collect_images
     from .io import check_output_path
 
-    check_output_path(args.output, args.overwrite)
+    check_output_path(args.output, args.overwrite, inputs=args.images, what="--output")
+    if Path(args.output).suffix != ".npz":
+        raise MirefineError(f"--output {args.output}: expected a file name ending in .npz (the background bank)")
     images = collect_images(args.images)
     build_bank(images, args.output, size=args.size, per_image=args.per_image, seed=args.seed,
                log=print if args.verbose else (lambda m: None))
@@ -308,6 +335,9 @@ def cmd_predict(args) -> int:
 
 
 def cmd_pipeline(args) -> int:
+    from .data.bop import BopScene
+
+    _refine_outputs(args, BopScene(args.scene))       # refuse a bad -o before predicting for minutes
     pred_args = argparse.Namespace(models=args.models, scene=args.scene, obj_id=args.obj_id, checkpoint=args.checkpoint,
                                    output=args.pred, overwrite=args.overwrite, quiet=args.quiet)
     cmd_predict(pred_args)
@@ -574,6 +604,10 @@ def main(argv=None) -> int:
             return args.func(args)
     except MirefineError as exc:
         print(f"mirefine {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:          # the file system refused (permissions, a full disk): say which file
+        where = " -> ".join(str(f) for f in (exc.filename, exc.filename2) if f)
+        print(f"mirefine {args.command}: error: {where + ': ' if where else ''}{exc.strerror or exc}", file=sys.stderr)
         return 2
 
 

@@ -25,21 +25,56 @@ def read_json(path, what: str = "JSON file"):
         raise InputError(f"{path}: malformed JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
 
 
+def refuse_inputs(path: Path, inputs: Iterable, what: str) -> None:
+    """Raise when ``path`` is one of the input files or lies in (or is) one of the input folders."""
+    target = path.resolve()
+    for src in inputs:
+        if src is None or not Path(src).exists():
+            continue
+        source = Path(src).resolve()
+        if source.is_dir():
+            if target == source or source in target.parents:
+                raise InputError(f"{what} {path} is inside the input folder {src}; refusing to write among the inputs")
+        elif target == source:
+            raise InputError(f"{what} {path} is also an input; refusing to overwrite an input")
+
+
+def _check_ancestors(path: Path, what: str) -> None:
+    """Raise when an existing ancestor of ``path`` is a file, so no folder can be made there."""
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise InputError(f"{what} {path}: {parent} is a file, not a folder")
+            return
+
+
+def make_dir(path, what: str = "output folder", inputs: Iterable = ()) -> Path:
+    """Create the folder ``path`` (and its parents) for outputs, with a clear error when ``path``
+    or one of its ancestors is a file, or when it is (or lies in) one of the ``inputs`` folders."""
+    path = Path(path)
+    refuse_inputs(path, inputs, what)
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{what} {path} is a file; expected a folder")
+    _check_ancestors(path, what)
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
 def check_output_path(path, overwrite: bool = False, inputs: Iterable = (), what: str = "output") -> Path:
     """Validate an output path before any work is done.
 
-    Raises :class:`InputError` when ``path`` is one of ``inputs``, exists and ``overwrite`` is
-    False, or is a directory. Creates the parent folder.
+    Raises :class:`InputError` when ``path`` is one of ``inputs`` or lies in an input folder
+    (``inputs`` holds files and folders), exists and ``overwrite`` is False, is a directory, or
+    has a file where a parent folder should be. Creates nothing: the parent folder is made when
+    the file is written (:func:`atomic_path`), so a run that fails leaves no empty folders.
     """
     path = Path(path)
-    for src in inputs:
-        if src is not None and Path(src).exists() and path.exists() and path.resolve() == Path(src).resolve():
-            raise InputError(f"{what} {path} is also an input; refusing to overwrite an input")
+    refuse_inputs(path, inputs, what)
     if path.is_dir():
         raise InputError(f"{what} {path} is a directory; expected a file path")
     if path.exists() and not overwrite:
         raise InputError(f"{what} {path} already exists; pass --overwrite (overwrite=True) to replace it")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    _check_ancestors(path, what)
     return path
 
 
@@ -51,7 +86,7 @@ def atomic_path(path) -> Iterator[Path]:
     left as it was.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    make_dir(path.parent, what=f"the folder of {path}")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
     os.close(fd)
     umask = os.umask(0)
@@ -64,6 +99,34 @@ def atomic_path(path) -> Iterator[Path]:
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def load_npz(path, what: str, required=()) -> dict:
+    """Every array of the ``.npz`` archive ``path`` (pickles refused), with one clear error naming
+    the file for each way it can be unreadable: missing, truncated, not an archive (a text file,
+    a bare ``.npy``), or lacking one of the ``required`` arrays."""
+    import zipfile
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{what} not found: {path}")
+    broken = (ValueError, OSError, EOFError, zipfile.BadZipFile)
+    try:
+        data = np.load(path, allow_pickle=False)
+    except broken as exc:
+        detail = "" if "pickle" in str(exc) else f": {type(exc).__name__}: {exc}"
+        raise InputError(f"{path}: not a readable {what} (expected a .npz archive of arrays{detail})") from None
+    if not isinstance(data, np.lib.npyio.NpzFile):
+        raise InputError(f"{path}: not a {what}: a single .npy array, expected a .npz archive of arrays")
+    with data:
+        missing = [k for k in required if k not in data.files]
+        if missing:
+            raise InputError(f"{path}: missing array {', '.join(repr(k) for k in missing)} (a {what} holds "
+                             f"{', '.join(required)}; this one has {sorted(data.files)})")
+        try:
+            return {k: data[k] for k in data.files}
+        except broken as exc:
+            raise InputError(f"{path}: {what} is damaged (truncated?): {type(exc).__name__}: {exc}") from None
 
 
 def save_npz(path, **arrays) -> Path:

@@ -93,3 +93,15 @@ def write_rgb_scene(root, model, seed: int):
 def rgb_scene_writer():
     """:func:`write_rgb_scene`."""
     return write_rgb_scene
+
+
+@pytest.fixture(scope="module")
+def tiny_bop(tmp_path_factory, default_model):
+    """A generated 6-view BOP scene (scene 3, obj 1) with corrupted predictions in SCENE/pred:
+    ``(models_dir, scene_dir, scenario)``. Shared by a module's tests: copy it before changing it."""
+    from mirefine.data.synthetic import CameraRig, Corruption, make_scenario, write_bop_dataset
+
+    sc = make_scenario(default_model, CameraRig(views=6), Corruption(), seed=21)
+    root = tmp_path_factory.mktemp("bop")
+    models_dir, scene_dir = write_bop_dataset(root, default_model, sc, obj_id=1, scene_id=3)
+    return models_dir, scene_dir, sc

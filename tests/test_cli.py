@@ -109,16 +109,6 @@ def test_demo_refines_and_writes_pictures(tmp_path, capsys):
     assert main(["demo", "-o", str(out)]) == 2      # refuses to overwrite without --overwrite
 
 
-@pytest.fixture(scope="module")
-def tiny_bop(tmp_path_factory, default_model):
-    from mirefine.data.synthetic import CameraRig, Corruption, make_scenario, write_bop_dataset
-
-    sc = make_scenario(default_model, CameraRig(views=6), Corruption(), seed=21)
-    root = tmp_path_factory.mktemp("bop")
-    models_dir, scene_dir = write_bop_dataset(root, default_model, sc, obj_id=1, scene_id=3)
-    return models_dir, scene_dir, sc
-
-
 def test_refine_cli_on_a_generated_bop_scene(tiny_bop, tmp_path, capsys):
     from mirefine.data.results import read_results
     from mirefine.eval.metrics import add

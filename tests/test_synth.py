@@ -96,7 +96,7 @@ def test_background_bank_textures_and_errors(bank, tmp_path):
     with pytest.raises(InputError, match="does not exist"):
         BackgroundBank.load(tmp_path / "none.npz")
     np.savez(tmp_path / "bad.npz", pictures=np.zeros((1, 4, 4, 3), np.uint8))
-    with pytest.raises(InputError, match="not a background bank"):
+    with pytest.raises(InputError, match="missing array 'images'"):
         BackgroundBank.load(tmp_path / "bad.npz")
     with pytest.raises(InputError, match="no usable background images"):
         build_bank([], tmp_path / "empty.npz")

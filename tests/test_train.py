@@ -139,3 +139,17 @@ def test_fine_tuning_from_a_checkpoint_with_folder_weights(tiny_data, tmp_path):
         one = train(tiny_data[:1], tmp_path / "one", cfg, log=lambda m: None)
         assert one["obj_ids"] == [1]
         train(tiny_data, tmp_path / "y", cfg, init_checkpoint=tmp_path / "one" / "model.pt", log=lambda m: None)
+
+
+def test_train_json_holds_no_nan_without_validation_crops(lmo_dir, tmp_path):
+    def strict(text):
+        return json.loads(text, parse_constant=lambda c: pytest.fail(f"train.json holds {c}"))
+
+    synthesize(BopModels(lmo_dir / "models"), 1, 1, tmp_path / "one", SynthConfig(size=32, spp=2, shard_size=1, clutter=0),
+               log=lambda m: None)
+    logs = []
+    s = train([tmp_path / "one"], tmp_path / "run", TrainConfig(steps=1, batch_size=1, pretrained=False,
+                                                                decoder_width=16, bins=8), log=logs.append)
+    assert s["val"] == 0 and s["val_nocs_mae"] is None
+    assert strict((tmp_path / "run" / "train.json").read_text())["val_nocs_mae"] is None
+    assert any("no validation error (0 crop(s) held out" in m for m in logs)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..io import atomic_path
+from ..io import atomic_path, load_npz
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".webp")
 
@@ -75,10 +75,7 @@ class BackgroundBank:
         path = Path(path)
         if not path.is_file():
             raise InputError(f"background bank {path} does not exist (make one with `mirefine backgrounds`)")
-        with np.load(path) as d:
-            if "images" not in d.files:
-                raise InputError(f"{path}: not a background bank (no 'images' array)")
-            images = d["images"]
+        images = load_npz(path, "background bank", required=("images",))["images"]
         if images.ndim != 4 or images.shape[-1] != 3 or images.dtype != np.uint8 or not len(images):
             raise InputError(f"{path}: 'images' must be a non-empty (N, S, S, 3) uint8 array, got {images.shape} {images.dtype}")
         return cls(images, path)

@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import InputError
 from ..geometry import Intrinsics, as_rotation, rigid, rotation_from_file
 from ..models import ObjectModel, load_model
-from .jsonio import field, numbers, read_json
+from .jsonio import field, numbers, read_json, read_json_object
 
 
 @dataclass(frozen=True)
@@ -46,12 +46,18 @@ class ModelInfo:
         return len(self.symmetries_discrete) > 0 or len(self.symmetries_continuous) > 0
 
 
+def _list_field(rec: dict, key: str, where: str) -> list:
+    """An optional list field (absent: empty)."""
+    value = rec.get(key, [])
+    if not isinstance(value, list):
+        raise InputError(f"{where}, field {key!r}: expected a list, got {value!r}")
+    return value
+
+
 def load_models_info(path) -> dict[int, ModelInfo]:
     """Parse models_info.json; errors name the file, the object and the field."""
     path = Path(path)
-    raw = read_json(path, "models_info.json")
-    if not isinstance(raw, dict):
-        raise InputError(f"{path}: expected an object keyed by obj_id, got {type(raw).__name__}")
+    raw = read_json_object(path, "models_info.json")
     out = {}
     for key, rec in raw.items():
         where = f"{path}, object {key}"
@@ -67,12 +73,12 @@ def load_models_info(path) -> dict[int, ModelInfo]:
         if np.any(bsize <= 0):
             raise InputError(f"{where}: size_x/size_y/size_z must be > 0, got {bsize.tolist()}")
         disc = []
-        for i, s in enumerate(rec.get("symmetries_discrete", [])):
+        for i, s in enumerate(_list_field(rec, "symmetries_discrete", where)):
             m = numbers(s, 16, f"{where}, symmetries_discrete[{i}]").reshape(4, 4)
             as_rotation(m[:3, :3], f"{where}, symmetries_discrete[{i}] rotation", atol=1e-3)
             disc.append(m)
         cont = []
-        for i, s in enumerate(rec.get("symmetries_continuous", [])):
+        for i, s in enumerate(_list_field(rec, "symmetries_continuous", where)):
             axis = numbers(field(s, "axis", f"{where}, symmetries_continuous[{i}]"), 3,
                            f"{where}, symmetries_continuous[{i}].axis")
             offset = numbers(field(s, "offset", f"{where}, symmetries_continuous[{i}]"), 3,
@@ -128,7 +134,8 @@ def _image_size_for(scene_dir: Path) -> tuple[int, int] | None:
     for candidate in (scene_dir.parent.parent / "camera.json", scene_dir.parent / "camera.json"):
         if candidate.is_file():
             cam = read_json(candidate, "camera.json")
-            return int(field(cam, "width", str(candidate))), int(field(cam, "height", str(candidate)))
+            return tuple(int(numbers(field(cam, k, str(candidate)), 1, f"{candidate}, field {k!r}")[0])
+                         for k in ("width", "height"))
     return None
 
 
@@ -150,6 +157,14 @@ class BopScene:
         except ValueError:
             raise InputError(f"{self.path}: a BOP scene folder is named by its scene id (e.g. 000002)") from None
         self._image_size = image_size
+
+    #: the scene's annotation files and image folders: what a run reads and must never write over
+    INPUT_FILES = ("scene_camera.json", "scene_gt.json", "scene_gt_info.json")
+    INPUT_FOLDERS = ("rgb", "gray", "depth", "mask", "mask_visib")
+
+    def input_paths(self) -> list[Path]:
+        """The scene's annotation files and image folders that exist (see ``io.check_output_path``'s ``inputs``)."""
+        return [self.path / n for n in self.INPUT_FILES + self.INPUT_FOLDERS if (self.path / n).exists()]
 
     # -------------------------------------------------------------------- image size
     @cached_property
@@ -175,7 +190,7 @@ class BopScene:
     @cached_property
     def cameras(self) -> dict[int, CameraRecord]:
         path = self.path / "scene_camera.json"
-        raw = read_json(path, "scene_camera.json")
+        raw = read_json_object(path, "scene_camera.json")
         width, height = self.image_size
         out = {}
         for key, rec in raw.items():
@@ -191,7 +206,7 @@ class BopScene:
                 R = numbers(field(rec, "cam_R_w2c", where), 9, f"{where}, field 'cam_R_w2c'")
                 t = numbers(field(rec, "cam_t_w2c", where), 3, f"{where}, field 'cam_t_w2c'")
                 w2c = rigid(rotation_from_file(R, f"{where}, cam_R_w2c"), t, f"{where}, cam_R_w2c/cam_t_w2c")
-            scale = float(rec.get("depth_scale", 1.0))
+            scale = float(numbers(rec.get("depth_scale", 1.0), 1, f"{where}, field 'depth_scale'")[0])
             out[im_id] = CameraRecord(im_id, intr, scale, w2c)
         return dict(sorted(out.items()))
 
@@ -207,15 +222,17 @@ class BopScene:
     @cached_property
     def gt(self) -> dict[int, list[GtRecord]]:
         path = self.path / "scene_gt.json"
-        raw = read_json(path, "scene_gt.json")
+        raw = read_json_object(path, "scene_gt.json")
         info_path = self.path / "scene_gt_info.json"
-        info = read_json(info_path, "scene_gt_info.json") if info_path.is_file() else {}
+        info = read_json_object(info_path, "scene_gt_info.json") if info_path.is_file() else {}
         out = {}
         for key, recs in raw.items():
             im_id = _int_key(key, path)
             if not isinstance(recs, list):
                 raise InputError(f"{path}, image {key}: expected a list of object instances")
             infos = info.get(key, [])
+            if not isinstance(infos, list) or not all(isinstance(x, dict) for x in infos):
+                raise InputError(f"{info_path}, image {key}: expected a list of objects, one per instance")
             if infos and len(infos) != len(recs):
                 raise InputError(f"{info_path}, image {key}: {len(infos)} entries but scene_gt.json has {len(recs)}")
             items = []

@@ -5,6 +5,14 @@ from ..errors import InputError
 from ..io import read_json  # noqa: F401  (re-exported: the readers import it from here)
 
 
+def read_json_object(path, what: str) -> dict:
+    """A JSON file whose top level must be an object (BOP's files keyed by image or object id)."""
+    raw = read_json(path, what)
+    if not isinstance(raw, dict):
+        raise InputError(f"{path}: expected a JSON object keyed by id, got a {type(raw).__name__}")
+    return raw
+
+
 def field(record: dict, key: str, where: str):
     """``record[key]``, or an error naming ``where`` and the missing key."""
     if not isinstance(record, dict):

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..io import save_npz
+from ..io import load_npz, save_npz
 
 
 @dataclass(frozen=True)
@@ -72,18 +72,10 @@ def write_prediction(path, nocs, mask, candidates=(), detect_prob=None) -> Path:
 def read_prediction(path, image_size: tuple[int, int] | None = None) -> Prediction:
     """Load and validate one prediction file (``image_size`` = (width, height) when known)."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"prediction file not found: {path}")
-    try:
-        with np.load(path) as data:
-            for key in ("nocs", "mask"):
-                if key not in data:
-                    raise InputError(f"{path}: missing array {key!r} (has {sorted(data.files)})")
-            nocs, mask = data["nocs"], data["mask"]
-            cand = {k: data[k] for k in ("cand_crop", "cand_mask", "cand_nocs") if k in data}
-            heat = data["detect_prob"] if "detect_prob" in data else None
-    except (ValueError, OSError) as exc:
-        raise InputError(f"{path}: not a readable .npz file: {exc}") from None
+    data = load_npz(path, "prediction file", required=("nocs", "mask"))
+    nocs, mask = data["nocs"], data["mask"]
+    cand = {k: data[k] for k in ("cand_crop", "cand_mask", "cand_nocs") if k in data}
+    heat = data.get("detect_prob")
     _check(nocs, mask, str(path), image_size)
     crops = ()
     if cand:

@@ -76,8 +76,17 @@ def read_results(path) -> list[PoseEstimate]:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"results file not found: {path}")
+    try:
+        out = _read_rows(path)
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not a text CSV file (byte {exc.start} is not UTF-8)") from None
+    _check_times(out, str(path))
+    return out
+
+
+def _read_rows(path: Path) -> list[PoseEstimate]:
     out = []
-    with open(path, newline="") as fh:
+    with open(path, newline="", encoding="utf-8") as fh:
         reader = csv.reader(fh)
         try:
             header = next(reader)
@@ -105,12 +114,11 @@ def read_results(path) -> list[PoseEstimate]:
                 raise InputError(f"{where}, column R: expected 9 numbers (row-major), got {R.size}")
             if t.size != 3:
                 raise InputError(f"{where}, column t: expected 3 numbers (mm), got {t.size}")
-            if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t)) and math.isfinite(score)):
-                raise InputError(f"{where}: non-finite value")
+            if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t)) and math.isfinite(score) and math.isfinite(time)):
+                raise InputError(f"{where}: non-finite value (score, R, t and time must be finite numbers)")
             try:
                 R = rotation_from_file(R, "R")
             except InputError as exc:
                 raise InputError(f"{where}, column R: {exc}") from None
             out.append(PoseEstimate(scene_id, im_id, obj_id, score, R, t, time))
-    _check_times(out, str(path))
     return out

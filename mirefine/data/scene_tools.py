@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..geometry import Cameras, invert_rigid
-from ..io import atomic_path, check_output_path, read_json, save_npz
+from ..io import refuse_inputs, atomic_path, check_output_path, make_dir, read_json, save_npz
 from .bop import BopModels, BopScene
 from .predictions import prediction_path
 
@@ -34,11 +34,15 @@ def render_scene_gt(models: BopModels, scene: BopScene, out_dir, im_ids=None, fa
     from ..render import MitsubaRenderer
 
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    inputs = [*scene.input_paths(), models.path]
+    ids = scene.im_ids if im_ids is None else list(im_ids)
+    paths = {(im_id, g.obj_id): check_output_path(prediction_path(out_dir, im_id, g.obj_id), overwrite, inputs,
+                                                  what="render-gt output")
+             for im_id in ids for g in scene.gt.get(im_id, []) if g.obj_id in models.info}   # all before any is written
+    make_dir(out_dir, "render-gt output folder", inputs)
     w, h = scene.image_size
     renderers: dict = {}
     records = []
-    ids = scene.im_ids if im_ids is None else list(im_ids)
     iterator = ids
     if progress:
         from tqdm import tqdm
@@ -60,8 +64,7 @@ def render_scene_gt(models: BopModels, scene: BopScene, out_dir, im_ids=None, fa
         front = depth.min(0)
         for g, (nocs, mask, d) in zip(gts, layers):
             visible = mask & (d <= front + OCCLUSION_EPS_MM)
-            path = check_output_path(prediction_path(out_dir, im_id, g.obj_id), overwrite, what="render-gt output")
-            save_npz(path, nocs=np.where(visible[..., None], nocs, 0).astype(np.float32), mask=visible,
+            save_npz(paths[(im_id, g.obj_id)], nocs=np.where(visible[..., None], nocs, 0).astype(np.float32), mask=visible,
                      depth=np.where(visible, d, 0).astype(np.float32))
             records.append({"im_id": im_id, "obj_id": g.obj_id, "px_visible": int(visible.sum()),
                             "px_all": int(mask.sum()), "px_count_visib_bop": g.px_count_visib})
@@ -80,13 +83,19 @@ def cameras_from_gt(scene: BopScene, obj_id: int, out_dir, overwrite: bool = Fal
     out_dir = Path(out_dir)
     if out_dir.resolve() == scene.path.resolve():
         raise InputError(f"output {out_dir} is the input scene; refusing to write into it")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"output {out_dir} is a file; expected a folder")
     if out_dir.exists() and any(out_dir.iterdir()) and not overwrite:
         raise InputError(f"output folder {out_dir} exists and is not empty; pass --overwrite")
     gt = scene.gt_of(obj_id)
     if not gt:
         raise InputError(f"{scene.path / 'scene_gt.json'}: no ground truth of obj_id {obj_id}")
     missing = [i for i in scene.im_ids if i not in gt]
-    out_dir.mkdir(parents=True, exist_ok=True)
+    for folder in ("rgb", "depth", "mask", "mask_visib", "gray", "pred"):   # links replace only links
+        dst = out_dir / folder
+        if (scene.path / folder).is_dir() and dst.exists() and not dst.is_symlink():
+            raise InputError(f"{dst} exists and is not a link; refusing to replace it")
+    make_dir(out_dir, "output folder")
     cams = {}
     raw_cam = read_json(scene.path / "scene_camera.json", "scene_camera.json")
     for im_id in scene.im_ids:
@@ -148,22 +157,27 @@ def overlay_results(models: BopModels, scene: BopScene, estimates, out_dir, obj_
     from ..viz import BLUE, GREEN, draw_outlines
 
     out_dir = Path(out_dir)
+    inputs = [*scene.input_paths(), models.path]
+    refuse_inputs(out_dir, inputs, "overlay folder")
     by_image: dict = {}
     for e in estimates:
         if e.scene_id == scene.scene_id and (obj_ids is None or e.obj_id in obj_ids):
             by_image.setdefault(e.im_id, []).append(e)
+    for e in estimates:
+        if e.obj_id not in models.info:
+            raise InputError(f"unknown obj_id {e.obj_id} in the results: {models.path} has {sorted(models.info)}")
+    paths = {im_id: check_output_path(out_dir / f"{im_id:06d}.png", overwrite, inputs, what="overlay output")
+             for im_id in sorted(by_image)}                 # every one checked before the first is drawn
     w, h = scene.image_size
     renderers: dict = {}
     written = []
     for im_id in sorted(by_image):
-        path = check_output_path(out_dir / f"{im_id:06d}.png", overwrite, what="overlay output")
+        path = paths[im_id]
         rgb = scene.load_rgb(im_id)
         cams = Cameras.single(scene.cameras[im_id].intrinsics)
         layers = []
         gts = {g.obj_id: g for g in reversed(scene.gt.get(im_id, []))}     # first instance per object
         for e in by_image[im_id]:
-            if e.obj_id not in models.info:
-                raise InputError(f"unknown obj_id {e.obj_id} in the results: {models.path} has {sorted(models.info)}")
             if e.obj_id not in renderers:
                 renderers[e.obj_id] = MitsubaRenderer(models.load(e.obj_id, face_count), w, h)
             r = renderers[e.obj_id]

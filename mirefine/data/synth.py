@@ -31,7 +31,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..geometry import Cameras, Intrinsics, invert_rigid, look_at
-from ..io import atomic_path, read_json
+from ..io import atomic_path, make_dir, read_json
 
 NOCS_SCALE = 65535.0
 
@@ -115,12 +115,16 @@ class SynthConfig:
             if len(lo_hi) != 2 or not (0.0 < lo_hi[0] <= lo_hi[1]):
                 raise InputError(f"SynthConfig.auto_exposure must be None or (low, high) with 0 < low <= high, "
                                  f"got {self.auto_exposure!r}")
-        if not self.table_uv_scale > 0:
-            raise InputError(f"SynthConfig.table_uv_scale must be positive, got {self.table_uv_scale!r}")
+        for name in ("clutter", "distractors"):
+            v = getattr(self, name)
+            if int(v) != v or v < 0:
+                raise InputError(f"SynthConfig.{name} (--{name}) must be a non-negative integer, got {v!r}")
+        if not 0 < self.table_uv_scale < float("inf"):
+            raise InputError(f"SynthConfig.table_uv_scale must be positive and finite, got {self.table_uv_scale!r}")
         if not 0.0 <= self.marker_board <= 1.0:
             raise InputError(f"SynthConfig.marker_board must be a share in [0, 1], got {self.marker_board!r}")
-        if not self.clutter_spread >= 0:
-            raise InputError(f"SynthConfig.clutter_spread must be non-negative, got {self.clutter_spread!r}")
+        if not 0 <= self.clutter_spread < float("inf"):
+            raise InputError(f"SynthConfig.clutter_spread must be non-negative and finite, got {self.clutter_spread!r}")
         if not 0.0 <= self.on_top <= 1.0:
             raise InputError(f"SynthConfig.on_top must be a share in [0, 1], got {self.on_top!r}")
 
@@ -480,7 +484,9 @@ def synthesize(models, obj_id: int, count: int, out_dir, config: SynthConfig = S
     out_dir = Path(out_dir)
     if int(count) != count or count < 1:
         raise InputError(f"count must be a positive integer, got {count!r}")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    if obj_id not in models.info:
+        raise InputError(f"unknown obj_id {obj_id}: {models.path} has models {sorted(models.info)}")
+    make_dir(out_dir, "synth output folder")
     bank = None
     if backgrounds is not None:
         from .backgrounds import BackgroundBank

@@ -130,10 +130,14 @@ def _vsd(models, scene, obj_id, im_id, est, gt, renderers, faces):
                       models.info[obj_id].diameter, VSD_DELTA_MM, VSD_TAUS)
 
 
-def summarize(rows, models: BopModels, symmetric_objects=None) -> Evaluation:
-    """Per-object Linemod ADD(-S) success (%) and recalls; means over objects."""
+def summarize(rows, models: BopModels, symmetric_objects=None, has_vsd: bool | None = None) -> Evaluation:
+    """Per-object Linemod ADD(-S) success (%) and recalls; means over objects. ``has_vsd``: whether
+    VSD was computed (the scene has depth; :func:`compute_errors`' ``with_vsd``); by default, whether
+    every estimate carries it (and there is one)."""
     symmetric = {o for o, i in models.info.items() if i.is_symmetric} if symmetric_objects is None else set(symmetric_objects)
-    ev = Evaluation(rows, has_vsd=bool(rows) and all(r.vsd is not None for r in rows if r.has_estimate))
+    if has_vsd is None:
+        has_vsd = any(r.has_estimate for r in rows) and all(r.vsd is not None for r in rows if r.has_estimate)
+    ev = Evaluation(rows, has_vsd=bool(rows) and has_vsd)
     for obj_id in sorted({r.obj_id for r in rows}):
         mine = [r for r in rows if r.obj_id == obj_id]
         d = models.info[obj_id].diameter

@@ -364,6 +364,10 @@ def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: Predic
     unknown = sorted(set(ids) - set(scene.im_ids))
     if unknown:
         raise InputError(f"im_ids {unknown[:10]} are not in {scene.path / 'scene_camera.json'}")
+    paths = {im_id: check_output_path(prediction_path(out_dir, im_id, obj_id), overwrite, scene.input_paths(),
+                                      what="prediction file") for im_id in ids}    # all before the first is written
+    for im_id in ids:
+        scene.image_path(im_id, "rgb")                  # a missing image stops the run before any output
     iterator = ids
     if progress:
         from tqdm import tqdm
@@ -371,7 +375,7 @@ def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: Predic
         iterator = tqdm(ids, desc=f"predict obj {obj_id}", unit="image")
     records = []
     for im_id in iterator:
-        path = check_output_path(prediction_path(out_dir, im_id, obj_id), overwrite, what="prediction file")
+        path = paths[im_id]
         rgb = scene.load_rgb(im_id)
         prob = detection_heatmap(net, rgb, obj_id, cfg)
         nocs, mask, box, others = predict_image(net, rgb, obj_id, cfg, model=model, prob=prob,

@@ -17,14 +17,17 @@ crop's loss is its smallest over the target's symmetric twins (:mod:`mirefine.ne
 from __future__ import annotations
 
 import json
+import math
+import pickle
 import time
+import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
-from ..io import atomic_path
+from ..io import atomic_path, load_npz, make_dir
 from .dpod import NetConfig, build_network, decode_bins, network_loss
 
 
@@ -127,17 +130,14 @@ def load_crops(folders) -> CropSet:
             raise InputError(f"{folder}: no shard_*.npz files (make them with `mirefine synth`)")
         for s in shards:
             try:
-                with np.load(s) as d:
-                    for key in ("rgb", "nocs", "mask", "obj_id"):
-                        if key not in d:
-                            raise InputError(f"{s}: missing array {key!r}")
-                    rgb.append(d["rgb"])
-                    nocs.append(d["nocs"])
-                    mask.append(d["mask"])
-                    obj.append(np.full(len(d["rgb"]), int(d["obj_id"])))
-                    which.append(np.full(len(d["rgb"]), f_index))
-            except (OSError, ValueError) as exc:
-                raise InputError(f"{s}: unreadable shard ({exc}); delete it and rerun `mirefine synth`") from None
+                d = load_npz(s, "synth shard", required=("rgb", "nocs", "mask", "obj_id"))
+            except InputError as exc:
+                raise InputError(f"{exc}; delete it and rerun `mirefine synth` (it resumes)") from None
+            rgb.append(d["rgb"])
+            nocs.append(d["nocs"])
+            mask.append(d["mask"])
+            obj.append(np.full(len(d["rgb"]), int(d["obj_id"])))
+            which.append(np.full(len(d["rgb"]), f_index))
             sources.append(str(s))
     sizes = {a.shape[1:] for a in rgb}
     if len(sizes) != 1:
@@ -205,8 +205,7 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
     """
     import torch
 
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = make_dir(out_dir, "training output folder")
     data = load_crops(folders)
     obj_ids = tuple(sorted(int(o) for o in np.unique(data.obj_id)))
     twins = None
@@ -337,7 +336,7 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
     save_model(net, out_dir / "model.pt")
     summary = {"crops": len(data), "train": int(len(train_idx)), "val": int(len(val_idx)), "obj_ids": list(obj_ids),
                "steps": config.steps, "seconds_this_run": elapsed, "final_loss": history["loss"][-1] if history["loss"] else None,
-               "val_nocs_mae": history["val"][-1][1] if history["val"] else None, "config": asdict(config),
+               "val_nocs_mae": _finite_or_none(history["val"][-1][1]) if history["val"] else None, "config": asdict(config),
                "device": str(device), "init_checkpoint": None if init_checkpoint is None else str(init_checkpoint),
                "folders": [str(f) for f in folders], "folder_weights": None if folder_weights is None else list(folder_weights)}
     with atomic_path(out_dir / "train.json") as tmp:
@@ -348,7 +347,9 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
         plot_lines(out_dir / "loss.png", {"training loss": history["loss"], "NOCS bin CE": history["nocs"]}, "step",
                    f"training on {len(data)} crops of objects {list(obj_ids)}")
     log(f"trained {config.steps} steps ({elapsed:.0f} s this run); final loss {summary['final_loss']:.3f}; "
-        f"val NOCS MAE {summary['val_nocs_mae']}; wrote {out_dir}/model.pt")
+        + (f"val NOCS MAE {summary['val_nocs_mae']:.4f}" if summary["val_nocs_mae"] is not None else
+           f"no validation error ({len(val_idx)} crop(s) held out, none with a predicted mask on the object)")
+        + f"; wrote {out_dir}/model.pt")
     return summary
 
 
@@ -360,6 +361,11 @@ def save_model(net, path) -> Path:
     with atomic_path(path) as tmp:
         torch.save({"model": state, "net_config": asdict(net.config)}, tmp)
     return Path(path)
+
+
+def _finite_or_none(value):
+    """A number for JSON: None (null) where it is NaN or inf, e.g. a validation error without validation crops."""
+    return float(value) if value is not None and math.isfinite(value) else None
 
 
 def load_network(path, obj_id: int | None = None):
@@ -382,11 +388,21 @@ def load_network(path, obj_id: int | None = None):
     try:
         state = torch.load(path, map_location="cpu", weights_only=False)
         cfg = NetConfig(**{**state["net_config"], "obj_ids": tuple(state["net_config"]["obj_ids"]), "pretrained": False})
-    except (KeyError, TypeError, RuntimeError, EOFError) as exc:
-        raise InputError(f"{path}: not a mirefine network checkpoint ({exc})") from None
+    except (KeyError, TypeError, RuntimeError, EOFError, ValueError, AttributeError, pickle.UnpicklingError,
+            zipfile.BadZipFile) as exc:
+        raise InputError(f"{path}: not a mirefine network checkpoint ({type(exc).__name__}: {exc})") from None
     if obj_id is not None and int(obj_id) not in cfg.obj_ids:
         raise InputError(f"{path}: this checkpoint serves objects {list(cfg.obj_ids)}, not obj_id {obj_id}")
     net = build_network(cfg)
-    net.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in state["model"].items()})
+    try:
+        weights = state["model"]
+        net.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in weights.items()})
+    except (KeyError, TypeError, AttributeError, RuntimeError) as exc:
+        first = str(exc).strip().splitlines()[:3]
+        raise InputError(f"{path}: its weights do not fit the network its settings describe ({type(exc).__name__}: "
+                         f"{' '.join(first)})") from None
+    bad = [k for k, v in net.state_dict().items() if v.is_floating_point() and not bool(torch.isfinite(v).all())]
+    if bad:
+        raise InputError(f"{path}: the checkpoint's weights hold NaN or inf ({len(bad)} tensors, e.g. {bad[0]!r})")
     net.eval()
     return net

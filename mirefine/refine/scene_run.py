@@ -132,6 +132,9 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4
         w2c = {i: gt[i].model_to_camera for i in frames}
     else:
         w2c = {i: scene.cameras[i].world_to_camera for i in frames}
+    if views > len(frames):
+        log(f"note: {views} views per group asked, but only {len(frames)} image(s) have predictions: one group of "
+            f"{len(frames)}")
     groups = group_views(np.stack([w2c[i] for i in frames]), views, strategy, seed)
     refiner = refiner or MultiViewRefiner(model, config, symmetries=symmetries_for(info, config.symmetry_steps))
     rng = np.random.default_rng(seed)

@@ -1,0 +1,268 @@
+"""No command writes over its inputs, none leaves partial outputs when it refuses, and damaged
+files get one-line errors that name them (found by trying users' mistakes on every command)."""
+import hashlib
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from mirefine.cli import main
+from mirefine.errors import InputError
+from mirefine.io import check_output_path, load_npz, make_dir
+
+
+def digest(folder):
+    """Every file under ``folder`` with its content hash: what must stay as it was."""
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+# ------------------------------------------------------------------------------ io
+def test_output_paths_refuse_input_folders_and_create_nothing_when_checked(tmp_path):
+    images = tmp_path / "rgb"
+    images.mkdir()
+    (images / "000000.png").write_bytes(b"a photo")
+    with pytest.raises(InputError, match=r"inside the input folder .*rgb; refusing to write among the inputs"):
+        check_output_path(images / "000000.png", overwrite=True, inputs=[images], what="--output")
+    with pytest.raises(InputError, match=r"--output .*000000.png is also an input"):
+        check_output_path(images / "000000.png", overwrite=True, inputs=[images / "000000.png"], what="--output")
+    with pytest.raises(InputError, match=r"--output .*x.csv: .*000000.png is a file, not a folder"):
+        check_output_path(images / "000000.png" / "x.csv", what="--output")
+    with pytest.raises(InputError, match=r"out .*000000.png is a file; expected a folder"):
+        make_dir(images / "000000.png", "out")
+    deep = tmp_path / "a" / "b" / "c.csv"
+    assert check_output_path(deep) == deep and not (tmp_path / "a").exists()      # checking makes no folder
+    assert make_dir(tmp_path / "a" / "b").is_dir()
+    assert (images / "000000.png").read_bytes() == b"a photo"
+
+
+def test_damaged_npz_files_get_one_line_errors_naming_them(tmp_path):
+    good = tmp_path / "good.npz"
+    np.savez(good, nocs=np.zeros((2, 2, 3)), mask=np.zeros((2, 2), bool))
+    assert set(load_npz(good, "prediction file", required=("nocs", "mask"))) == {"nocs", "mask"}
+    truncated = tmp_path / "truncated.npz"
+    truncated.write_bytes(good.read_bytes()[:200])
+    text = tmp_path / "text.npz"
+    text.write_text("not an archive\n")
+    bare = tmp_path / "bare.npy"
+    np.save(bare, np.zeros(3))
+    for path, message in ((truncated, r"truncated.npz: (not a readable prediction file|prediction file is damaged)"),
+                          (text, r"text.npz: not a readable prediction file \(expected a .npz archive of arrays\)$"),
+                          (bare, r"bare.npy: not a prediction file: a single .npy array"),
+                          (tmp_path / "none.npz", r"prediction file not found: .*none.npz")):
+        with pytest.raises(InputError, match=message):
+            load_npz(path, "prediction file", required=("nocs", "mask"))
+    with pytest.raises(InputError, match=r"good.npz: missing array 'cand' \(a prediction file holds nocs, cand"):
+        load_npz(good, "prediction file", required=("nocs", "cand"))
+
+
+def test_a_results_csv_that_is_not_text_or_has_a_nan_time_is_named(tmp_path):
+    from mirefine.data.results import HEADER, read_results
+
+    binary = tmp_path / "binary.csv"
+    binary.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(InputError, match=r"binary.csv: not a text CSV file \(byte 0 is not UTF-8\)"):
+        read_results(binary)
+    nan_time = tmp_path / "nan.csv"
+    nan_time.write_text(",".join(HEADER) + "\n2,3,1,1.0,1 0 0 0 1 0 0 0 1,0 0 500,nan\n")
+    with pytest.raises(InputError, match=r"nan.csv, line 2: non-finite value"):
+        read_results(nan_time)
+
+
+@pytest.mark.parametrize("name, content, message", [
+    ("scene_camera.json", [], r"scene_camera.json: expected a JSON object keyed by id, got a list"),
+    ("scene_gt.json", [1, 2], r"scene_gt.json: expected a JSON object keyed by id, got a list"),
+    ("scene_gt_info.json", {"0": 5}, r"scene_gt_info.json, image 0: expected a list of objects"),
+    ("depth_scale", "abc", r"scene_camera.json, image 0, field 'depth_scale': expected 1 numbers"),
+])
+def test_malformed_scene_json_is_named(tiny_bop, tmp_path, name, content, message):
+    from mirefine.data.bop import BopScene
+
+    _, scene_dir, _ = tiny_bop
+    scene = tmp_path / scene_dir.name
+    shutil.copytree(scene_dir, scene, ignore=shutil.ignore_patterns("pred"))
+    if name == "depth_scale":
+        cams = json.loads((scene / "scene_camera.json").read_text())
+        cams["0"]["depth_scale"] = content
+        (scene / "scene_camera.json").write_text(json.dumps(cams))
+    else:
+        (scene / name).write_text(json.dumps(content))
+    s = BopScene(scene, image_size=(640, 480))
+    with pytest.raises(InputError, match=message):
+        s.cameras, s.gt
+
+
+def test_models_info_symmetries_must_be_lists(tmp_path):
+    from mirefine.data.bop import load_models_info
+
+    path = tmp_path / "models_info.json"
+    path.write_text(json.dumps({"1": {"diameter": 10, "min_x": 0, "min_y": 0, "min_z": 0, "size_x": 1, "size_y": 1,
+                                      "size_z": 1, "symmetries_discrete": 5}}))
+    with pytest.raises(InputError, match=r"object 1, field 'symmetries_discrete': expected a list, got 5"):
+        load_models_info(path)
+
+
+# ------------------------------------------------------------------------------ commands
+def test_refine_never_writes_over_the_scene_or_its_init(tiny_bop, tmp_path, capsys):
+    from mirefine.data.results import PoseEstimate, write_results
+
+    models_dir, scene_dir, sc = tiny_bop
+    before = digest(scene_dir)
+    base = ["refine", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--views", "2",
+            "--quiet", "--overwrite"]
+    # the report beside SCENE/scene_gt.csv would be SCENE/scene_gt.json
+    assert main(base + ["-o", str(scene_dir / "scene_gt.csv")]) == 2
+    assert "report" in (err := capsys.readouterr().err) and "scene_gt.json is also an input" in err
+    assert main(base + ["-o", str(scene_dir / "pred" / "res.csv")]) == 2
+    assert "inside the input folder" in capsys.readouterr().err
+    init = tmp_path / "init.csv"
+    write_results(init, [PoseEstimate(3, i, 1, 1.0, sc.gt_poses[i][:3, :3], sc.gt_poses[i][:3, 3], 0.1)
+                         for i in range(6)])
+    kept = init.read_bytes()
+    assert main(base + ["--init", str(init), "-o", str(init)]) == 2
+    assert "is also an input" in capsys.readouterr().err
+    assert main(base + ["--init", str(tmp_path / "pnpp"), "-o", str(tmp_path / "r.csv")]) == 2
+    assert "--init " in (err := capsys.readouterr().err) and "expected 'pnp' or an existing BOP results CSV" in err
+    assert main(base + ["--checkpoint", str(init), "-o", str(tmp_path / "r.csv")]) == 2
+    assert "--checkpoint is used only by --group-detect" in capsys.readouterr().err
+    (tmp_path / "file").write_text("x")
+    assert main(base + ["-o", str(tmp_path / "file" / "r.csv")]) == 2
+    assert "file is a file, not a folder" in capsys.readouterr().err
+    assert init.read_bytes() == kept and digest(scene_dir) == before and not (tmp_path / "r.csv").exists()
+
+
+def test_eval_never_writes_over_its_results_and_says_when_nothing_matches(tiny_bop, tmp_path, capsys):
+    from mirefine.data.results import PoseEstimate, write_results
+
+    models_dir, scene_dir, sc = tiny_bop
+    res = tmp_path / "res.csv"
+    write_results(res, [PoseEstimate(3, i, 1, 1.0, sc.gt_poses[i][:3, :3], sc.gt_poses[i][:3, 3], 0.1)
+                        for i in range(6)])
+    kept = res.read_bytes()
+    base = ["eval", "--models", str(models_dir), "--scene", str(scene_dir), "--results", str(res), "--overwrite"]
+    for flag in ("-o", "--errors", "--plot"):
+        assert main(base + [flag, str(res)]) == 2
+        assert "is also an input" in capsys.readouterr().err
+    assert res.read_bytes() == kept
+    other = tmp_path / "other_scene.csv"
+    write_results(other, [PoseEstimate(7, i, 1, 1.0, sc.gt_poses[i][:3, :3], sc.gt_poses[i][:3, 3], 0.1)
+                          for i in range(6)])
+    assert main(base[:-3] + ["--results", str(other)]) == 0
+    out = capsys.readouterr().out
+    assert "holds no estimate for any target of scene 3" in out and "scene(s) [7]" in out
+    assert "AR_VSD" in out and "0.000" not in out.split("AR_VSD")[1].splitlines()[0]      # n/a without depth
+    empty = tmp_path / "targets.json"
+    empty.write_text("[]")
+    assert main(base[:-1] + ["--targets", str(empty)]) == 2
+    assert "nothing to evaluate: no target of scene 3 is left" in capsys.readouterr().err
+
+
+def test_overlay_and_render_gt_refuse_the_scene_before_writing(tiny_bop, tiny_scene_rgb, tmp_path, capsys):
+    from mirefine.data.results import PoseEstimate, write_results
+
+    models_dir, scene_dir, _, sc = tiny_scene_rgb
+    res = tmp_path / "res.csv"
+    write_results(res, [PoseEstimate(1, i, 1, 1.0, sc.gt_poses[i][:3, :3], sc.gt_poses[i][:3, 3], 0.1)
+                        for i in range(4)])
+    before = digest(scene_dir)
+    assert main(["overlay", "--models", str(models_dir), "--scene", str(scene_dir), "--results", str(res), "-o",
+                 str(scene_dir / "rgb"), "--overwrite"]) == 2            # its overlays are named like the photos
+    assert "overlay folder" in (err := capsys.readouterr().err) and "inside the input folder" in err
+    assert digest(scene_dir) == before
+    # render-gt: one existing output among many stops the run before the first file is written
+    models_dir, scene_dir, _ = tiny_bop
+    before = digest(scene_dir)
+    out = tmp_path / "gt"
+    out.mkdir()
+    (out / "000005_000001.npz").write_bytes(b"mine")
+    assert main(["render-gt", "--models", str(models_dir), "--scene", str(scene_dir), "-o", str(out), "--quiet"]) == 2
+    assert "000005_000001.npz already exists" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["000005_000001.npz"]
+    assert digest(scene_dir) == before
+
+
+def test_backgrounds_wants_an_npz_outside_its_photos(tmp_path, capsys):
+    import cv2
+
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    cv2.imwrite(str(photos / "a.png"), np.full((300, 300, 3), 90, np.uint8))
+    before = digest(photos)
+    assert main(["backgrounds", "--images", str(photos), "-o", str(photos / "a.png"), "--overwrite"]) == 2
+    assert "inside the input folder" in capsys.readouterr().err
+    assert main(["backgrounds", "--images", str(photos), "-o", str(tmp_path / "bank.zip")]) == 2
+    assert "expected a file name ending in .npz" in capsys.readouterr().err
+    assert digest(photos) == before and not (tmp_path / "bank.zip").exists()
+
+
+def test_predict_checks_every_output_and_image_before_writing(tiny_scene_rgb, tmp_path, capsys):
+    models_dir, scene_dir, ckpt, _ = tiny_scene_rgb
+    out = tmp_path / "pred"
+    out.mkdir()
+    (out / "000002_000001.npz").write_bytes(b"mine")
+    base = ["predict", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--checkpoint",
+            str(ckpt), "--quiet"]
+    assert main(base + ["-o", str(out)]) == 2
+    assert "000002_000001.npz already exists" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["000002_000001.npz"]
+    (scene_dir / "rgb" / "000003.png").unlink()
+    assert main(base + ["-o", str(tmp_path / "p2")]) == 2
+    assert "no rgb image for im_id 3" in capsys.readouterr().err and not (tmp_path / "p2").exists()
+    assert main(base + ["-o", str(scene_dir / "rgb")]) == 2
+    assert "inside the input folder" in capsys.readouterr().err
+
+
+def test_pipeline_checks_its_output_before_predicting(tiny_scene_rgb, tmp_path, capsys):
+    models_dir, scene_dir, ckpt, _ = tiny_scene_rgb
+    taken = tmp_path / "res.csv"
+    taken.write_text("mine")
+    for out, message in ((taken, "already exists"), (tmp_path / "res.txt", "expected a .csv")):
+        assert main(["pipeline", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1",
+                     "--checkpoint", str(ckpt), "--pred", str(tmp_path / "p"), "-o", str(out), "--quiet"]) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "p").exists() and taken.read_text() == "mine"
+
+
+def test_checkpoints_that_are_not_checkpoints_are_named(tmp_path, rgb_scene_writer, default_model):
+    import torch
+
+    from mirefine.nets.train import load_network
+
+    _, _, ckpt, _ = rgb_scene_writer(tmp_path / "s", default_model, seed=1)
+    text = tmp_path / "text.pt"
+    text.write_text("hello\n")
+    with pytest.raises(InputError, match=r"text.pt: not a mirefine network checkpoint \(UnpicklingError"):
+        load_network(text)
+    state = torch.load(ckpt, weights_only=False)
+    state["net_config"]["decoder_width"] = 32                 # settings that the weights do not fit
+    torch.save(state, tmp_path / "mismatch.pt")
+    with pytest.raises(InputError, match=r"mismatch.pt: its weights do not fit the network its settings describe"):
+        load_network(tmp_path / "mismatch.pt")
+    state = torch.load(ckpt, weights_only=False)
+    key = next(k for k, v in state["model"].items() if v.is_floating_point())
+    state["model"][key] = torch.full_like(state["model"][key], float("nan"))
+    torch.save(state, tmp_path / "nan.pt")
+    with pytest.raises(InputError, match=r"nan.pt: the checkpoint's weights hold NaN or inf"):
+        load_network(tmp_path / "nan.pt")
+
+
+def test_synth_settings_are_checked_and_an_unknown_object_writes_nothing(tiny_bop, tmp_path):
+    from mirefine.data.bop import BopModels
+    from mirefine.data.synth import SynthConfig, synthesize
+
+    for kwargs, message in (({"table_uv_scale": float("inf")}, "table_uv_scale must be positive and finite"),
+                            ({"clutter_spread": float("inf")}, "clutter_spread must be non-negative and finite"),
+                            ({"clutter": -2}, r"clutter \(--clutter\) must be a non-negative integer"),
+                            ({"distractors": -1}, r"distractors \(--distractors\) must be a non-negative integer")):
+        with pytest.raises(InputError, match=message):
+            SynthConfig(**kwargs)
+    models_dir, _, _ = tiny_bop
+    with pytest.raises(InputError, match=r"unknown obj_id 2: .* has models \[1\]"):
+        synthesize(BopModels(models_dir), 2, 10, tmp_path / "synth")
+    assert not (tmp_path / "synth").exists()
+
+
+@pytest.fixture
+def tiny_scene_rgb(tmp_path, default_model, rgb_scene_writer):
+    return rgb_scene_writer(tmp_path, default_model, seed=3)
