@@ -81,11 +81,11 @@ class AutolabelConfig:
             if int(v) != v or v < 1:
                 raise InputError(f"AutolabelConfig.{name} must be a positive integer, got {v!r}")
         if not 0.0 <= self.min_iou <= 1.0:
-            raise InputError(f"AutolabelConfig.min_iou must be in [0, 1], got {self.min_iou}")
+            raise InputError(f"AutolabelConfig.min_iou (--min-iou) must be in [0, 1], got {self.min_iou}")
         if not 0.0 < self.real_share <= 1.0:
             raise InputError(f"AutolabelConfig.real_share must be in (0, 1], got {self.real_share}")
         if self.min_agreeing_views > self.views:
-            raise InputError(f"AutolabelConfig.min_agreeing_views ({self.min_agreeing_views}) cannot exceed "
+            raise InputError(f"AutolabelConfig.min_agreeing_views (--min-agreeing-views {self.min_agreeing_views}) cannot exceed "
                              f"views ({self.views})")
 
 

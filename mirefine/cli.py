@@ -69,7 +69,10 @@ def cmd_render(args) -> int:
         raise MirefineError(f"--output {out}: expected a file name ending in .npz")
     width, height = args.size
     fx, fy, cx, cy = args.K
-    intr = Intrinsics(fx, fy, cx, cy, width, height)
+    try:
+        intr = Intrinsics(fx, fy, cx, cy, width, height)
+    except MirefineError as exc:
+        raise MirefineError(f"--K {' '.join(f'{v:g}' for v in args.K)} / --size {width}x{height}: {exc}") from None
     pose = rigid(args.R, args.t, "--R/--t")
     model = load_model(args.model, units=args.units, face_count=args.faces)
     renderer = MitsubaRenderer(model, width, height, variant=args.variant)

@@ -84,7 +84,7 @@ def test_a_view_labels_only_with_its_group_agreeing(unlabeled_scene, tmp_path, o
     partner = [c for c in agree["candidates"] if c["agreeing_views"] == 1]
     assert len(partner) == 1 and not partner[0]["kept"] and partner[0]["im_id"] != 1
     assert sorted(c["im_id"] for c in agree["candidates"] if c["kept"]) == sorted(set(range(4)) - {1, partner[0]["im_id"]})
-    with pytest.raises(InputError, match=r"min_agreeing_views \(3\) cannot exceed views \(2\)"):
+    with pytest.raises(InputError, match=r"min_agreeing_views \(--min-agreeing-views 3\) cannot exceed views \(2\)"):
         replace(FAST, min_agreeing_views=3)
 
 

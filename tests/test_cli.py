@@ -69,7 +69,7 @@ def test_render_argument_errors_name_the_argument(tmp_path, capsys, change, mess
 
 @pytest.mark.parametrize("change, message", [
     (("--R", "1 0 0 0 1 0 0 0 2"), "--R/--t rotation is not orthonormal"),
-    (("--K", "0 573 325 242"), "Intrinsics.fx must be > 0"),
+    (("--K", "0 573 325 242"), "--K 0 573 325 242 / --size 640x480: Intrinsics.fx must be > 0"),
 ])
 def test_render_value_errors_are_reported(tmp_path, capsys, change, message):
     args = render_args(tmp_path / "r.npz")

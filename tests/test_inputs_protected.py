@@ -251,8 +251,8 @@ def test_synth_settings_are_checked_and_an_unknown_object_writes_nothing(tiny_bo
     from mirefine.data.bop import BopModels
     from mirefine.data.synth import SynthConfig, synthesize
 
-    for kwargs, message in (({"table_uv_scale": float("inf")}, "table_uv_scale must be positive and finite"),
-                            ({"clutter_spread": float("inf")}, "clutter_spread must be non-negative and finite"),
+    for kwargs, message in (({"table_uv_scale": float("inf")}, r"table_uv_scale \(--table-uv-scale\) must be positive and finite"),
+                            ({"clutter_spread": float("inf")}, r"clutter_spread \(--clutter-spread\) must be non-negative and finite"),
                             ({"clutter": -2}, r"clutter \(--clutter\) must be a non-negative integer"),
                             ({"distractors": -1}, r"distractors \(--distractors\) must be a non-negative integer")):
         with pytest.raises(InputError, match=message):

@@ -215,13 +215,13 @@ def test_auto_exposure_sets_the_bright_level(lmo_dir):
 
 
 @pytest.mark.parametrize("field, value, message", [
-    ("smooth_shading", -1, "smooth_shading must be a non-negative integer"),
-    ("auto_exposure", (0.0, 1.0), r"auto_exposure must be None or \(low, high\)"),
-    ("auto_exposure", (0.9, 0.5), r"auto_exposure must be None or \(low, high\)"),
-    ("table_uv_scale", 0.0, "table_uv_scale must be positive"),
-    ("marker_board", 1.5, r"marker_board must be a share in \[0, 1\]"),
-    ("clutter_spread", -0.1, "clutter_spread must be non-negative"),
-    ("on_top", 1.2, r"on_top must be a share in \[0, 1\]"),
+    ("smooth_shading", -1, r"smooth_shading \(--smooth-shading\) must be a non-negative integer"),
+    ("auto_exposure", (0.0, 1.0), r"auto_exposure \(--auto-exposure\) must be None or \(low, high\)"),
+    ("auto_exposure", (0.9, 0.5), r"auto_exposure \(--auto-exposure\) must be None or \(low, high\)"),
+    ("table_uv_scale", 0.0, r"table_uv_scale \(--table-uv-scale\) must be positive"),
+    ("marker_board", 1.5, r"marker_board \(--marker-board\) must be a share in \[0, 1\]"),
+    ("clutter_spread", -0.1, r"clutter_spread \(--clutter-spread\) must be non-negative"),
+    ("on_top", 1.2, r"on_top \(--on-top\) must be a share in \[0, 1\]"),
 ])
 def test_synth_config_errors(field, value, message):
     with pytest.raises(InputError, match=message):

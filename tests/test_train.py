@@ -82,11 +82,11 @@ def test_blur_removes_pixel_speckle_and_its_settings_are_checked():
 
     assert roughness(soft) < 0.2 * roughness(sharp)
     assert abs(float(soft.mean()) - float(speckle.mean())) < 0.02           # blur keeps the mean
-    with pytest.raises(InputError, match=r"blur_sigma must be \(low, high\)"):
+    with pytest.raises(InputError, match=r"blur_sigma \(--blur-sigma\) must be \(low, high\)"):
         TrainConfig(blur_sigma=(2.0, 1.0))
-    with pytest.raises(InputError, match=r"blur_prob must be in \[0, 1\]"):
+    with pytest.raises(InputError, match=r"blur_prob \(--blur-prob\) must be in \[0, 1\]"):
         TrainConfig(blur_prob=1.5)
-    with pytest.raises(InputError, match=r"noise_std must be in \[0, 1\]"):
+    with pytest.raises(InputError, match=r"noise_std \(--noise-std\) must be in \[0, 1\]"):
         TrainConfig(noise_std=-0.1)
 
 
@@ -109,9 +109,9 @@ def test_noise_prob_leaves_clean_crops_clean_and_gamma_keeps_the_range():
     assert 0 <= float(curved.min()) and float(curved.max()) <= 1
     mids = curved[..., 8].mean((1, 2)) / ramp[..., 8].mean((1, 2))            # mid-tones move both ways
     assert float(mids.min()) < 0.8 and float(mids.max()) > 1.2
-    with pytest.raises(InputError, match=r"noise_prob must be in \[0, 1\]"):
+    with pytest.raises(InputError, match=r"noise_prob \(--noise-prob\) must be in \[0, 1\]"):
         TrainConfig(noise_prob=2.0)
-    with pytest.raises(InputError, match=r"gamma must be in \[0, 2\]"):
+    with pytest.raises(InputError, match=r"gamma \(--gamma\) must be in \[0, 2\]"):
         TrainConfig(gamma=-1.0)
 
 
@@ -133,7 +133,7 @@ def test_fine_tuning_from_a_checkpoint_with_folder_weights(tiny_data, tmp_path):
     assert any("fine-tuning" in m for m in logs) and s["obj_ids"] == base["obj_ids"] == [1, 9]
     tuned = load_network(tmp_path / "tuned" / "model.pt", obj_id=1)
     assert tuned.config.bins == 8                       # the checkpoint's network settings are kept
-    with pytest.raises(InputError, match="folder_weights must be 2 non-negative numbers"):
+    with pytest.raises(InputError, match=r"folder_weights \(--weights\) must be 2 non-negative numbers"):
         train(tiny_data, tmp_path / "x", cfg, folder_weights=[1.0], log=lambda m: None)
     with pytest.raises(InputError, match=r"serves objects \[1\]; the crops also hold \[9\]"):
         one = train(tiny_data[:1], tmp_path / "one", cfg, log=lambda m: None)

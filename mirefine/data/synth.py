@@ -109,24 +109,24 @@ class SynthConfig:
             if int(v) != v or v < 1:
                 raise InputError(f"SynthConfig.{name} must be a positive integer, got {v!r}")
         if int(self.smooth_shading) != self.smooth_shading or self.smooth_shading < 0:
-            raise InputError(f"SynthConfig.smooth_shading must be a non-negative integer, got {self.smooth_shading!r}")
+            raise InputError(f"SynthConfig.smooth_shading (--smooth-shading) must be a non-negative integer, got {self.smooth_shading!r}")
         if self.auto_exposure is not None:
             lo_hi = tuple(self.auto_exposure)
             if len(lo_hi) != 2 or not (0.0 < lo_hi[0] <= lo_hi[1]):
-                raise InputError(f"SynthConfig.auto_exposure must be None or (low, high) with 0 < low <= high, "
+                raise InputError(f"SynthConfig.auto_exposure (--auto-exposure) must be None or (low, high) with 0 < low <= high, "
                                  f"got {self.auto_exposure!r}")
         for name in ("clutter", "distractors"):
             v = getattr(self, name)
             if int(v) != v or v < 0:
                 raise InputError(f"SynthConfig.{name} (--{name}) must be a non-negative integer, got {v!r}")
         if not 0 < self.table_uv_scale < float("inf"):
-            raise InputError(f"SynthConfig.table_uv_scale must be positive and finite, got {self.table_uv_scale!r}")
+            raise InputError(f"SynthConfig.table_uv_scale (--table-uv-scale) must be positive and finite, got {self.table_uv_scale!r}")
         if not 0.0 <= self.marker_board <= 1.0:
-            raise InputError(f"SynthConfig.marker_board must be a share in [0, 1], got {self.marker_board!r}")
+            raise InputError(f"SynthConfig.marker_board (--marker-board) must be a share in [0, 1], got {self.marker_board!r}")
         if not 0 <= self.clutter_spread < float("inf"):
-            raise InputError(f"SynthConfig.clutter_spread must be non-negative and finite, got {self.clutter_spread!r}")
+            raise InputError(f"SynthConfig.clutter_spread (--clutter-spread) must be non-negative and finite, got {self.clutter_spread!r}")
         if not 0.0 <= self.on_top <= 1.0:
-            raise InputError(f"SynthConfig.on_top must be a share in [0, 1], got {self.on_top!r}")
+            raise InputError(f"SynthConfig.on_top (--on-top) must be a share in [0, 1], got {self.on_top!r}")
 
 
 def _yaw(angle: float) -> np.ndarray:

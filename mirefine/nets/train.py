@@ -93,15 +93,15 @@ class TrainConfig:
             if int(v) != v or v < 1:
                 raise InputError(f"TrainConfig.{name} must be a positive integer, got {v!r}")
         if not 0.0 <= self.blur_prob <= 1.0:
-            raise InputError(f"TrainConfig.blur_prob must be in [0, 1], got {self.blur_prob!r}")
+            raise InputError(f"TrainConfig.blur_prob (--blur-prob) must be in [0, 1], got {self.blur_prob!r}")
         if len(self.blur_sigma) != 2 or not 0.0 < self.blur_sigma[0] <= self.blur_sigma[1] <= 10.0:
-            raise InputError(f"TrainConfig.blur_sigma must be (low, high) with 0 < low <= high <= 10 px, got {self.blur_sigma!r}")
+            raise InputError(f"TrainConfig.blur_sigma (--blur-sigma) must be (low, high) with 0 < low <= high <= 10 px, got {self.blur_sigma!r}")
         if not 0.0 <= self.noise_std <= 1.0:
-            raise InputError(f"TrainConfig.noise_std must be in [0, 1], got {self.noise_std!r}")
+            raise InputError(f"TrainConfig.noise_std (--noise-std) must be in [0, 1], got {self.noise_std!r}")
         if not 0.0 <= self.noise_prob <= 1.0:
-            raise InputError(f"TrainConfig.noise_prob must be in [0, 1], got {self.noise_prob!r}")
+            raise InputError(f"TrainConfig.noise_prob (--noise-prob) must be in [0, 1], got {self.noise_prob!r}")
         if not 0.0 <= self.gamma <= 2.0:
-            raise InputError(f"TrainConfig.gamma must be in [0, 2], got {self.gamma!r}")
+            raise InputError(f"TrainConfig.gamma (--gamma) must be in [0, 2], got {self.gamma!r}")
 
 
 @dataclass
@@ -225,7 +225,7 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
     if folder_weights is not None:
         w = np.asarray(folder_weights, dtype=np.float64)
         if len(w) != len(folders) or not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
-            raise InputError(f"folder_weights must be {len(folders)} non-negative numbers (one per folder), got {list(folder_weights)}")
+            raise InputError(f"folder_weights (--weights) must be {len(folders)} non-negative numbers (one per folder), got {list(folder_weights)}")
         counts = np.bincount(data.folder[train_idx], minlength=len(folders)).astype(np.float64)
         per_crop = np.where(counts > 0, w / np.maximum(counts, 1), 0.0)
         probs = per_crop[data.folder[train_idx]]
