@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..geometry import Cameras, invert_rigid
-from ..io import refuse_inputs, atomic_path, check_output_path, make_dir, read_json, save_npz
+from ..io import atomic_path, check_output_path, make_dir, read_json, refuse_inputs, save_npz
 from .bop import BopModels, BopScene
 from .predictions import prediction_path
 
@@ -163,7 +163,7 @@ def overlay_results(models: BopModels, scene: BopScene, estimates, out_dir, obj_
     for e in estimates:
         if e.scene_id == scene.scene_id and (obj_ids is None or e.obj_id in obj_ids):
             by_image.setdefault(e.im_id, []).append(e)
-    for e in estimates:
+    for e in (e for group in by_image.values() for e in group):
         if e.obj_id not in models.info:
             raise InputError(f"unknown obj_id {e.obj_id} in the results: {models.path} has {sorted(models.info)}")
     paths = {im_id: check_output_path(out_dir / f"{im_id:06d}.png", overwrite, inputs, what="overlay output")
