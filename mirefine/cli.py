@@ -184,11 +184,16 @@ def cmd_eval(args) -> int:
     if args.errors:
         error_paths = {p: Path(args.errors) if len(args.results) == 1 else
                        Path(args.errors).with_name(f"{Path(args.errors).stem}_{Path(p).stem}.csv") for p in args.results}
+        if len(set(error_paths.values())) < len(error_paths):
+            raise MirefineError(f"--errors {args.errors}: results files with the same name would share one errors "
+                                f"file ({', '.join(str(p) for p in args.results)}); give them different names")
         for p in error_paths.values():              # all checked before the first is written
             check_output_path(p, args.overwrite, inputs=inputs, what="--errors")
     evaluations = {}
     for path in args.results:
         estimates = read_results(path)
+        if not estimates:
+            raise MirefineError(f"{path}: no estimate in the results file (only its header)")
         rows = compute_errors(models, scene, estimates, targets)
         if not rows:
             raise MirefineError(f"nothing to evaluate: no target of scene {scene.scene_id} is left "
@@ -198,7 +203,7 @@ def cmd_eval(args) -> int:
                   f"(its rows are for scene(s) {sorted({e.scene_id for e in estimates}) or 'none'}); every target fails")
         evaluations[path] = summarize(rows, models, has_vsd=scene.has_depth())
         if args.errors:
-            write_errors(error_paths[path], rows, args.overwrite)
+            print(f"wrote {write_errors(error_paths[path], rows, args.overwrite)}")
     names = [Path(p).stem for p in args.results]
     objs = sorted({o for ev in evaluations.values() for o in ev.per_object})
     any_ev = next(iter(evaluations.values()))

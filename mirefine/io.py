@@ -48,14 +48,20 @@ def _check_ancestors(path: Path, what: str) -> None:
             return
 
 
-def make_dir(path, what: str = "output folder", inputs: Iterable = ()) -> Path:
-    """Create the folder ``path`` (and its parents) for outputs, with a clear error when ``path``
-    or one of its ancestors is a file, or when it is (or lies in) one of the ``inputs`` folders."""
+def check_output_dir(path, what: str = "output folder", inputs: Iterable = ()) -> Path:
+    """Validate an output folder without creating it: an error when ``path`` or one of its
+    ancestors is a file, or when it is (or lies in) one of the ``inputs`` folders."""
     path = Path(path)
     refuse_inputs(path, inputs, what)
     if path.exists() and not path.is_dir():
         raise InputError(f"{what} {path} is a file; expected a folder")
     _check_ancestors(path, what)
+    return path
+
+
+def make_dir(path, what: str = "output folder", inputs: Iterable = ()) -> Path:
+    """:func:`check_output_dir`, then create the folder (and its parents)."""
+    path = check_output_dir(path, what, inputs)
     path.mkdir(parents=True, exist_ok=True)
     return path
 

@@ -74,7 +74,7 @@ def test_a_results_csv_that_is_not_text_or_has_a_nan_time_is_named(tmp_path):
     ("scene_camera.json", [], r"scene_camera.json: expected a JSON object keyed by id, got a list"),
     ("scene_gt.json", [1, 2], r"scene_gt.json: expected a JSON object keyed by id, got a list"),
     ("scene_gt_info.json", {"0": 5}, r"scene_gt_info.json, image 0: expected a list of objects"),
-    ("depth_scale", "abc", r"scene_camera.json, image 0, field 'depth_scale': expected 1 numbers"),
+    ("depth_scale", "abc", r"scene_camera.json, image 0, field 'depth_scale': expected 1 number, got 'abc'"),
 ])
 def test_malformed_scene_json_is_named(tiny_bop, tmp_path, name, content, message):
     from mirefine.data.bop import BopScene
@@ -152,6 +152,15 @@ def test_eval_never_writes_over_its_results_and_says_when_nothing_matches(tiny_b
     out = capsys.readouterr().out
     assert "holds no estimate for any target of scene 3" in out and "scene(s) [7]" in out
     assert "AR_VSD" in out and "0.000" not in out.split("AR_VSD")[1].splitlines()[0]      # n/a without depth
+    twin = tmp_path / "twin" / "res.csv"                # same file name: one errors file for both
+    twin.parent.mkdir()
+    shutil.copy(res, twin)
+    assert main(base[:-1] + ["--results", str(res), str(twin), "--errors", str(tmp_path / "e.csv"), "--overwrite"]) == 2
+    assert "would share one errors file" in capsys.readouterr().err and not list(tmp_path.glob("e_*.csv"))
+    header_only = tmp_path / "header.csv"
+    header_only.write_text(res.read_text().splitlines()[0] + "\n")
+    assert main(base[:-3] + ["--results", str(header_only)]) == 2
+    assert "header.csv: no estimate in the results file" in capsys.readouterr().err
     empty = tmp_path / "targets.json"
     empty.write_text("[]")
     assert main(base[:-1] + ["--targets", str(empty)]) == 2
@@ -169,6 +178,9 @@ def test_overlay_and_render_gt_refuse_the_scene_before_writing(tiny_bop, tiny_sc
     assert main(["overlay", "--models", str(models_dir), "--scene", str(scene_dir), "--results", str(res), "-o",
                  str(scene_dir / "rgb"), "--overwrite"]) == 2            # its overlays are named like the photos
     assert "overlay folder" in (err := capsys.readouterr().err) and "inside the input folder" in err
+    assert main(["overlay", "--models", str(models_dir), "--scene", str(scene_dir), "--results", str(res), "-o",
+                 str(scene_dir), "--overwrite"]) == 2
+    assert "is the input scene" in capsys.readouterr().err
     assert digest(scene_dir) == before
     # render-gt: one existing output among many stops the run before the first file is written
     models_dir, scene_dir, _ = tiny_bop

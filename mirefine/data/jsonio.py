@@ -22,15 +22,19 @@ def field(record: dict, key: str, where: str):
     return record[key]
 
 
+def _count(count: int) -> str:
+    return "1 number" if count == 1 else f"{count} numbers"
+
+
 def numbers(value, count: int, where: str):
     import numpy as np
 
     try:
         arr = np.asarray(value, dtype=np.float64).reshape(-1)
     except (TypeError, ValueError):
-        raise InputError(f"{where}: expected {count} numbers, got {value!r}") from None
+        raise InputError(f"{where}: expected {_count(count)}, got {value!r}") from None
     if arr.size != count:
-        raise InputError(f"{where}: expected {count} numbers, got {arr.size}")
+        raise InputError(f"{where}: expected {_count(count)}, got {arr.size}")
     if not np.all(np.isfinite(arr)):
         raise InputError(f"{where}: holds non-finite numbers")
     return arr

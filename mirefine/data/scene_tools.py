@@ -158,6 +158,8 @@ def overlay_results(models: BopModels, scene: BopScene, estimates, out_dir, obj_
 
     out_dir = Path(out_dir)
     inputs = [*scene.input_paths(), models.path]
+    if out_dir.resolve() == scene.path.resolve():
+        raise InputError(f"overlay folder {out_dir} is the input scene; choose a folder of its own")
     refuse_inputs(out_dir, inputs, "overlay folder")
     by_image: dict = {}
     for e in estimates:

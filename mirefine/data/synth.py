@@ -31,7 +31,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..geometry import Cameras, Intrinsics, invert_rigid, look_at
-from ..io import atomic_path, make_dir, read_json
+from ..io import atomic_path, check_output_dir, make_dir, read_json
 
 NOCS_SCALE = 65535.0
 
@@ -486,12 +486,13 @@ def synthesize(models, obj_id: int, count: int, out_dir, config: SynthConfig = S
         raise InputError(f"count must be a positive integer, got {count!r}")
     if obj_id not in models.info:
         raise InputError(f"unknown obj_id {obj_id}: {models.path} has models {sorted(models.info)}")
-    make_dir(out_dir, "synth output folder")
+    check_output_dir(out_dir, "synth output folder")
     bank = None
     if backgrounds is not None:
         from .backgrounds import BackgroundBank
 
         bank = BackgroundBank.load(backgrounds)
+    make_dir(out_dir, "synth output folder")
     manifest = {"obj_id": obj_id, "seed": seed, "config": asdict(config), "models": str(models.path),
                 "backgrounds": None if bank is None else {"path": str(bank.path), "patches": len(bank)}}
     mpath = out_dir / "synth.json"

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..io import atomic_path, load_npz, make_dir
+from ..io import atomic_path, check_output_dir, load_npz, make_dir
 from .dpod import NetConfig, build_network, decode_bins, network_loss
 
 
@@ -205,7 +205,7 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
     """
     import torch
 
-    out_dir = make_dir(out_dir, "training output folder")
+    out_dir = check_output_dir(out_dir, "training output folder")      # made once the inputs have loaded
     data = load_crops(folders)
     obj_ids = tuple(sorted(int(o) for o in np.unique(data.obj_id)))
     twins = None
@@ -246,6 +246,7 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
     opt = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda k: 0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * min(k, config.steps) / config.steps)))
+    make_dir(out_dir, "training output folder")
     ckpt = out_dir / "checkpoint.pt"
     history = {"step": [], "loss": [], "mask": [], "nocs": [], "val": []}
     step = 0
