@@ -205,6 +205,8 @@ def cmd_eval(args) -> int:
         if args.errors:
             print(f"wrote {write_errors(error_paths[path], rows, args.overwrite)}")
     names = [Path(p).stem for p in args.results]
+    if len(set(names)) < len(names):                # same file names in different folders: tell the columns apart
+        names = [str(p) for p in args.results]
     objs = sorted({o for ev in evaluations.values() for o in ev.per_object})
     any_ev = next(iter(evaluations.values()))
     print(f"scene {scene.scene_id}: {len(any_ev.rows)} targets; success = ADD (ADD-S for symmetric objects) "

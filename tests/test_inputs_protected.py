@@ -157,6 +157,9 @@ def test_eval_never_writes_over_its_results_and_says_when_nothing_matches(tiny_b
     shutil.copy(res, twin)
     assert main(base[:-1] + ["--results", str(res), str(twin), "--errors", str(tmp_path / "e.csv"), "--overwrite"]) == 2
     assert "would share one errors file" in capsys.readouterr().err and not list(tmp_path.glob("e_*.csv"))
+    assert main(base[:-1] + ["--results", str(res), str(twin)]) == 0
+    header = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("object"))
+    assert str(res) in header and str(twin) in header          # the two columns named apart
     header_only = tmp_path / "header.csv"
     header_only.write_text(res.read_text().splitlines()[0] + "\n")
     assert main(base[:-3] + ["--results", str(header_only)]) == 2
