@@ -112,6 +112,27 @@ def _refine_outputs(args, scene) -> tuple[Path, Path]:
     return out, check_output_path(out.with_suffix(".json"), args.overwrite, inputs=inputs, what="report")
 
 
+def _check_init_poses(path, init: dict, models, scene, obj_id: int) -> None:
+    """Refuse starting poses that put the object's box centre behind the camera, nearer than its
+    diameter or far outside the image (a pose from another dataset's units or a placeholder row)."""
+    info = models.info[obj_id] if obj_id in models.info else None
+    if info is None:
+        return                                            # refine_scene names the unknown object
+    centre = info.bbox_min + info.bbox_size / 2
+    for im_id, T in sorted(init.items()):
+        if im_id not in scene.cameras:
+            continue
+        k = scene.cameras[im_id].intrinsics
+        c = T[:3, :3] @ centre + T[:3, 3]
+        u, v = (k.fx * c[0] / c[2] + k.cx, k.fy * c[1] / c[2] + k.cy) if c[2] > 0 else (np.nan, np.nan)
+        inside = -k.width <= u <= 2 * k.width and -k.height <= v <= 2 * k.height
+        if not (c[2] >= info.diameter and inside):
+            raise MirefineError(f"--init {path}: the pose of obj_id {obj_id} in image {im_id} puts the object's centre "
+                                f"at {np.round(c, 1).tolist()} mm in the camera frame; expected it at least one diameter "
+                                f"({info.diameter:.0f} mm) in front of the camera and projecting near the image "
+                                "(translations in mm, as BOP results are)")
+
+
 def cmd_refine(args) -> int:
     from .data.bop import BopModels, BopScene
     from .data.results import read_results, write_results
@@ -130,6 +151,7 @@ def cmd_refine(args) -> int:
                 and e.scene_id == scene.scene_id}
         if not init:
             raise MirefineError(f"--init {args.init}: no pose of obj_id {args.obj_id} in scene {scene.scene_id}")
+        _check_init_poses(args.init, init, models, scene, args.obj_id)
     if args.command == "refine" and args.checkpoint is not None and not args.group_detect:
         raise MirefineError("--checkpoint is used only by --group-detect (the multi-view detection); add "
                             "--group-detect or leave --checkpoint out")

@@ -124,6 +124,12 @@ def test_refine_never_writes_over_the_scene_or_its_init(tiny_bop, tmp_path, caps
     assert "is also an input" in capsys.readouterr().err
     assert main(base + ["--init", str(tmp_path / "pnpp"), "-o", str(tmp_path / "r.csv")]) == 2
     assert "--init " in (err := capsys.readouterr().err) and "expected 'pnp' or an existing BOP results CSV" in err
+    for t in ([0.0, 0.0, 0.0], [1e300, 0.0, 500.0], [0.0, 0.0, -500.0]):   # at the camera, off the image, behind it
+        bad = tmp_path / "bad_init.csv"
+        write_results(bad, [PoseEstimate(3, i, 1, 1.0, sc.gt_poses[i][:3, :3], np.array(t), 0.1) for i in range(6)],
+                      overwrite=True)
+        assert main(base + ["--init", str(bad), "-o", str(tmp_path / "r.csv")]) == 2
+        assert "the pose of obj_id 1 in image 0 puts the object's centre" in capsys.readouterr().err
     assert main(base + ["--checkpoint", str(init), "-o", str(tmp_path / "r.csv")]) == 2
     assert "--checkpoint is used only by --group-detect" in capsys.readouterr().err
     (tmp_path / "file").write_text("x")
