@@ -221,8 +221,7 @@ def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
     net = net or start
     obj_ids = list(start.config.obj_ids) if obj_ids is None else [int(o) for o in obj_ids]
     for o in obj_ids:
-        if o not in models.info:
-            raise InputError(f"unknown obj_id {o}: {models.path} has models {sorted(models.info)}")
+        models.info_of(o)
         if o not in start.config.obj_ids:
             raise InputError(f"{checkpoint}: this checkpoint serves objects {list(start.config.obj_ids)}, not obj_id {o}")
     ids = scene.im_ids if im_ids is None else sorted(int(i) for i in im_ids)

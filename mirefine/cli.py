@@ -115,16 +115,16 @@ def _refine_outputs(args, scene) -> tuple[Path, Path]:
 def _check_init_poses(path, init: dict, models, scene, obj_id: int) -> None:
     """Refuse starting poses that put the object's box centre behind the camera, nearer than its
     diameter or far outside the image (a pose from another dataset's units or a placeholder row)."""
-    info = models.info[obj_id] if obj_id in models.info else None
-    if info is None:
-        return                                            # refine_scene names the unknown object
-    centre = info.bbox_min + info.bbox_size / 2
+    from .geometry import project_points, transform_points
+
+    info = models.info_of(obj_id)
+    centre = (info.bbox_min + info.bbox_size / 2)[None]
     for im_id, T in sorted(init.items()):
         if im_id not in scene.cameras:
             continue
         k = scene.cameras[im_id].intrinsics
-        c = T[:3, :3] @ centre + T[:3, 3]
-        u, v = (k.fx * c[0] / c[2] + k.cx, k.fy * c[1] / c[2] + k.cy) if c[2] > 0 else (np.nan, np.nan)
+        c = transform_points(T, centre)[0]
+        u, v = project_points(centre, T, k)[0]             # NaN behind the camera
         inside = -k.width <= u <= 2 * k.width and -k.height <= v <= 2 * k.height
         if not (c[2] >= info.diameter and inside):
             raise MirefineError(f"--init {path}: the pose of obj_id {obj_id} in image {im_id} puts the object's centre "
@@ -163,10 +163,9 @@ def cmd_refine(args) -> int:
         from .nets.predict import BUNDLED_CHECKPOINT
         from .nets.train import load_network
 
-        if args.obj_id not in models.info:
-            raise MirefineError(f"unknown obj_id {args.obj_id}: {models.path} has models {sorted(models.info)}")
+        diameter = models.info_of(args.obj_id).diameter
         net = load_network(args.checkpoint or BUNDLED_CHECKPOINT, obj_id=args.obj_id)
-        detector = GroupDetector(net, args.obj_id, models.info[args.obj_id].diameter, scene.load_rgb)
+        detector = GroupDetector(net, args.obj_id, diameter, scene.load_rgb)
     t0 = time.perf_counter()
     estimates, reports = refine_scene(models, scene, args.obj_id, views=args.views, strategy=args.strategy,
                                       seed=args.seed, config=config, pred_dir=args.pred, init_poses=init,
@@ -355,8 +354,7 @@ def cmd_predict(args) -> int:
     from .nets.predict import predict_scene
 
     models = BopModels(args.models)
-    if args.obj_id not in models.info:
-        raise MirefineError(f"unknown obj_id {args.obj_id}: {models.path} has models {sorted(models.info)}")
+    models.info_of(args.obj_id)
     scene = BopScene(args.scene)
     records = predict_scene(scene, args.obj_id, args.checkpoint, args.output, overwrite=args.overwrite,
                             progress=not args.quiet, model=models.load(args.obj_id))

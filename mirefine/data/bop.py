@@ -328,15 +328,19 @@ class BopModels:
         self.info = load_models_info(info_path)
         self._cache: dict = {}
 
+    def info_of(self, obj_id: int) -> ModelInfo:
+        """``obj_id``'s models_info entry, or an error listing the objects there are."""
+        if obj_id not in self.info:
+            raise InputError(f"unknown obj_id {obj_id}: {self.path} has models {sorted(self.info)}")
+        return self.info[obj_id]
+
     def model_path(self, obj_id: int) -> Path:
         return self.path / f"obj_{obj_id:06d}.ply"
 
     def load(self, obj_id: int, face_count: int | None = None) -> ObjectModel:
         key = (obj_id, face_count)
         if key not in self._cache:
-            if obj_id not in self.info:
-                raise InputError(f"unknown obj_id {obj_id}: {self.path} has models {sorted(self.info)}")
-            info = self.info[obj_id]
+            info = self.info_of(obj_id)
             model = load_model(self.model_path(obj_id), units="mm", bbox_min=info.bbox_min,
                                bbox_size=info.bbox_size, diameter=info.diameter, face_count=face_count)
             self._cache[key] = model

@@ -271,8 +271,7 @@ class SynthGenerator:
         from .backgrounds import BackgroundBank
 
         self.mi = use_variant()
-        if obj_id not in models.info:
-            raise InputError(f"unknown obj_id {obj_id}: {models.path} has models {sorted(models.info)}")
+        models.info_of(obj_id)
         if backgrounds is not None and not isinstance(backgrounds, BackgroundBank):
             backgrounds = BackgroundBank.load(backgrounds)
         self.models, self.obj_id, self.config, self.seed, self.bank = models, obj_id, config, seed, backgrounds
@@ -484,8 +483,7 @@ def synthesize(models, obj_id: int, count: int, out_dir, config: SynthConfig = S
     out_dir = Path(out_dir)
     if int(count) != count or count < 1:
         raise InputError(f"count must be a positive integer, got {count!r}")
-    if obj_id not in models.info:
-        raise InputError(f"unknown obj_id {obj_id}: {models.path} has models {sorted(models.info)}")
+    models.info_of(obj_id)
     check_output_dir(out_dir, "synth output folder")
     bank = None
     if backgrounds is not None:

@@ -99,9 +99,7 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4
     """
     if relative_poses not in RELATIVE_POSE_SOURCES:
         raise InputError(f"relative_poses must be one of {RELATIVE_POSE_SOURCES}, got {relative_poses!r}")
-    if obj_id not in models.info:
-        raise InputError(f"unknown obj_id {obj_id}: {models.path} has models {sorted(models.info)}")
-    info = models.info[obj_id]
+    info = models.info_of(obj_id)
     model = models.load(obj_id)
     pred_dir = Path(pred_dir) if pred_dir is not None else scene.path / "pred"
     if not pred_dir.is_dir():
