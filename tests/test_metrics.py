@@ -27,8 +27,10 @@ def test_against_slow_references(pts, rng):
     t1, t2 = rng.normal(size=3) * 10, rng.normal(size=3) * 10
     a, b = pts @ R1.T + t1, pts @ R2.T + t2
     assert add(R1, t1, R2, t2, pts) == pytest.approx(np.mean([np.linalg.norm(x - y) for x, y in zip(a, b)]))
-    slow_adi = np.mean([min(np.linalg.norm(x - y) for y in b) for x in a])
+    slow_adi = np.mean([min(np.linalg.norm(x - y) for x in a) for y in b])      # over the ground-truth points
     assert adi(R1, t1, R2, t2, pts) == pytest.approx(slow_adi)
+    reversed_adi = np.mean([min(np.linalg.norm(x - y) for y in b) for x in a])  # over the estimate's: not BOP's
+    assert abs(reversed_adi - slow_adi) > 1e-3 * slow_adi                       # so the check tells them apart
     angle = np.degrees(np.arccos((np.trace(R1 @ R2.T) - 1) / 2))
     assert rotation_error_deg(R1, R2) == pytest.approx(angle)
     K = np.array([[500, 0, 320], [0, 510, 240], [0, 0, 1.0]])

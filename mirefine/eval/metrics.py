@@ -22,12 +22,13 @@ def add(R_est, t_est, R_gt, t_gt, points) -> float:
 
 
 def adi(R_est, t_est, R_gt, t_gt, points) -> float:
-    """ADD-S / ADI: mean distance from each estimated model point to the *closest* ground-truth
-    model point (for symmetric objects). Units: those of ``points``/``t``."""
+    """ADD-S / ADI: mean distance from each ground-truth model point to the *closest* estimated
+    model point (for symmetric objects), as bop_toolkit's ``adi``: the mean runs over the
+    ground-truth points. Units: those of ``points``/``t``."""
     from scipy.spatial import cKDTree
 
     p = np.asarray(points, dtype=np.float64)
-    dist, _ = cKDTree(_transform(p, R_gt, t_gt)).query(_transform(p, R_est, t_est), k=1)
+    dist, _ = cKDTree(_transform(p, R_est, t_est)).query(_transform(p, R_gt, t_gt), k=1)
     return float(dist.mean())
 
 
