@@ -191,9 +191,11 @@ def cmd_refine(args) -> int:
 def cmd_eval(args) -> int:
     from .data.bop import BopModels, BopScene, load_targets
     from .data.results import read_results
-    from .eval.scores import compute_errors, summarize, write_errors
+    from .eval.scores import compute_errors, split_by_visibility, summarize, targets_for, write_errors
     from .io import atomic_path, check_output_path
 
+    if not 0.0 <= args.visib_gt_min <= 1.0:
+        raise MirefineError(f"--visib-gt-min must be in [0, 1] (BOP 2019: 0.1), got {args.visib_gt_min}")
     models = BopModels(args.models)
     scene = BopScene(args.scene)
     targets = load_targets(args.targets) if args.targets else None
@@ -215,7 +217,13 @@ def cmd_eval(args) -> int:
         estimates = read_results(path)
         if not estimates:
             raise MirefineError(f"{path}: no estimate in the results file (only its header)")
-        rows = compute_errors(models, scene, estimates, targets)
+        rows = compute_errors(models, scene, estimates, targets, visib_gt_min=args.visib_gt_min)
+        if path == args.results[0]:
+            dropped = split_by_visibility(scene, targets_for(scene, estimates, targets), args.visib_gt_min)[1]
+            if dropped:
+                print(f"note: {len(dropped)} target(s) less than {args.visib_gt_min:g} visible (scene_gt_info's "
+                      f"visib_fract) are left out, as BOP does (--visib-gt-min 0 keeps them): "
+                      + ", ".join(f"im {i} obj {o}" for i, o in dropped[:5]) + (" ..." if len(dropped) > 5 else ""))
         if not rows:
             raise MirefineError(f"nothing to evaluate: no target of scene {scene.scene_id} is left "
                                 f"({'--targets ' + str(args.targets) if args.targets else scene.path / 'scene_gt.json'})")
@@ -474,6 +482,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results", required=True, type=Path, nargs="+", help="one or more BOP results CSVs")
     p.add_argument("--targets", type=Path, default=None, help="BOP targets JSON (default: all annotated instances)")
     p.add_argument("--errors", type=Path, default=None, help="per-estimate errors CSV")
+    p.add_argument("--visib-gt-min", type=float, default=0.1,
+                   help="leave out targets less visible than this (scene_gt_info's visib_fract; BOP 2019: 0.1; 0 keeps all)")
     p.add_argument("-o", "--output", type=Path, default=None, help="summary JSON")
     p.add_argument("--plot", type=Path, default=None, help="bar plot PNG of ADD(-S) per object")
     p.add_argument("--overwrite", action="store_true")

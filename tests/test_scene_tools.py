@@ -140,3 +140,51 @@ def test_overlay_on_lmo(lmo_dir, lmo_small, tmp_path):
     assert main(["overlay", "--models", str(lmo_dir / "models_eval"), "--scene", str(scene_dir), "--results", str(res),
                  "-o", str(tmp_path / "ov")]) == 0
     assert (tmp_path / "ov" / "000003.png").stat().st_size > 10000
+
+
+def test_mean_recalls_pool_every_target_as_bop_does():
+    """bop_toolkit's AR is the recall over all targets at once: 41 wrong targets of one object and
+    50 right ones of another give 50 / 91, not the mean of the objects' recalls (0.5)."""
+    from types import SimpleNamespace
+
+    from mirefine.eval.scores import ErrorRow, summarize
+
+    info = {1: SimpleNamespace(diameter=100.0, is_symmetric=False), 5: SimpleNamespace(diameter=200.0, is_symmetric=False)}
+    wrong = [ErrorRow(2, i, 1) for i in range(41)]                                   # no estimate: inf errors
+    right = [ErrorRow(2, i, 5, add=0.0, adi=0.0, mssd=0.0, mspd=0.0, re_deg=0.0, te_mm=0.0, has_estimate=True)
+             for i in range(50)]
+    ev = summarize(wrong + right, SimpleNamespace(info=info), has_vsd=False)
+    assert ev.per_object[1]["ar_mssd"] == 0.0 and ev.per_object[5]["ar_mssd"] == 1.0
+    assert ev.mean["ar_mssd"] == pytest.approx(50 / 91) and ev.mean["ar_mspd"] == pytest.approx(50 / 91)
+    assert ev.mean["add_pct"] == pytest.approx(50.0)                                 # the papers' mean over objects
+    # MSSD thresholds scale with each target's own diameter: 15 mm passes 7 of 10 at 100 mm, 9 of 10 at 200 mm
+    mid = [ErrorRow(2, 0, 1, mssd=15.0, has_estimate=True), ErrorRow(2, 0, 5, mssd=15.0, has_estimate=True)]
+    ev = summarize(mid, SimpleNamespace(info=info), has_vsd=False)
+    assert ev.mean["ar_mssd"] == pytest.approx(np.mean([ev.per_object[1]["ar_mssd"], ev.per_object[5]["ar_mssd"]]))
+    assert ev.per_object[1]["ar_mssd"] == pytest.approx(0.7) and ev.per_object[5]["ar_mssd"] == pytest.approx(0.9)
+
+
+def test_targets_below_the_visibility_minimum_are_left_out(lmo_dir, tmp_path, capsys):
+    """BOP 2019 leaves out targets less than 10% visible: LM-O image 119's eggbox is 2.5% visible."""
+    from mirefine.eval.scores import compute_errors
+
+    scene_dir = lmo_dir / "test" / "000002"
+    scene, models = BopScene(scene_dir), BopModels(lmo_dir / "models_eval")
+    assert scene.gt_of(10)[119].visib_fract < 0.1 <= scene.gt_of(10)[124].visib_fract
+    g = scene.gt_of(10)[124]
+    est = [PoseEstimate(2, 124, 10, 1.0, g.model_to_camera[:3, :3], g.model_to_camera[:3, 3])]
+    targets = [{"scene_id": 2, "im_id": i, "obj_id": 10, "inst_count": 1} for i in (119, 124)]
+    assert [(r.im_id, r.has_estimate) for r in compute_errors(models, scene, est, targets)] == [(124, True)]
+    kept = compute_errors(models, scene, est, targets, visib_gt_min=0.0)
+    assert [(r.im_id, r.has_estimate) for r in kept] == [(119, False), (124, True)]
+    res, tfile = write_results(tmp_path / "r.csv", est), tmp_path / "targets.json"
+    tfile.write_text(json.dumps(targets))
+    base = ["eval", "--models", str(lmo_dir / "models_eval"), "--scene", str(scene_dir), "--results", str(res),
+            "--targets", str(tfile)]
+    assert main(base) == 0
+    out = capsys.readouterr().out
+    assert "1 target(s) less than 0.1 visible" in out and "im 119 obj 10" in out and "1 targets" in out
+    assert main(base + ["--visib-gt-min", "0"]) == 0
+    assert "2 targets" in capsys.readouterr().out
+    assert main(base + ["--visib-gt-min", "1.5"]) == 2
+    assert "--visib-gt-min must be in [0, 1]" in capsys.readouterr().err

@@ -6,6 +6,12 @@ ADD(-S) criterion, and BOP's average recalls (AR_MSSD, AR_MSPD, AR_VSD and their
 * Each target (image, object) is matched with the estimate of the highest score (BOP's
   single-instance case, as in LM-O); a target without an estimate counts as wrong for every
   threshold.
+* Targets whose ground truth is less than ``visib_gt_min`` visible (scene_gt_info's
+  ``visib_fract``; BOP 2019: 0.1) are left out, as bop_toolkit's ``eval_calc_scores`` does; an
+  instance without ``visib_fract`` is kept.
+* The mean AR_* are BOP's: the recall over all targets of all objects at once (bop_toolkit's
+  ``scores['recall']``), not the mean of the per-object recalls; the mean ADD(-S) success is the
+  mean over objects, as in the papers' tables.
 * Recall thresholds (BOP 2019): MSSD 0.05..0.5 x diameter; MSPD 5..50 px for a 640-pixel-wide
   image (bop_toolkit normalizes the MSPD error by 640 / image width; same thing as scaling the
   thresholds by width / 640); VSD: tau 0.05..0.5 x thresholds 0.05..0.5, delta 15 mm.
@@ -25,6 +31,7 @@ from ..io import atomic_path, check_output_path
 from .metrics import add, adi, mspd, mssd, rotation_error_deg, symmetry_transformations, translation_error
 from .vsd import VSD_DELTA_MM, VSD_TAUS, vsd_errors
 
+VISIB_GT_MIN = 0.1                                                      # BOP 2019
 MSSD_THRESHOLDS = tuple(np.round(np.arange(0.05, 0.51, 0.05), 2))       # x diameter
 MSPD_THRESHOLDS = tuple(float(x) for x in np.arange(5, 51, 5))          # px at 640 width
 VSD_THRESHOLDS = tuple(np.round(np.arange(0.05, 0.51, 0.05), 2))
@@ -60,7 +67,8 @@ class Evaluation:
 
 def targets_for(scene: BopScene, estimates, targets=None) -> list[tuple[int, int]]:
     """``(im_id, obj_id)`` pairs to score: the given BOP targets of this scene, else every
-    annotated instance of the objects that appear in the estimates."""
+    annotated instance of the objects that appear in the estimates (before the visibility rule,
+    :func:`split_by_visibility`)."""
     if targets is not None:
         out = [(t["im_id"], t["obj_id"]) for t in targets if t["scene_id"] == scene.scene_id]
     else:
@@ -69,9 +77,24 @@ def targets_for(scene: BopScene, estimates, targets=None) -> list[tuple[int, int
     return sorted(set(out))
 
 
+def split_by_visibility(scene: BopScene, pairs, visib_gt_min: float = VISIB_GT_MIN):
+    """``(kept, dropped)`` target pairs: dropped are those whose ground truth has a ``visib_fract``
+    below ``visib_gt_min`` (bop_toolkit's ``visib_gt_min``); pairs without ground truth or without
+    ``visib_fract`` are kept (:func:`compute_errors` names the missing ground truth)."""
+    if not np.isfinite(visib_gt_min) or not 0.0 <= visib_gt_min <= 1.0:
+        raise InputError(f"visib_gt_min must be in [0, 1], got {visib_gt_min}")
+    kept, dropped = [], []
+    for im_id, obj_id in pairs:
+        gt = scene.gt_of(obj_id).get(im_id)
+        low = gt is not None and gt.visib_fract is not None and gt.visib_fract < visib_gt_min
+        (dropped if low else kept).append((im_id, obj_id))
+    return kept, dropped
+
+
 def compute_errors(models: BopModels, scene: BopScene, estimates, targets=None, with_vsd: bool | None = None,
-                   renderer_faces: int | None = None) -> list[ErrorRow]:
-    """One :class:`ErrorRow` per target (see the module docstring)."""
+                   renderer_faces: int | None = None, visib_gt_min: float = VISIB_GT_MIN) -> list[ErrorRow]:
+    """One :class:`ErrorRow` per target that is at least ``visib_gt_min`` visible (see the module
+    docstring; 0 keeps every target)."""
     best: dict = {}
     for e in estimates:
         if e.scene_id != scene.scene_id:
@@ -79,7 +102,7 @@ def compute_errors(models: BopModels, scene: BopScene, estimates, targets=None, 
         key = (e.im_id, e.obj_id)
         if key not in best or e.score > best[key].score:
             best[key] = e
-    pairs = targets_for(scene, estimates, targets)
+    pairs, _ = split_by_visibility(scene, targets_for(scene, estimates, targets), visib_gt_min)
     with_vsd = scene.has_depth() if with_vsd is None else with_vsd
     syms, renderers = {}, {}
     width = scene.image_size[0]
@@ -131,7 +154,8 @@ def _vsd(models, scene, obj_id, im_id, est, gt, renderers, faces):
 
 
 def summarize(rows, models: BopModels, symmetric_objects=None, has_vsd: bool | None = None) -> Evaluation:
-    """Per-object Linemod ADD(-S) success (%) and recalls; means over objects. ``has_vsd``: whether
+    """Per-object Linemod ADD(-S) success (%) and recalls; the mean success over objects and the
+    recalls over all targets at once (BOP's, see the module docstring). ``has_vsd``: whether
     VSD was computed (the scene has depth; :func:`compute_errors`' ``with_vsd``); by default, whether
     every estimate carries it (and there is one)."""
     symmetric = {o for o, i in models.info.items() if i.is_symmetric} if symmetric_objects is None else set(symmetric_objects)
@@ -146,22 +170,29 @@ def summarize(rows, models: BopModels, symmetric_objects=None, has_vsd: bool | N
         mspd_e = np.array([r.mspd for r in mine])
         res = {"targets": len(mine), "estimates": sum(r.has_estimate for r in mine),
                "add_pct": 100.0 * float(np.mean(err < 0.1 * d)),
-               "metric": "ADD-S" if obj_id in symmetric else "ADD",
-               "ar_mssd": float(np.mean([np.mean(mssd_e < th * d) for th in MSSD_THRESHOLDS])),
-               "ar_mspd": float(np.mean([np.mean(mspd_e < th) for th in MSPD_THRESHOLDS]))}
-        if ev.has_vsd:
-            vsd = np.array([r.vsd if r.vsd is not None else [1.0] * len(VSD_TAUS) for r in mine])   # (n, taus)
-            res["ar_vsd"] = float(np.mean([np.mean(vsd < th) for th in VSD_THRESHOLDS]))
-            res["ar"] = float(np.mean([res["ar_vsd"], res["ar_mssd"], res["ar_mspd"]]))
-        else:
-            res["ar_vsd"] = None
-            res["ar"] = None
+               "metric": "ADD-S" if obj_id in symmetric else "ADD"}
+        res.update(_recalls(mine, np.full(len(mine), d), ev.has_vsd))
         ev.per_object[obj_id] = res
-    keys = ["add_pct", "ar_mssd", "ar_mspd"] + (["ar_vsd", "ar"] if ev.has_vsd else [])
-    ev.mean = {k: float(np.mean([v[k] for v in ev.per_object.values()])) for k in keys} if ev.per_object else {}
-    if not ev.has_vsd:
-        ev.mean.update(ar_vsd=None, ar=None)
+    if ev.per_object:
+        diameters = np.array([models.info[r.obj_id].diameter for r in rows])
+        ev.mean = {"add_pct": float(np.mean([v["add_pct"] for v in ev.per_object.values()])),
+                   **_recalls(rows, diameters, ev.has_vsd)}
     return ev
+
+
+def _recalls(rows, diameters, has_vsd: bool) -> dict:
+    """AR_MSSD, AR_MSPD (and AR_VSD, AR when ``has_vsd``) of these targets pooled: per threshold the
+    share of all of them below it, averaged over the thresholds (bop_toolkit's recall)."""
+    mssd_e = np.array([r.mssd for r in rows])
+    mspd_e = np.array([r.mspd for r in rows])
+    out = {"ar_mssd": float(np.mean([np.mean(mssd_e < th * diameters) for th in MSSD_THRESHOLDS])),
+           "ar_mspd": float(np.mean([np.mean(mspd_e < th) for th in MSPD_THRESHOLDS])),
+           "ar_vsd": None, "ar": None}
+    if has_vsd:
+        vsd = np.array([r.vsd if r.vsd is not None else [1.0] * len(VSD_TAUS) for r in rows])   # (n, taus)
+        out["ar_vsd"] = float(np.mean([np.mean(vsd < th) for th in VSD_THRESHOLDS]))
+        out["ar"] = float(np.mean([out["ar_vsd"], out["ar_mssd"], out["ar_mspd"]]))
+    return out
 
 
 def write_errors(path, rows, overwrite: bool = False):
