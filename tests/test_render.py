@@ -273,3 +273,23 @@ def test_scene_template_keeps_the_conventions(tmp_path):
     path.write_text(json.dumps(bad))
     with pytest.raises(InputError, match=r"scene.json: sensor.film.rfilter.type must be 'box'"):
         load_template(path)
+
+
+def test_no_mitsuba_warning_dump_for_a_decimated_non_manifold_mesh(lmo_dir, capfd):
+    """Decimating LM-O's holepuncher leaves non-manifold vertices; Mitsuba's first differentiable
+    update warned about them with a 20-line mesh dump on stdout in every refine run."""
+    import torch
+
+    from mirefine.data.bop import BopModels
+    from mirefine.geometry import Cameras, Intrinsics
+    from mirefine.render import MitsubaRenderer
+
+    model = BopModels(lmo_dir / "models").load(12).decimated(1000)
+    T = torch.eye(4, dtype=torch.float64)
+    T[2, 3] = 600.0
+    T.requires_grad_(True)
+    out = MitsubaRenderer(model, 64, 64).render(T, Cameras.single(Intrinsics(250, 250, 32, 32, 64, 64)))
+    out.nocs.sum().backward()
+    assert out.mask.sum() > 100 and torch.isfinite(T.grad).all()
+    captured = capfd.readouterr()
+    assert "non-manifold" not in captured.out + captured.err

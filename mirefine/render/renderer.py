@@ -97,11 +97,22 @@ class MitsubaRenderer:
 
         key = f"{OBJECT_KEY}.vertex_positions"
 
+        mi = self.mi
+
         @dr.wrap(source="torch", target="drjit")
         def render_vertices(vertices):
             flat = vertices.array
             params[key] = flat
-            params.update()
+            # The first differentiable update builds the mesh's directed edges (for projective
+            # integrators' silhouettes, which this AOV integrator does not sample) and warns, with
+            # a 20-line dump on stdout, about the non-manifold vertices that decimation leaves in
+            # some meshes (LM-O's holepuncher). They do not affect NOCS, mask or depth renders.
+            level = mi.log_level()
+            mi.set_log_level(mi.LogLevel.Error)
+            try:
+                params.update()
+            finally:
+                mi.set_log_level(level)
             channels = integrator.render_views(scene, flat)
             dr.eval(*channels)      # one kernel for all channels (else one per torch conversion)
             return channels
