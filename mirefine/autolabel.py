@@ -232,7 +232,7 @@ def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
         if not Path(f).is_dir():
             raise InputError(f"synthetic crop folder {f} does not exist")
     refine_config = refine_config or RefineConfig()
-    make_dir(out_dir, "autolabel output folder", scene.input_paths())
+    make_dir(out_dir, "autolabel output folder", [*scene.input_paths(), models.path, *synth_folders])
     pred_dir = out_dir / "pred"
     labels: dict = {}
     per_object = {}

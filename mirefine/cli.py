@@ -64,7 +64,9 @@ def cmd_render(args) -> int:
     from .models import load_model
     from .render import MitsubaRenderer
 
-    out = check_output_path(args.output, args.overwrite, inputs=[args.model], what="--output")
+    model_folder = Path(args.model).parent            # a BOP models folder is an input folder; a lone mesh's is not
+    inputs = [args.model] + ([model_folder] if (model_folder / "models_info.json").is_file() else [])
+    out = check_output_path(args.output, args.overwrite, inputs=inputs, what="--output")
     if out.suffix != ".npz":
         raise MirefineError(f"--output {out}: expected a file name ending in .npz")
     width, height = args.size
@@ -105,7 +107,7 @@ def _refine_outputs(args, scene) -> tuple[Path, Path]:
     from .io import check_output_path
 
     inputs = [*scene.input_paths(), args.pred if args.pred is not None else scene.path / "pred",
-              None if args.init == "pnp" else args.init]
+              None if args.init == "pnp" else args.init, args.models]
     out = check_output_path(args.output, args.overwrite, inputs=inputs, what="--output")
     if out.suffix != ".csv":
         raise MirefineError(f"--output {out}: expected a .csv file name (BOP results format)")
@@ -170,7 +172,7 @@ def cmd_refine(args) -> int:
     estimates, reports = refine_scene(models, scene, args.obj_id, views=args.views, strategy=args.strategy,
                                       seed=args.seed, config=config, pred_dir=args.pred, init_poses=init,
                                       relative_poses=args.relative_poses, rel_noise_rot=args.rel_noise_rot,
-                                      rel_noise_trans=args.rel_noise_trans, group_detector=detector,
+                                      rel_noise_trans=args.rel_noise_trans, group_detector=detector, im_ids=args.im_ids,
                                       progress=not args.quiet, log=lambda m: print(m, file=sys.stderr))
     write_results(out, estimates, overwrite=args.overwrite)
     doc = {"models": str(args.models), "scene": str(args.scene), "obj_id": args.obj_id, "views": args.views,
@@ -359,13 +361,16 @@ def cmd_train(args) -> int:
 
 def cmd_predict(args) -> int:
     from .data.bop import BopModels, BopScene
+    from .io import check_output_dir
     from .nets.predict import predict_scene
 
     models = BopModels(args.models)
     models.info_of(args.obj_id)
     scene = BopScene(args.scene)
+    if args.output is not None:
+        check_output_dir(args.output, inputs=[*scene.input_paths(), models.path], what="-o/--output")
     records = predict_scene(scene, args.obj_id, args.checkpoint, args.output, overwrite=args.overwrite,
-                            progress=not args.quiet, model=models.load(args.obj_id))
+                            progress=not args.quiet, model=models.load(args.obj_id), im_ids=args.im_ids)
     found = sum(r["box"] is not None for r in records)
     print(f"predicted obj {args.obj_id} in {len(records)} images ({found} detected) -> "
           f"{args.output or scene.path / 'pred'}")
@@ -377,7 +382,7 @@ def cmd_pipeline(args) -> int:
 
     _refine_outputs(args, BopScene(args.scene))       # refuse a bad -o before predicting for minutes
     pred_args = argparse.Namespace(models=args.models, scene=args.scene, obj_id=args.obj_id, checkpoint=args.checkpoint,
-                                   output=args.pred, overwrite=args.overwrite, quiet=args.quiet)
+                                   output=args.pred, overwrite=args.overwrite, quiet=args.quiet, im_ids=args.im_ids)
     cmd_predict(pred_args)
     args.group_detect = not args.no_group_detect
     return cmd_refine(args)
@@ -449,6 +454,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", required=True, type=Path, help="BOP scene folder (scene_camera.json, ...)")
     p.add_argument("--obj-id", required=True, type=int)
     p.add_argument("--pred", type=Path, default=None, help="prediction folder (default SCENE/pred)")
+    p.add_argument("--im-ids", type=int, nargs="+", default=None, help="only these images (default: all)")
     p.add_argument("--views", type=_positive_int, default=4, help="views per group")
     p.add_argument("--strategy", default="random", choices=["closest", "random", "furthest"])
     p.add_argument("--seed", type=int, default=0)
@@ -600,6 +606,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--obj-id", required=True, type=int)
         p.add_argument("--checkpoint", type=Path, nargs="+", action=CheckpointPaths, default=None,
                        help="model.pt of `mirefine train` (default: bundled; several: their ensemble)")
+        p.add_argument("--im-ids", type=int, nargs="+", default=None, help="only these images (default: all)")
         p.add_argument("--overwrite", action="store_true")
         p.add_argument("--quiet", action="store_true")
         if name == "predict":

@@ -287,3 +287,26 @@ def test_synth_settings_are_checked_and_an_unknown_object_writes_nothing(tiny_bo
 @pytest.fixture
 def tiny_scene_rgb(tmp_path, default_model, rgb_scene_writer):
     return rgb_scene_writer(tmp_path, default_model, seed=3)
+
+
+def test_no_command_writes_into_the_models_folder(tiny_bop, tiny_scene_rgb, tmp_path, capsys):
+    """The models folder is an input of every command that reads it (it was protected by eval and
+    overlay only): refine, predict, pipeline and render refuse outputs inside it."""
+    models_dir, scene_dir, _ = tiny_bop
+    before = digest(models_dir)
+    assert main(["refine", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--views", "2",
+                 "--quiet", "-o", str(models_dir / "r.csv")]) == 2
+    assert "inside the input folder" in capsys.readouterr().err
+    mesh = next(models_dir.glob("obj_*.ply"))
+    assert main(["render", str(mesh), "--K", "40 40 16 16", "--size", "32x32", "--R", "1 0 0 0 1 0 0 0 1",
+                 "--t", "0 0 400", "-o", str(models_dir / "x.npz")]) == 2
+    assert "inside the input folder" in capsys.readouterr().err
+    assert digest(models_dir) == before
+    rgb_models, rgb_scene, ckpt, _ = tiny_scene_rgb
+    before = digest(rgb_models)
+    base = ["--models", str(rgb_models), "--scene", str(rgb_scene), "--obj-id", "1", "--checkpoint", str(ckpt), "--quiet"]
+    assert main(["predict", *base, "-o", str(rgb_models / "pred")]) == 2
+    assert "-o/--output" in (err := capsys.readouterr().err) and "inside the input folder" in err
+    assert main(["pipeline", *base, "--pred", str(rgb_models / "pred"), "-o", str(tmp_path / "r.csv")]) == 2
+    assert "inside the input folder" in capsys.readouterr().err
+    assert digest(rgb_models) == before and not (tmp_path / "r.csv").exists()

@@ -484,13 +484,14 @@ def synthesize(models, obj_id: int, count: int, out_dir, config: SynthConfig = S
     if int(count) != count or count < 1:
         raise InputError(f"count must be a positive integer, got {count!r}")
     models.info_of(obj_id)
-    check_output_dir(out_dir, "synth output folder")
+    inputs = [models.path, backgrounds]
+    check_output_dir(out_dir, "synth output folder", inputs)
     bank = None
     if backgrounds is not None:
         from .backgrounds import BackgroundBank
 
         bank = BackgroundBank.load(backgrounds)
-    make_dir(out_dir, "synth output folder")
+    make_dir(out_dir, "synth output folder", inputs)
     manifest = {"obj_id": obj_id, "seed": seed, "config": asdict(config), "models": str(models.path),
                 "backgrounds": None if bank is None else {"path": str(bank.path), "patches": len(bank)}}
     mpath = out_dir / "synth.json"

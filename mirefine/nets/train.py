@@ -205,7 +205,8 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
     """
     import torch
 
-    out_dir = check_output_dir(out_dir, "training output folder")      # made once the inputs have loaded
+    inputs = [*folders, models_dir, init_checkpoint]
+    out_dir = check_output_dir(out_dir, "training output folder", inputs)      # made once the inputs have loaded
     data = load_crops(folders)
     obj_ids = tuple(sorted(int(o) for o in np.unique(data.obj_id)))
     twins = None
@@ -246,7 +247,7 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
     opt = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda k: 0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * min(k, config.steps) / config.steps)))
-    make_dir(out_dir, "training output folder")
+    make_dir(out_dir, "training output folder", inputs)
     ckpt = out_dir / "checkpoint.pt"
     history = {"step": [], "loss": [], "mask": [], "nocs": [], "val": []}
     step = 0
