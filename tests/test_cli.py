@@ -124,7 +124,9 @@ def test_refine_cli_on_a_generated_bop_scene(tiny_bop, tmp_path, capsys):
     assert len(report["groups"]) == 2
     g = report["groups"][0]
     assert set(g) >= {"im_ids", "ref_im_id", "ref_scores", "loss_init", "loss_final", "iterations", "time_s", "views",
-                      "start", "start_rank"}
+                      "start", "start_rank", "kept_start", "agreement_start", "agreement_refined"}
+    for g in report["groups"]:          # the start is written exactly when it agreed better than the refined pose
+        assert g["kept_start"] == (g["agreement_start"] > g["agreement_refined"])
     assert all((g["start"] == "joint") == isinstance(g["start_rank"], int) for g in report["groups"])
     assert {v["status"] for g in report["groups"] for v in g["views"]} <= {"used", "pnp_failed", "dropped_wrong"}
     good = sum(add(r.R, r.t, sc.gt_poses[r.im_id][:3, :3], sc.gt_poses[r.im_id][:3, 3],
@@ -138,6 +140,11 @@ def test_refine_cli_on_a_generated_bop_scene(tiny_bop, tmp_path, capsys):
     out2 = tmp_path / "res_gt.csv"
     assert main(args[:-3] + ["-o", str(out2), "--relative-poses", "gt", "--quiet"]) == 0
     assert len(read_results(out2)) == 6
+    out3 = tmp_path / "res_some.csv"                      # only some images
+    assert main(args[:-3] + ["-o", str(out3), "--im-ids", "1", "4", "5", "--quiet"]) == 0
+    assert sorted(r.im_id for r in read_results(out3)) == [1, 4, 5]
+    assert main(args[:-3] + ["-o", str(tmp_path / "r4.csv"), "--im-ids", "1", "99", "--quiet"]) == 2
+    assert "im_id 99 is not in" in capsys.readouterr().err
 
 
 def test_refine_cli_init_from_csv_and_noise(tiny_bop, tmp_path):

@@ -44,12 +44,16 @@ class GroupReport:
     start: str | None = None          # the starting pose: "view" (reference's own PnP) or "joint"
     group_detect: dict | None = None  # the multi-view detection vote: score, evidence per view, detect_time_s
     start_rank: int | None = None     # "joint": 0 the joint PnP's winner, k its k-th runner-up
+    kept_start: bool = False          # the refined pose agreed less with the predictions than the start did,
+    agreement_start: float | None = None    # so the start was returned (RefineConfig.keep_better);
+    agreement_refined: float | None = None  # the agreements (MultiViewRefiner.agreement) of both
 
     def to_json(self) -> dict:
         return {"im_ids": self.im_ids, "ref_im_id": self.ref_im_id, "ref_scores": self.ref_scores,
                 "loss_init": _num(self.loss_init), "loss_final": _num(self.loss_final), "iterations": self.iterations,
                 "time_s": self.time_s, "init_time_s": self.init_time_s, "start": self.start,
-                "start_rank": self.start_rank,
+                "start_rank": self.start_rank, "kept_start": self.kept_start,
+                "agreement_start": _num(self.agreement_start), "agreement_refined": _num(self.agreement_refined),
                 "group_detect": self.group_detect, "views": self.views}
 
 
@@ -200,7 +204,8 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4
                                    res.reference_choice.source if res.reference_choice is not None else None,
                                    detect_info,
                                    res.reference_choice.joint_rank if res.reference_choice is not None and
-                                   res.reference_choice.source == "joint" else None))
+                                   res.reference_choice.source == "joint" else None,
+                                   bool(res.kept_initial), res.agreement_init, res.agreement_final))
         if not res.ok:
             log(f"group {ids}: no view had an initial pose; no estimate written")
             continue
