@@ -157,8 +157,15 @@ def cmd_refine(args) -> int:
     if args.command == "refine" and args.checkpoint is not None and not args.group_detect:
         raise MirefineError("--checkpoint is used only by --group-detect (the multi-view detection); add "
                             "--group-detect or leave --checkpoint out")
-    config = RefineConfig(iterations=args.iters, lr_rotation=args.lr_rot, lr_translation=args.lr_trans,
-                          render_size=args.crop_size, backend=args.backend, joint_init=not args.no_joint_init)
+    try:
+        config = RefineConfig(iterations=args.iters, lr_rotation=args.lr_rot, lr_translation=args.lr_trans,
+                              render_size=args.crop_size, backend=args.backend, joint_init=not args.no_joint_init)
+    except MirefineError as exc:                 # name the flag, not the RefineConfig field
+        text = str(exc)
+        for field_name, flag in (("RefineConfig.lr_rotation", "--lr-rot"), ("RefineConfig.lr_translation", "--lr-trans"),
+                                 ("render_size", "--crop-size"), ("iterations", "--iters")):
+            text = text.replace(field_name, flag)
+        raise MirefineError(text) from None
     detector = None
     if args.group_detect:
         from .nets.group_detect import GroupDetector
@@ -300,6 +307,9 @@ def cmd_cameras_from_gt(args) -> int:
     print(f"wrote {args.output}: camera motion from obj {args.obj_id}'s ground truth ({report['images']} images)")
     if report["images_without_obj"]:
         print(f"  images without obj {args.obj_id} left out: {report['images_without_obj']}")
+    if report["source_predictions"]:
+        print(f"  predictions are not linked (a predict there would write into the source's): refine the new scene "
+              f"with --pred {report['source_predictions']}")
     print("  other objects' ground truth vs that motion (world position / rotation spread over the images):")
     for o, r in report["others"].items():
         print(f"    obj {o:>2}: position median {r['position_dev_mm_median']:7.1f} mm, max {r['position_dev_mm_max']:7.1f} mm; "

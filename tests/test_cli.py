@@ -173,6 +173,8 @@ def test_refine_cli_errors_name_the_input(tiny_bop, tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(base + ["--obj-id", "1", "--backend", "opengl", "-o", str(tmp_path / "d.csv")])
     assert "invalid choice: 'opengl'" in capsys.readouterr().err
+    assert main(base + ["--obj-id", "1", "--crop-size", "7", "-o", str(tmp_path / "e.csv")]) == 2
+    assert "--crop-size must be an integer >= 8, got 7" in capsys.readouterr().err
 
 
 def test_console_script_help():

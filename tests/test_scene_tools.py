@@ -58,6 +58,7 @@ def test_cameras_from_gt_on_lmo(lmo_dir, tmp_path, capsys):
     assert scene.has_extrinsics and (out / "rgb").is_symlink()
     im = scene.im_ids[0]
     np.testing.assert_allclose(scene.cameras[im].world_to_camera, scene.gt_of(1)[im].model_to_camera, atol=1e-9)
+    assert not (out / "pred").exists()          # a link would let a predict there write into the source's pred/
     with pytest.raises(InputError, match="is the input scene"):
         from mirefine.data.scene_tools import cameras_from_gt
 
@@ -129,9 +130,12 @@ def test_missing_estimates_count_as_wrong_and_bad_targets_are_named(lmo_dir, lmo
     assert ev.per_object[g.obj_id]["add_pct"] == pytest.approx(100 / 3)
     with pytest.raises(InputError, match="unknown obj_id 2"):
         compute_errors(models, scene, one, [{"scene_id": 2, "im_id": 3, "obj_id": 2, "inst_count": 1}])
+    with pytest.raises(InputError, match=r"target image 47 \(obj_id 1\) is not in .*scene_gt.json, which has images "
+                                         r"\[3, 8, 17\]: are the targets for another copy"):
+        compute_errors(models, scene, one, [{"scene_id": 2, "im_id": 47, "obj_id": 1, "inst_count": 1}])
 
 
-def test_overlay_on_lmo(lmo_dir, lmo_small, tmp_path):
+def test_overlay_on_lmo(lmo_dir, lmo_small, tmp_path, capsys):
     _, scene_dir = lmo_small
     scene = BopScene(scene_dir)
     g = scene.gt[3][0]
@@ -140,6 +144,12 @@ def test_overlay_on_lmo(lmo_dir, lmo_small, tmp_path):
     assert main(["overlay", "--models", str(lmo_dir / "models_eval"), "--scene", str(scene_dir), "--results", str(res),
                  "-o", str(tmp_path / "ov")]) == 0
     assert (tmp_path / "ov" / "000003.png").stat().st_size > 10000
+    other = 1 if g.obj_id != 1 else 5                  # nothing of that object to draw: an error, not "wrote 0"
+    assert main(["overlay", "--models", str(lmo_dir / "models_eval"), "--scene", str(scene_dir), "--results", str(res),
+                 "--obj-id", str(other), "-o", str(tmp_path / "ov2")]) == 2
+    err = capsys.readouterr().err
+    assert f"no estimate to draw: the results hold none of scene 2 with obj_id in [{other}]" in err
+    assert f"(2, {g.obj_id})" in err and not (tmp_path / "ov2").exists()
 
 
 def test_mean_recalls_pool_every_target_as_bop_does():
@@ -188,3 +198,16 @@ def test_targets_below_the_visibility_minimum_are_left_out(lmo_dir, tmp_path, ca
     assert "2 targets" in capsys.readouterr().out
     assert main(base + ["--visib-gt-min", "1.5"]) == 2
     assert "--visib-gt-min must be in [0, 1]" in capsys.readouterr().err
+
+
+def test_cameras_from_gt_does_not_link_the_predictions(tiny_bop, tmp_path, capsys):
+    """A linked pred/ would let `predict --overwrite` on the new scene write into the source's."""
+    models_dir, scene_dir, _ = tiny_bop
+    out = tmp_path / "ds" / "test" / "000003"
+    out.parent.mkdir(parents=True)
+    shutil.copy(scene_dir.parent.parent / "camera.json", tmp_path / "ds" / "camera.json")   # the image size
+    assert main(["cameras-from-gt", "--scene", str(scene_dir), "--obj-id", "1", "-o", str(out)]) == 0
+    assert f"--pred {scene_dir / 'pred'}" in capsys.readouterr().out
+    assert (scene_dir / "pred").is_dir() and not (out / "pred").exists()
+    assert main(["refine", "--models", str(models_dir), "--scene", str(out), "--obj-id", "1", "--views", "3",
+                 "--pred", str(scene_dir / "pred"), "-o", str(tmp_path / "r.csv"), "--quiet"]) == 0

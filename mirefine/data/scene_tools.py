@@ -71,12 +71,17 @@ def render_scene_gt(models: BopModels, scene: BopScene, out_dir, im_ids=None, fa
     return records
 
 
+#: The folders ``cameras_from_gt`` links into the new scene (inputs only; never ``pred/``).
+IMAGE_FOLDERS = ("rgb", "depth", "mask", "mask_visib", "gray")
+
+
 def cameras_from_gt(scene: BopScene, obj_id: int, out_dir, overwrite: bool = False) -> dict:
     """Write a copy of ``scene`` whose scene_camera.json carries the camera motion implied by
     ``obj_id``'s ground truth (world = that object's model frame: ``cam_R_w2c = cam_R_m2c``).
 
     Image folders are linked (symbolic links), never copied; JSON files are written anew; the
-    source scene is not touched. Returns how far the *other* objects' ground truths disagree
+    source scene is not touched. Its ``pred/`` is not linked: predicting into the new scene would
+    write through the link into the source's predictions (``refine --pred SOURCE/pred`` reads them). Returns how far the *other* objects' ground truths disagree
     with that motion: per object, the spread (median and max over images) of its world position
     around its median position (mm) and of its world rotation (deg).
     """
@@ -91,7 +96,7 @@ def cameras_from_gt(scene: BopScene, obj_id: int, out_dir, overwrite: bool = Fal
     if not gt:
         raise InputError(f"{scene.path / 'scene_gt.json'}: no ground truth of obj_id {obj_id}")
     missing = [i for i in scene.im_ids if i not in gt]
-    for folder in ("rgb", "depth", "mask", "mask_visib", "gray", "pred"):   # links replace only links
+    for folder in IMAGE_FOLDERS:                                            # links replace only links
         dst = out_dir / folder
         if (scene.path / folder).is_dir() and dst.exists() and not dst.is_symlink():
             raise InputError(f"{dst} exists and is not a link; refusing to replace it")
@@ -114,7 +119,7 @@ def cameras_from_gt(scene: BopScene, obj_id: int, out_dir, overwrite: bool = Fal
             data = {k: v for k, v in read_json(src).items() if k in keep}
             with atomic_path(out_dir / name) as tmp:
                 tmp.write_text(json.dumps(data, indent=1))
-    for folder in ("rgb", "depth", "mask", "mask_visib", "gray", "pred"):
+    for folder in IMAGE_FOLDERS:
         src = scene.path / folder
         dst = out_dir / folder
         if src.is_dir():
@@ -123,7 +128,8 @@ def cameras_from_gt(scene: BopScene, obj_id: int, out_dir, overwrite: bool = Fal
                     raise InputError(f"{dst} exists and is not a link; refusing to replace it")
                 dst.unlink()
             os.symlink(src.resolve(), dst, target_is_directory=True)
-    report = {"obj_id": obj_id, "images": len(gt), "images_without_obj": missing, "others": {}}
+    report = {"obj_id": obj_id, "images": len(gt), "images_without_obj": missing, "others": {},
+              "source_predictions": str(scene.path / "pred") if (scene.path / "pred").is_dir() else None}
     for other in scene.obj_ids():
         if other == obj_id:
             continue
@@ -165,6 +171,11 @@ def overlay_results(models: BopModels, scene: BopScene, estimates, out_dir, obj_
     for e in estimates:
         if e.scene_id == scene.scene_id and (obj_ids is None or e.obj_id in obj_ids):
             by_image.setdefault(e.im_id, []).append(e)
+    if not by_image:
+        present = sorted({(e.scene_id, e.obj_id) for e in estimates})
+        raise InputError(f"no estimate to draw: the results hold none of scene {scene.scene_id}"
+                         + (f" with obj_id in {sorted(obj_ids)}" if obj_ids is not None else "")
+                         + f" (they hold (scene_id, obj_id) {present[:10] or 'none'})")
     for e in (e for group in by_image.values() for e in group):
         if e.obj_id not in models.info:
             raise InputError(f"unknown obj_id {e.obj_id} in the results: {models.path} has {sorted(models.info)}")

@@ -111,6 +111,9 @@ def compute_errors(models: BopModels, scene: BopScene, estimates, targets=None, 
         if obj_id not in models.info:
             raise InputError(f"unknown obj_id {obj_id} (target image {im_id}): {models.path} has models {sorted(models.info)}")
         gt = scene.gt_of(obj_id).get(im_id)
+        if gt is None and im_id not in scene.gt:
+            raise InputError(f"target image {im_id} (obj_id {obj_id}) is not in {scene.path / 'scene_gt.json'}, "
+                             f"which has images {_id_range(scene.gt)}: are the targets for another copy of the scene?")
         if gt is None:
             raise InputError(f"{scene.path / 'scene_gt.json'}: image {im_id} has no ground truth of obj_id {obj_id}")
         row = ErrorRow(scene.scene_id, im_id, obj_id)
@@ -133,6 +136,11 @@ def compute_errors(models: BopModels, scene: BopScene, estimates, targets=None, 
                 row.vsd = _vsd(models, scene, obj_id, im_id, est, gt, renderers, renderer_faces).tolist()
         rows.append(row)
     return rows
+
+
+def _id_range(ids) -> str:
+    ids = sorted(ids)
+    return f"{ids[0]}..{ids[-1]} ({len(ids)})" if len(ids) > 6 else str(ids)
 
 
 def _vsd(models, scene, obj_id, im_id, est, gt, renderers, faces):
