@@ -389,8 +389,19 @@ def cmd_predict(args) -> int:
 
 def cmd_pipeline(args) -> int:
     from .data.bop import BopScene
+    from .data.predictions import prediction_path
 
-    _refine_outputs(args, BopScene(args.scene))       # refuse a bad -o before predicting for minutes
+    scene = BopScene(args.scene)
+    _refine_outputs(args, scene)                     # refuse a bad -o before predicting for minutes
+    pred_dir = args.pred if args.pred is not None else scene.path / "pred"
+    ids = args.im_ids if args.im_ids else scene.im_ids
+    existing = [i for i in ids if prediction_path(pred_dir, i, args.obj_id).exists()]
+    if existing and not args.overwrite:
+        raise MirefineError(f"{pred_dir} already holds predictions of obj_id {args.obj_id} ({len(existing)} images, "
+                            f"e.g. {prediction_path(pred_dir, existing[0], args.obj_id).name}). To refine them again, "
+                            f"run `mirefine refine` with the same --models/--scene/--obj-id" +
+                            (f" and --pred {pred_dir}" if args.pred is not None else "") +
+                            "; to predict anew, pass --overwrite or another --pred folder")
     pred_args = argparse.Namespace(models=args.models, scene=args.scene, obj_id=args.obj_id, checkpoint=args.checkpoint,
                                    output=args.pred, overwrite=args.overwrite, quiet=args.quiet, im_ids=args.im_ids)
     cmd_predict(pred_args)

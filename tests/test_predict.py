@@ -135,6 +135,15 @@ def test_pipeline_cli_end_to_end_and_errors(tiny_scene, tmp_path, capsys, monkey
     assert all("group_detect" in g for g in report["groups"])
     heat = read_prediction(prediction_path(tmp_path / "p", 0, 1)).detect_prob       # kept for the vote
     assert heat is not None and heat.shape == (240, 320) and 0 <= heat.min() and heat.max() <= 1
+    # run again: the predictions are there; say how to refine them again instead of a bare "exists"
+    again = ["pipeline", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--checkpoint",
+             str(ckpt), "--pred", str(tmp_path / "p"), "--views", "2", "-o", str(tmp_path / "res2.csv"), "--quiet"]
+    assert main(again) == 2
+    err = capsys.readouterr().err
+    assert "already holds predictions of obj_id 1 (4 images" in err and f"--pred {tmp_path / 'p'}" in err
+    assert not (tmp_path / "res2.csv").exists()
+    assert main(again + ["--im-ids", "0", "1", "--overwrite"]) == 0            # anew, for two images only
+    assert sorted(json.loads((tmp_path / "res2.json").read_text())["groups"][0]["im_ids"]) == [0, 1]
     # the bundled checkpoint is the default; where it is missing (e.g. a copy without it), a clear message
     import mirefine.nets.predict as predict_module
 
