@@ -654,6 +654,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, type=Path)
     p.add_argument("--overwrite", action="store_true")
     p.set_defaults(func=cmd_overlay)
+    for command in sub.choices.values():            # --threads also after the subcommand (mirefine eval --threads 2)
+        command.add_argument("--threads", type=_positive_int, default=argparse.SUPPRESS,
+                             help="torch threads (as before the subcommand)")
     return parser
 
 
