@@ -227,15 +227,16 @@ def cmd_eval(args) -> int:
         if not estimates:
             raise MirefineError(f"{path}: no estimate in the results file (only its header)")
         rows = compute_errors(models, scene, estimates, targets, visib_gt_min=args.visib_gt_min)
-        if path == args.results[0]:
-            dropped = split_by_visibility(scene, targets_for(scene, estimates, targets), args.visib_gt_min)[1]
-            if dropped:
-                print(f"note: {len(dropped)} target(s) less than {args.visib_gt_min:g} visible (scene_gt_info's "
-                      f"visib_fract) are left out, as BOP does (--visib-gt-min 0 keeps them): "
-                      + ", ".join(f"im {i} obj {o}" for i, o in dropped[:5]) + (" ..." if len(dropped) > 5 else ""))
+        dropped = split_by_visibility(scene, targets_for(scene, estimates, targets), args.visib_gt_min)[1]
+        if dropped:                 # per results file: without --targets its objects choose its targets
+            print(f"note: {path}: {len(dropped)} target(s) less than {args.visib_gt_min:g} visible (scene_gt_info's "
+                  f"visib_fract) are left out, as BOP does (--visib-gt-min 0 keeps them): "
+                  + ", ".join(f"im {i} obj {o}" for i, o in dropped[:5]) + (" ..." if len(dropped) > 5 else ""))
         if not rows:
             raise MirefineError(f"nothing to evaluate: no target of scene {scene.scene_id} is left "
-                                f"({'--targets ' + str(args.targets) if args.targets else scene.path / 'scene_gt.json'})")
+                                f"({'--targets ' + str(args.targets) if args.targets else scene.path / 'scene_gt.json'}"
+                                + (f"; {len(dropped)} left out by --visib-gt-min {args.visib_gt_min:g}" if dropped else "")
+                                + ")")
         if not any(r.has_estimate for r in rows):
             print(f"note: {path} holds no estimate for any target of scene {scene.scene_id} "
                   f"(its rows are for scene(s) {sorted({e.scene_id for e in estimates}) or 'none'}); every target fails")
@@ -397,11 +398,18 @@ def cmd_pipeline(args) -> int:
     ids = args.im_ids if args.im_ids else scene.im_ids
     existing = [i for i in ids if prediction_path(pred_dir, i, args.obj_id).exists()]
     if existing and not args.overwrite:
+        same = ["--models", str(args.models), "--scene", str(args.scene), "--obj-id", str(args.obj_id)]
+        if args.pred is not None:
+            same += ["--pred", str(args.pred)]
+        if not args.no_group_detect:                  # the pipeline's default: the multi-view detection
+            ckpts = args.checkpoint if isinstance(args.checkpoint, (list, tuple)) else [args.checkpoint]
+            same += ["--group-detect"] + (["--checkpoint", *map(str, ckpts)] if args.checkpoint else [])
+        if args.im_ids:
+            same += ["--im-ids", *map(str, args.im_ids)]
         raise MirefineError(f"{pred_dir} already holds predictions of obj_id {args.obj_id} ({len(existing)} images, "
-                            f"e.g. {prediction_path(pred_dir, existing[0], args.obj_id).name}). To refine them again, "
-                            f"run `mirefine refine` with the same --models/--scene/--obj-id" +
-                            (f" and --pred {pred_dir}" if args.pred is not None else "") +
-                            "; to predict anew, pass --overwrite or another --pred folder")
+                            f"e.g. {prediction_path(pred_dir, existing[0], args.obj_id).name}). To refine them again: "
+                            f"mirefine refine {' '.join(same)} -o OUT.csv (and your --views/--strategy/--seed); "
+                            "to predict anew, pass --overwrite or another --pred folder")
     pred_args = argparse.Namespace(models=args.models, scene=args.scene, obj_id=args.obj_id, checkpoint=args.checkpoint,
                                    output=args.pred, overwrite=args.overwrite, quiet=args.quiet, im_ids=args.im_ids)
     cmd_predict(pred_args)

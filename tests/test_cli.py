@@ -141,10 +141,28 @@ def test_refine_cli_on_a_generated_bop_scene(tiny_bop, tmp_path, capsys):
     assert main(args[:-3] + ["-o", str(out2), "--relative-poses", "gt", "--quiet"]) == 0
     assert len(read_results(out2)) == 6
     out3 = tmp_path / "res_some.csv"                      # only some images
-    assert main(args[:-3] + ["-o", str(out3), "--im-ids", "1", "4", "5", "--quiet"]) == 0
+    assert main(args[:-3] + ["-o", str(out3), "--im-ids", "1", "4", "5", "4", "--quiet"]) == 0   # each image once
     assert sorted(r.im_id for r in read_results(out3)) == [1, 4, 5]
     assert main(args[:-3] + ["-o", str(tmp_path / "r4.csv"), "--im-ids", "1", "99", "--quiet"]) == 2
     assert "im_id 99 is not in" in capsys.readouterr().err
+
+
+def test_results_json_says_when_the_safeguard_wrote_the_start(tiny_bop, tmp_path):
+    """Started at the truth with a step far too large, the descent leaves it; the safeguard
+    writes the start, and results.json says so."""
+    from mirefine.data.results import PoseEstimate, read_results, write_results
+
+    models_dir, scene_dir, sc = tiny_bop
+    init = write_results(tmp_path / "init.csv", [PoseEstimate(3, i, 1, 1.0, sc.gt_poses[i][:3, :3],
+                                                              sc.gt_poses[i][:3, 3], 0.1) for i in range(6)])
+    out = tmp_path / "res.csv"
+    assert main(["refine", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--views", "3",
+                 "--init", str(init), "--no-joint-init", "--lr-trans", "2", "--lr-rot", "2", "--iters", "5",
+                 "-o", str(out), "--quiet"]) == 0
+    groups = json.loads(out.with_suffix(".json").read_text())["groups"]
+    assert all(g["kept_start"] and g["agreement_start"] > g["agreement_refined"] for g in groups)
+    for r in read_results(out):                    # the written poses are the starts: the truth here
+        np.testing.assert_allclose(r.t, sc.gt_poses[r.im_id][:3, 3], atol=1e-6)
 
 
 def test_refine_cli_init_from_csv_and_noise(tiny_bop, tmp_path):

@@ -95,6 +95,8 @@ def test_predict_scene_writes_image_sized_files(tiny_scene, tmp_path):
         predict_scene(BopScene(scene_dir), 1, ckpt, out)
     with pytest.raises(InputError, match=r"serves objects \[1\], not obj_id 5"):
         predict_scene(BopScene(scene_dir), 5, ckpt, tmp_path / "x")
+    twice = predict_scene(BopScene(scene_dir), 1, ckpt, tmp_path / "some", im_ids=[2, 0, 2])   # each image once
+    assert [r["im_id"] for r in twice] == [2, 0] and len(list((tmp_path / "some").glob("*.npz"))) == 2
 
 
 def test_predict_cli_with_an_ensemble_of_checkpoints(tiny_scene, tmp_path, capsys):
@@ -140,7 +142,7 @@ def test_pipeline_cli_end_to_end_and_errors(tiny_scene, tmp_path, capsys, monkey
              str(ckpt), "--pred", str(tmp_path / "p"), "--views", "2", "-o", str(tmp_path / "res2.csv"), "--quiet"]
     assert main(again) == 2
     err = capsys.readouterr().err
-    assert "already holds predictions of obj_id 1 (4 images" in err and f"--pred {tmp_path / 'p'}" in err
+    assert "already holds predictions of obj_id 1 (4 images" in err and f"--pred {tmp_path / 'p'} --group-detect --checkpoint {ckpt}" in err
     assert not (tmp_path / "res2.csv").exists()
     assert main(again + ["--im-ids", "0", "1", "--overwrite"]) == 0            # anew, for two images only
     assert sorted(json.loads((tmp_path / "res2.json").read_text())["groups"][0]["im_ids"]) == [0, 1]

@@ -209,5 +209,8 @@ def test_cameras_from_gt_does_not_link_the_predictions(tiny_bop, tmp_path, capsy
     assert main(["cameras-from-gt", "--scene", str(scene_dir), "--obj-id", "1", "-o", str(out)]) == 0
     assert f"--pred {scene_dir / 'pred'}" in capsys.readouterr().out
     assert (scene_dir / "pred").is_dir() and not (out / "pred").exists()
+    (out / "pred").symlink_to(scene_dir / "pred", target_is_directory=True)      # as the older version made it
+    assert main(["cameras-from-gt", "--scene", str(scene_dir), "--obj-id", "1", "-o", str(out), "--overwrite"]) == 0
+    assert not (out / "pred").exists() and (scene_dir / "pred").is_dir()
     assert main(["refine", "--models", str(models_dir), "--scene", str(out), "--obj-id", "1", "--views", "3",
                  "--pred", str(scene_dir / "pred"), "-o", str(tmp_path / "r.csv"), "--quiet"]) == 0

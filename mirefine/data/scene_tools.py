@@ -119,6 +119,8 @@ def cameras_from_gt(scene: BopScene, obj_id: int, out_dir, overwrite: bool = Fal
             data = {k: v for k, v in read_json(src).items() if k in keep}
             with atomic_path(out_dir / name) as tmp:
                 tmp.write_text(json.dumps(data, indent=1))
+    if (out_dir / "pred").is_symlink():              # an older cameras-from-gt linked the source's predictions
+        (out_dir / "pred").unlink()
     for folder in IMAGE_FOLDERS:
         src = scene.path / folder
         dst = out_dir / folder

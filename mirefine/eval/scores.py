@@ -84,8 +84,9 @@ def split_by_visibility(scene: BopScene, pairs, visib_gt_min: float = VISIB_GT_M
     if not np.isfinite(visib_gt_min) or not 0.0 <= visib_gt_min <= 1.0:
         raise InputError(f"visib_gt_min must be in [0, 1], got {visib_gt_min}")
     kept, dropped = [], []
+    gts = {o: scene.gt_of(o) for o in {o for _, o in pairs}}
     for im_id, obj_id in pairs:
-        gt = scene.gt_of(obj_id).get(im_id)
+        gt = gts[obj_id].get(im_id)
         low = gt is not None and gt.visib_fract is not None and gt.visib_fract < visib_gt_min
         (dropped if low else kept).append((im_id, obj_id))
     return kept, dropped
@@ -174,8 +175,6 @@ def summarize(rows, models: BopModels, symmetric_objects=None, has_vsd: bool | N
         mine = [r for r in rows if r.obj_id == obj_id]
         d = models.info[obj_id].diameter
         err = np.array([r.adi if obj_id in symmetric else r.add for r in mine])
-        mssd_e = np.array([r.mssd for r in mine])
-        mspd_e = np.array([r.mspd for r in mine])
         res = {"targets": len(mine), "estimates": sum(r.has_estimate for r in mine),
                "add_pct": 100.0 * float(np.mean(err < 0.1 * d)),
                "metric": "ADD-S" if obj_id in symmetric else "ADD"}

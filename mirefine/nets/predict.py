@@ -360,7 +360,7 @@ def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: Predic
     out_dir = Path(out_dir) if out_dir is not None else scene.path / "pred"
     if not (scene.path / "rgb").is_dir():
         raise InputError(f"{scene.path}: no rgb/ folder with the images to predict on")
-    ids = scene.im_ids if im_ids is None else [int(i) for i in im_ids]
+    ids = scene.im_ids if im_ids is None else list(dict.fromkeys(int(i) for i in im_ids))     # each image once
     unknown = sorted(set(ids) - set(scene.im_ids))
     if unknown:
         raise InputError(f"im_ids {unknown[:10]} are not in {scene.path / 'scene_camera.json'}")

@@ -115,7 +115,7 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4
         raise InputError(f"{scene.path / 'scene_camera.json'}: images lack cam_R_w2c/cam_t_w2c; use "
                          "relative_poses='gt' (--relative-poses gt) or `mirefine cameras-from-gt`")
     gt = scene.gt_of(obj_id) if (source == "gt" or rel_noise_rot or rel_noise_trans) else {}
-    wanted = scene.im_ids if im_ids is None else [int(i) for i in im_ids]
+    wanted = scene.im_ids if im_ids is None else list(dict.fromkeys(int(i) for i in im_ids))   # each image once
     frames, skipped = [], []
     for im_id in wanted:
         if im_id not in scene.cameras:
