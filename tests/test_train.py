@@ -153,3 +153,77 @@ def test_train_json_holds_no_nan_without_validation_crops(lmo_dir, tmp_path):
     assert s["val"] == 0 and s["val_nocs_mae"] is None
     assert strict((tmp_path / "run" / "train.json").read_text())["val_nocs_mae"] is None
     assert any("no validation error (0 crop(s) held out" in m for m in logs)
+
+
+def _weights(path):
+    import torch
+
+    return torch.load(path, map_location="cpu", weights_only=False)["model"]
+
+
+def test_training_is_reproducible_and_a_resumed_run_equals_an_uninterrupted_one(tiny_data, tmp_path):
+    """The new layers' initial weights follow the seed, and a resumed run continues the batch and
+    augmentation streams where the checkpoint left them."""
+    import torch
+
+    cfg = TrainConfig(steps=4, batch_size=2, checkpoint_every=2, pretrained=False, decoder_width=16, bins=8, seed=3)
+    train(tiny_data, tmp_path / "a", cfg, log=lambda m: None)
+    train(tiny_data, tmp_path / "b", cfg, log=lambda m: None)
+    a, b = _weights(tmp_path / "a" / "checkpoint.pt"), _weights(tmp_path / "b" / "checkpoint.pt")
+    assert all(torch.equal(a[k], b[k]) for k in a)                       # same command, same network
+    import mirefine.nets.train as train_module
+
+    real_loss, calls = train_module.network_loss, []
+
+    def crash_at_step_3(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt("interrupted")
+        return real_loss(*args, **kwargs)
+
+    train_module.network_loss = crash_at_step_3
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            train(tiny_data, tmp_path / "c", cfg, log=lambda m: None)    # interrupted after step 2's checkpoint ...
+    finally:
+        train_module.network_loss = real_loss
+    state = torch.load(tmp_path / "c" / "checkpoint.pt", weights_only=False)
+    assert state["step"] == 2 and "rng" in state
+    train(tiny_data, tmp_path / "c", cfg, log=lambda m: None)            # ... and resumed to step 4
+    c = _weights(tmp_path / "c" / "checkpoint.pt")
+    assert all(torch.allclose(a[k].float(), c[k].float(), atol=1e-6) for k in a), \
+        max(float((a[k].float() - c[k].float()).abs().max()) for k in a)
+
+
+def test_frozen_layers_keep_their_batchnorm_statistics():
+    import torch
+
+    from mirefine.nets.dpod import NetConfig, build_network
+
+    net = build_network(NetConfig(obj_ids=(1,), bins=8, decoder_width=16, pretrained=False)).train()
+    frozen = [m for m in list(net.stem.modules()) + list(net.blocks[0].modules()) if isinstance(m, torch.nn.BatchNorm2d)]
+    free = [m for m in net.blocks[1].modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    assert frozen and free and not any(m.training for m in frozen) and all(m.training for m in free)
+    before = [m.running_mean.clone() for m in frozen]
+    free_before = free[0].running_mean.clone()
+    net(torch.rand(2, 3, 32, 32) * 3, [1, 1])
+    assert all(torch.equal(b, m.running_mean) for b, m in zip(before, frozen))
+    assert not torch.equal(free_before, free[0].running_mean)           # the trained layers do learn statistics
+    net.eval()
+    assert not any(m.training for m in free)
+
+
+def test_a_crop_validates_in_every_run_that_holds_it(tiny_data):
+    """The split key is the crop's own (synth seed, object, shard, index), not its position in one
+    run's data: a later stage with another folder mix never validates on crops it trained on."""
+    from mirefine.nets.train import validation_split
+
+    both, one = load_crops(tiny_data), load_crops(tiny_data[1:])          # obj 1 + obj 9, obj 9 alone
+    np.testing.assert_array_equal(both.split_key[both.folder == 1], one.split_key)
+    assert len(set(both.split_key.tolist())) == len(both)                # every crop its own key
+    t = float(np.sort(one.split_key)[1])                                 # obj 9: one crop below, two above
+    val_one = set(validation_split(one, t)[0].tolist())
+    val_both, train_both = validation_split(both, t)
+    offset = int((both.folder == 0).sum())
+    assert {i - offset for i in val_both if i >= offset} == val_one and len(val_one) == 1
+    assert set(val_both.tolist()).isdisjoint(train_both.tolist()) and len(val_both) + len(train_both) == len(both)

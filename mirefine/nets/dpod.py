@@ -123,6 +123,17 @@ def build_network(config: NetConfig = NetConfig()):
             self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1))
             self._index = {int(o): i for i, o in enumerate(cfg.obj_ids)}
 
+        def train(self, mode: bool = True):
+            """As ``nn.Module.train``, but the frozen stem and first block keep their BatchNorm
+            statistics too (frozen weights under statistics that drift with the batches would not
+            be frozen layers)."""
+            super().train(mode)
+            if self.config.freeze_stem:
+                for m in list(self.stem.modules()) + list(self.blocks[0].modules()):
+                    if isinstance(m, nn.BatchNorm2d):
+                        m.eval()
+            return self
+
         def object_index(self, obj_ids):
             try:
                 return torch.tensor([self._index[int(o)] for o in obj_ids], dtype=torch.long)

@@ -41,7 +41,8 @@ class TrainConfig:
         lr: AdamW learning rate (cosine decay to 5%); ``weight_decay``: AdamW weight decay.
         bins, decoder_width: the network's NOCS bins and decoder width.
         pretrained: start from the ImageNet encoder.
-        val_fraction: share of the crops held out for validation (seeded).
+        val_fraction: share of the crops held out for validation, by a stable per-crop key
+            (:func:`crop_split_keys`: the same crop validates in every run that holds it).
         checkpoint_every: steps between checkpoints (and validation).
         brightness, contrast, saturation: colour jitter amplitudes.
         blur_prob: probability of a Gaussian blur; ``blur_sigma``: the range of its sigma (px).
@@ -114,14 +115,34 @@ class CropSet:
     obj_id: np.ndarray
     sources: list = field(default_factory=list)
     folder: np.ndarray | None = None        # index of the folder each crop came from
+    split_key: np.ndarray | None = None     # per crop, in [0, 1): stable across runs (see crop_split_keys)
 
     def __len__(self) -> int:
         return len(self.rgb)
 
 
+def crop_split_keys(folder: Path, shard: Path, count: int, obj_id: int) -> np.ndarray:
+    """``(count,)`` numbers in [0, 1), one per crop of ``shard``, from what identifies the crop: the
+    synth seed of its folder (``synth.json``; else the folder's name), its object, the shard's
+    name and its index. A crop held out in one training run (key below ``val_fraction``) is held
+    out in every run that holds it, so a later stage never validates on crops an earlier stage
+    trained on."""
+    import hashlib
+
+    manifest = folder / "synth.json"
+    origin = folder.name
+    if manifest.is_file():
+        try:
+            origin = f"seed={json.loads(manifest.read_text()).get('seed')}"
+        except (ValueError, OSError, AttributeError):
+            pass
+    keys = [hashlib.blake2b(f"{origin}|{obj_id}|{shard.name}|{i}".encode(), digest_size=8).digest() for i in range(count)]
+    return np.array([int.from_bytes(k, "little") / 2.0 ** 64 for k in keys])
+
+
 def load_crops(folders) -> CropSet:
     """Read every ``shard_*.npz`` of the given ``mirefine synth`` folders."""
-    rgb, nocs, mask, obj, which = [], [], [], [], []
+    rgb, nocs, mask, obj, which, keys = [], [], [], [], [], []
     sources = []
     for f_index, folder in enumerate(folders):
         folder = Path(folder)
@@ -138,12 +159,28 @@ def load_crops(folders) -> CropSet:
             mask.append(d["mask"])
             obj.append(np.full(len(d["rgb"]), int(d["obj_id"])))
             which.append(np.full(len(d["rgb"]), f_index))
+            keys.append(crop_split_keys(folder, s, len(d["rgb"]), int(d["obj_id"])))
             sources.append(str(s))
     sizes = {a.shape[1:] for a in rgb}
     if len(sizes) != 1:
         raise InputError(f"the shards have different crop sizes {sorted(sizes)}; train on one size")
     return CropSet(np.concatenate(rgb), np.concatenate(nocs), np.concatenate(mask), np.concatenate(obj), sources,
-                   np.concatenate(which))
+                   np.concatenate(which), np.concatenate(keys))
+
+
+def validation_split(data: CropSet, val_fraction: float):
+    """``(val_idx, train_idx)``: the crops whose split key is below ``val_fraction`` validate (at
+    least one when there are two or more crops; none when there is one)."""
+    n = len(data)
+    if n < 2:
+        return np.zeros(0, dtype=np.int64), np.arange(n)
+    keys = data.split_key if data.split_key is not None else np.random.default_rng(0).random(n)
+    val = keys < val_fraction
+    if not val.any():
+        val[int(np.argmin(keys))] = True
+    if val.all():
+        val[int(np.argmax(keys))] = False
+    return np.nonzero(val)[0], np.nonzero(~val)[0]
 
 
 def augment(images, masks, nocs, cfg: TrainConfig, gen):
@@ -218,10 +255,7 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
         if k_max > 1:                                   # pad with the identity: a repeat changes no minimum
             twins = {o: np.concatenate([v, np.repeat(v[:1], k_max - len(v), 0)]) for o, v in maps.items()}
             log("symmetry-aware NOCS loss for objects " + ", ".join(f"{o} ({len(v)} twins)" for o, v in maps.items() if len(v) > 1))
-    rng = np.random.default_rng(config.seed)
-    order = rng.permutation(len(data))
-    n_val = max(1, int(round(config.val_fraction * len(data)))) if len(data) > 1 else 0
-    val_idx, train_idx = order[:n_val], order[n_val:] if len(data) > n_val else order
+    val_idx, train_idx = validation_split(data, config.val_fraction)
     probs = None
     if folder_weights is not None:
         w = np.asarray(folder_weights, dtype=np.float64)
@@ -242,7 +276,9 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
     else:
         net_cfg = NetConfig(obj_ids=obj_ids, bins=config.bins, decoder_width=config.decoder_width,
                             pretrained=config.pretrained)
-        net = build_network(net_cfg).to(device)
+        with torch.random.fork_rng(devices=[]):         # the new layers' initial weights follow the seed
+            torch.manual_seed(config.seed)
+            net = build_network(net_cfg).to(device)
     params = [p for p in net.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(
@@ -267,6 +303,9 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
         log(f"resuming from step {step}")
     gen = torch.Generator().manual_seed(config.seed * 1000003 + step)
     data_rng = np.random.default_rng([config.seed, step])
+    if step and "rng" in state:                         # continue the streams: as if never interrupted
+        gen.set_state(state["rng"]["augment"])
+        data_rng.bit_generator.state = state["rng"]["batches"]
 
     def batch(idx):
         x = torch.as_tensor(data.rgb[idx]).permute(0, 3, 1, 2).float() / 255.0
@@ -333,7 +372,8 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
             history["val"].append([done, validate()])
             with atomic_path(ckpt) as tmp:
                 torch.save({"model": net.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
-                            "step": done, "history": history, "config": asdict(config), "obj_ids": list(obj_ids)}, tmp)
+                            "step": done, "history": history, "config": asdict(config), "obj_ids": list(obj_ids),
+                            "rng": {"augment": gen.get_state(), "batches": data_rng.bit_generator.state}}, tmp)
     elapsed = time.perf_counter() - t0
     save_model(net, out_dir / "model.pt")
     summary = {"crops": len(data), "train": int(len(train_idx)), "val": int(len(val_idx)), "obj_ids": list(obj_ids),
