@@ -84,6 +84,10 @@ def main() -> None:
         work = args.work or Path(tmp) / "autolabel"
         if (work / "autolabel.json").is_file():          # a finished run kept with --work: evaluate it again
             doc = json.loads((work / "autolabel.json").read_text())
+            if sorted(int(i) for i in doc.get("im_ids", [])) != sorted(labeled):
+                raise SystemExit(f"{work / 'autolabel.json'}: that run labeled frames {sorted(doc.get('im_ids', []))[:6]}..., "
+                                 f"not split {args.label_split}'s {sorted(labeled)[:6]}...; scoring it on split {other} "
+                                 "would score frames it trained on. Use another --work folder")
             print(f"re-using the autolabel run in {work}")
         else:
             try:

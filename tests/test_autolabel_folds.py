@@ -74,3 +74,21 @@ def test_the_script_writes_the_combined_json(tmp_path):
     assert doc["mean_before"]["DR4"] == pytest.approx(20.0)
     assert doc["mean_after"]["DR4"] == pytest.approx((6 + 6) / 40 * 100)
     assert "ape" in res.stdout
+
+
+def test_autolabel_benchmark_refuses_a_work_folder_labeled_on_the_other_split(lmo_dir, tmp_path):
+    """A kept --work run of split A, re-used with --label-split B, would be scored on the very
+    frames it fine-tuned on."""
+    from mirefine.autolabel import declared_split
+    from mirefine.data.bop import BopScene
+
+    split_a, _ = declared_split(BopScene(lmo_dir / "test" / "000002").im_ids, 0.5)
+    work = tmp_path / "al_A"
+    work.mkdir()
+    (work / "autolabel.json").write_text(json.dumps({"im_ids": split_a}))
+    done = subprocess.run([sys.executable, str(REPO / "benchmarks" / "autolabel_lmo.py"), "--lmo", str(lmo_dir),
+                           "--checkpoint", str(REPO / "checkpoints" / "lmo.pt"), "--work", str(work),
+                           "--label-split", "B", "--out", str(tmp_path / "out.json")],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode != 0 and "would score frames it trained on" in done.stderr, done.stderr[-2000:]
+    assert not (tmp_path / "out.json").exists()
