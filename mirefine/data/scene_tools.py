@@ -81,7 +81,8 @@ def cameras_from_gt(scene: BopScene, obj_id: int, out_dir, overwrite: bool = Fal
 
     Image folders are linked (symbolic links), never copied; JSON files are written anew; the
     source scene is not touched. Its ``pred/`` is not linked: predicting into the new scene would
-    write through the link into the source's predictions (``refine --pred SOURCE/pred`` reads them). Returns how far the *other* objects' ground truths disagree
+    write through the link into the source's predictions (``refine --pred SOURCE/pred`` reads
+    them). Returns how far the *other* objects' ground truths disagree
     with that motion: per object, the spread (median and max over images) of its world position
     around its median position (mm) and of its world rotation (deg).
     """
