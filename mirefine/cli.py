@@ -226,8 +226,8 @@ def cmd_eval(args) -> int:
         estimates = read_results(path)
         if not estimates:
             raise MirefineError(f"{path}: no estimate in the results file (only its header)")
-        rows = compute_errors(models, scene, estimates, targets, visib_gt_min=args.visib_gt_min)
-        dropped = split_by_visibility(scene, targets_for(scene, estimates, targets), args.visib_gt_min)[1]
+        kept, dropped = split_by_visibility(scene, targets_for(scene, estimates, targets), args.visib_gt_min)
+        rows = compute_errors(models, scene, estimates, pairs=kept)
         if dropped:                 # per results file: without --targets its objects choose its targets
             print(f"note: {path}: {len(dropped)} target(s) less than {args.visib_gt_min:g} visible (scene_gt_info's "
                   f"visib_fract) are left out, as BOP does (--visib-gt-min 0 keeps them): "

@@ -71,10 +71,6 @@ def render_scene_gt(models: BopModels, scene: BopScene, out_dir, im_ids=None, fa
     return records
 
 
-#: The folders ``cameras_from_gt`` links into the new scene (inputs only; never ``pred/``).
-IMAGE_FOLDERS = ("rgb", "depth", "mask", "mask_visib", "gray")
-
-
 def cameras_from_gt(scene: BopScene, obj_id: int, out_dir, overwrite: bool = False) -> dict:
     """Write a copy of ``scene`` whose scene_camera.json carries the camera motion implied by
     ``obj_id``'s ground truth (world = that object's model frame: ``cam_R_w2c = cam_R_m2c``).
@@ -97,7 +93,7 @@ def cameras_from_gt(scene: BopScene, obj_id: int, out_dir, overwrite: bool = Fal
     if not gt:
         raise InputError(f"{scene.path / 'scene_gt.json'}: no ground truth of obj_id {obj_id}")
     missing = [i for i in scene.im_ids if i not in gt]
-    for folder in IMAGE_FOLDERS:                                            # links replace only links
+    for folder in BopScene.INPUT_FOLDERS:             # the image folders (never pred/); links replace only links
         dst = out_dir / folder
         if (scene.path / folder).is_dir() and dst.exists() and not dst.is_symlink():
             raise InputError(f"{dst} exists and is not a link; refusing to replace it")
@@ -122,7 +118,7 @@ def cameras_from_gt(scene: BopScene, obj_id: int, out_dir, overwrite: bool = Fal
                 tmp.write_text(json.dumps(data, indent=1))
     if (out_dir / "pred").is_symlink():              # an older cameras-from-gt linked the source's predictions
         (out_dir / "pred").unlink()
-    for folder in IMAGE_FOLDERS:
+    for folder in BopScene.INPUT_FOLDERS:
         src = scene.path / folder
         dst = out_dir / folder
         if src.is_dir():

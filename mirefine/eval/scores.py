@@ -93,9 +93,11 @@ def split_by_visibility(scene: BopScene, pairs, visib_gt_min: float = VISIB_GT_M
 
 
 def compute_errors(models: BopModels, scene: BopScene, estimates, targets=None, with_vsd: bool | None = None,
-                   renderer_faces: int | None = None, visib_gt_min: float = VISIB_GT_MIN) -> list[ErrorRow]:
+                   renderer_faces: int | None = None, visib_gt_min: float = VISIB_GT_MIN,
+                   pairs=None) -> list[ErrorRow]:
     """One :class:`ErrorRow` per target that is at least ``visib_gt_min`` visible (see the module
-    docstring; 0 keeps every target)."""
+    docstring; 0 keeps every target). ``pairs``: the ``(im_id, obj_id)`` targets to score when the
+    caller has chosen them already (:func:`targets_for`, then :func:`split_by_visibility`)."""
     best: dict = {}
     for e in estimates:
         if e.scene_id != scene.scene_id:
@@ -103,7 +105,8 @@ def compute_errors(models: BopModels, scene: BopScene, estimates, targets=None, 
         key = (e.im_id, e.obj_id)
         if key not in best or e.score > best[key].score:
             best[key] = e
-    pairs, _ = split_by_visibility(scene, targets_for(scene, estimates, targets), visib_gt_min)
+    if pairs is None:
+        pairs, _ = split_by_visibility(scene, targets_for(scene, estimates, targets), visib_gt_min)
     with_vsd = scene.has_depth() if with_vsd is None else with_vsd
     syms, renderers = {}, {}
     width = scene.image_size[0]
