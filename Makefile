@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.mirefine-installed
 OUT ?= mirefine-demo
 
-.PHONY: demo test test-fast bench setup clean
+.PHONY: demo test test-fast bench setup clean notebooks
 
 $(STAMP): pyproject.toml scripts/bootstrap.sh
 	VENV=$(VENV) bash scripts/bootstrap.sh
@@ -23,6 +23,9 @@ test-fast: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/render.py
+
+notebooks: $(STAMP)
+	$(VENV)/bin/jupytext --to ipynb notebooks/[0-9]*.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -69,9 +69,9 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)
-    from mirefine.autolabel import AutolabelConfig, autolabel, declared_split
+    from mirefine.pipelines.autolabel import AutolabelConfig, autolabel, declared_split
     from mirefine.data.bop import BopModels, BopScene
-    from mirefine.errors import InputError
+    from mirefine.core.errors import InputError
 
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")

@@ -52,7 +52,7 @@ def group_detect_config_from(args):
     """The :class:`GroupDetectConfig` of :func:`add_group_detect_arguments`' arguments."""
     from dataclasses import asdict
 
-    from mirefine.errors import InputError
+    from mirefine.core.errors import InputError
     from mirefine.nets.group_detect import GroupDetectConfig
 
     defaults = asdict(GroupDetectConfig())
@@ -76,8 +76,8 @@ def add_predict_arguments(ap) -> None:
 
 def predict_config_from(args):
     """The :class:`PredictConfig` of :func:`add_predict_arguments`' arguments."""
-    from mirefine.errors import InputError
-    from mirefine.nets.predict import PredictConfig
+    from mirefine.core.errors import InputError
+    from mirefine.nets.inference import PredictConfig
 
     over = {k: getattr(args, k) for k in ("mask_threshold", "input_noise") if getattr(args, k, None) is not None}
     if getattr(args, "crop_variants", None) is not None:
@@ -125,7 +125,7 @@ def environment() -> dict:
 
 def write_json(path: Path, doc: dict) -> Path:
     """Write a benchmark's JSON atomically (creating its folder)."""
-    from mirefine.io import atomic_path
+    from mirefine.core.io import atomic_path
 
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:

@@ -32,11 +32,11 @@ def worker(backend: str, trials: int, objects, lmo: Path) -> dict:
 
     torch.set_num_threads(1)
     from mirefine.data.bop import BopModels
-    from mirefine.data.synthetic import CameraRig, Corruption, make_scenario
+    from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
     from mirefine.eval.metrics import add, adi, rotation_error_deg, translation_error
     from mirefine.refine.grouping import group_views
     from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
-    from mirefine.refine.scene_run import symmetries_for
+    from mirefine.models.symmetry import symmetries_for
     from mirefine.render import MitsubaRenderer
 
     models = BopModels(lmo / "models")
@@ -93,7 +93,7 @@ def main() -> None:
     if args.worker:      # JSON to a file: Mitsuba's log also writes to stdout
         args.worker_out.write_text(json.dumps(worker(args.worker, args.trials, args.objects, args.lmo)))
         return
-    from mirefine.viz import plot_bars
+    from mirefine.viz.plots import plot_bars
 
     results = {}
     t0 = time.perf_counter()

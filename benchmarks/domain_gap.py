@@ -32,7 +32,7 @@ from benchmarks.common import (NAMES, add_lmo_arguments, add_predict_arguments, 
 def nocs_twins(info) -> np.ndarray:
     """``(S, 4, 4)`` inverses of the object's symmetry transforms, identity first: a network may
     predict, at a pixel showing model point x, any ``S^-1 x`` (see :mod:`mirefine.nets.symmetry`)."""
-    from mirefine.eval.metrics import symmetry_transformations
+    from mirefine.models.symmetry import symmetry_transformations
 
     return np.linalg.inv(symmetry_transformations(info.symmetries_discrete, info.symmetries_continuous, info.diameter))
 
@@ -68,8 +68,8 @@ def summarize(rows: list) -> dict:
 
 
 def real_rows(net, models, scene, obj_id: int, gt_dir: Path, min_visible_px: int, cfg) -> list:
-    from mirefine.nets.predict import predict_crop
-    from mirefine.refine.crops import crop_around_mask
+    from mirefine.nets.inference import predict_crop
+    from mirefine.core.crop import crop_around_mask
 
     model, info = models.load(obj_id), models.info[obj_id]
     rows = []
@@ -86,10 +86,10 @@ def real_rows(net, models, scene, obj_id: int, gt_dir: Path, min_visible_px: int
 
 
 def synth_rows(net, models, folder: Path, limit: int, cfg) -> tuple[int, list]:
-    from mirefine.data.synth import NOCS_SCALE, load_shard
-    from mirefine.errors import InputError
-    from mirefine.geometry import Intrinsics
-    from mirefine.nets.predict import run_network
+    from mirefine.data.shards import NOCS_SCALE, load_shard
+    from mirefine.core.errors import InputError
+    from mirefine.core.geometry import Intrinsics
+    from mirefine.nets.inference import run_network
 
     shards = sorted(Path(folder).glob("shard_*.npz"))
     if not shards:
@@ -130,8 +130,8 @@ def main() -> None:
 
     torch.set_num_threads(1)
     from mirefine.data.bop import BopModels, BopScene
-    from mirefine.data.scene_tools import render_scene_gt
-    from mirefine.nets.train import load_network
+    from mirefine.synth.render_gt import render_scene_gt
+    from mirefine.nets.checkpoint import load_network
 
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")

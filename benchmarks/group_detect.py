@@ -37,9 +37,9 @@ def main() -> None:
 
     from mirefine.data.bop import BopModels, BopScene
     from mirefine.data.predictions import prediction_path, read_prediction
-    from mirefine.errors import InputError
+    from mirefine.core.errors import InputError
     from mirefine.nets.group_detect import vote_centers
-    from mirefine.refine.crops import crop_around_mask
+    from mirefine.core.crop import crop_around_mask
     from mirefine.refine.grouping import group_views
 
     config = group_detect_config_from(args)

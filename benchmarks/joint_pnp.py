@@ -41,15 +41,15 @@ def main() -> None:
 
     from mirefine.data.bop import BopModels, BopScene
     from mirefine.data.predictions import crop_to_image, prediction_path, read_prediction
-    from mirefine.errors import InputError
-    from mirefine.geometry import invert_rigid
+    from mirefine.core.errors import InputError
+    from mirefine.core.geometry import invert_rigid
     from mirefine.init.multiview_pnp import MultiViewPnPConfig, multiview_pnp
     from mirefine.init.pnp import PnPConfig, pnp_from_nocs
     from mirefine.refine.grouping import group_views
     from mirefine.nets.group_detect import GroupDetector
-    from mirefine.nets.predict import BUNDLED_CHECKPOINT
-    from mirefine.nets.train import load_network
-    from mirefine.refine.scene_run import symmetries_for
+    from mirefine.nets.checkpoint import BUNDLED_CHECKPOINT
+    from mirefine.nets.checkpoint import load_network
+    from mirefine.models.symmetry import symmetries_for
 
     config = MultiViewPnPConfig()
     if args.iterations is not None:

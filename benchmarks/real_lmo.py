@@ -53,13 +53,16 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
     from dataclasses import asdict, replace
 
     from mirefine.data.predictions import prediction_path, read_prediction
-    from mirefine.errors import InputError
-    from mirefine.data.scene_tools import render_scene_gt
+    from mirefine.core.errors import InputError
+    from mirefine.synth.render_gt import render_scene_gt
     from mirefine.nets.group_detect import GroupDetectConfig, GroupDetector
-    from mirefine.nets.predict import PredictConfig, detected_instances, predict_scene
-    from mirefine.nets.train import load_network
+    from mirefine.nets.inference import PredictConfig
+    from mirefine.nets.predict import predict_scene
+    from mirefine.eval.detection import detected_instances
+    from mirefine.nets.checkpoint import load_network
     from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
-    from mirefine.refine.scene_run import refine_scene, symmetries_for
+    from mirefine.pipelines.refine_scene import refine_scene
+    from mirefine.models.symmetry import symmetries_for
 
     config = RefineConfig() if refine_config is None else refine_config
     predict_config = PredictConfig() if predict_config is None else predict_config

@@ -43,11 +43,11 @@ def main() -> None:
 
     torch.set_num_threads(1)
     from mirefine.data.bop import BopModels
-    from mirefine.data.synthetic import CameraRig, Corruption, make_scenario
+    from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
     from mirefine.eval.metrics import add, adi, rotation_error_deg, translation_error
     from mirefine.refine.grouping import group_views
     from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
-    from mirefine.refine.scene_run import symmetries_for
+    from mirefine.models.symmetry import symmetries_for
     from mirefine.render import MitsubaRenderer
 
     models = BopModels(args.lmo / "models")

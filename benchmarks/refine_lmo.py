@@ -42,10 +42,11 @@ def main() -> None:
     torch.set_num_threads(1)
     from mirefine.data.bop import BopModels, BopScene
     from mirefine.data.predictions import prediction_path, write_prediction
-    from mirefine.data.scene_tools import render_scene_gt
-    from mirefine.data.synthetic import Corruption, corrupt, in_symmetric_frame
+    from mirefine.synth.render_gt import render_scene_gt
+    from mirefine.synth.scenarios import Corruption, corrupt, in_symmetric_frame
     from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
-    from mirefine.refine.scene_run import refine_scene, symmetries_for
+    from mirefine.pipelines.refine_scene import refine_scene
+    from mirefine.models.symmetry import symmetries_for
 
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")

@@ -6,7 +6,7 @@ Measures, for the bundled ~1000-face model: the first call (kernel compile, with
 on-disk cache as it is, and once cold in a fresh process with an empty cache), and the steady
 state (median and 90th percentile over --repeats calls at new random poses and new intrinsics
 each call, as in refinement). Also the process's peak RSS. torch runs at 1 thread (see
-mirefine.threads). Prints a table and writes JSON atomically.
+mirefine.core.threads). Prints a table and writes JSON atomically.
 """
 from __future__ import annotations
 
@@ -26,8 +26,8 @@ sys.path.insert(0, str(REPO))
 
 
 def make_case(rng, model, views, size):
-    from mirefine.geometry import Cameras, Intrinsics, look_at, rigid
-    from mirefine.rotations import random_rotation
+    from mirefine.core.geometry import Cameras, Intrinsics, look_at, rigid
+    from mirefine.core.rotations import random_rotation
 
     intr = tuple(Intrinsics(*(rng.uniform(280, 340, 2)), *(rng.uniform(56, 72, 2)), size, size) for _ in range(views))
     eyes = rng.normal(size=(views, 3))

@@ -2,6 +2,6 @@
 
 Importing the package changes no global state: no Mitsuba variant is selected and torch's
 thread count is left alone. See :func:`mirefine.render.use_variant` and
-:func:`mirefine.threads.torch_threads`.
+:func:`mirefine.core.threads.torch_threads`.
 """
 __version__ = "0.1.0"

@@ -8,7 +8,8 @@ from pathlib import Path
 
 import trimesh
 
-from mirefine.models import DEFAULT_OBJECT_DIR, load_model
+from mirefine.models.object_model import DEFAULT_OBJECT_DIR
+from mirefine.models import load_model
 
 NAMES = {1: "ape", 5: "can", 6: "cat", 8: "driller", 9: "duck", 10: "eggbox", 11: "glue", 12: "holepuncher"}
 

@@ -74,10 +74,11 @@ def write_rgb_scene(root, model, seed: int):
     tiny untrained checkpoint for obj 1: ``(models_dir, scene_dir, checkpoint, scenario)``."""
     import cv2
 
-    from mirefine.data.synthetic import CameraRig, Corruption, make_scenario, write_bop_dataset
-    from mirefine.io import nocs_to_rgb8
+    from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
+    from mirefine.synth.tiny_bop import write_bop_dataset
+    from mirefine.core.io import nocs_to_rgb8
     from mirefine.nets.dpod import NetConfig, build_network
-    from mirefine.nets.train import save_model
+    from mirefine.nets.checkpoint import save_model
 
     sc = make_scenario(model, CameraRig(views=4), Corruption.none(), seed=seed)
     models_dir, scene_dir = write_bop_dataset(root, model, sc, obj_id=1, scene_id=1)
@@ -99,7 +100,8 @@ def rgb_scene_writer():
 def tiny_bop(tmp_path_factory, default_model):
     """A generated 6-view BOP scene (scene 3, obj 1) with corrupted predictions in SCENE/pred:
     ``(models_dir, scene_dir, scenario)``. Shared by a module's tests: copy it before changing it."""
-    from mirefine.data.synthetic import CameraRig, Corruption, make_scenario, write_bop_dataset
+    from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
+    from mirefine.synth.tiny_bop import write_bop_dataset
 
     sc = make_scenario(default_model, CameraRig(views=6), Corruption(), seed=21)
     root = tmp_path_factory.mktemp("bop")

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mirefine.geometry import Cameras, invert_rigid
+from mirefine.core.geometry import Cameras, invert_rigid
 from mirefine.models import ObjectModel
 
 

@@ -6,13 +6,13 @@ import json
 import numpy as np
 import pytest
 
-from mirefine.autolabel import AutolabelConfig, autolabel, declared_split
+from mirefine.pipelines.autolabel import AutolabelConfig, autolabel, declared_split
 from mirefine.cli import main
 from mirefine.data.bop import BopModels, BopScene
-from mirefine.data.synth import load_shard
-from mirefine.errors import InputError
+from mirefine.data.shards import load_shard
+from mirefine.core.errors import InputError
 from mirefine.nets.dpod import NetConfig, build_network
-from mirefine.nets.train import load_network, save_model
+from mirefine.nets.checkpoint import load_network, save_model
 
 FAST = AutolabelConfig(views=2, crops_per_instance=3, crop_size=64, steps=3, batch_size=2)
 

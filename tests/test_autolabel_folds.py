@@ -15,7 +15,7 @@ sys.path.insert(0, str(REPO))
 from benchmarks.autolabel_folds import check_folds, combine_tables  # noqa: E402
 from benchmarks.real_lmo import mean_row  # noqa: E402
 
-from mirefine.errors import InputError  # noqa: E402
+from mirefine.core.errors import InputError  # noqa: E402
 
 
 def row(frames, recall, dr4, dr4_det, pnp=0.0):
@@ -79,7 +79,7 @@ def test_the_script_writes_the_combined_json(tmp_path):
 def test_autolabel_benchmark_refuses_a_work_folder_labeled_on_the_other_split(lmo_dir, tmp_path):
     """A kept --work run of split A, re-used with --label-split B, would be scored on the very
     frames it fine-tuned on."""
-    from mirefine.autolabel import declared_split
+    from mirefine.pipelines.autolabel import declared_split
     from mirefine.data.bop import BopScene
 
     split_a, _ = declared_split(BopScene(lmo_dir / "test" / "000002").im_ids, 0.5)

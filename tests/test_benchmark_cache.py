@@ -14,7 +14,7 @@ sys.path.insert(0, str(REPO))
 from benchmarks.common import library_versions  # noqa: E402
 from benchmarks.real_lmo import evaluate  # noqa: E402
 
-from mirefine.errors import InputError  # noqa: E402
+from mirefine.core.errors import InputError  # noqa: E402
 
 CHECKPOINT = REPO / "checkpoints" / "lmo.pt"
 NO_FRAMES = SimpleNamespace(im_ids=[])            # no object is evaluated: only the cache's stamp is checked

@@ -6,7 +6,7 @@ import pytest
 
 from mirefine.data.bop import BopModels, BopScene, load_models_info, load_targets
 from mirefine.data.predictions import prediction_path, read_prediction, write_prediction
-from mirefine.errors import InputError
+from mirefine.core.errors import InputError
 
 
 def test_lmo_scene(lmo_dir):
@@ -104,7 +104,7 @@ def test_prediction_files_round_trip_and_validate(tmp_path):
 
 
 def test_prediction_files_keep_the_other_detection_candidates(tmp_path):
-    from mirefine.refine.crops import Crop
+    from mirefine.core.crop import Crop
 
     rng = np.random.default_rng(1)
     nocs = np.zeros((48, 64, 3), np.float32)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from mirefine.cli import main
-from mirefine.models import DEFAULT_OBJECT_DIR
+from mirefine.models.object_model import DEFAULT_OBJECT_DIR
 
 MESH = next(DEFAULT_OBJECT_DIR.glob("*.ply"))
 K = "572.41 573.57 325.26 242.05"

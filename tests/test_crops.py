@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from mirefine.data.synthetic import CameraRig, Corruption, make_scenario
-from mirefine.errors import InputError
-from mirefine.geometry import Cameras
-from mirefine.refine.crops import Crop, crop_around_mask
+from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
+from mirefine.core.errors import InputError
+from mirefine.core.geometry import Cameras
+from mirefine.core.crop import Crop, crop_around_mask
 from mirefine.render import MitsubaRenderer
 
 

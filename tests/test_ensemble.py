@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from mirefine.errors import InputError
+from mirefine.core.errors import InputError
 from mirefine.nets.dpod import NetConfig, build_network, decode_bins
-from mirefine.nets.predict import run_network
-from mirefine.nets.train import load_network
+from mirefine.nets.inference import run_network
+from mirefine.nets.checkpoint import load_network
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -3,10 +3,9 @@ import cv2
 import numpy as np
 import pytest
 
-from mirefine.errors import InputError
-from mirefine.rotations import random_rotation
-from mirefine.geometry import (Cameras, Intrinsics, as_rigid, as_rotation, invert_rigid, look_at,
-                               pose_from_bop, pose_to_bop, project_points, rigid, unit_scale)
+from mirefine.core.errors import InputError
+from mirefine.core.rotations import random_rotation
+from mirefine.core.geometry import (Cameras, Intrinsics, as_rigid, as_rotation, invert_rigid, look_at, pose_from_bop, pose_to_bop, project_points, rigid, unit_scale)
 
 LMO_K = Intrinsics(572.4114, 573.57043, 325.2611, 242.04899, 640, 480)
 
@@ -139,8 +138,8 @@ def test_cameras_validate_views():
 
 
 def test_pose_change_is_the_centre_shift_plus_the_angle_at_the_radius():
-    from mirefine.geometry import pose_change
-    from mirefine.rotations import axis_angle_to_matrix
+    from mirefine.core.geometry import pose_change
+    from mirefine.core.rotations import axis_angle_to_matrix
 
     c = np.array([10.0, -5.0, 30.0])
     turn = np.eye(4)

@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
-from mirefine.errors import InputError
-from mirefine.geometry import look_at
+from mirefine.core.errors import InputError
+from mirefine.core.geometry import look_at
 from mirefine.refine.grouping import group_views, viewing_directions
 from mirefine.refine.noise import perturb_extrinsics
-from mirefine.rotations import rotation_angle_deg
+from mirefine.core.rotations import rotation_angle_deg
 
 
 def ring(n=12):

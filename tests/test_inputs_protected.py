@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from mirefine.cli import main
-from mirefine.errors import InputError
-from mirefine.io import check_output_path, load_npz, make_dir
+from mirefine.core.errors import InputError
+from mirefine.core.io import check_output_path, load_npz, make_dir
 
 
 def digest(folder):
@@ -248,7 +248,7 @@ def test_pipeline_checks_its_output_before_predicting(tiny_scene_rgb, tmp_path, 
 def test_checkpoints_that_are_not_checkpoints_are_named(tmp_path, rgb_scene_writer, default_model):
     import torch
 
-    from mirefine.nets.train import load_network
+    from mirefine.nets.checkpoint import load_network
 
     _, _, ckpt, _ = rgb_scene_writer(tmp_path / "s", default_model, seed=1)
     text = tmp_path / "text.pt"
@@ -270,7 +270,7 @@ def test_checkpoints_that_are_not_checkpoints_are_named(tmp_path, rgb_scene_writ
 
 def test_synth_settings_are_checked_and_an_unknown_object_writes_nothing(tiny_bop, tmp_path):
     from mirefine.data.bop import BopModels
-    from mirefine.data.synth import SynthConfig, synthesize
+    from mirefine.synth.training_crops import SynthConfig, synthesize
 
     for kwargs, message in (({"table_uv_scale": float("inf")}, r"table_uv_scale \(--table-uv-scale\) must be positive and finite"),
                             ({"clutter_spread": float("inf")}, r"clutter_spread \(--clutter-spread\) must be non-negative and finite"),

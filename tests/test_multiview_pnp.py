@@ -5,12 +5,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from mirefine.data.synthetic import CameraRig, Corruption, make_scenario
-from mirefine.errors import InputError
+from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
+from mirefine.core.errors import InputError
 from mirefine.eval.metrics import add, rotation_error_deg, translation_error
-from mirefine.geometry import invert_rigid
-from mirefine.init.multiview_pnp import (MultiViewPnPConfig, _Group, _moved, _residuals_and_jacobian,
-                                         multiview_pnp)
+from mirefine.core.geometry import invert_rigid
+from mirefine.init.multiview_pnp import MultiViewPnPConfig, multiview_pnp
+from mirefine.init.correspondence_group import _Group
+from mirefine.init.pose_lm import _moved, _residuals_and_jacobian
 from mirefine.init.pnp import PnPConfig, pnp_from_nocs
 from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
 
@@ -179,9 +180,9 @@ def test_the_pose_more_views_support_beats_a_cheaper_one_that_one_view_supports(
     the cap) is lower than the truth's (0.82), so ranking by cost alone takes the wrong pose;
     ranking first by the number of views with ``support_fraction`` inliers takes the truth, which
     all 4 views support."""
-    from mirefine.data.synthetic import render_truth
-    from mirefine.geometry import Cameras
-    from mirefine.rotations import axis_angle_to_matrix
+    from mirefine.synth.scenarios import render_truth
+    from mirefine.core.geometry import Cameras
+    from mirefine.core.rotations import axis_angle_to_matrix
 
     sc = make_scenario(default_model, CameraRig(views=4), Corruption(noise=8.0, smooth_noise=6.0, occlusion=0.25),
                        seed=3)
@@ -303,9 +304,9 @@ def test_refiner_recrops_each_view_where_the_joint_pose_puts_the_object(default_
 def _distractor(sc, default_model, seed=0):
     """Per view a candidate where another object stands (a diameter away, turned), its NOCS
     scrambled: the joint PnP may take it, no render at any pose explains it."""
-    from mirefine.data.synthetic import render_truth
-    from mirefine.geometry import Cameras
-    from mirefine.rotations import axis_angle_to_matrix
+    from mirefine.synth.scenarios import render_truth
+    from mirefine.core.geometry import Cameras
+    from mirefine.core.rotations import axis_angle_to_matrix
 
     wrong = np.eye(4)
     wrong[:3, :3] = axis_angle_to_matrix(np.array([0.0, 2.5, 0.0]))
@@ -373,8 +374,8 @@ def test_the_joint_pnp_keeps_distinct_runners_up(default_model):
     """Two poses that the views support: the truth (each view's main prediction) and a clean
     candidate in every view at another pose. The winner and its runner-up are those two, each
     with its own choice of predictions per view; near-duplicates of the winner are not kept."""
-    from mirefine.data.synthetic import render_truth
-    from mirefine.geometry import Cameras
+    from mirefine.synth.scenarios import render_truth
+    from mirefine.core.geometry import Cameras
     from mirefine.init.multiview_pnp import _pose_distance
 
     sc = make_scenario(default_model, CameraRig(views=4), MILD, seed=5)
@@ -412,8 +413,8 @@ def test_every_views_own_pose_enters_the_contest(default_model):
     PnP is wrong as well (scrambled candidates). Every view's own pose enters the contest by
     rendering: one of views 1-3 (the truth, explaining three views of four) wins over the
     paper's pick (one of four). With ``every_view_start=False`` the paper's pick refines."""
-    from mirefine.data.synthetic import render_truth
-    from mirefine.geometry import Cameras
+    from mirefine.synth.scenarios import render_truth
+    from mirefine.core.geometry import Cameras
 
     sc = make_scenario(default_model, CameraRig(views=4), MILD, seed=5)
     wrong, cands = _distractor(sc, default_model)

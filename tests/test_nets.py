@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import torch
 
-from mirefine.errors import InputError
+from mirefine.core.errors import InputError
 from mirefine.nets.dpod import NetConfig, build_network, decode_bins, network_loss, nocs_to_bins, predict_crops
 
 

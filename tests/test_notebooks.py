@@ -1,14 +1,30 @@
-"""Every code cell of every notebook runs (in order, one namespace per notebook)."""
+"""The notebooks: each ``notebooks/NN_name.py`` (jupytext percent format) is the source of the
+``.ipynb`` beside it, which must be current; every code cell of every notebook runs (in order, one
+namespace per notebook)."""
 import json
 from pathlib import Path
 
 import pytest
 
-NOTEBOOKS = sorted((Path(__file__).resolve().parent.parent / "notebooks").glob("*.ipynb"))
+FOLDER = Path(__file__).resolve().parent.parent / "notebooks"
+NOTEBOOKS = sorted(FOLDER.glob("*.ipynb"))
+SOURCES = sorted(FOLDER.glob("[0-9]*.py"))
 
 
 def test_there_are_notebooks():
-    assert NOTEBOOKS
+    assert NOTEBOOKS and [p.stem for p in SOURCES] == [p.stem for p in NOTEBOOKS]
+
+
+@pytest.mark.parametrize("source", SOURCES, ids=[p.name for p in SOURCES])
+def test_notebook_is_current_with_its_source(source):
+    jupytext = pytest.importorskip("jupytext")
+
+    expected = jupytext.read(source)
+    written = json.loads(source.with_suffix(".ipynb").read_text())
+    assert [(c.cell_type, c.source) for c in expected.cells] == \
+        [(c["cell_type"], "".join(c["source"])) for c in written["cells"]], \
+        f"{source.with_suffix('.ipynb').name} is out of date with {source.name}: run `make notebooks`"
+    assert written["metadata"].get("mirefine") == expected.metadata.get("mirefine")
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from mirefine.data.synthetic import CameraRig, Corruption, make_scenario
-from mirefine.errors import InputError
+from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
+from mirefine.core.errors import InputError
 from mirefine.eval.metrics import add, rotation_error_deg
 from mirefine.init.pnp import PnPConfig, pnp_from_nocs
 

@@ -7,8 +7,10 @@ import pytest
 from mirefine.cli import main
 from mirefine.data.bop import BopScene
 from mirefine.data.predictions import prediction_path, read_prediction
-from mirefine.errors import InputError
-from mirefine.nets.predict import box_iou, detect, detection_recall, predict_image, predict_scene
+from mirefine.core.errors import InputError
+from mirefine.eval.detection import detection_box_iou, detection_recall
+from mirefine.nets.detect import detect
+from mirefine.nets.predict import predict_image, predict_scene
 
 
 def test_detect_crop_and_paste_back_are_exact_on_an_oracle(oracle_net):
@@ -27,7 +29,7 @@ def test_detect_crop_and_paste_back_are_exact_on_an_oracle(oracle_net):
 
 
 def test_input_noise_is_seeded_and_checked(oracle_net):
-    from mirefine.nets.predict import PredictConfig, run_network
+    from mirefine.nets.inference import PredictConfig, run_network
 
     img = np.full((32, 32, 3), 128, np.uint8)
     a = run_network(oracle_net(), img, 1, input_noise=0.03)[1]
@@ -49,7 +51,8 @@ def tiny_scene(tmp_path, default_model, rgb_scene_writer):
 def test_pnp_verification_picks_the_object_over_larger_clutter(tiny_scene, default_model, oracle_net):
     """A larger blob of clutter (random colours: NOCS no rigid pose explains) wins by size alone;
     verified by PnP inliers, the true object's blob wins."""
-    from mirefine.nets.predict import PredictConfig, detect_candidates
+    from mirefine.nets.inference import PredictConfig
+    from mirefine.nets.detect import detect_candidates
 
     _, scene_dir, _, sc = tiny_scene
     scene = BopScene(scene_dir)
@@ -63,12 +66,12 @@ def test_pnp_verification_picks_the_object_over_larger_clutter(tiny_scene, defau
     img[y0:y0 + side, x0:x0 + side] = np.random.default_rng(0).integers(80, 256, (side, side, 3))
     cfg = PredictConfig(input_noise=0.0)
     boxes = detect_candidates(oracle_net(), img, 1, cfg)
-    assert len(boxes) >= 2 and box_iou(boxes[0], (x0, y0, side, side)) > 0.9      # clutter is largest
+    assert len(boxes) >= 2 and detection_box_iou(boxes[0], (x0, y0, side, side)) > 0.9      # clutter is largest
     _, _, unverified = predict_image(oracle_net(), img, 1, cfg)
-    assert box_iou(unverified, (x0, y0, side, side)) > 0.9
+    assert detection_box_iou(unverified, (x0, y0, side, side)) > 0.9
     nocs, mask, box = predict_image(oracle_net(), img, 1, cfg, model=default_model,
                                     intrinsics=scene.cameras[0].intrinsics)
-    assert box_iou(box, (truth[0] + 0.5, truth[1] + 0.5, truth[2] - truth[0], truth[3] - truth[1])) > 0.9
+    assert detection_box_iou(box, (truth[0] + 0.5, truth[1] + 0.5, truth[2] - truth[0], truth[3] - truth[1])) > 0.9
     assert (mask & sc.gt_mask[0]).sum() / (mask | sc.gt_mask[0]).sum() > 0.95
     # the losing candidate (the clutter) comes back as a crop for the multi-view PnP to weigh
     *same, others = predict_image(oracle_net(), img, 1, cfg, model=default_model,
@@ -169,10 +172,10 @@ def test_pipeline_cli_end_to_end_and_errors(tiny_scene, tmp_path, capsys, monkey
 
 def test_box_iou_against_bop_boxes():
     # BOP bbox (x, y, w, h) covers pixels x..x+w-1, i.e. edges [x - 0.5, x + w - 0.5]
-    assert box_iou((9.5, 19.5, 39.5, 59.5), (10, 20, 30, 40)) == 1.0
-    assert abs(box_iou((9.5, 19.5, 24.5, 59.5), (10, 20, 30, 40)) - 0.5) < 1e-12
-    assert abs(box_iou((24.5, 19.5, 54.5, 59.5), (10, 20, 30, 40)) - 1 / 3) < 1e-12
-    assert box_iou((100, 100, 110, 110), (10, 20, 30, 40)) == 0.0
+    assert detection_box_iou((9.5, 19.5, 39.5, 59.5), (10, 20, 30, 40)) == 1.0
+    assert abs(detection_box_iou((9.5, 19.5, 24.5, 59.5), (10, 20, 30, 40)) - 0.5) < 1e-12
+    assert abs(detection_box_iou((24.5, 19.5, 54.5, 59.5), (10, 20, 30, 40)) - 1 / 3) < 1e-12
+    assert detection_box_iou((100, 100, 110, 110), (10, 20, 30, 40)) == 0.0
 
 
 def test_refine_with_group_detection_notes_files_without_heatmaps(tiny_scene, tmp_path, oracle_net):
@@ -180,9 +183,9 @@ def test_refine_with_group_detection_notes_files_without_heatmaps(tiny_scene, tm
     skipped (said once in the log), the re-crop still runs."""
     from mirefine.data.bop import BopModels
     from mirefine.nets.group_detect import GroupDetector
-    from mirefine.nets.predict import PredictConfig
+    from mirefine.nets.inference import PredictConfig
     from mirefine.refine.refiner import RefineConfig
-    from mirefine.refine.scene_run import refine_scene
+    from mirefine.pipelines.refine_scene import refine_scene
 
     models_dir, scene_dir, ckpt, _ = tiny_scene
     scene, models = BopScene(scene_dir), BopModels(models_dir)
@@ -200,7 +203,8 @@ def test_refine_with_group_detection_notes_files_without_heatmaps(tiny_scene, tm
 def test_weak_candidates_add_faint_blobs_once_and_never_the_main_prediction():
     """Blobs below detect_threshold become extra boxes, largest first per threshold; a faint halo
     around a strong blob (the same box, grown) and a blob already taken are not repeated."""
-    from mirefine.nets.predict import PredictConfig, detect_candidates, weak_candidates
+    from mirefine.nets.inference import PredictConfig
+    from mirefine.nets.detect import detect_candidates, weak_candidates
 
     prob = np.zeros((48, 64), np.float32)
     prob[10:20, 10:20] = 0.9                       # strong: a detection at 0.5
@@ -228,7 +232,7 @@ def test_weak_candidates_add_faint_blobs_once_and_never_the_main_prediction():
 def test_weak_candidates_reach_the_prediction_file_as_candidates_only(tiny_scene, oracle_net, default_model):
     """A dim copy of the object (below detect_threshold, above a weak threshold) is not detected and
     does not become the main prediction, but its crop comes back among the candidates."""
-    from mirefine.nets.predict import PredictConfig
+    from mirefine.nets.inference import PredictConfig
 
     class DimAwareOracle(oracle_net):
         def __call__(self, x, obj_ids):
@@ -261,8 +265,8 @@ def test_crop_variants_off_is_the_plain_crop_and_on_keeps_an_exact_network_exact
     """No variants: exactly :func:`run_network` on the bilinear crop. Variants (scaled and shifted
     crops of the same image) resampled into the crop's pixels: an oracle whose output is a function
     of each pixel's colour gives the same mask and NOCS (up to the bilinear resampling at edges)."""
-    from mirefine.nets.predict import PredictConfig, predict_crop, run_network
-    from mirefine.refine.crops import crop_around_mask
+    from mirefine.nets.inference import PredictConfig, predict_crop, run_network
+    from mirefine.core.crop import crop_around_mask
 
     _, scene_dir, _, sc = tiny_scene
     img = BopScene(scene_dir).load_rgb(0)
@@ -287,8 +291,8 @@ def test_crop_variants_average_out_noise_of_the_network(tiny_scene, oracle_net):
     probabilities in the crop's frame brings the NOCS closer to the noiseless oracle's."""
     import torch
 
-    from mirefine.nets.predict import PredictConfig, predict_crop, run_network
-    from mirefine.refine.crops import crop_around_mask
+    from mirefine.nets.inference import PredictConfig, predict_crop, run_network
+    from mirefine.core.crop import crop_around_mask
 
     class NoisyOracle(oracle_net):
         calls = 0
@@ -314,7 +318,7 @@ def test_crop_variants_average_out_noise_of_the_network(tiny_scene, oracle_net):
 
 
 def test_crop_variants_are_checked():
-    from mirefine.nets.predict import PredictConfig
+    from mirefine.nets.inference import PredictConfig
 
     with pytest.raises(InputError, match=r"crop_variants must hold \(scale > 0, dx, dy\) triples"):
         PredictConfig(crop_variants=((0.0, 0.0, 0.0),))
@@ -330,7 +334,8 @@ def test_detection_heatmap_samples_the_image_where_its_pixels_are_when_enlarged(
     0.004 on this ramp, and by up to 0.9 px at other ratios)."""
     import torch
 
-    from mirefine.nets.predict import PredictConfig, detection_heatmap
+    from mirefine.nets.inference import PredictConfig
+    from mirefine.nets.detect import detection_heatmap
 
     class LuminanceNet(oracle_net):
         def __call__(self, x, obj_ids):
@@ -352,7 +357,8 @@ def test_detection_boxes_stay_centred_when_the_image_is_enlarged_or_shrunk(oracl
     """Detection at another width than the image's: the box of a bright rectangle keeps its centre
     when the image is enlarged (bilinear; within 0.3 px) or shrunk (area averaging; within the
     1 px that the coarser detection grid allows)."""
-    from mirefine.nets.predict import PredictConfig, detect
+    from mirefine.nets.inference import PredictConfig
+    from mirefine.nets.detect import detect
 
     img = np.zeros((240, 320, 3), np.uint8)
     img[61:122, 101:190] = (200, 120, 60)                                     # centre (145, 91)

@@ -3,11 +3,11 @@ import numpy as np
 import pytest
 import torch
 
-from mirefine.data.synthetic import CameraRig, Corruption, make_scenario
-from mirefine.errors import InputError
+from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
+from mirefine.core.errors import InputError
 from mirefine.eval.metrics import add, rotation_error_deg, translation_error
 from mirefine.refine.refiner import MultiViewRefiner, RefineConfig, View, compose_update
-from mirefine.rotations import perturb_rotation
+from mirefine.core.rotations import perturb_rotation
 
 MILD = Corruption(noise=1.0, smooth_noise=0.0, blobs=0, occlusion=0.0, mask_dilate=0, mask_erode=0)
 

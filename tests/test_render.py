@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 import torch
 
-from mirefine.errors import InputError
-from mirefine.geometry import Cameras, Intrinsics, look_at, rigid
+from mirefine.core.errors import InputError
+from mirefine.core.geometry import Cameras, Intrinsics, look_at, rigid
 from mirefine.render import MitsubaRenderer
 
 from .reference import interior, ray_cast
-from mirefine.rotations import random_rotation
+from mirefine.core.rotations import random_rotation
 
 
 def ring_cameras(intrinsics, count, distance=350.0, seed=0):
@@ -248,7 +248,7 @@ def test_camera_size_must_match_the_renderer(renderer_small):
     cams = Cameras.single(Intrinsics(151.0, 171.5, 47.2, 36.1, 128, 128))
     with pytest.raises(InputError, match="cameras are 128x128 px but this renderer renders 96x72"):
         renderer_small.render(np.eye(4), cams)
-    with pytest.raises(InputError, match="cameras must be a mirefine.geometry.Cameras"):
+    with pytest.raises(InputError, match="cameras must be a mirefine.core.geometry.Cameras"):
         renderer_small.render(np.eye(4), [np.eye(4)])
 
 
@@ -281,7 +281,7 @@ def test_no_mitsuba_warning_dump_for_a_decimated_non_manifold_mesh(lmo_dir, capf
     import torch
 
     from mirefine.data.bop import BopModels
-    from mirefine.geometry import Cameras, Intrinsics
+    from mirefine.core.geometry import Cameras, Intrinsics
     from mirefine.render import MitsubaRenderer
 
     model = BopModels(lmo_dir / "models").load(12).decimated(1000)

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from mirefine.data.results import HEADER, PoseEstimate, read_results, write_results
-from mirefine.errors import InputError
-from mirefine.rotations import random_rotation
+from mirefine.core.errors import InputError
+from mirefine.core.rotations import random_rotation
 
 
 def estimates(n=3):

@@ -8,7 +8,7 @@ import pytest
 from mirefine.cli import main
 from mirefine.data.bop import BopModels, BopScene
 from mirefine.data.results import PoseEstimate, write_results
-from mirefine.errors import InputError
+from mirefine.core.errors import InputError
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +60,7 @@ def test_cameras_from_gt_on_lmo(lmo_dir, tmp_path, capsys):
     np.testing.assert_allclose(scene.cameras[im].world_to_camera, scene.gt_of(1)[im].model_to_camera, atol=1e-9)
     assert not (out / "pred").exists()          # a link would let a predict there write into the source's pred/
     with pytest.raises(InputError, match="is the input scene"):
-        from mirefine.data.scene_tools import cameras_from_gt
+        from mirefine.data.cameras_from_gt import cameras_from_gt
 
         cameras_from_gt(BopScene(lmo_dir / "test" / "000002"), 1, lmo_dir / "test" / "000002")
     assert main(["cameras-from-gt", "--scene", str(lmo_dir / "test" / "000002"), "--obj-id", "1", "-o", str(out)]) == 2
@@ -96,9 +96,10 @@ def test_eval_vsd_on_a_generated_scene_with_depth(default_model, tmp_path):
     import cv2
     import torch
 
-    from mirefine.data.synthetic import CameraRig, Corruption, make_scenario, write_bop_dataset
+    from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
+    from mirefine.synth.tiny_bop import write_bop_dataset
     from mirefine.eval.scores import compute_errors, summarize
-    from mirefine.geometry import Cameras
+    from mirefine.core.geometry import Cameras
     from mirefine.render import MitsubaRenderer
 
     sc = make_scenario(default_model, CameraRig(views=2), Corruption.none(), seed=1)

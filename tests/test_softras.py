@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 import torch
 
-from mirefine.errors import InputError
-from mirefine.geometry import Cameras, Intrinsics, look_at, rigid
+from mirefine.core.errors import InputError
+from mirefine.core.geometry import Cameras, Intrinsics, look_at, rigid
 from mirefine.models import model_from_arrays
 from mirefine.render import MitsubaRenderer
 from mirefine.render.softras import SoftRasConfig, SoftRasRenderer

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from mirefine.data.bop import BopModels, ModelInfo
-from mirefine.errors import InputError
+from mirefine.core.errors import InputError
 from mirefine.nets.dpod import network_loss, nocs_to_bins
 from mirefine.nets.symmetry import MAX_MAPS, nocs_symmetry_maps, symmetry_maps_for, twin_targets
 
@@ -97,7 +97,7 @@ def test_maps_come_from_the_synth_folders_or_models(lmo_dir, tmp_path):
 
 
 def test_training_a_symmetric_object(lmo_dir, tmp_path):
-    from mirefine.data.synth import SynthConfig, synthesize
+    from mirefine.synth.training_crops import SynthConfig, synthesize
     from mirefine.nets.train import TrainConfig, train
 
     models = BopModels(lmo_dir / "models")

@@ -4,9 +4,10 @@ import pytest
 
 from mirefine.cli import main
 from mirefine.data.bop import BopModels
-from mirefine.data.synth import SynthConfig, load_shard, synthesize
-from mirefine.errors import InputError
-from mirefine.geometry import Intrinsics, project_points
+from mirefine.synth.training_crops import SynthConfig, synthesize
+from mirefine.data.shards import load_shard
+from mirefine.core.errors import InputError
+from mirefine.core.geometry import Intrinsics, project_points
 
 SMALL = SynthConfig(size=64, spp=4, shard_size=2, clutter=1, relayout_every=1)
 
@@ -48,9 +49,9 @@ def test_path_traced_image_is_aligned_with_the_ground_truth(lmo_dir):
     import mitsuba as mi
     import torch
 
-    from mirefine.data.synth import SynthGenerator
+    from mirefine.synth.training_crops import SynthGenerator
     from mirefine.eval.vsd import depth_to_distance
-    from mirefine.geometry import Cameras
+    from mirefine.core.geometry import Cameras
 
     gen = SynthGenerator(BopModels(lmo_dir / "models"), 8, SynthConfig(size=96, spp=2, clutter=1))
     rng = np.random.default_rng(0)
@@ -70,7 +71,7 @@ def test_path_traced_image_is_aligned_with_the_ground_truth(lmo_dir):
 def bank(tmp_path):
     import cv2
 
-    from mirefine.data.backgrounds import build_bank, collect_images
+    from mirefine.synth.backgrounds import build_bank, collect_images
 
     rng = np.random.default_rng(0)
     folder = tmp_path / "photos" / "nested"
@@ -88,7 +89,7 @@ def bank(tmp_path):
 
 
 def test_background_bank_textures_and_errors(bank, tmp_path):
-    from mirefine.data.backgrounds import BackgroundBank, build_bank
+    from mirefine.synth.backgrounds import BackgroundBank, build_bank
 
     b = BackgroundBank.load(bank)
     tex = b.sample(np.random.default_rng(1), 32)
@@ -108,9 +109,9 @@ def test_synth_with_photo_boxes_cuts_the_mask_where_anything_is_in_front(lmo_dir
     import mitsuba as mi
     import torch
 
-    from mirefine.data.synth import SynthGenerator
+    from mirefine.synth.training_crops import SynthGenerator
     from mirefine.eval.vsd import depth_to_distance
-    from mirefine.geometry import Cameras
+    from mirefine.core.geometry import Cameras
 
     cfg = SynthConfig(size=96, spp=2, clutter=2, distractors=4, box_size=(0.8, 1.5))
     gen = SynthGenerator(BopModels(lmo_dir / "models"), 1, cfg, backgrounds=bank)
@@ -137,7 +138,7 @@ def test_synth_with_photo_boxes_cuts_the_mask_where_anything_is_in_front(lmo_dir
 
 
 def test_laplacian_smooth_keeps_constants_and_removes_vertex_noise():
-    from mirefine.data.synth import laplacian_smooth
+    from mirefine.synth.assets import laplacian_smooth
 
     # a ring of 200 vertices: a smooth signal plus per-vertex noise
     n = 200
@@ -156,7 +157,7 @@ def test_smooth_shading_changes_normals_and_colours_not_geometry(lmo_dir):
     import mitsuba as mi
     import trimesh
 
-    from mirefine.data.synth import colored_mesh
+    from mirefine.synth.assets import colored_mesh
     from mirefine.render import use_variant
 
     use_variant()
@@ -184,7 +185,7 @@ def test_smooth_shading_changes_normals_and_colours_not_geometry(lmo_dir):
 def test_smoothed_clutter_normals_move_with_the_clutter(lmo_dir):
     """A relayout moves the clutter; its smoothed normals turn with it (an update of the positions
     alone would make Mitsuba recompute the bumpy ones)."""
-    from mirefine.data.synth import SynthGenerator
+    from mirefine.synth.training_crops import SynthGenerator
 
     gen = SynthGenerator(BopModels(lmo_dir / "models"), 1, SynthConfig(size=32, spp=1, clutter=1, smooth_shading=3))
     rest_v, rest_n = gen._clutter_rest[0], gen._clutter_rest_normals[0]
@@ -200,7 +201,7 @@ def test_smoothed_clutter_normals_move_with_the_clutter(lmo_dir):
 
 
 def test_auto_exposure_sets_the_bright_level(lmo_dir):
-    from mirefine.data.synth import SynthGenerator
+    from mirefine.synth.training_crops import SynthGenerator
 
     cfg = SynthConfig(size=64, spp=4, clutter=0, auto_exposure=(0.5, 0.5), light_intensity=(1e4, 1e4),
                       env_radiance=(0.05, 0.05))
@@ -262,7 +263,7 @@ def _decoded_markers(texture):
 def test_marker_board_texture_holds_real_markers():
     """The board is a 3 x 3 grid of genuine ArUco markers (OpenCV's detector decodes all 9), dark
     on a light board, seeded."""
-    from mirefine.data.synth import marker_board_texture
+    from mirefine.synth.assets import marker_board_texture
 
     tex = marker_board_texture(np.random.default_rng(4), 256)
     assert tex.shape == (256, 256, 3) and tex.dtype == np.float32 and 0.0 < tex.min() and tex.max() < 1.0
@@ -275,7 +276,7 @@ def test_marker_board_texture_holds_real_markers():
 def test_marker_board_table_and_tight_clutter(lmo_dir):
     """``marker_board=1`` puts a marker board on the table at every layout; ``clutter_spread=0``
     sets each neighbour's centre exactly where its footprint touches the target's."""
-    from mirefine.data.synth import SynthGenerator
+    from mirefine.synth.training_crops import SynthGenerator
 
     models = BopModels(lmo_dir / "models")
     gen = SynthGenerator(models, 9, SynthConfig(size=32, spp=1, clutter=1, marker_board=1.0, clutter_spread=0.0))
@@ -306,8 +307,8 @@ def test_on_top_rests_a_neighbour_on_the_target_and_occludes_it(lmo_dir):
     on the table, and seen from above it hides part of the target's mask; ``on_top=0`` never."""
     import torch
 
-    from mirefine.data.synth import SynthGenerator
-    from mirefine.geometry import Cameras, Intrinsics
+    from mirefine.synth.training_crops import SynthGenerator
+    from mirefine.core.geometry import Cameras, Intrinsics
 
     models = BopModels(lmo_dir / "models")
     cfg = SynthConfig(size=48, spp=1, clutter=2, on_top=1.0, elevation_deg=(89.0, 89.5), look_jitter=0.0,

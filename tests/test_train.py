@@ -6,10 +6,13 @@ import pytest
 
 from mirefine.cli import main
 from mirefine.data.bop import BopModels
-from mirefine.data.synth import SynthConfig, synthesize
-from mirefine.errors import InputError
+from mirefine.synth.training_crops import SynthConfig, synthesize
+from mirefine.core.errors import InputError
 from mirefine.nets.dpod import predict_crops
-from mirefine.nets.train import TrainConfig, augment, load_crops, load_network, train
+from mirefine.nets.train import TrainConfig, train
+from mirefine.nets.augment import augment
+from mirefine.nets.crop_data import load_crops
+from mirefine.nets.checkpoint import load_network
 
 
 @pytest.fixture(scope="module")
@@ -216,7 +219,7 @@ def test_frozen_layers_keep_their_batchnorm_statistics():
 def test_a_crop_validates_in_every_run_that_holds_it(tiny_data):
     """The split key is the crop's own (synth seed, object, shard, index), not its position in one
     run's data: a later stage with another folder mix never validates on crops it trained on."""
-    from mirefine.nets.train import validation_split
+    from mirefine.nets.crop_data import validation_split
 
     both, one = load_crops(tiny_data), load_crops(tiny_data[1:])          # obj 1 + obj 9, obj 9 alone
     np.testing.assert_array_equal(both.split_key[both.folder == 1], one.split_key)

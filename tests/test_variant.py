@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from mirefine.errors import InputError
+from mirefine.core.errors import InputError
 from mirefine.render.variant import use_variant
 
 
@@ -17,7 +17,7 @@ def run_python(code, **env):
 def test_import_changes_no_global_state():
     code = (
         "import torch; torch.set_num_threads(2); before = torch.get_num_threads()\n"
-        "import mirefine, mirefine.render, mirefine.cli, mirefine.models, mirefine.geometry\n"
+        "import mirefine, mirefine.render, mirefine.cli, mirefine.models, mirefine.core.geometry\n"
         "import sys\n"
         "assert torch.get_num_threads() == before, 'torch threads changed'\n"
         "mi = sys.modules.get('mitsuba')\n"
@@ -45,7 +45,7 @@ def test_cuda_variant_without_gpu_says_so():
 
     if dr.has_backend(dr.JitBackend.CUDA):
         pytest.skip("this machine has a CUDA device")
-    from mirefine.errors import BackendUnavailableError
+    from mirefine.core.errors import BackendUnavailableError
 
     with pytest.raises(BackendUnavailableError, match="needs an NVIDIA GPU"):
         use_variant("cuda_ad_rgb")
@@ -53,7 +53,7 @@ def test_cuda_variant_without_gpu_says_so():
 
 def test_missing_llvm_gives_install_instructions():
     code = ("from mirefine.render import use_variant\n"
-            "from mirefine.errors import BackendUnavailableError\n"
+            "from mirefine.core.errors import BackendUnavailableError\n"
             "try:\n    use_variant()\nexcept BackendUnavailableError as e:\n    print(e)\n")
     done = run_python(code, DRJIT_LIBLLVM_PATH="/nonexistent/libLLVM.so")
     assert done.returncode == 0, done.stderr
@@ -66,7 +66,7 @@ def test_old_llvm_is_refused_before_anything_compiles():
     if not old:
         pytest.skip("no old libLLVM on this machine to test with")
     code = ("from mirefine.render import use_variant\n"
-            "from mirefine.errors import BackendUnavailableError\n"
+            "from mirefine.core.errors import BackendUnavailableError\n"
             "try:\n    use_variant()\nexcept BackendUnavailableError as e:\n    print(e)\n")
     done = run_python(code, DRJIT_LIBLLVM_PATH=old[0])
     assert done.returncode == 0, done.stderr

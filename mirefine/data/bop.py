@@ -15,10 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import Intrinsics, as_rotation, rigid, rotation_from_file
-from ..models import ObjectModel, load_model
-from .jsonio import field, numbers, read_json, read_json_object
+from mirefine.core.errors import InputError
+from mirefine.core.geometry import Intrinsics, as_rotation, rigid, rotation_from_file
+from mirefine.models import ObjectModel, load_model
+from mirefine.data.jsonio import field, numbers, read_json_object
+from mirefine.core.io import read_json
 
 
 @dataclass(frozen=True)

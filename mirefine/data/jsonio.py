@@ -1,8 +1,8 @@
 """Fields of parsed JSON records, with errors that name where they are."""
 from __future__ import annotations
 
-from ..errors import InputError
-from ..io import read_json  # noqa: F401  (re-exported: the readers import it from here)
+from mirefine.core.errors import InputError
+from mirefine.core.io import read_json  # noqa: F401  (re-exported: the readers import it from here)
 
 
 def read_json_object(path, what: str) -> dict:

@@ -4,7 +4,7 @@
 * ``mask``: ``(H, W)`` bool, the predicted object pixels (empty where nothing was detected);
 * optionally the other detection candidates, as the network's crops: ``cand_nocs``
   ``(C, S, S, 3)`` float16, ``cand_mask`` ``(C, S, S)`` bool and ``cand_crop`` ``(C, 3)``, each
-  crop's ``x0, y0, side`` in image pixels (:class:`mirefine.refine.crops.Crop`). The multi-view
+  crop's ``x0, y0, side`` in image pixels (:class:`mirefine.core.crop.Crop`). The multi-view
   PnP may pick one of them where it agrees with the other views better than ``mask`` does;
 * optionally ``detect_prob``: ``(h, w)`` float16 in [0, 1], the detector's mask probability over
   the whole image at any resolution (pixel centres map as ``u' = (u + 0.5) * w / W - 0.5``), for
@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..io import load_npz, save_npz
+from mirefine.core.errors import InputError
+from mirefine.core.io import load_npz, save_npz
 
 
 @dataclass(frozen=True)
@@ -79,7 +79,7 @@ def read_prediction(path, image_size: tuple[int, int] | None = None) -> Predicti
     _check(nocs, mask, str(path), image_size)
     crops = ()
     if cand:
-        from ..refine.crops import Crop
+        from mirefine.core.crop import Crop
 
         _check_candidates(cand, str(path))
         size = cand["cand_mask"].shape[1]

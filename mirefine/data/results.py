@@ -14,9 +14,9 @@ from typing import Iterable
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import as_rotation, rotation_from_file
-from ..io import atomic_path, check_output_path
+from mirefine.core.errors import InputError
+from mirefine.core.geometry import as_rotation, rotation_from_file
+from mirefine.core.io import atomic_path, check_output_path
 
 HEADER = ["scene_id", "im_id", "obj_id", "score", "R", "t", "time"]
 

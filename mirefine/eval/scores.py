@@ -25,11 +25,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..data.bop import BopModels, BopScene
-from ..errors import InputError
-from ..io import atomic_path, check_output_path
-from .metrics import add, adi, mspd, mssd, rotation_error_deg, symmetry_transformations, translation_error
-from .vsd import VSD_DELTA_MM, VSD_TAUS, vsd_errors
+from mirefine.data.bop import BopModels, BopScene
+from mirefine.core.errors import InputError
+from mirefine.core.io import atomic_path, check_output_path
+from mirefine.eval.metrics import add, adi, mspd, mssd, rotation_error_deg, translation_error
+from mirefine.models.symmetry import symmetry_transformations
+from mirefine.eval.vsd import VSD_DELTA_MM, VSD_TAUS, vsd_errors
 
 VISIB_GT_MIN = 0.1                                                      # BOP 2019
 MSSD_THRESHOLDS = tuple(np.round(np.arange(0.05, 0.51, 0.05), 2))       # x diameter
@@ -150,8 +151,8 @@ def _id_range(ids) -> str:
 def _vsd(models, scene, obj_id, im_id, est, gt, renderers, faces):
     import torch
 
-    from ..geometry import Cameras
-    from ..render import MitsubaRenderer
+    from mirefine.core.geometry import Cameras
+    from mirefine.render import MitsubaRenderer
 
     if obj_id not in renderers:
         w, h = scene.image_size

@@ -1,52 +1,14 @@
-"""Joint initial pose of a group: one RANSAC over the dense correspondences of every view.
-
-Per-view PnP (:mod:`mirefine.init.pnp`) must fix the object's depth from one image, which is
-where noisy NOCS predictions hurt most: a few centimetres of NOCS error move the PnP pose by
-far more along the optical axis than across it. With the relative camera transforms known, all
-views' 2D-3D correspondences constrain one model-to-world pose, and one view's depth is
-another's lateral position. This goes beyond the paper (which starts from the best single
-view's PnP) and gives the differentiable refinement a start inside its basin more often.
-
-Algorithm (LO-RANSAC over a generalized camera):
-
-1. Per view, the masked pixels and their de-normalized predicted NOCS (subsampled, seeded).
-2. Hypotheses: the caller's poses (e.g. each view's own PnP carried into the world), each
-   prediction's own RANSAC PnP (``subview_ransac`` iterations; every detection candidate too)
-   and ``iterations`` minimal samples, each ``sample_size`` correspondences from one view,
-   solved by EPnP and carried into the world.
-3. Score (MSAC, every view weighted alike): per view the mean of ``min(e, thr)^2 / thr^2``
-   over its points, ``e`` the reprojection error in pixels; lower is better. A view may bring
-   several predictions (the detector's other candidates): it counts with its best one, so the
-   group picks, per view, the detection that agrees with the others.
-   **Support first**: a hypothesis pays 1 for each view short of ``min_support_views`` (at most
-   the group's used views) in which ``support_fraction`` of the points are inliers, so a pose
-   that more views support ranks before a cheaper one that fewer views support. On the real
-   LM-O frames (the can, 13 groups) the joint PnP's wrong poses lay at 1.2-3.3x the object's
-   depth, fitting one or two views' candidates (a neighbour the network mistakes for the object)
-   almost perfectly (inlier fraction 0.8-1.0) and the other views not at all; their MSAC cost
-   (0.69-0.81) was often below the truth's, which three or four views support with 0.2-0.8
-   inliers each.
-4. Local optimization of the ``local_optimizations`` best hypotheses: Levenberg-Marquardt on
-   the inliers' reprojection errors in all views (every view weighted alike), in rounds that
-   re-select the inliers; the lowest ranked cost after it wins.
-5. **Runners-up** (``alternatives``): the next best hypotheses that are distinct from those
-   (``alternative_distance``) are optimized too, and the distinct optimized poses after the
-   winner are returned with their own choice of predictions per view. The ranked cost cannot
-   tell every wrong pose from the truth (a neighbour that the network takes for the object in
-   all 4 views fits them); the refiner renders each of them and keeps the one that explains
-   most of the views' predicted pixels (:class:`mirefine.refine.refiner.ReferenceChoice`).
-"""
+"""MV_DOC"""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-
 import numpy as np
-
-from ..errors import InputError
-from ..geometry import Intrinsics, as_rigid, pose_change
-from ..models import ObjectModel
-from ..rotations import axis_angle_to_matrix
-from .pnp import checked_correspondences
+from mirefine.core.errors import InputError
+from mirefine.core.geometry import Intrinsics, as_rigid, pose_change
+from mirefine.models import ObjectModel
+from mirefine.init.pnp import checked_correspondences
+from mirefine.init.correspondence_group import _Group
+from mirefine.init.pose_lm import _local_optimization
 
 
 @dataclass(frozen=True)
@@ -175,58 +137,6 @@ class MultiViewPnPResult:
     def best_view(self) -> int:
         """The view with the largest inlier fraction (-1 on failure)."""
         return int(np.argmax(self.inlier_fraction)) if self.ok else -1
-
-
-class _Group:
-    """The stacked correspondences of the used views' alternatives ("sub-views": a view's main
-    prediction and its other detection candidates); ``owner`` maps a sub-view to its view."""
-
-    def __init__(self, xyz, uv, view, K, w2c, owner):
-        self.xyz, self.uv, self.view = xyz, uv, view            # (P, 3), (P, 2), (P,) sub-view per point
-        self.K, self.w2c = K, w2c                               # (S, 3, 3), (S, 4, 4) per sub-view
-        self.owner = owner                                      # (S,) index into the used views
-        self.n_owners = int(owner.max()) + 1
-        self.counts = np.bincount(view, minlength=len(K)).astype(np.float64)
-
-    def errors(self, poses: np.ndarray) -> np.ndarray:
-        """``(H, P)`` reprojection errors in pixels of model-to-world ``poses`` ``(H, 4, 4)``
-        (inf behind a camera)."""
-        out = np.empty((len(poses), len(self.xyz)))
-        for k in range(len(self.K)):
-            sel = self.view == k
-            M = self.w2c[k] @ poses                             # (H, 4, 4) model -> camera k
-            cam = self.xyz[sel] @ M[:, :3, :3].transpose(0, 2, 1) + M[:, None, :3, 3]   # (H, n, 3)
-            z = cam[..., 2]
-            K = self.K[k]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                u = K[0, 0] * cam[..., 0] / z + K[0, 2]
-                v = K[1, 1] * cam[..., 1] / z + K[1, 2]
-                e = np.hypot(u - self.uv[sel, 0], v - self.uv[sel, 1])
-            out[:, sel] = np.where(z > 1e-9, e, np.inf)
-        return out
-
-    def per_subview_mean(self, values: np.ndarray) -> np.ndarray:
-        """``(H, S)`` mean of ``(H, P)`` values over each sub-view's points."""
-        out = np.stack([np.bincount(self.view, weights=row, minlength=len(self.K)) for row in values])
-        return out / np.maximum(self.counts, 1)
-
-    def msac(self, poses: np.ndarray, thr: float):
-        """MSAC cost ``(H,)`` (every view weighted alike; per view its best alternative), the
-        chosen sub-view per view ``(H, V)`` and per view the inlier fraction of its best-supported
-        alternative ``(H, V)``."""
-        e = self.errors(poses)
-        per_sub = self.per_subview_mean((np.minimum(e, thr) / thr) ** 2)
-        inl_sub = self.per_subview_mean((e < thr).astype(np.float64))
-        per_view = np.full((len(poses), self.n_owners), np.inf)
-        support = np.zeros((len(poses), self.n_owners))
-        choice = np.zeros((len(poses), self.n_owners), dtype=int)
-        for s in range(len(self.K)):
-            o = self.owner[s]
-            better = per_sub[:, s] < per_view[:, o]
-            per_view[better, o] = per_sub[better, s]
-            choice[better, o] = s
-            support[:, o] = np.maximum(support[:, o], inl_sub[:, s])
-        return per_view.mean(axis=1), choice, support
 
 
 def multiview_pnp(nocs_maps, masks, intrinsics, world_to_camera, model: ObjectModel,
@@ -405,73 +315,5 @@ def _hypothesis(g: _Group, pose: np.ndarray, thr: float, used: list, alt: list, 
 
 def _pose_distance(T_a: np.ndarray, T_b: np.ndarray, centre, diameter: float) -> float:
     """How far apart two model-to-world poses put the object, in diameters
-    (:func:`mirefine.geometry.pose_change` about its centre, at its radius)."""
+    (:func:`mirefine.core.geometry.pose_change` about its centre, at its radius)."""
     return pose_change(T_a, T_b, 0.5 * diameter, centre) / diameter
-
-
-def _local_optimization(g: _Group, pose: np.ndarray, thr: float, rounds: int, centre_model,
-                        max_iterations: int = 20) -> np.ndarray:
-    """Levenberg-Marquardt on the inliers' reprojection errors (every view weighted alike),
-    re-selecting the inliers each round.
-
-    The update ``X -> R(w) (X - c) + c + t`` acts on world points about the object's centre
-    ``c``, which decouples rotation from translation; it is re-linearized at every step."""
-    for _ in range(rounds):
-        e = g.errors(pose[None])[0]
-        chosen = g.msac(pose[None], thr)[1][0]                  # each view's best alternative
-        inl = (e < thr) & np.isin(g.view, chosen)
-        if inl.sum() < 6:
-            break
-        sub = _Group(g.xyz[inl], g.uv[inl], g.view[inl], g.K, g.w2c, g.owner)
-        weight = 1.0 / np.sqrt(np.maximum(sub.counts[sub.view], 1))
-        damping = 1e-3
-        r, J = _residuals_and_jacobian(sub, pose, centre_model, weight)
-        cost = float(r @ r)
-        for _ in range(max_iterations):
-            A = J.T @ J
-            step = -np.linalg.solve(A + damping * np.diag(np.diag(A) + 1e-12), J.T @ r)
-            trial = _moved(pose, step, pose[:3, :3] @ centre_model + pose[:3, 3])
-            r_t, J_t = _residuals_and_jacobian(sub, trial, centre_model, weight)
-            cost_t = float(r_t @ r_t)
-            if np.isfinite(cost_t) and cost_t < cost:
-                pose, r, J, done = trial, r_t, J_t, cost - cost_t < 1e-10 * cost
-                cost = cost_t
-                damping = max(damping / 3, 1e-9)
-                if done:
-                    break
-            else:
-                damping *= 5
-                if damping > 1e6:
-                    break
-    return pose
-
-
-def _moved(pose: np.ndarray, x: np.ndarray, c: np.ndarray) -> np.ndarray:
-    U = np.eye(4)
-    U[:3, :3] = axis_angle_to_matrix(x[:3])
-    U[:3, 3] = c - U[:3, :3] @ c + x[3:]
-    return U @ pose
-
-
-def _residuals_and_jacobian(g: _Group, pose: np.ndarray, centre_model, weight: np.ndarray):
-    """Weighted reprojection residuals ``(2P,)`` (u then v) of model-to-world ``pose`` and their
-    Jacobian ``(2P, 6)`` with respect to the update ``(w, t)`` of :func:`_moved` at zero."""
-    c = pose[:3, :3] @ centre_model + pose[:3, 3]
-    Xw = g.xyz @ pose[:3, :3].T + pose[:3, 3]                   # (P, 3) world points
-    R = g.w2c[g.view, :3, :3]                                  # (P, 3, 3)
-    cam = np.einsum("pij,pj->pi", R, Xw) + g.w2c[g.view, :3, 3]
-    z = np.maximum(cam[:, 2], 1e-6)
-    K = g.K[g.view]
-    fx, fy = K[:, 0, 0], K[:, 1, 1]
-    ru = (fx * cam[:, 0] / z + K[:, 0, 2] - g.uv[:, 0]) * weight
-    rv = (fy * cam[:, 1] / z + K[:, 1, 2] - g.uv[:, 1]) * weight
-    # d(world point)/d(w, t) = [-[Xw - c]x, I]; then through the camera rotation and projection
-    d = Xw - c
-    skew = np.zeros((len(d), 3, 3))
-    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -d[:, 2], d[:, 1], -d[:, 0]
-    skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = d[:, 2], -d[:, 1], d[:, 0]
-    dW = np.concatenate([-skew, np.broadcast_to(np.eye(3), skew.shape)], axis=2)   # (P, 3, 6)
-    dC = R @ dW                                                                     # (P, 3, 6)
-    Ju = (fx / z)[:, None] * dC[:, 0] - (fx * cam[:, 0] / z ** 2)[:, None] * dC[:, 2]
-    Jv = (fy / z)[:, None] * dC[:, 1] - (fy * cam[:, 1] / z ** 2)[:, None] * dC[:, 2]
-    return np.concatenate([ru, rv]), np.concatenate([Ju * weight[:, None], Jv * weight[:, None]])

@@ -10,9 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import Intrinsics
-from ..models import ObjectModel
+from mirefine.core.errors import InputError
+from mirefine.core.geometry import Intrinsics
+from mirefine.models import ObjectModel
 
 
 @dataclass(frozen=True)

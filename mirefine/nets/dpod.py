@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
+from mirefine.core.errors import InputError
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -184,7 +184,7 @@ def network_loss(mask_logits, nocs_logits, gt_mask, gt_nocs, mask_weight: float 
 
     sums = crop_sums(gt_nocs)                                                    # the identity twin
     if nocs_maps is not None and nocs_maps.shape[1] > 1:
-        from .symmetry import twin_targets
+        from mirefine.nets.symmetry import twin_targets
 
         # only crops whose object has a twin other than the identity pay for the other twins
         rows = torch.nonzero((nocs_maps[:, 1:] != nocs_maps[:, :1]).flatten(1).any(1)).flatten()

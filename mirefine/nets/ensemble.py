@@ -11,7 +11,7 @@ detection take it unchanged. It is for inference: it cannot be trained or fine-t
 
 from __future__ import annotations
 
-from ..errors import InputError
+from mirefine.core.errors import InputError
 
 
 def build_ensemble(nets, names=None):

@@ -40,9 +40,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import Intrinsics
-from ..refine.crops import Crop
+from mirefine.core.errors import InputError
+from mirefine.core.geometry import Intrinsics
+from mirefine.core.crop import Crop
 
 
 @dataclass(frozen=True)
@@ -276,7 +276,7 @@ class GroupDetector:
 
     def __init__(self, net, obj_id: int, diameter: float, load_rgb, config: GroupDetectConfig = GroupDetectConfig(),
                  predict_config=None):
-        from .predict import PredictConfig
+        from mirefine.nets.inference import PredictConfig
 
         if int(obj_id) not in net.config.obj_ids:
             raise InputError(f"the network serves objects {list(net.config.obj_ids)}, not obj_id {obj_id}")
@@ -311,7 +311,7 @@ class GroupDetector:
     def predict_box(self, name, box):
         """The network's ``(Crop, mask, nocs)`` on the crop framing ``box`` (the object's projected
         diameter) in view ``name``, or None when the mask has under ``min_pixels`` pixels."""
-        from .predict import predict_crop
+        from mirefine.nets.inference import predict_crop
 
         pc = self.predict_config
         crop = crop_for_box(box, self.config.crop_fill, pc.crop_size)

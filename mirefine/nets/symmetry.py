@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from mirefine.core.errors import InputError
 
 MAX_MAPS = 24   # continuous symmetries are discretized so that an object has at most this many twins
 
@@ -29,7 +29,7 @@ def nocs_symmetry_maps(info, max_maps: int = MAX_MAPS) -> np.ndarray:
     """``(K, 3, 4)`` float32 NOCS-space maps ``[A | b]`` of a models_info entry's symmetries
     (identity first; ``K = 1`` for an asymmetric object). Continuous symmetries are sampled in
     as many steps as keep ``K <= max_maps``."""
-    from ..eval.metrics import symmetry_transformations
+    from mirefine.models.symmetry import symmetry_transformations
 
     if int(max_maps) != max_maps or max_maps < 1:
         raise InputError(f"max_maps must be a positive integer, got {max_maps!r}")
@@ -86,7 +86,7 @@ def symmetry_maps_for(obj_ids, folders, models_dir=None) -> dict[int, np.ndarray
 
     Raises InputError naming what is missing when an object's models_info entry is not found.
     """
-    from ..data.bop import BopModels
+    from mirefine.data.bop import BopModels
 
     dirs = [Path(models_dir)] if models_dir is not None else [d for d in map(models_folder_of, folders) if d]
     info = {}

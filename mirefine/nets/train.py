@@ -1,34 +1,17 @@
-"""Training the correspondence network on ``mirefine synth`` shards (``mirefine train``).
-
-    mirefine train --data synth/obj1 synth/obj8 ... -o runs/lmo --steps 4000
-
-Reproducible from its command (seeded data order and augmentation); checkpoints every
-``checkpoint_every`` steps and resumes from the last one; progress bar; a loss plot; the final
-weights as ``model.pt`` (half precision, with the network's config, a few MB). Runs on CPU and
-uses a CUDA GPU when one is present.
-
-Augmentation (on the fly, seeded): colour (brightness, contrast, saturation, per-channel gain),
-Gaussian blur, sensor noise, and cut-outs (random rectangles of random colour that also remove
-the covered pixels from the target mask: the network learns to leave occluders out).
-
-Symmetric objects (models_info.json symmetries) are trained with a symmetry-aware NOCS loss: each
-crop's loss is its smallest over the target's symmetric twins (:mod:`mirefine.nets.symmetry`).
-"""
+"""TRAIN_DOC"""
 from __future__ import annotations
 
 import json
 import math
-import pickle
 import time
-import zipfile
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
-
+from dataclasses import asdict, dataclass
 import numpy as np
-
-from ..errors import InputError
-from ..io import atomic_path, check_output_dir, load_npz, make_dir
-from .dpod import NetConfig, build_network, decode_bins, network_loss
+from mirefine.core.errors import InputError
+from mirefine.core.io import atomic_path, check_output_dir, make_dir
+from mirefine.nets.dpod import NetConfig, build_network, decode_bins, network_loss
+from mirefine.nets.augment import augment
+from mirefine.nets.checkpoint import load_network, save_model
+from mirefine.nets.crop_data import load_crops, validation_split
 
 
 @dataclass(frozen=True)
@@ -105,129 +88,6 @@ class TrainConfig:
             raise InputError(f"TrainConfig.gamma (--gamma) must be in [0, 2], got {self.gamma!r}")
 
 
-@dataclass
-class CropSet:
-    """All crops of some shard folders, in memory (uint8 / uint16: compact)."""
-
-    rgb: np.ndarray
-    nocs: np.ndarray
-    mask: np.ndarray
-    obj_id: np.ndarray
-    sources: list = field(default_factory=list)
-    folder: np.ndarray | None = None        # index of the folder each crop came from
-    split_key: np.ndarray | None = None     # per crop, in [0, 1): stable across runs (see crop_split_keys)
-
-    def __len__(self) -> int:
-        return len(self.rgb)
-
-
-def crop_split_keys(folder: Path, shard: Path, count: int, obj_id: int) -> np.ndarray:
-    """``(count,)`` numbers in [0, 1), one per crop of ``shard``, from what identifies the crop: the
-    synth seed of its folder (``synth.json``; else the folder's name), its object, the shard's
-    name and its index. A crop held out in one training run (key below ``val_fraction``) is held
-    out in every run that holds it, so a later stage never validates on crops an earlier stage
-    trained on."""
-    import hashlib
-
-    manifest = folder / "synth.json"
-    origin = folder.name
-    if manifest.is_file():
-        try:
-            origin = f"seed={json.loads(manifest.read_text()).get('seed')}"
-        except (ValueError, OSError, AttributeError):
-            pass
-    keys = [hashlib.blake2b(f"{origin}|{obj_id}|{shard.name}|{i}".encode(), digest_size=8).digest() for i in range(count)]
-    return np.array([int.from_bytes(k, "little") / 2.0 ** 64 for k in keys])
-
-
-def load_crops(folders) -> CropSet:
-    """Read every ``shard_*.npz`` of the given ``mirefine synth`` folders."""
-    rgb, nocs, mask, obj, which, keys = [], [], [], [], [], []
-    sources = []
-    for f_index, folder in enumerate(folders):
-        folder = Path(folder)
-        shards = sorted(folder.glob("shard_*.npz"))
-        if not shards:
-            raise InputError(f"{folder}: no shard_*.npz files (make them with `mirefine synth`)")
-        for s in shards:
-            try:
-                d = load_npz(s, "synth shard", required=("rgb", "nocs", "mask", "obj_id"))
-            except InputError as exc:
-                raise InputError(f"{exc}; delete it and rerun `mirefine synth` (it resumes)") from None
-            rgb.append(d["rgb"])
-            nocs.append(d["nocs"])
-            mask.append(d["mask"])
-            obj.append(np.full(len(d["rgb"]), int(d["obj_id"])))
-            which.append(np.full(len(d["rgb"]), f_index))
-            keys.append(crop_split_keys(folder, s, len(d["rgb"]), int(d["obj_id"])))
-            sources.append(str(s))
-    sizes = {a.shape[1:] for a in rgb}
-    if len(sizes) != 1:
-        raise InputError(f"the shards have different crop sizes {sorted(sizes)}; train on one size")
-    return CropSet(np.concatenate(rgb), np.concatenate(nocs), np.concatenate(mask), np.concatenate(obj), sources,
-                   np.concatenate(which), np.concatenate(keys))
-
-
-def validation_split(data: CropSet, val_fraction: float):
-    """``(val_idx, train_idx)``: the crops whose split key is below ``val_fraction`` validate (at
-    least one when there are two or more crops; none when there is one)."""
-    n = len(data)
-    if n < 2:
-        return np.zeros(0, dtype=np.int64), np.arange(n)
-    keys = data.split_key if data.split_key is not None else np.random.default_rng(0).random(n)
-    val = keys < val_fraction
-    if not val.any():
-        val[int(np.argmin(keys))] = True
-    if val.all():
-        val[int(np.argmax(keys))] = False
-    return np.nonzero(val)[0], np.nonzero(~val)[0]
-
-
-def augment(images, masks, nocs, cfg: TrainConfig, gen):
-    """Augment a batch in place of copies: ``images (B,3,S,S)`` in [0,1], ``masks (B,S,S)``,
-    ``nocs (B,S,S,3)``; returns the three."""
-    import torch
-    import torch.nn.functional as F
-
-    B, _, S, _ = images.shape
-    x = images.clone()
-    m = masks.clone()
-
-    def u(lo, hi, *shape):
-        return lo + (hi - lo) * torch.rand(*shape, generator=gen)
-
-    gray = x.mean(1, keepdim=True)
-    x = gray + (x - gray) * u(1 - cfg.saturation, 1 + cfg.saturation, B, 1, 1, 1)
-    mean = x.mean((1, 2, 3), keepdim=True)
-    x = mean + (x - mean) * u(1 - cfg.contrast, 1 + cfg.contrast, B, 1, 1, 1)
-    x = x * u(1 - cfg.brightness, 1 + cfg.brightness, B, 1, 1, 1) * u(0.9, 1.1, B, 3, 1, 1)
-    if cfg.gamma > 0:
-        g = torch.exp(u(-1.0, 1.0, B, 1, 1, 1) * float(np.log1p(cfg.gamma)))
-        x = x.clamp(0, 1) ** g
-    blur = torch.rand(B, generator=gen) < cfg.blur_prob
-    if blur.any():
-        sigma = float(u(cfg.blur_sigma[0], cfg.blur_sigma[1], 1))
-        r = max(1, int(np.ceil(3 * sigma)))
-        k = torch.exp(-0.5 * (torch.arange(-r, r + 1, dtype=x.dtype) / sigma) ** 2)
-        k = k / k.sum()
-        xb = F.conv2d(F.pad(x[blur], (r, r, 0, 0), mode="replicate"), k.view(1, 1, 1, -1).repeat(3, 1, 1, 1), groups=3)
-        xb = F.conv2d(F.pad(xb, (0, 0, r, r), mode="replicate"), k.view(1, 1, -1, 1).repeat(3, 1, 1, 1), groups=3)
-        x[blur] = xb
-    noise = torch.randn(x.shape, generator=gen) * cfg.noise_std
-    if cfg.noise_prob < 1.0:                 # drawn only then: the default keeps earlier runs' random stream
-        noise = noise * (torch.rand(B, generator=gen) < cfg.noise_prob).to(x.dtype).view(B, 1, 1, 1)
-    x = x + noise
-    for b in range(B):
-        for _ in range(int(torch.randint(0, cfg.cutouts + 1, (1,), generator=gen))):
-            w = int(u(0.1, cfg.cutout_size, 1) * S)
-            h = int(u(0.1, cfg.cutout_size, 1) * S)
-            x0 = int(torch.randint(0, max(1, S - w), (1,), generator=gen))
-            y0 = int(torch.randint(0, max(1, S - h), (1,), generator=gen))
-            x[b, :, y0:y0 + h, x0:x0 + w] = torch.rand(3, 1, 1, generator=gen)
-            m[b, y0:y0 + h, x0:x0 + w] = False
-    return x.clamp(0, 1), m, nocs
-
-
 def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = True, progress: bool = False,
           log=print, init_checkpoint=None, folder_weights=None, models_dir=None) -> dict:
     """Train on the crops of ``folders``; writes checkpoint.pt, model.pt, train.json, loss.png.
@@ -248,7 +108,7 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
     obj_ids = tuple(sorted(int(o) for o in np.unique(data.obj_id)))
     twins = None
     if config.symmetry_aware:
-        from .symmetry import symmetry_maps_for, twin_targets
+        from mirefine.nets.symmetry import symmetry_maps_for, twin_targets
 
         maps = symmetry_maps_for(obj_ids, folders, models_dir)
         k_max = max(len(v) for v in maps.values())
@@ -383,7 +243,7 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
                "folders": [str(f) for f in folders], "folder_weights": None if folder_weights is None else list(folder_weights)}
     with atomic_path(out_dir / "train.json") as tmp:
         tmp.write_text(json.dumps(summary, indent=1) + "\n")
-    from ..viz import plot_lines
+    from mirefine.viz.plots import plot_lines
 
     if history["loss"]:
         plot_lines(out_dir / "loss.png", {"training loss": history["loss"], "NOCS bin CE": history["nocs"]}, "step",
@@ -395,56 +255,6 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
     return summary
 
 
-def save_model(net, path) -> Path:
-    """Half-precision weights and the network's config (what ``load_model`` needs)."""
-    import torch
-
-    state = {k: (v.half() if v.is_floating_point() else v) for k, v in net.state_dict().items()}
-    with atomic_path(path) as tmp:
-        torch.save({"model": state, "net_config": asdict(net.config)}, tmp)
-    return Path(path)
-
-
 def _finite_or_none(value):
     """A number for JSON: None (null) where it is NaN or inf, e.g. a validation error without validation crops."""
     return float(value) if value is not None and math.isfinite(value) else None
-
-
-def load_network(path, obj_id: int | None = None):
-    """A network from ``model.pt``; with ``obj_id``, checks the network serves that object.
-    ``path`` may also be a list of checkpoints: then their ensemble (:mod:`mirefine.nets.ensemble`;
-    a list of one is that one network)."""
-    import torch
-
-    if isinstance(path, (list, tuple)):
-        if not path:
-            raise InputError("no checkpoint given: the list of checkpoints is empty")
-        if len(path) == 1:
-            return load_network(path[0], obj_id)
-        from .ensemble import build_ensemble
-
-        return build_ensemble([load_network(p, obj_id) for p in path], names=[str(p) for p in path])
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"checkpoint not found: {path}")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-        cfg = NetConfig(**{**state["net_config"], "obj_ids": tuple(state["net_config"]["obj_ids"]), "pretrained": False})
-    except (KeyError, TypeError, RuntimeError, EOFError, ValueError, AttributeError, pickle.UnpicklingError,
-            zipfile.BadZipFile) as exc:
-        raise InputError(f"{path}: not a mirefine network checkpoint ({type(exc).__name__}: {exc})") from None
-    if obj_id is not None and int(obj_id) not in cfg.obj_ids:
-        raise InputError(f"{path}: this checkpoint serves objects {list(cfg.obj_ids)}, not obj_id {obj_id}")
-    net = build_network(cfg)
-    try:
-        weights = state["model"]
-        net.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in weights.items()})
-    except (KeyError, TypeError, AttributeError, RuntimeError) as exc:
-        first = str(exc).strip().splitlines()[:3]
-        raise InputError(f"{path}: its weights do not fit the network its settings describe ({type(exc).__name__}: "
-                         f"{' '.join(first)})") from None
-    bad = [k for k, v in net.state_dict().items() if v.is_floating_point() and not bool(torch.isfinite(v).all())]
-    if bad:
-        raise InputError(f"{path}: the checkpoint's weights hold NaN or inf ({len(bad)} tensors, e.g. {bad[0]!r})")
-    net.eval()
-    return net

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
+from mirefine.core.errors import InputError
 
 STRATEGIES = ("closest", "random", "furthest")
 

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import as_translation
-from ..rotations import euler_xyz_to_matrix
+from mirefine.core.errors import InputError
+from mirefine.core.geometry import as_translation
+from mirefine.core.rotations import euler_xyz_to_matrix
 
 
 def perturb_extrinsics(world_to_camera: np.ndarray, rot_sigma_deg: float, trans_fraction: float, diameter: float,

@@ -40,14 +40,14 @@ from typing import Sequence
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import Cameras, Intrinsics, as_rigid, invert_rigid, pose_change
-from ..init.multiview_pnp import JointHypothesis, MultiViewPnPConfig, MultiViewPnPResult, multiview_pnp
-from ..init.pnp import PnPConfig, PnPResult, pnp_from_nocs
-from ..models import DEFAULT_FACE_COUNT, ObjectModel
-from .crops import crop_around_mask
-from ..render.softras import SoftRasConfig
-from .loss import multiview_nocs_loss
+from mirefine.core.errors import InputError
+from mirefine.core.geometry import Cameras, Intrinsics, as_rigid, invert_rigid, pose_change
+from mirefine.init.multiview_pnp import JointHypothesis, MultiViewPnPConfig, MultiViewPnPResult, multiview_pnp
+from mirefine.init.pnp import PnPConfig, PnPResult, pnp_from_nocs
+from mirefine.models import DEFAULT_FACE_COUNT, ObjectModel
+from mirefine.core.crop import crop_around_mask
+from mirefine.render.softras import SoftRasConfig
+from mirefine.refine.loss import multiview_nocs_loss
 
 #: Renderer backends of the refiner.
 BACKENDS = ("mitsuba", "softras")
@@ -299,7 +299,7 @@ def compose_update(d6, tau, T_pr, centre, diameter: float):
     """``[R_d, (I - R_d) c + diameter * tau] @ T_pr`` as a (4, 4) float64 torch tensor."""
     import torch
 
-    from ..rotations import rotation_6d_to_matrix
+    from mirefine.core.rotations import rotation_6d_to_matrix
 
     R = rotation_6d_to_matrix(d6)
     c = torch.as_tensor(centre, dtype=torch.float64)
@@ -327,8 +327,8 @@ class MultiViewRefiner:
 
     def __init__(self, model: ObjectModel, config: RefineConfig = RefineConfig(), symmetries=None,
                  variant: str | None = None):
-        from ..render import MitsubaRenderer
-        from ..render.softras import SoftRasRenderer
+        from mirefine.render import MitsubaRenderer
+        from mirefine.render.softras import SoftRasRenderer
 
         if not isinstance(model, ObjectModel):
             raise InputError(f"model must be an ObjectModel, got {type(model).__name__}")
@@ -427,7 +427,7 @@ class MultiViewRefiner:
             masks.append(m)
         pred_points = torch.as_tensor(np.stack(points), dtype=torch.float32)
         if self.symmetries is not None:          # (S, V, H, W, 3), once per group
-            from .loss import symmetric_variants
+            from mirefine.refine.loss import symmetric_variants
 
             pred_points = symmetric_variants(pred_points, self.symmetries)
         return crops, tuple(intr), pred_points, torch.as_tensor(np.stack(masks), dtype=torch.float32)

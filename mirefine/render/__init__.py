@@ -1,5 +1,5 @@
 """Differentiable rendering of NOCS, masks and depth (Mitsuba 3 + Dr.Jit, bridged to torch)."""
-from .renderer import DEFAULT_SIZE, MitsubaRenderer, RenderOutput
-from .variant import DEFAULT_VARIANT, use_variant
+from mirefine.render.renderer import DEFAULT_SIZE, MitsubaRenderer, RenderOutput
+from mirefine.render.variant import DEFAULT_VARIANT, use_variant
 
 __all__ = ["DEFAULT_SIZE", "DEFAULT_VARIANT", "MitsubaRenderer", "RenderOutput", "use_variant"]

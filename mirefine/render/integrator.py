@@ -11,7 +11,7 @@ Per pixel it returns
 Rays. Mitsuba's perspective sensor has one field of view, so it cannot express ``fx != fy``.
 This integrator therefore generates its own pinhole rays from each view's intrinsics and
 extrinsics (``set_views``), through the *centre* of every pixel (1 sample per pixel, OpenCV's
-pixel convention, see :mod:`mirefine.geometry`). The scene's ``batch`` sensor supplies the film:
+pixel convention, see :mod:`mirefine.core.geometry`). The scene's ``batch`` sensor supplies the film:
 ``V`` tiles of ``W x H`` side by side, rendered in one launch; its nested sensors only give the
 tile count. The view parameters live in opaque Dr.Jit arrays, so new cameras and intrinsics
 (new crops) re-use the compiled kernels.

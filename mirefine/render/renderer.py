@@ -18,10 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import Cameras, as_rigid
-from ..models import ObjectModel
-from .scene import OBJECT_KEY, build_scene
+from mirefine.core.errors import InputError
+from mirefine.core.geometry import Cameras, as_rigid
+from mirefine.models import ObjectModel
+from mirefine.render.scene import OBJECT_KEY, build_scene
 
 #: Render resolution of the paper (crops are resampled to it).
 DEFAULT_SIZE = 128
@@ -67,7 +67,7 @@ class MitsubaRenderer:
 
     def __init__(self, model: ObjectModel, width: int = DEFAULT_SIZE, height: int = DEFAULT_SIZE,
                  variant: str | None = None):
-        from .variant import use_variant
+        from mirefine.render.variant import use_variant
 
         if not isinstance(model, ObjectModel):
             raise InputError(f"model must be an ObjectModel, got {type(model).__name__}")
@@ -127,7 +127,7 @@ class MitsubaRenderer:
     # ------------------------------------------------------------------------- rendering
     def check_cameras(self, cameras: Cameras) -> None:
         if not isinstance(cameras, Cameras):
-            raise InputError(f"cameras must be a mirefine.geometry.Cameras, got {type(cameras).__name__}")
+            raise InputError(f"cameras must be a mirefine.core.geometry.Cameras, got {type(cameras).__name__}")
         if cameras.width != self.width or cameras.height != self.height:
             raise InputError(f"cameras are {cameras.width}x{cameras.height} px but this renderer renders "
                              f"{self.width}x{self.height}; recompute the intrinsics for the render size "

@@ -21,11 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..io import read_json
+from mirefine.core.errors import InputError
+from mirefine.core.io import read_json
 
-from ..models import ObjectModel
-from .integrator import INTEGRATOR_NAME
+from mirefine.models import ObjectModel
+from mirefine.render.integrator import INTEGRATOR_NAME
 
 #: Key of the object mesh in the scene (its parameters are ``object.vertex_positions`` etc.).
 OBJECT_KEY = "object"

@@ -30,10 +30,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import Cameras
-from ..models import ObjectModel
-from .renderer import DEFAULT_SIZE, RenderOutput, _check_pose_tensor
+from mirefine.core.errors import InputError
+from mirefine.core.geometry import Cameras
+from mirefine.models import ObjectModel
+from mirefine.render.renderer import DEFAULT_SIZE, RenderOutput, _check_pose_tensor
 
 
 @dataclass(frozen=True)
@@ -103,7 +103,7 @@ class SoftRasRenderer:
 
     def check_cameras(self, cameras: Cameras) -> None:
         if not isinstance(cameras, Cameras):
-            raise InputError(f"cameras must be a mirefine.geometry.Cameras, got {type(cameras).__name__}")
+            raise InputError(f"cameras must be a mirefine.core.geometry.Cameras, got {type(cameras).__name__}")
         if cameras.width != self.width or cameras.height != self.height:
             raise InputError(f"cameras are {cameras.width}x{cameras.height} px but this renderer renders "
                              f"{self.width}x{self.height}")

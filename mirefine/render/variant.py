@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 
-from ..errors import BackendUnavailableError, InputError
+from mirefine.core.errors import BackendUnavailableError, InputError
 
 #: The variant mirefine uses unless told otherwise: CPU, autodiff, RGB.
 DEFAULT_VARIANT = "llvm_ad_rgb"
@@ -72,7 +72,7 @@ def use_variant(variant: str | None = None):
         raise BackendUnavailableError(f"this Mitsuba build lacks variant {variant!r}; it has {mi.variants()}")
     if mi.variant() != variant:
         mi.set_variant(variant)
-    from .integrator import register
+    from mirefine.render.integrator import register
 
     register()
     return mi

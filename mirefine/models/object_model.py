@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
-from .geometry import UNITS, unit_scale
+from mirefine.core.errors import InputError
+from mirefine.core.geometry import UNITS, unit_scale
 
 #: Face count the paper decimates meshes to for refinement.
 DEFAULT_FACE_COUNT = 1000
@@ -204,7 +204,7 @@ def load_model(path, units: str = "mm", bbox_min=None, bbox_size=None, diameter:
 
 
 #: Folder of the bundled default object (a small derived fixture of LM-O, see its model.json).
-DEFAULT_OBJECT_DIR = Path(__file__).resolve().parent.parent / "scenes" / "default_object"
+DEFAULT_OBJECT_DIR = Path(__file__).resolve().parent.parent.parent / "scenes" / "default_object"
 
 
 def load_model_manifest(path) -> ObjectModel:

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..io import atomic_path, load_npz
+from mirefine.core.errors import InputError
+from mirefine.core.io import atomic_path, load_npz
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".webp")
 

@@ -3,7 +3,7 @@
 A crop is the square ``[x0, x0 + side] x [y0, y0 + side]`` in continuous full-image coordinates
 (pixel edges: the left edge of pixel 0 is -0.5), resampled to ``size x size`` pixels. Output
 pixel ``u'`` samples the full image at ``u = x0 + (u' + 0.5) * side / size``; the crop's
-intrinsics follow from :meth:`mirefine.geometry.Intrinsics.crop`, so a render with them lands
+intrinsics follow from :meth:`mirefine.core.geometry.Intrinsics.crop`, so a render with them lands
 exactly on the resampled maps. Maps are resampled with nearest neighbour (NOCS and masks must
 not be blended across the object's outline).
 """
@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import Intrinsics
+from mirefine.core.errors import InputError
+from mirefine.core.geometry import Intrinsics
 
 
 @dataclass(frozen=True)
@@ -93,3 +93,12 @@ def crop_around_mask(mask: np.ndarray, size: int = 128, margin: float = 0.25, mi
     side = max(float(max(c1 - c0 + 1, r1 - r0 + 1)) * (1.0 + margin), min_side)
     cx, cy = 0.5 * (c0 + c1), 0.5 * (r0 + r1)          # centre of the box (pixel-centre coords)
     return Crop(cx - 0.5 * side, cy - 0.5 * side, side, int(size))
+
+
+def box_iou(a, b) -> float:
+    """IoU of two boxes ``(x0, y0, x1, y1)``."""
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0

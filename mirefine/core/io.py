@@ -9,7 +9,7 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
-from .errors import InputError
+from mirefine.core.errors import InputError
 
 
 def read_json(path, what: str = "JSON file"):

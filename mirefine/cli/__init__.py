@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import MirefineError
+from mirefine.core.errors import MirefineError
 
 
 # ----------------------------------------------------------------------------- parsing
@@ -59,10 +59,10 @@ def _positive_int(text: str) -> int:
 
 # ---------------------------------------------------------------------------- commands
 def cmd_render(args) -> int:
-    from .geometry import Cameras, Intrinsics, rigid
-    from .io import check_output_path, save_npz
-    from .models import load_model
-    from .render import MitsubaRenderer
+    from mirefine.core.geometry import Cameras, Intrinsics, rigid
+    from mirefine.core.io import check_output_path, save_npz
+    from mirefine.models import load_model
+    from mirefine.render import MitsubaRenderer
 
     model_folder = Path(args.model).parent            # a BOP models folder is an input folder; a lone mesh's is not
     inputs = [args.model] + ([model_folder] if (model_folder / "models_info.json").is_file() else [])
@@ -93,8 +93,8 @@ def cmd_render(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from .demo import run_demo
-    from .refine.refiner import RefineConfig
+    from mirefine.pipelines.demo import run_demo
+    from mirefine.refine.refiner import RefineConfig
 
     run_demo(args.output, views=args.views, seed=args.seed, overwrite=args.overwrite,
              config=RefineConfig(iterations=args.iters))
@@ -104,7 +104,7 @@ def cmd_demo(args) -> int:
 def _refine_outputs(args, scene) -> tuple[Path, Path]:
     """``refine``'s results CSV and the report beside it, checked before any work: neither may
     replace an input (the scene's files and images, the predictions, ``--init``)."""
-    from .io import check_output_path
+    from mirefine.core.io import check_output_path
 
     inputs = [*scene.input_paths(), args.pred if args.pred is not None else scene.path / "pred",
               None if args.init == "pnp" else args.init, args.models]
@@ -117,7 +117,7 @@ def _refine_outputs(args, scene) -> tuple[Path, Path]:
 def _check_init_poses(path, init: dict, models, scene, obj_id: int) -> None:
     """Refuse starting poses that put the object's box centre behind the camera, nearer than its
     diameter or far outside the image (a pose from another dataset's units or a placeholder row)."""
-    from .geometry import project_points, transform_points
+    from mirefine.core.geometry import project_points, transform_points
 
     info = models.info_of(obj_id)
     centre = (info.bbox_min + info.bbox_size / 2)[None]
@@ -136,11 +136,11 @@ def _check_init_poses(path, init: dict, models, scene, obj_id: int) -> None:
 
 
 def cmd_refine(args) -> int:
-    from .data.bop import BopModels, BopScene
-    from .data.results import read_results, write_results
-    from .io import atomic_path, check_output_path
-    from .refine.refiner import RefineConfig
-    from .refine.scene_run import refine_scene
+    from mirefine.data.bop import BopModels, BopScene
+    from mirefine.data.results import read_results, write_results
+    from mirefine.core.io import atomic_path
+    from mirefine.refine.refiner import RefineConfig
+    from mirefine.pipelines.refine_scene import refine_scene
 
     models = BopModels(args.models)
     scene = BopScene(args.scene)
@@ -168,9 +168,9 @@ def cmd_refine(args) -> int:
         raise MirefineError(text) from None
     detector = None
     if args.group_detect:
-        from .nets.group_detect import GroupDetector
-        from .nets.predict import BUNDLED_CHECKPOINT
-        from .nets.train import load_network
+        from mirefine.nets.group_detect import GroupDetector
+        from mirefine.nets.checkpoint import BUNDLED_CHECKPOINT
+        from mirefine.nets.checkpoint import load_network
 
         diameter = models.info_of(args.obj_id).diameter
         net = load_network(args.checkpoint or BUNDLED_CHECKPOINT, obj_id=args.obj_id)
@@ -198,10 +198,10 @@ def cmd_refine(args) -> int:
 
 
 def cmd_eval(args) -> int:
-    from .data.bop import BopModels, BopScene, load_targets
-    from .data.results import read_results
-    from .eval.scores import compute_errors, split_by_visibility, summarize, targets_for, write_errors
-    from .io import atomic_path, check_output_path
+    from mirefine.data.bop import BopModels, BopScene, load_targets
+    from mirefine.data.results import read_results
+    from mirefine.eval.scores import compute_errors, split_by_visibility, summarize, targets_for, write_errors
+    from mirefine.core.io import atomic_path, check_output_path
 
     if not 0.0 <= args.visib_gt_min <= 1.0:
         raise MirefineError(f"--visib-gt-min must be in [0, 1] (BOP 2019: 0.1), got {args.visib_gt_min}")
@@ -272,7 +272,7 @@ def cmd_eval(args) -> int:
             tmp.write_text(json.dumps(doc, indent=1) + "\n")
         print(f"wrote {args.output}")
     if args.plot:
-        from .viz import plot_bars
+        from mirefine.viz.plots import plot_bars
 
         plot_bars(args.plot, {n: {str(o): ev.per_object[o]["add_pct"] for o in ev.per_object}
                               for n, ev in zip(names, evaluations.values())},
@@ -282,8 +282,8 @@ def cmd_eval(args) -> int:
 
 
 def cmd_render_gt(args) -> int:
-    from .data.bop import BopModels, BopScene
-    from .data.scene_tools import render_scene_gt
+    from mirefine.data.bop import BopModels, BopScene
+    from mirefine.synth.render_gt import render_scene_gt
 
     models = BopModels(args.models)
     scene = BopScene(args.scene)
@@ -301,8 +301,8 @@ def cmd_render_gt(args) -> int:
 
 
 def cmd_cameras_from_gt(args) -> int:
-    from .data.bop import BopScene
-    from .data.scene_tools import cameras_from_gt
+    from mirefine.data.bop import BopScene
+    from mirefine.data.cameras_from_gt import cameras_from_gt
 
     report = cameras_from_gt(BopScene(args.scene), args.obj_id, args.output, args.overwrite)
     print(f"wrote {args.output}: camera motion from obj {args.obj_id}'s ground truth ({report['images']} images)")
@@ -319,9 +319,9 @@ def cmd_cameras_from_gt(args) -> int:
 
 
 def cmd_overlay(args) -> int:
-    from .data.bop import BopModels, BopScene
-    from .data.results import read_results
-    from .data.scene_tools import overlay_results
+    from mirefine.data.bop import BopModels, BopScene
+    from mirefine.data.results import read_results
+    from mirefine.eval.overlay import overlay_results
 
     written = overlay_results(BopModels(args.models), BopScene(args.scene), read_results(args.results), args.output,
                               obj_ids=args.obj_id, overwrite=args.overwrite)
@@ -330,8 +330,8 @@ def cmd_overlay(args) -> int:
 
 
 def cmd_synth(args) -> int:
-    from .data.bop import BopModels
-    from .data.synth import SynthConfig, synthesize
+    from mirefine.data.bop import BopModels
+    from mirefine.synth.training_crops import SynthConfig, synthesize
 
     config = SynthConfig(size=args.size, spp=args.spp, shard_size=args.shard_size, clutter=args.clutter,
                          distractors=args.distractors, smooth_shading=args.smooth_shading,
@@ -344,8 +344,8 @@ def cmd_synth(args) -> int:
 
 
 def cmd_backgrounds(args) -> int:
-    from .data.backgrounds import build_bank, collect_images
-    from .io import check_output_path
+    from mirefine.synth.backgrounds import build_bank, collect_images
+    from mirefine.core.io import check_output_path
 
     check_output_path(args.output, args.overwrite, inputs=args.images, what="--output")
     if Path(args.output).suffix != ".npz":
@@ -358,7 +358,7 @@ def cmd_backgrounds(args) -> int:
 
 
 def cmd_train(args) -> int:
-    from .nets.train import TrainConfig, train
+    from mirefine.nets.train import TrainConfig, train
 
     config = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                          checkpoint_every=args.checkpoint_every, pretrained=not args.no_pretrained,
@@ -371,9 +371,9 @@ def cmd_train(args) -> int:
 
 
 def cmd_predict(args) -> int:
-    from .data.bop import BopModels, BopScene
-    from .io import check_output_dir
-    from .nets.predict import predict_scene
+    from mirefine.data.bop import BopModels, BopScene
+    from mirefine.core.io import check_output_dir
+    from mirefine.nets.predict import predict_scene
 
     models = BopModels(args.models)
     models.info_of(args.obj_id)
@@ -389,8 +389,8 @@ def cmd_predict(args) -> int:
 
 
 def cmd_pipeline(args) -> int:
-    from .data.bop import BopScene
-    from .data.predictions import prediction_path
+    from mirefine.data.bop import BopScene
+    from mirefine.data.predictions import prediction_path
 
     scene = BopScene(args.scene)
     _refine_outputs(args, scene)                     # refuse a bad -o before predicting for minutes
@@ -418,9 +418,9 @@ def cmd_pipeline(args) -> int:
 
 
 def cmd_autolabel(args) -> int:
-    from .autolabel import AutolabelConfig, autolabel, declared_split
-    from .data.bop import BopModels, BopScene
-    from .nets.predict import BUNDLED_CHECKPOINT
+    from mirefine.pipelines.autolabel import AutolabelConfig, autolabel, declared_split
+    from mirefine.data.bop import BopModels, BopScene
+    from mirefine.nets.checkpoint import BUNDLED_CHECKPOINT
 
     models = BopModels(args.models)
     scene = BopScene(args.scene)
@@ -671,7 +671,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    from .threads import torch_threads
+    from mirefine.core.threads import torch_threads
 
     threads = args.threads
     if threads is None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import InputError
+from mirefine.core.errors import InputError
 
 
 def rotation_6d_to_matrix(d6):

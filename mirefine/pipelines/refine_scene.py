@@ -16,14 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..data.bop import BopModels, BopScene
-from ..data.predictions import crop_to_image, prediction_path, read_prediction
-from ..data.results import PoseEstimate
-from ..errors import InputError
-from ..eval.metrics import symmetry_transformations
-from .grouping import group_views
-from .noise import perturb_extrinsics
-from .refiner import MultiViewRefiner, RefineConfig, View
+from mirefine.data.bop import BopModels, BopScene
+from mirefine.data.predictions import crop_to_image, prediction_path, read_prediction
+from mirefine.data.results import PoseEstimate
+from mirefine.core.errors import InputError
+from mirefine.refine.grouping import group_views
+from mirefine.refine.noise import perturb_extrinsics
+from mirefine.refine.refiner import MultiViewRefiner, RefineConfig, View
+from mirefine.models.symmetry import symmetries_for
 
 RELATIVE_POSE_SOURCES = ("auto", "extrinsics", "gt")
 
@@ -68,14 +68,6 @@ def _recrop(detector, name, intrinsics, center, image_size):
         c = detector.predict_at(name, intrinsics, model_to_camera[:3, :3] @ center + model_to_camera[:3, 3])
         return None if c is None else crop_to_image(*c, *image_size)
     return recrop
-
-
-def symmetries_for(info, steps: int) -> np.ndarray | None:
-    """Symmetry transforms of a models_info entry for the loss (continuous ones in ``steps``)."""
-    if not info.is_symmetric:
-        return None
-    return symmetry_transformations(info.symmetries_discrete, info.symmetries_continuous, info.diameter,
-                                    max_sym_disc_step=np.pi / max(steps, 1))
 
 
 def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4, strategy: str = "random",

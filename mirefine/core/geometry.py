@@ -25,7 +25,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .errors import InputError
+from mirefine.core.errors import InputError
 
 #: Metres per unit, for the unit names mirefine accepts.
 UNITS: dict[str, float] = {"m": 1.0, "cm": 1e-2, "mm": 1e-3}

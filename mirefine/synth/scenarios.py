@@ -1,19 +1,13 @@
-"""Seeded synthetic multi-view scenarios: cameras around an object, rendered ground-truth NOCS
-and masks, and predictions corrupted the way a correspondence network errs.
-
-Used by the tests, the demo and the benchmarks. Everything is in the model's units (mm for BOP
-models); images are full-size (640x480 with LM-O's intrinsics by default).
-"""
+"""SCENARIO_DOC"""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-
 import numpy as np
+from mirefine.core.errors import InputError
+from mirefine.core.geometry import Cameras, Intrinsics, look_at
+from mirefine.models import ObjectModel
+from mirefine.core.rotations import random_direction, random_rotation
 
-from ..errors import InputError
-from ..geometry import Cameras, Intrinsics, invert_rigid, look_at
-from ..models import ObjectModel
-from ..rotations import random_direction, random_rotation
 
 #: LM-O's intrinsics (fx != fy), 640x480.
 LMO_INTRINSICS = Intrinsics(572.4114, 573.57043, 325.2611, 242.04899, 640, 480)
@@ -96,7 +90,7 @@ class Scenario:
 
     def views(self, init_poses=None):
         """The scenario as refiner input (:class:`mirefine.refine.refiner.View`)."""
-        from ..refine.refiner import View
+        from mirefine.refine.refiner import View
 
         return [View(self.pred_nocs[i], self.pred_mask[i], self.cameras.intrinsics[i], self.cameras.world_to_camera[i],
                      None if init_poses is None else init_poses[i], name=i) for i in range(len(self.cameras))]
@@ -132,7 +126,7 @@ def _direction_in_cone(mean, half_angle, rng):
 
 
 def _fully_visible(model, w2c, intr, border=8) -> bool:
-    from ..geometry import project_points
+    from mirefine.core.geometry import project_points
 
     corners = model.bbox_min + model.bbox_size * np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
     uv = project_points(corners, w2c, intr)
@@ -144,7 +138,7 @@ def render_truth(model: ObjectModel, cameras: Cameras, renderer=None):
     """``(nocs (V,H,W,3), mask (V,H,W))`` of ``model`` seen by ``cameras`` (world = model frame)."""
     import torch
 
-    from ..render import MitsubaRenderer
+    from mirefine.render import MitsubaRenderer
 
     renderer = renderer or MitsubaRenderer(model, cameras.width, cameras.height)
     with torch.no_grad():
@@ -251,51 +245,3 @@ def make_scenario(model: ObjectModel, rig: CameraRig = CameraRig(), corruption: 
         pred_nocs[i], pred_mask[i] = corrupt(model, nocs, mask, corruption, rng)
     gt_poses = cameras.world_to_camera.copy()      # world = model frame
     return Scenario(model, cameras, gt_poses, gt_nocs, gt_mask, pred_nocs, pred_mask, wrong)
-
-
-def relative_from_world(world_to_camera: np.ndarray, ref: int) -> np.ndarray:
-    """``Xi_ref->f`` for every f."""
-    return np.stack([T @ invert_rigid(world_to_camera[ref]) for T in world_to_camera])
-
-
-def write_bop_dataset(root, model: ObjectModel, scenario: Scenario, obj_id: int = 1, scene_id: int = 1,
-                      extrinsics: bool = True, mesh_path=None) -> tuple:
-    """Write ``scenario`` as a tiny BOP dataset: ``root/models`` (the mesh, models_info.json),
-    ``root/test/{scene_id:06d}`` (scene_camera.json with cam_K and, if ``extrinsics``,
-    cam_R_w2c/cam_t_w2c; scene_gt.json) and its ``pred/`` folder with the corrupted predictions.
-    Returns ``(models_dir, scene_dir)``. World = the model's frame.
-    """
-    import json
-    from pathlib import Path
-
-    import trimesh
-
-    from .predictions import prediction_path, write_prediction
-
-    root = Path(root)
-    models_dir = root / "models"
-    scene_dir = root / "test" / f"{scene_id:06d}"
-    (scene_dir / "pred").mkdir(parents=True, exist_ok=True)
-    models_dir.mkdir(parents=True, exist_ok=True)
-    trimesh.Trimesh(model.vertices, model.faces, process=False).export(models_dir / f"obj_{obj_id:06d}.ply")
-    info = {str(obj_id): {"diameter": model.diameter,
-                          **{f"min_{a}": float(model.bbox_min[i]) for i, a in enumerate("xyz")},
-                          **{f"size_{a}": float(model.bbox_size[i]) for i, a in enumerate("xyz")}}}
-    (models_dir / "models_info.json").write_text(json.dumps(info, indent=1))
-    intr = scenario.cameras.intrinsics[0]
-    (root / "camera.json").write_text(json.dumps({"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy,
-                                                  "width": intr.width, "height": intr.height, "depth_scale": 1.0}))
-    cams, gts = {}, {}
-    for i in range(len(scenario.cameras)):
-        k = scenario.cameras.intrinsics[i]
-        T = scenario.cameras.world_to_camera[i]
-        cam = {"cam_K": k.matrix.reshape(-1).tolist(), "depth_scale": 1.0}
-        if extrinsics:
-            cam.update(cam_R_w2c=T[:3, :3].reshape(-1).tolist(), cam_t_w2c=T[:3, 3].tolist())
-        cams[str(i)] = cam
-        P = scenario.gt_poses[i]
-        gts[str(i)] = [{"cam_R_m2c": P[:3, :3].reshape(-1).tolist(), "cam_t_m2c": P[:3, 3].tolist(), "obj_id": obj_id}]
-        write_prediction(prediction_path(scene_dir / "pred", i, obj_id), scenario.pred_nocs[i], scenario.pred_mask[i])
-    (scene_dir / "scene_camera.json").write_text(json.dumps(cams, indent=1))
-    (scene_dir / "scene_gt.json").write_text(json.dumps(gts, indent=1))
-    return models_dir, scene_dir

@@ -14,12 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .data.synthetic import CameraRig, Corruption, make_scenario
-from .eval.metrics import add, rotation_error_deg, translation_error
-from .io import atomic_path, check_output_path, nocs_to_rgb8, save_png
-from .models import default_model
-from .refine.refiner import MultiViewRefiner, RefineConfig
-from .viz import BLUE, GREEN, draw_outlines, full_masks, plot_lines, zoom
+from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
+from mirefine.eval.metrics import add, rotation_error_deg, translation_error
+from mirefine.core.io import atomic_path, check_output_path, nocs_to_rgb8, save_png
+from mirefine.models import default_model
+from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
+from mirefine.viz.outlines import BLUE, GREEN, draw_outlines, full_masks, zoom
+from mirefine.viz.plots import plot_lines
 
 
 def run_demo(out_dir, views: int = 4, seed: int = 3, overwrite: bool = False, config: RefineConfig = RefineConfig(),
@@ -31,7 +32,7 @@ def run_demo(out_dir, views: int = 4, seed: int = 3, overwrite: bool = False, co
     model = default_model()
     log(f"mirefine demo: {model.name}, {views} synthetic views (LM-O camera, fx != fy), corrupted predictions, "
         f"seed {seed}")
-    from .render import MitsubaRenderer
+    from mirefine.render import MitsubaRenderer
 
     rig = CameraRig(views=views)
     full = MitsubaRenderer(model, rig.intrinsics.width, rig.intrinsics.height)   # truth and outlines

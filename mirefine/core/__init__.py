@@ -1,0 +1,3 @@
+"""The lowest stage: errors, conventions (geometry), rotations, crops, safe file output, threads.
+
+Nothing here imports another stage of mirefine."""

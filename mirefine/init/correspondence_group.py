@@ -1,0 +1,56 @@
+"""GROUP_DOC"""
+from __future__ import annotations
+
+import numpy as np
+
+
+class _Group:
+    """The stacked correspondences of the used views' alternatives ("sub-views": a view's main
+    prediction and its other detection candidates); ``owner`` maps a sub-view to its view."""
+
+    def __init__(self, xyz, uv, view, K, w2c, owner):
+        self.xyz, self.uv, self.view = xyz, uv, view            # (P, 3), (P, 2), (P,) sub-view per point
+        self.K, self.w2c = K, w2c                               # (S, 3, 3), (S, 4, 4) per sub-view
+        self.owner = owner                                      # (S,) index into the used views
+        self.n_owners = int(owner.max()) + 1
+        self.counts = np.bincount(view, minlength=len(K)).astype(np.float64)
+
+    def errors(self, poses: np.ndarray) -> np.ndarray:
+        """``(H, P)`` reprojection errors in pixels of model-to-world ``poses`` ``(H, 4, 4)``
+        (inf behind a camera)."""
+        out = np.empty((len(poses), len(self.xyz)))
+        for k in range(len(self.K)):
+            sel = self.view == k
+            M = self.w2c[k] @ poses                             # (H, 4, 4) model -> camera k
+            cam = self.xyz[sel] @ M[:, :3, :3].transpose(0, 2, 1) + M[:, None, :3, 3]   # (H, n, 3)
+            z = cam[..., 2]
+            K = self.K[k]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                u = K[0, 0] * cam[..., 0] / z + K[0, 2]
+                v = K[1, 1] * cam[..., 1] / z + K[1, 2]
+                e = np.hypot(u - self.uv[sel, 0], v - self.uv[sel, 1])
+            out[:, sel] = np.where(z > 1e-9, e, np.inf)
+        return out
+
+    def per_subview_mean(self, values: np.ndarray) -> np.ndarray:
+        """``(H, S)`` mean of ``(H, P)`` values over each sub-view's points."""
+        out = np.stack([np.bincount(self.view, weights=row, minlength=len(self.K)) for row in values])
+        return out / np.maximum(self.counts, 1)
+
+    def msac(self, poses: np.ndarray, thr: float):
+        """MSAC cost ``(H,)`` (every view weighted alike; per view its best alternative), the
+        chosen sub-view per view ``(H, V)`` and per view the inlier fraction of its best-supported
+        alternative ``(H, V)``."""
+        e = self.errors(poses)
+        per_sub = self.per_subview_mean((np.minimum(e, thr) / thr) ** 2)
+        inl_sub = self.per_subview_mean((e < thr).astype(np.float64))
+        per_view = np.full((len(poses), self.n_owners), np.inf)
+        support = np.zeros((len(poses), self.n_owners))
+        choice = np.zeros((len(poses), self.n_owners), dtype=int)
+        for s in range(len(self.K)):
+            o = self.owner[s]
+            better = per_sub[:, s] < per_view[:, o]
+            per_view[better, o] = per_sub[better, s]
+            choice[better, o] = s
+            support[:, o] = np.maximum(support[:, o], inl_sub[:, s])
+        return per_view.mean(axis=1), choice, support

@@ -1,0 +1,74 @@
+"""LM_DOC"""
+from __future__ import annotations
+
+import numpy as np
+from mirefine.core.rotations import axis_angle_to_matrix
+from mirefine.init.correspondence_group import _Group
+
+
+def _local_optimization(g: _Group, pose: np.ndarray, thr: float, rounds: int, centre_model,
+                        max_iterations: int = 20) -> np.ndarray:
+    """Levenberg-Marquardt on the inliers' reprojection errors (every view weighted alike),
+    re-selecting the inliers each round.
+
+    The update ``X -> R(w) (X - c) + c + t`` acts on world points about the object's centre
+    ``c``, which decouples rotation from translation; it is re-linearized at every step."""
+    for _ in range(rounds):
+        e = g.errors(pose[None])[0]
+        chosen = g.msac(pose[None], thr)[1][0]                  # each view's best alternative
+        inl = (e < thr) & np.isin(g.view, chosen)
+        if inl.sum() < 6:
+            break
+        sub = _Group(g.xyz[inl], g.uv[inl], g.view[inl], g.K, g.w2c, g.owner)
+        weight = 1.0 / np.sqrt(np.maximum(sub.counts[sub.view], 1))
+        damping = 1e-3
+        r, J = _residuals_and_jacobian(sub, pose, centre_model, weight)
+        cost = float(r @ r)
+        for _ in range(max_iterations):
+            A = J.T @ J
+            step = -np.linalg.solve(A + damping * np.diag(np.diag(A) + 1e-12), J.T @ r)
+            trial = _moved(pose, step, pose[:3, :3] @ centre_model + pose[:3, 3])
+            r_t, J_t = _residuals_and_jacobian(sub, trial, centre_model, weight)
+            cost_t = float(r_t @ r_t)
+            if np.isfinite(cost_t) and cost_t < cost:
+                pose, r, J, done = trial, r_t, J_t, cost - cost_t < 1e-10 * cost
+                cost = cost_t
+                damping = max(damping / 3, 1e-9)
+                if done:
+                    break
+            else:
+                damping *= 5
+                if damping > 1e6:
+                    break
+    return pose
+
+
+def _moved(pose: np.ndarray, x: np.ndarray, c: np.ndarray) -> np.ndarray:
+    U = np.eye(4)
+    U[:3, :3] = axis_angle_to_matrix(x[:3])
+    U[:3, 3] = c - U[:3, :3] @ c + x[3:]
+    return U @ pose
+
+
+def _residuals_and_jacobian(g: _Group, pose: np.ndarray, centre_model, weight: np.ndarray):
+    """Weighted reprojection residuals ``(2P,)`` (u then v) of model-to-world ``pose`` and their
+    Jacobian ``(2P, 6)`` with respect to the update ``(w, t)`` of :func:`_moved` at zero."""
+    c = pose[:3, :3] @ centre_model + pose[:3, 3]
+    Xw = g.xyz @ pose[:3, :3].T + pose[:3, 3]                   # (P, 3) world points
+    R = g.w2c[g.view, :3, :3]                                  # (P, 3, 3)
+    cam = np.einsum("pij,pj->pi", R, Xw) + g.w2c[g.view, :3, 3]
+    z = np.maximum(cam[:, 2], 1e-6)
+    K = g.K[g.view]
+    fx, fy = K[:, 0, 0], K[:, 1, 1]
+    ru = (fx * cam[:, 0] / z + K[:, 0, 2] - g.uv[:, 0]) * weight
+    rv = (fy * cam[:, 1] / z + K[:, 1, 2] - g.uv[:, 1]) * weight
+    # d(world point)/d(w, t) = [-[Xw - c]x, I]; then through the camera rotation and projection
+    d = Xw - c
+    skew = np.zeros((len(d), 3, 3))
+    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -d[:, 2], d[:, 1], -d[:, 0]
+    skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = d[:, 2], -d[:, 1], d[:, 0]
+    dW = np.concatenate([-skew, np.broadcast_to(np.eye(3), skew.shape)], axis=2)   # (P, 3, 6)
+    dC = R @ dW                                                                     # (P, 3, 6)
+    Ju = (fx / z)[:, None] * dC[:, 0] - (fx * cam[:, 0] / z ** 2)[:, None] * dC[:, 2]
+    Jv = (fy / z)[:, None] * dC[:, 1] - (fy * cam[:, 1] / z ** 2)[:, None] * dC[:, 2]
+    return np.concatenate([ru, rv]), np.concatenate([Ju * weight[:, None], Jv * weight[:, None]])

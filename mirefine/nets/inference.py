@@ -1,0 +1,162 @@
+"""INFERENCE_DOC"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mirefine.core.crop import Crop
+from mirefine.core.errors import InputError
+
+
+@dataclass(frozen=True)
+class PredictConfig:
+    """Settings of detection and prediction.
+
+    Attributes:
+        detect_width: the image is resized to this width for detection (height in proportion,
+            both rounded to multiples of 16). On the 50 real LM-O frames (every second frame, 8
+            objects) the largest blob's box reached IoU >= 0.5 in 10% of the instances at 416 px,
+            16% at 640 px (native) and 13% at 832 px (measured when an enlarged image was
+            resampled by area averaging; it is enlarged bilinearly now, shrunk by area averaging).
+        candidates: how many of the largest blobs are verified by PnP (1: the largest blob, no
+            verification). Verifying 5 raised that share from 16% to 20% (the best of the 5
+            would give 31%); pooling the blobs of 416 and 640 px gained nothing.
+        detect_threshold: mask probability for detection.
+        min_pixels: a blob smaller than this (at detection resolution) is no detection.
+        crop_size: network input size for the crop.
+        crop_margin: the crop's side is the box's longer side times 1 + this.
+        mask_threshold: mask probability on the crop.
+        input_noise: std of the Gaussian noise added to the image before the network sees it
+            (images in [0, 1], seeded: predictions are deterministic; 0: none, the default). A
+            network trained only on noisy path-traced crops finds clean camera images outside its
+            distribution: for the earlier bundled network (stage 3) 0.03 raised the mean mask IoU
+            on ground-truth crops of the real LM-O frames from 0.29 to 0.53 and PnP success from
+            2.4% to 4.8%. The bundled network now (stage 5, trained with half its crops clean and
+            little render grain) does best without: real PnP 7.8% at 0, 5.3% at 0.03
+            (``benchmarks/domain_gap.py``).
+        keep_candidates: write the other verified candidates into the prediction file too, for
+            the refiner's multi-view PnP to choose from (:mod:`mirefine.data.predictions`).
+        keep_heatmap: write the detection heatmap (at half the detection resolution, float16:
+            150 KB for 640x480) into the prediction file, for the refiner's multi-view detection
+            vote (:mod:`mirefine.nets.group_detect`).
+        weak_thresholds: lower detection thresholds (each below ``detect_threshold``) whose blobs
+            become further candidates for the refiner's joint multi-view PnP only (kept with the
+            losing candidates; never the view's main prediction, so recall and single-view PnP
+            do not change). An occluded object often leaves the heatmap between 0.15 and 0.5,
+            or its blob merges with a neighbour's at 0.5. On the 50 real LM-O frames (stage-6
+            network) some blob box had IoU >= 0.5 with the true box in these shares of the frames
+            (ape, can, cat, driller): 64, 46, 59, 12% at 0.5 (5 blobs); adding 2 blobs at 0.3
+            and 2 at 0.15 (the default): 64, 72, 61, 44%; 3 and 3: 64, 72, 65, 46%.
+            DR4 random (seeds 0-2, the README's "Weak-threshold candidates"): mean 43.1 -> 44.7%
+            (can 34.7 -> 45.3, glue 16.0 -> 21.3, holepuncher 74.7 -> 80.0; ape, cat, duck 3-5 lower).
+        weak_candidates: at most this many blobs per weak threshold, largest first, each one
+            whose box overlaps no earlier candidate's with IoU >= ``weak_overlap``.
+        weak_overlap: see ``weak_candidates``.
+        crop_variants: test-time augmentation of every crop: each ``(scale, dx, dy)`` is one more
+            crop of the same image, its side ``scale`` times the crop's and its centre moved by
+            ``(dx, dy)`` crop sides; the network runs on each, and the mask probabilities and the
+            NOCS bin probabilities are resampled into the crop's pixels and averaged (the NOCS
+            weighted by each variant's mask probability) before decoding (:func:`predict_crop`;
+            the variants run as one batch). Empty (the default): the crop alone. Measured with the
+            bundled network and 4 variants, ``((0.87, 0, 0), (1.15, 0, 0), (1, 0.07, 0.07),
+            (1, -0.07, -0.07))``: on ground-truth crops of the real LM-O frames the median NOCS
+            error fell for 5 of the 8 objects (ape 9.0 -> 8.6 mm, duck 7.3 -> 6.6) but rose for the
+            can (24.5 -> 29.3), mean 19.5 -> 19.6 mm; DR4 random 47.9 -> 49.5% on grouping seeds
+            0-2 but 49.2 -> 49.0% on seeds 3-4, single-view PnP 4.1 -> 2.8%, at about 2.5x the
+            prediction time and 1.26x the refinement time (the README's "Test-time crop variants").
+            So it stays off.
+    """
+
+    detect_width: int = 640
+    candidates: int = 5
+    detect_threshold: float = 0.5
+    min_pixels: int = 20
+    crop_size: int = 128
+    crop_margin: float = 0.6
+    mask_threshold: float = 0.5
+    input_noise: float = 0.0
+    keep_candidates: bool = True
+    keep_heatmap: bool = True
+    weak_thresholds: tuple = (0.3, 0.15)
+    weak_candidates: int = 2
+    weak_overlap: float = 0.7
+    crop_variants: tuple = ()
+
+    def __post_init__(self):
+        for v in self.crop_variants:
+            if len(v) != 3 or not all(isinstance(x, (int, float)) and np.isfinite(x) for x in v) or not v[0] > 0:
+                raise InputError(f"PredictConfig.crop_variants must hold (scale > 0, dx, dy) triples of numbers, "
+                                 f"got {v!r}")
+        if not (np.isfinite(self.input_noise) and 0.0 <= self.input_noise <= 1.0):
+            raise InputError(f"PredictConfig.input_noise must be in [0, 1], got {self.input_noise!r}")
+        if not 0.0 < self.mask_threshold < 1.0 or not 0.0 < self.detect_threshold < 1.0:
+            raise InputError(f"PredictConfig thresholds must be in (0, 1), got mask_threshold {self.mask_threshold!r}, "
+                             f"detect_threshold {self.detect_threshold!r}")
+        if int(self.candidates) != self.candidates or self.candidates < 1:
+            raise InputError(f"PredictConfig.candidates must be a positive integer, got {self.candidates!r}")
+        if isinstance(self.weak_candidates, bool) or int(self.weak_candidates) != self.weak_candidates \
+                or self.weak_candidates < 0:
+            raise InputError(f"PredictConfig.weak_candidates must be an integer >= 0, got {self.weak_candidates!r}")
+        if not all(isinstance(t, (int, float)) and 0.0 < t < self.detect_threshold for t in self.weak_thresholds):
+            raise InputError(f"PredictConfig.weak_thresholds must be numbers in (0, detect_threshold "
+                             f"{self.detect_threshold}), got {self.weak_thresholds!r}")
+        if not 0.0 < self.weak_overlap <= 1.0:
+            raise InputError(f"PredictConfig.weak_overlap must be in (0, 1], got {self.weak_overlap!r}")
+
+
+def run_network(net, image_uint8: np.ndarray, obj_id: int, input_noise: float = 0.0, seed: int = 0):
+    """``(mask probability (H, W), NOCS (H, W, 3))`` of the network on one uint8 RGB image or crop;
+    ``input_noise``: std of seeded Gaussian noise added to the image in [0, 1] (see PredictConfig)."""
+    import torch
+
+    from mirefine.nets.dpod import decode_bins
+
+    x = torch.as_tensor(image_uint8, dtype=torch.float32).permute(2, 0, 1)[None] / 255.0
+    if input_noise > 0:
+        gen = torch.Generator().manual_seed(int(seed))
+        x = (x + torch.randn(x.shape, generator=gen) * input_noise).clamp(0.0, 1.0)
+    with torch.no_grad():
+        m, n = net(x, [obj_id])
+    return torch.sigmoid(m)[0].numpy(), decode_bins(n)[0].permute(1, 2, 0).numpy()
+
+
+def predict_crop(net, rgb: np.ndarray, crop: Crop, obj_id: int, cfg: PredictConfig = PredictConfig()):
+    """``(mask probability (S, S), NOCS (S, S, 3))`` of the network on ``crop`` of the image ``rgb``
+    (uint8), with the test-time crop variants of ``cfg.crop_variants`` averaged in (see
+    :class:`PredictConfig`); without variants exactly :func:`run_network` on the crop."""
+    if not cfg.crop_variants:
+        return run_network(net, crop.sample_bilinear(rgb), obj_id, cfg.input_noise)
+    import torch
+    import torch.nn.functional as F
+
+    from mirefine.nets.dpod import decode_bins
+
+    S = crop.size
+    variants = []
+    for scale, dx, dy in ((1.0, 0.0, 0.0),) + tuple(cfg.crop_variants):
+        side = crop.side * scale
+        cx = crop.x0 + 0.5 * crop.side + dx * crop.side
+        cy = crop.y0 + 0.5 * crop.side + dy * crop.side
+        variants.append(Crop(cx - 0.5 * side, cy - 0.5 * side, side, S))
+    x = torch.stack([torch.as_tensor(var.sample_bilinear(rgb), dtype=torch.float32).permute(2, 0, 1)
+                     for var in variants]) / 255.0
+    if cfg.input_noise > 0:                   # each variant's noise seeded by its index (the crop's: 0, as run_network)
+        noise = [torch.randn(x.shape[1:], generator=torch.Generator().manual_seed(k)) for k in range(len(variants))]
+        x = (x + torch.stack(noise) * cfg.input_noise).clamp(0.0, 1.0)
+    with torch.no_grad():                      # one batch: the variants side by side
+        m, n = net(x, [obj_id] * len(variants))
+    maps = torch.cat([torch.sigmoid(m)[:, None], torch.softmax(n, dim=2).flatten(1, 2)], 1)   # (K, 1 + 3 bins, S, S)
+    # the crop's pixel centres (full-image coordinates) in each variant's normalized coordinates,
+    # align_corners=False: the variant's pixel j has its centre at x0 + (j + 0.5) side / S
+    u, v = (torch.as_tensor(a, dtype=torch.float32) for a in crop.sample_coordinates())
+    grid = torch.stack([torch.stack([2.0 * (u - var.x0) / var.side - 1.0, 2.0 * (v - var.y0) / var.side - 1.0], -1)
+                        for var in variants])                                            # (K, S, S, 2)
+    res = F.grid_sample(maps, grid, mode="bilinear", align_corners=False, padding_mode="border")
+    inside = (grid.abs() <= 1.0).all(-1).float()                                         # (K, S, S)
+    prob_sum, weight_sum = (res[:, 0] * inside).sum(0), inside.sum(0)
+    bins_sum = (res[:, 1:].reshape(len(variants), 3, -1, S, S) * (res[:, 0] * inside)[:, None, None]).sum(0)
+    prob = prob_sum / weight_sum.clamp(min=1.0)          # the crop itself covers every pixel: weight >= 1
+    p = bins_sum / bins_sum.sum(1, keepdim=True).clamp(min=1e-12)
+    nocs = decode_bins(torch.log(p.clamp(min=1e-12)))
+    return prob.numpy(), nocs.permute(1, 2, 0).numpy()

@@ -1,0 +1,1 @@
+"""Pictures: outlines of rendered poses over images, and plots."""

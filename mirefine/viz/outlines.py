@@ -1,0 +1,59 @@
+"""Model outlines over images (the paper's Fig. 2 style): masks rendered at poses, their contours, zoomed views."""
+from __future__ import annotations
+
+import numpy as np
+
+
+GREEN = (0, 200, 0)      # ground truth (RGB)
+
+
+BLUE = (40, 90, 255)     # estimate (RGB)
+
+
+def outline(mask: np.ndarray) -> list:
+    """OpenCV contours of a boolean mask."""
+    import cv2
+
+    contours, _ = cv2.findContours(np.asarray(mask, np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    return contours
+
+
+def zoom(image: np.ndarray, mask: np.ndarray, margin: float = 0.6, size: int = 320) -> np.ndarray:
+    """The square region around ``mask`` (grown by ``margin``) resized to ``size`` px (nearest)."""
+    import cv2
+
+    rows, cols = np.nonzero(mask)
+    if len(rows) == 0:
+        return cv2.resize(image, (size, size), interpolation=cv2.INTER_NEAREST)
+    side = int(max(np.ptp(rows), np.ptp(cols)) * (1 + 2 * margin)) + 2
+    cy, cx = int(rows.mean()), int(cols.mean())
+    pad = np.pad(image, ((side, side), (side, side), (0, 0)), mode="edge")
+    region = pad[cy + side - side // 2: cy + side + side // 2, cx + side - side // 2: cx + side + side // 2]
+    return cv2.resize(region, (size, size), interpolation=cv2.INTER_NEAREST)
+
+
+def draw_outlines(image_rgb: np.ndarray, masks_and_colors, thickness: int = 2) -> np.ndarray:
+    """Draw each mask's outline in its RGB color on a copy of ``image_rgb`` (uint8)."""
+    import cv2
+
+    out = np.ascontiguousarray(image_rgb.copy())
+    for mask, color in masks_and_colors:
+        cv2.drawContours(out, outline(mask), -1, tuple(int(c) for c in color), thickness, lineType=cv2.LINE_AA)
+    return out
+
+
+def full_masks(model, model_to_camera: np.ndarray, intrinsics, renderer=None) -> np.ndarray:
+    """``(V, H, W)`` full-image masks of ``model`` at each view's model-to-camera pose
+    (``renderer``: a full-size :class:`MitsubaRenderer` of ``model`` to reuse)."""
+    import torch
+
+    from mirefine.core.geometry import Cameras
+    from mirefine.render import MitsubaRenderer
+
+    intrinsics = tuple(intrinsics)
+    r = renderer or MitsubaRenderer(model, intrinsics[0].width, intrinsics[0].height)
+    out = []
+    with torch.no_grad():
+        for T, k in zip(model_to_camera, intrinsics):
+            out.append(r.render(T, Cameras.single(k)).mask[0].numpy() > 0.5)
+    return np.stack(out)
