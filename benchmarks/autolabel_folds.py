@@ -22,7 +22,6 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 from benchmarks.common import NAMES, write_json  # noqa: E402
 from benchmarks.real_lmo import KEYS, mean_row  # noqa: E402
-
 from mirefine.core.errors import InputError  # noqa: E402
 
 DETECTED_ONLY = ("PnP_detected", "DR4_detected")

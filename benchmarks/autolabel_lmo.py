@@ -24,7 +24,13 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import NAMES, add_lmo_arguments, environment, success_rate, write_json  # noqa: E402
+from benchmarks.common import (  # noqa: E402
+    NAMES,
+    add_lmo_arguments,
+    environment,
+    success_rate,
+    write_json,
+)
 from benchmarks.real_lmo import RUNS, evaluate, mean_row, print_table  # noqa: E402
 
 
@@ -69,9 +75,9 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)
-    from mirefine.pipelines.autolabel import AutolabelConfig, autolabel, declared_split
-    from mirefine.data.bop import BopModels, BopScene
     from mirefine.core.errors import InputError
+    from mirefine.data.bop import BopModels, BopScene
+    from mirefine.pipelines.autolabel import AutolabelConfig, autolabel, declared_split
 
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")

@@ -24,6 +24,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 from benchmarks.common import default_lmo, write_json  # noqa: E402
+
 OBJECTS = [1, 5, 6, 8, 9, 10, 11, 12]
 
 
@@ -32,12 +33,14 @@ def worker(backend: str, trials: int, objects, lmo: Path) -> dict:
 
     torch.set_num_threads(1)
     from mirefine.data.bop import BopModels
-    from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
     from mirefine.eval.metrics import add, adi, rotation_error_deg, translation_error
-    from mirefine.refine.grouping import group_views
-    from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
     from mirefine.models.symmetry import symmetries_for
+    from mirefine.refine.config import RefineConfig
+    from mirefine.refine.grouping import group_views
+    from mirefine.refine.refiner import MultiViewRefiner
+    from mirefine.refine.types import views_from_arrays
     from mirefine.render import MitsubaRenderer
+    from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
 
     models = BopModels(lmo / "models")
     rig = CameraRig(views=4, distance=(600.0, 1000.0))
@@ -53,7 +56,7 @@ def worker(backend: str, trials: int, objects, lmo: Path) -> dict:
         for trial in range(trials):
             seed = 1000 * obj_id + trial
             sc = make_scenario(model, rig, Corruption(), seed=seed, renderer=truth, symmetries=syms)
-            views = sc.views()
+            views = views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras)
             for n in (1, 2, 4):
                 groups = group_views(sc.gt_poses, n, "random", seed) if n > 1 else [[i] for i in range(4)]
                 for g in groups:

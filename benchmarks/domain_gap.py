@@ -25,8 +25,15 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import (NAMES, add_lmo_arguments, add_predict_arguments, checkpoint_label, environment,  # noqa: E402
-                               predict_config_from, write_json)
+from benchmarks.common import (  # noqa: E402
+    NAMES,
+    add_lmo_arguments,
+    add_predict_arguments,
+    checkpoint_label,
+    environment,
+    predict_config_from,
+    write_json,
+)
 
 
 def nocs_twins(info) -> np.ndarray:
@@ -68,8 +75,8 @@ def summarize(rows: list) -> dict:
 
 
 def real_rows(net, models, scene, obj_id: int, gt_dir: Path, min_visible_px: int, cfg) -> list:
-    from mirefine.nets.inference import predict_crop
     from mirefine.core.crop import crop_around_mask
+    from mirefine.nets.inference import predict_crop
 
     model, info = models.load(obj_id), models.info[obj_id]
     rows = []
@@ -86,9 +93,9 @@ def real_rows(net, models, scene, obj_id: int, gt_dir: Path, min_visible_px: int
 
 
 def synth_rows(net, models, folder: Path, limit: int, cfg) -> tuple[int, list]:
-    from mirefine.data.shards import NOCS_SCALE, load_shard
     from mirefine.core.errors import InputError
     from mirefine.core.geometry import Intrinsics
+    from mirefine.data.shards import NOCS_SCALE, load_shard
     from mirefine.nets.inference import run_network
 
     shards = sorted(Path(folder).glob("shard_*.npz"))
@@ -130,8 +137,8 @@ def main() -> None:
 
     torch.set_num_threads(1)
     from mirefine.data.bop import BopModels, BopScene
-    from mirefine.synth.render_gt import render_scene_gt
     from mirefine.nets.checkpoint import load_network
+    from mirefine.synth.render_gt import render_scene_gt
 
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")

@@ -22,8 +22,13 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import (NAMES, add_cached_group_arguments, add_group_detect_arguments,  # noqa: E402
-                               group_detect_config_from, write_json)
+from benchmarks.common import (  # noqa: E402
+    NAMES,
+    add_cached_group_arguments,
+    add_group_detect_arguments,
+    group_detect_config_from,
+    write_json,
+)
 
 
 def main() -> None:
@@ -35,11 +40,11 @@ def main() -> None:
 
     from dataclasses import asdict
 
+    from mirefine.core.crop import crop_around_mask
+    from mirefine.core.errors import InputError
     from mirefine.data.bop import BopModels, BopScene
     from mirefine.data.predictions import prediction_path, read_prediction
-    from mirefine.core.errors import InputError
     from mirefine.nets.group_detect import vote_centers
-    from mirefine.core.crop import crop_around_mask
     from mirefine.refine.grouping import group_views
 
     config = group_detect_config_from(args)

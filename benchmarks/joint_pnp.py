@@ -16,16 +16,22 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import asdict, replace
 import time
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import (NAMES, add_cached_group_arguments, add_group_detect_arguments,  # noqa: E402
-                               group_detect_config_from, success_rate, write_json)
+from benchmarks.common import (  # noqa: E402
+    NAMES,
+    add_cached_group_arguments,
+    add_group_detect_arguments,
+    group_detect_config_from,
+    success_rate,
+    write_json,
+)
 
 
 def main() -> None:
@@ -39,17 +45,20 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "joint_pnp.json")
     args = ap.parse_args()
 
-    from mirefine.data.bop import BopModels, BopScene
-    from mirefine.data.predictions import crop_to_image, prediction_path, read_prediction
     from mirefine.core.errors import InputError
     from mirefine.core.geometry import invert_rigid
+    from mirefine.data.bop import BopModels, BopScene
+    from mirefine.data.predictions import (
+        crop_to_image,
+        prediction_path,
+        read_prediction,
+    )
     from mirefine.init.multiview_pnp import MultiViewPnPConfig, multiview_pnp
     from mirefine.init.pnp import PnPConfig, pnp_from_nocs
-    from mirefine.refine.grouping import group_views
-    from mirefine.nets.group_detect import GroupDetector
-    from mirefine.nets.checkpoint import BUNDLED_CHECKPOINT
-    from mirefine.nets.checkpoint import load_network
     from mirefine.models.symmetry import symmetries_for
+    from mirefine.nets.checkpoint import BUNDLED_CHECKPOINT, load_network
+    from mirefine.nets.group_detect import GroupDetector
+    from mirefine.refine.grouping import group_views
 
     config = MultiViewPnPConfig()
     if args.iterations is not None:

@@ -23,9 +23,20 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-from benchmarks.common import (NAMES, add_group_detect_arguments, add_lmo_arguments, add_predict_arguments, checkpoint_label,  # noqa: E402
-                               environment, group_detect_config_from, library_versions, pnp_poses,
-                               predict_config_from, success_rate, write_json)
+from benchmarks.common import (  # noqa: E402
+    NAMES,
+    add_group_detect_arguments,
+    add_lmo_arguments,
+    add_predict_arguments,
+    checkpoint_label,
+    environment,
+    group_detect_config_from,
+    library_versions,
+    pnp_poses,
+    predict_config_from,
+    success_rate,
+    write_json,
+)
 
 #: The paper's Occlusion table (LM-O, synthetic training, correctly detected objects): mean ADD
 #: success of its pipeline without refinement ("PnP"), DR1, and random / closest / furthest groups.
@@ -52,17 +63,18 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
     ``runs``: the columns to run of ``RUNS`` (default all; the per-object statistics always)."""
     from dataclasses import asdict, replace
 
-    from mirefine.data.predictions import prediction_path, read_prediction
     from mirefine.core.errors import InputError
-    from mirefine.synth.render_gt import render_scene_gt
+    from mirefine.data.predictions import prediction_path, read_prediction
+    from mirefine.eval.detection import detected_instances
+    from mirefine.models.symmetry import symmetries_for
+    from mirefine.nets.checkpoint import load_network
     from mirefine.nets.group_detect import GroupDetectConfig, GroupDetector
     from mirefine.nets.inference import PredictConfig
     from mirefine.nets.predict import predict_scene
-    from mirefine.eval.detection import detected_instances
-    from mirefine.nets.checkpoint import load_network
-    from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
     from mirefine.pipelines.refine_scene import refine_scene
-    from mirefine.models.symmetry import symmetries_for
+    from mirefine.refine.config import RefineConfig
+    from mirefine.refine.refiner import MultiViewRefiner
+    from mirefine.synth.render_gt import render_scene_gt
 
     config = RefineConfig() if refine_config is None else refine_config
     predict_config = PredictConfig() if predict_config is None else predict_config
@@ -205,7 +217,7 @@ def main() -> None:
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")
     t0 = time.perf_counter()
-    from mirefine.refine.refiner import RefineConfig
+    from mirefine.refine.config import RefineConfig
 
     refine_config = RefineConfig(joint_init=not args.no_joint_init)
     table = evaluate(models, scene, args.checkpoint, args.objects, args.seeds, predict_config=predict_config,

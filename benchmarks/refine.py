@@ -43,12 +43,14 @@ def main() -> None:
 
     torch.set_num_threads(1)
     from mirefine.data.bop import BopModels
-    from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
     from mirefine.eval.metrics import add, adi, rotation_error_deg, translation_error
-    from mirefine.refine.grouping import group_views
-    from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
     from mirefine.models.symmetry import symmetries_for
+    from mirefine.refine.config import RefineConfig
+    from mirefine.refine.grouping import group_views
+    from mirefine.refine.refiner import MultiViewRefiner
+    from mirefine.refine.types import views_from_arrays
     from mirefine.render import MitsubaRenderer
+    from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
 
     models = BopModels(args.lmo / "models")
     rig = CameraRig(views=4, distance=(600.0, 1000.0))
@@ -67,7 +69,7 @@ def main() -> None:
         for trial in range(args.trials):
             seed = args.seed + 1000 * obj_id + trial
             sc = make_scenario(model, rig, Corruption(), seed=seed, renderer=truth_renderer, symmetries=syms)
-            views = sc.views()
+            views = views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras)
             results = {}
             for n in (1, 2, 4):
                 poses = [None] * 4

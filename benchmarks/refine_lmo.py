@@ -26,6 +26,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 from benchmarks.common import NAMES, default_lmo, pnp_poses, success_rate, write_json  # noqa: E402
+
 RUNS = [("DR1", 1, "random"), ("DR2", 2, "random"), ("DR4", 4, "random"), ("DR4c", 4, "closest"), ("DR4f", 4, "furthest")]
 
 
@@ -42,11 +43,12 @@ def main() -> None:
     torch.set_num_threads(1)
     from mirefine.data.bop import BopModels, BopScene
     from mirefine.data.predictions import prediction_path, write_prediction
+    from mirefine.models.symmetry import symmetries_for
+    from mirefine.pipelines.refine_scene import refine_scene
+    from mirefine.refine.config import RefineConfig
+    from mirefine.refine.refiner import MultiViewRefiner
     from mirefine.synth.render_gt import render_scene_gt
     from mirefine.synth.scenarios import Corruption, corrupt, in_symmetric_frame
-    from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
-    from mirefine.pipelines.refine_scene import refine_scene
-    from mirefine.models.symmetry import symmetries_for
 
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")

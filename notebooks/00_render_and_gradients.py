@@ -18,10 +18,12 @@
 # The renderer takes an object pose (torch, may require grad) and a set of calibrated views, renders NOCS, mask and depth for all views in one Mitsuba launch, and returns torch tensors whose gradients reach the pose through `dr.wrap`.
 
 # %%
-import numpy as np, torch
+import numpy as np
+import torch
+
+from mirefine.core.geometry import Cameras, Intrinsics, look_at, rigid
 from mirefine.core.threads import torch_threads
 from mirefine.models import default_model
-from mirefine.core.geometry import Cameras, Intrinsics, look_at, rigid
 from mirefine.render import MitsubaRenderer
 
 model = default_model()

@@ -18,16 +18,22 @@
 # Four synthetic views of the bundled object with network-like corrupted NOCS predictions; PnP per view, the reference-frame choice, the robust multi-view refinement, and pictures of each step (ground truth green, estimate blue).
 
 # %%
+import pathlib
+import tempfile
+
 import numpy as np
 from IPython.display import Image, display
-from mirefine.core.threads import torch_threads
-from mirefine.models import default_model
-from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
-from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
-from mirefine.eval.metrics import add
+
 from mirefine.core.io import nocs_to_rgb8, save_png
+from mirefine.core.threads import torch_threads
+from mirefine.eval.metrics import add
+from mirefine.models import default_model
+from mirefine.refine.config import RefineConfig
+from mirefine.refine.refiner import MultiViewRefiner
+from mirefine.refine.types import views_from_arrays
+from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
 from mirefine.viz.outlines import BLUE, GREEN, draw_outlines, full_masks, zoom
-import tempfile, pathlib
+
 out = pathlib.Path(tempfile.mkdtemp(prefix='mirefine-nb-'))
 model = default_model()
 
@@ -47,7 +53,7 @@ display(Image(filename=str(save_png(out / 'predictions.png', np.concatenate(tile
 # %%
 refiner = MultiViewRefiner(model, RefineConfig())
 with torch_threads(1):
-    result = refiner.refine(scenario.views())
+    result = refiner.refine(views_from_arrays(scenario.pred_nocs, scenario.pred_mask, scenario.cameras))
 print('reference view', result.reference, 'scores', np.round(result.reference_choice.scores, 1))
 for i in range(4):
     gt = scenario.gt_poses[i]

@@ -21,21 +21,25 @@
 # The whole pipeline on real photographs: the bundled network (trained on synthetic renders only) detects the object and predicts its NOCS and mask in each image, the group's joint PnP starts the pose, and the multi-view refinement finishes it. As in the paper, the ground truth gives the group's relative camera transforms (LM-O has no camera motion of its own) and scores the result; nothing else reads it. Needs the shared LM-O data (`$MIREFINE_LMO` or `../shared/data/lmo` beside the repository).
 
 # %%
-import os, tempfile, pathlib
-import numpy as np, cv2
+import os
+import pathlib
+import tempfile
+
+import cv2
+import numpy as np
 from IPython.display import Image, display
+
 import mirefine
+from mirefine.core.io import nocs_to_rgb8, save_png
 from mirefine.core.threads import torch_threads
 from mirefine.data.bop import BopModels, BopScene
 from mirefine.data.predictions import prediction_path, read_prediction
-from mirefine.nets.checkpoint import BUNDLED_CHECKPOINT
-from mirefine.nets.predict import predict_scene
-from mirefine.nets.group_detect import GroupDetector
-from mirefine.nets.checkpoint import load_network
-from mirefine.init.pnp import PnPConfig, pnp_from_nocs
-from mirefine.pipelines.refine_scene import refine_scene
 from mirefine.eval.metrics import add
-from mirefine.core.io import nocs_to_rgb8, save_png
+from mirefine.init.pnp import PnPConfig, pnp_from_nocs
+from mirefine.nets.checkpoint import BUNDLED_CHECKPOINT, load_network
+from mirefine.nets.group_detect import GroupDetector
+from mirefine.nets.predict import predict_scene
+from mirefine.pipelines.refine_scene import refine_scene
 from mirefine.viz.outlines import BLUE, GREEN, draw_outlines, full_masks, zoom
 
 LMO = pathlib.Path(os.environ.get('MIREFINE_LMO', pathlib.Path(mirefine.__file__).resolve().parents[2] / 'shared' / 'data' / 'lmo'))

@@ -74,11 +74,11 @@ def write_rgb_scene(root, model, seed: int):
     tiny untrained checkpoint for obj 1: ``(models_dir, scene_dir, checkpoint, scenario)``."""
     import cv2
 
+    from mirefine.core.io import nocs_to_rgb8
+    from mirefine.nets.checkpoint import save_model
+    from mirefine.nets.dpod import NetConfig, build_network
     from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
     from mirefine.synth.tiny_bop import write_bop_dataset
-    from mirefine.core.io import nocs_to_rgb8
-    from mirefine.nets.dpod import NetConfig, build_network
-    from mirefine.nets.checkpoint import save_model
 
     sc = make_scenario(model, CameraRig(views=4), Corruption.none(), seed=seed)
     models_dir, scene_dir = write_bop_dataset(root, model, sc, obj_id=1, scene_id=1)

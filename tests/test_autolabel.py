@@ -6,13 +6,13 @@ import json
 import numpy as np
 import pytest
 
-from mirefine.pipelines.autolabel import AutolabelConfig, autolabel, declared_split
 from mirefine.cli import main
+from mirefine.core.errors import InputError
 from mirefine.data.bop import BopModels, BopScene
 from mirefine.data.shards import load_shard
-from mirefine.core.errors import InputError
-from mirefine.nets.dpod import NetConfig, build_network
 from mirefine.nets.checkpoint import load_network, save_model
+from mirefine.nets.dpod import NetConfig, build_network
+from mirefine.pipelines.autolabel import AutolabelConfig, autolabel, declared_split
 
 FAST = AutolabelConfig(views=2, crops_per_instance=3, crop_size=64, steps=3, batch_size=2)
 
@@ -70,8 +70,9 @@ def test_autolabel_recovers_the_poses_writes_a_scene_and_fine_tunes(unlabeled_sc
 def test_a_view_labels_only_with_its_group_agreeing(unlabeled_scene, tmp_path, oracle_net):
     """Frame 1 shows nothing: its group partner's mask alone is matched by its refined pose, so the
     single-view rule labels it and the two-view rule does not; the other group labels both frames."""
-    import cv2
     from dataclasses import replace
+
+    import cv2
 
     models_dir, scene_dir, ckpt, _ = unlabeled_scene
     cv2.imwrite(str(scene_dir / "rgb" / "000001.png"), np.zeros((480, 640, 3), np.uint8))

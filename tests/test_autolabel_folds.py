@@ -14,7 +14,6 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 from benchmarks.autolabel_folds import check_folds, combine_tables  # noqa: E402
 from benchmarks.real_lmo import mean_row  # noqa: E402
-
 from mirefine.core.errors import InputError  # noqa: E402
 
 
@@ -79,8 +78,8 @@ def test_the_script_writes_the_combined_json(tmp_path):
 def test_autolabel_benchmark_refuses_a_work_folder_labeled_on_the_other_split(lmo_dir, tmp_path):
     """A kept --work run of split A, re-used with --label-split B, would be scored on the very
     frames it fine-tuned on."""
-    from mirefine.pipelines.autolabel import declared_split
     from mirefine.data.bop import BopScene
+    from mirefine.pipelines.autolabel import declared_split
 
     split_a, _ = declared_split(BopScene(lmo_dir / "test" / "000002").im_ids, 0.5)
     work = tmp_path / "al_A"

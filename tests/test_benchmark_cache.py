@@ -13,7 +13,6 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 from benchmarks.common import library_versions  # noqa: E402
 from benchmarks.real_lmo import evaluate  # noqa: E402
-
 from mirefine.core.errors import InputError  # noqa: E402
 
 CHECKPOINT = REPO / "checkpoints" / "lmo.pt"

@@ -4,9 +4,9 @@ import json
 import numpy as np
 import pytest
 
+from mirefine.core.errors import InputError
 from mirefine.data.bop import BopModels, BopScene, load_models_info, load_targets
 from mirefine.data.predictions import prediction_path, read_prediction, write_prediction
-from mirefine.core.errors import InputError
 
 
 def test_lmo_scene(lmo_dir):

@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
-from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
+from mirefine.core.crop import Crop, crop_around_mask
 from mirefine.core.errors import InputError
 from mirefine.core.geometry import Cameras
-from mirefine.core.crop import Crop, crop_around_mask
 from mirefine.render import MitsubaRenderer
+from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
 
 
 def test_render_with_crop_intrinsics_matches_the_cropped_full_render(default_model):

@@ -13,8 +13,8 @@ from benchmarks.domain_gap import nocs_twins, real_rows, summarize  # noqa: E402
 
 def test_ground_truth_crops_score_perfectly_with_an_oracle(tmp_path, default_model, rgb_scene_writer, oracle_net):
     from mirefine.data.bop import BopModels, BopScene
-    from mirefine.synth.render_gt import render_scene_gt
     from mirefine.nets.inference import PredictConfig
+    from mirefine.synth.render_gt import render_scene_gt
 
     models_dir, scene_dir, _, _ = rgb_scene_writer(tmp_path, default_model, seed=3)
     models, scene = BopModels(models_dir), BopScene(scene_dir)

@@ -9,9 +9,9 @@ import pytest
 import torch
 
 from mirefine.core.errors import InputError
+from mirefine.nets.checkpoint import load_network
 from mirefine.nets.dpod import NetConfig, build_network, decode_bins
 from mirefine.nets.inference import run_network
-from mirefine.nets.checkpoint import load_network
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -4,8 +4,20 @@ import numpy as np
 import pytest
 
 from mirefine.core.errors import InputError
+from mirefine.core.geometry import (
+    Cameras,
+    Intrinsics,
+    as_rigid,
+    as_rotation,
+    invert_rigid,
+    look_at,
+    pose_from_bop,
+    pose_to_bop,
+    project_points,
+    rigid,
+    unit_scale,
+)
 from mirefine.core.rotations import random_rotation
-from mirefine.core.geometry import (Cameras, Intrinsics, as_rigid, as_rotation, invert_rigid, look_at, pose_from_bop, pose_to_bop, project_points, rigid, unit_scale)
 
 LMO_K = Intrinsics(572.4114, 573.57043, 325.2611, 242.04899, 640, 480)
 

@@ -4,7 +4,15 @@ import pytest
 
 from mirefine.core.errors import InputError
 from mirefine.core.geometry import Intrinsics
-from mirefine.nets.group_detect import (GroupDetectConfig, GroupDetector, axes_spread_deg, crop_for_box, heatmap_intrinsics, vote_center, vote_centers)
+from mirefine.nets.group_detect import (
+    GroupDetectConfig,
+    GroupDetector,
+    axes_spread_deg,
+    crop_for_box,
+    heatmap_intrinsics,
+    vote_center,
+    vote_centers,
+)
 
 K = Intrinsics(fx=572.4, fy=573.6, cx=325.3, cy=242.0, width=640, height=480)
 DIAMETER = 100.0

@@ -4,9 +4,9 @@ import pytest
 
 from mirefine.core.errors import InputError
 from mirefine.core.geometry import look_at
+from mirefine.core.rotations import rotation_angle_deg
 from mirefine.refine.grouping import group_views, viewing_directions
 from mirefine.refine.noise import perturb_extrinsics
-from mirefine.core.rotations import rotation_angle_deg
 
 
 def ring(n=12):

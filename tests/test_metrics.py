@@ -2,10 +2,18 @@
 import numpy as np
 import pytest
 
-from mirefine.eval.metrics import add, adi, linemod_correct, mspd, mssd, rotation_error_deg, translation_error
-from mirefine.models.symmetry import symmetry_transformations
-from mirefine.models import load_model
 from mirefine.core.rotations import axis_angle_to_matrix, random_rotation
+from mirefine.eval.metrics import (
+    add,
+    adi,
+    linemod_correct,
+    mspd,
+    mssd,
+    rotation_error_deg,
+    translation_error,
+)
+from mirefine.models import load_model
+from mirefine.models.symmetry import symmetry_transformations
 
 
 @pytest.fixture

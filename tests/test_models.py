@@ -6,8 +6,12 @@ import pytest
 import trimesh
 
 from mirefine.core.errors import InputError
-from mirefine.models.object_model import DEFAULT_OBJECT_DIR, load_model_manifest, mesh_diameter
 from mirefine.models import load_model, model_from_arrays
+from mirefine.models.object_model import (
+    DEFAULT_OBJECT_DIR,
+    load_model_manifest,
+    mesh_diameter,
+)
 
 
 @pytest.mark.parametrize("obj_id", [1, 5, 6, 8, 9, 10, 11, 12])

@@ -5,15 +5,17 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
 from mirefine.core.errors import InputError
-from mirefine.eval.metrics import add, rotation_error_deg, translation_error
 from mirefine.core.geometry import invert_rigid
-from mirefine.init.multiview_pnp import MultiViewPnPConfig, multiview_pnp
+from mirefine.eval.metrics import add, rotation_error_deg, translation_error
 from mirefine.init.correspondence_group import _Group
-from mirefine.init.pose_lm import _moved, _residuals_and_jacobian
+from mirefine.init.multiview_pnp import MultiViewPnPConfig, multiview_pnp
 from mirefine.init.pnp import PnPConfig, pnp_from_nocs
-from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
+from mirefine.init.pose_lm import _moved, _residuals_and_jacobian
+from mirefine.refine.config import RefineConfig
+from mirefine.refine.refiner import MultiViewRefiner
+from mirefine.refine.types import views_from_arrays
+from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
 
 MILD = Corruption(noise=1.0, smooth_noise=0.0, blobs=0, occlusion=0.0, mask_dilate=0, mask_erode=0)
 #: Noisy predictions: per-view PnP is off by 60-770 mm ADD on these seeds (the ape: 102 mm).
@@ -134,7 +136,7 @@ def test_refiner_starts_from_the_joint_pose_when_every_single_view_fails(default
     views are used, and the refined pose is right."""
     sc = make_scenario(default_model, CameraRig(views=3), MILD, seed=9)
     refiner = MultiViewRefiner(default_model, RefineConfig(pnp=PnPConfig(min_inliers=10 ** 6), iterations=10))
-    res = refiner.refine(sc.views())
+    res = refiner.refine(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras))
     assert res.ok and res.reference_choice.source == "joint" and res.joint.ok
     assert all(v.status == "used" and v.pnp is not None and not v.pnp.ok for v in res.views)
     assert np.isfinite(res.reference_choice.joint_score) and np.isnan(res.reference_choice.scores).all()
@@ -142,7 +144,7 @@ def test_refiner_starts_from_the_joint_pose_when_every_single_view_fails(default
         est, gt = res.poses[i], sc.gt_poses[i]
         assert add(est[:3, :3], est[:3, 3], gt[:3, :3], gt[:3, 3], default_model.vertices) < 0.02 * default_model.diameter
     off = MultiViewRefiner(default_model, RefineConfig(pnp=PnPConfig(min_inliers=10 ** 6), joint_init=False,
-                                                       iterations=0)).refine(sc.views())
+                                                       iterations=0)).refine(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras))
     assert not off.ok and off.joint is None and all(v.status == "pnp_failed" for v in off.views)
 
 
@@ -164,7 +166,7 @@ def test_each_view_counts_with_the_detection_candidate_that_agrees(default_model
     est, gt = in_camera(sc, res.pose, wrong), sc.gt_poses[wrong]
     assert add(est[:3, :3], est[:3, 3], gt[:3, :3], gt[:3, 3], default_model.vertices) < 0.05 * default_model.diameter
     # the refiner uses the chosen candidate's maps for that view
-    views = [replace(v, candidates=tuple(cands[i])) for i, v in enumerate(sc.views())]
+    views = [replace(v, candidates=tuple(cands[i])) for i, v in enumerate(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras))]
     out = MultiViewRefiner(default_model, RefineConfig(iterations=5)).refine(views)
     assert out.views[wrong].candidate == 1 and out.views[wrong].status == "used"
     assert [v.candidate for i, v in enumerate(out.views) if i != wrong] == [0, 0, 0]
@@ -180,9 +182,9 @@ def test_the_pose_more_views_support_beats_a_cheaper_one_that_one_view_supports(
     the cap) is lower than the truth's (0.82), so ranking by cost alone takes the wrong pose;
     ranking first by the number of views with ``support_fraction`` inliers takes the truth, which
     all 4 views support."""
-    from mirefine.synth.scenarios import render_truth
     from mirefine.core.geometry import Cameras
     from mirefine.core.rotations import axis_angle_to_matrix
+    from mirefine.synth.scenarios import render_truth
 
     sc = make_scenario(default_model, CameraRig(views=4), Corruption(noise=8.0, smooth_noise=6.0, occlusion=0.25),
                        seed=3)
@@ -220,13 +222,13 @@ def test_refining_from_the_joint_pose_recovers_what_the_paper_start_cannot(defau
     paper = MultiViewRefiner(default_model, RefineConfig(joint_init=False))
     for seed in range(3):
         sc = make_scenario(default_model, CameraRig(views=4), HEAVY, seed=40 + seed)
-        res = joint.refine(sc.views())
+        res = joint.refine(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras))
         rc = res.reference_choice
         assert rc.source == "joint" and rc.agreement_joint > rc.agreement_view, (seed, rc)
         errs = [add(res.poses[i][:3, :3], res.poses[i][:3, 3], sc.gt_poses[i][:3, :3], sc.gt_poses[i][:3, 3],
                     default_model.vertices) for i in range(4)]
         assert max(errs) < 0.05 * default_model.diameter, (seed, errs)
-        old = paper.refine(sc.views())
+        old = paper.refine(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras))
         assert old.joint is None and old.reference_choice.source == "view"
         gt = sc.gt_poses[0]
         assert add(old.poses[0][:3, :3], old.poses[0][:3, 3], gt[:3, :3], gt[:3, 3],
@@ -265,7 +267,7 @@ def test_a_view_with_only_a_candidate_takes_part(default_model):
     """A view whose main prediction is empty but whose candidate shows the object is used
     through the joint PnP (with that candidate's maps)."""
     sc = make_scenario(default_model, CameraRig(views=3), MILD, seed=9)
-    views = sc.views()
+    views = views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras)
     views[1] = replace(views[1], nocs=np.zeros_like(sc.pred_nocs[1]), mask=np.zeros_like(sc.pred_mask[1]),
                        candidates=((sc.pred_nocs[1], sc.pred_mask[1]),))
     res = MultiViewRefiner(default_model, RefineConfig(iterations=5)).refine(views)
@@ -288,7 +290,7 @@ def test_refiner_recrops_each_view_where_the_joint_pose_puts_the_object(default_
             return sc.gt_nocs[i], sc.gt_mask[i]
         return recrop
 
-    views = [replace(v, recrop=recrop_for(i)) for i, v in enumerate(sc.views())]
+    views = [replace(v, recrop=recrop_for(i)) for i, v in enumerate(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras))]
     res = MultiViewRefiner(default_model, RefineConfig(iterations=5)).refine(views)
     assert sorted(i for i, _ in asked) == [0, 1, 2, 3]
     for i, P in asked:                     # asked at the first joint pose: right from the three good views
@@ -304,9 +306,9 @@ def test_refiner_recrops_each_view_where_the_joint_pose_puts_the_object(default_
 def _distractor(sc, default_model, seed=0):
     """Per view a candidate where another object stands (a diameter away, turned), its NOCS
     scrambled: the joint PnP may take it, no render at any pose explains it."""
-    from mirefine.synth.scenarios import render_truth
     from mirefine.core.geometry import Cameras
     from mirefine.core.rotations import axis_angle_to_matrix
+    from mirefine.synth.scenarios import render_truth
 
     wrong = np.eye(4)
     wrong[:3, :3] = axis_angle_to_matrix(np.array([0.0, 2.5, 0.0]))
@@ -346,7 +348,7 @@ def test_each_start_is_scored_with_its_own_predictions(default_model):
     sc = make_scenario(default_model, CameraRig(views=4), MILD, seed=5)
     wrong, cands = _distractor(sc, default_model)
     truth = invert_rigid(sc.cameras.world_to_camera[0]) @ sc.gt_poses[0]
-    views = [replace(v, candidates=(cands[i],)) for i, v in enumerate(sc.views())]
+    views = [replace(v, candidates=(cands[i],)) for i, v in enumerate(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras))]
 
     def err(res):
         est, gt = res.poses[0], sc.gt_poses[0]
@@ -374,9 +376,9 @@ def test_the_joint_pnp_keeps_distinct_runners_up(default_model):
     """Two poses that the views support: the truth (each view's main prediction) and a clean
     candidate in every view at another pose. The winner and its runner-up are those two, each
     with its own choice of predictions per view; near-duplicates of the winner are not kept."""
-    from mirefine.synth.scenarios import render_truth
     from mirefine.core.geometry import Cameras
     from mirefine.init.multiview_pnp import _pose_distance
+    from mirefine.synth.scenarios import render_truth
 
     sc = make_scenario(default_model, CameraRig(views=4), MILD, seed=5)
     wrong, cands = _distractor(sc, default_model)
@@ -413,8 +415,8 @@ def test_every_views_own_pose_enters_the_contest(default_model):
     PnP is wrong as well (scrambled candidates). Every view's own pose enters the contest by
     rendering: one of views 1-3 (the truth, explaining three views of four) wins over the
     paper's pick (one of four). With ``every_view_start=False`` the paper's pick refines."""
-    from mirefine.synth.scenarios import render_truth
     from mirefine.core.geometry import Cameras
+    from mirefine.synth.scenarios import render_truth
 
     sc = make_scenario(default_model, CameraRig(views=4), MILD, seed=5)
     wrong, cands = _distractor(sc, default_model)
@@ -422,7 +424,7 @@ def test_every_views_own_pose_enters_the_contest(default_model):
     near[:3, 3] *= 0.6                         # nearer to camera 0 on its ray: far from the object in the others
     near = invert_rigid(sc.cameras.world_to_camera[0]) @ near
     nocs, mask = render_truth(default_model, Cameras(tuple(sc.cameras.intrinsics), sc.cameras.world_to_camera @ near))
-    views = [replace(v, candidates=(cands[i],)) for i, v in enumerate(sc.views())]
+    views = [replace(v, candidates=(cands[i],)) for i, v in enumerate(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras))]
     views[0] = replace(views[0], nocs=nocs[0], mask=mask[0])
 
     def err(res):
@@ -468,7 +470,7 @@ def test_a_view_the_start_misses_predicts_again_where_the_start_puts_the_object(
             return (sc.gt_nocs[i], sc.gt_mask[i]) if near else None
         return recrop
 
-    views = [replace(v, recrop=recrop_for(i)) for i, v in enumerate(sc.views())]
+    views = [replace(v, recrop=recrop_for(i)) for i, v in enumerate(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras))]
     for i in (1, 2, 3):
         views[i] = replace(views[i], nocs=cands[i][0], mask=cands[i][1])
 

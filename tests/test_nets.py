@@ -4,7 +4,14 @@ import pytest
 import torch
 
 from mirefine.core.errors import InputError
-from mirefine.nets.dpod import NetConfig, build_network, decode_bins, network_loss, nocs_to_bins, predict_crops
+from mirefine.nets.dpod import (
+    NetConfig,
+    build_network,
+    decode_bins,
+    network_loss,
+    nocs_to_bins,
+    predict_crops,
+)
 
 
 def test_bin_decoding_round_trip(rng):

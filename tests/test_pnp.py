@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
 from mirefine.core.errors import InputError
 from mirefine.eval.metrics import add, rotation_error_deg
 from mirefine.init.pnp import PnPConfig, pnp_from_nocs
+from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
 
 
 @pytest.fixture(scope="module")

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from mirefine.cli import main
+from mirefine.core.errors import InputError
 from mirefine.data.bop import BopScene
 from mirefine.data.predictions import prediction_path, read_prediction
-from mirefine.core.errors import InputError
 from mirefine.eval.detection import detection_box_iou, detection_recall
 from mirefine.nets.detect import detect
 from mirefine.nets.predict import predict_image, predict_scene
@@ -51,8 +51,8 @@ def tiny_scene(tmp_path, default_model, rgb_scene_writer):
 def test_pnp_verification_picks_the_object_over_larger_clutter(tiny_scene, default_model, oracle_net):
     """A larger blob of clutter (random colours: NOCS no rigid pose explains) wins by size alone;
     verified by PnP inliers, the true object's blob wins."""
-    from mirefine.nets.inference import PredictConfig
     from mirefine.nets.detect import detect_candidates
+    from mirefine.nets.inference import PredictConfig
 
     _, scene_dir, _, sc = tiny_scene
     scene = BopScene(scene_dir)
@@ -184,8 +184,8 @@ def test_refine_with_group_detection_notes_files_without_heatmaps(tiny_scene, tm
     from mirefine.data.bop import BopModels
     from mirefine.nets.group_detect import GroupDetector
     from mirefine.nets.inference import PredictConfig
-    from mirefine.refine.refiner import RefineConfig
     from mirefine.pipelines.refine_scene import refine_scene
+    from mirefine.refine.config import RefineConfig
 
     models_dir, scene_dir, ckpt, _ = tiny_scene
     scene, models = BopScene(scene_dir), BopModels(models_dir)
@@ -203,8 +203,8 @@ def test_refine_with_group_detection_notes_files_without_heatmaps(tiny_scene, tm
 def test_weak_candidates_add_faint_blobs_once_and_never_the_main_prediction():
     """Blobs below detect_threshold become extra boxes, largest first per threshold; a faint halo
     around a strong blob (the same box, grown) and a blob already taken are not repeated."""
-    from mirefine.nets.inference import PredictConfig
     from mirefine.nets.detect import detect_candidates, weak_candidates
+    from mirefine.nets.inference import PredictConfig
 
     prob = np.zeros((48, 64), np.float32)
     prob[10:20, 10:20] = 0.9                       # strong: a detection at 0.5
@@ -265,8 +265,8 @@ def test_crop_variants_off_is_the_plain_crop_and_on_keeps_an_exact_network_exact
     """No variants: exactly :func:`run_network` on the bilinear crop. Variants (scaled and shifted
     crops of the same image) resampled into the crop's pixels: an oracle whose output is a function
     of each pixel's colour gives the same mask and NOCS (up to the bilinear resampling at edges)."""
-    from mirefine.nets.inference import PredictConfig, predict_crop, run_network
     from mirefine.core.crop import crop_around_mask
+    from mirefine.nets.inference import PredictConfig, predict_crop, run_network
 
     _, scene_dir, _, sc = tiny_scene
     img = BopScene(scene_dir).load_rgb(0)
@@ -291,8 +291,8 @@ def test_crop_variants_average_out_noise_of_the_network(tiny_scene, oracle_net):
     probabilities in the crop's frame brings the NOCS closer to the noiseless oracle's."""
     import torch
 
-    from mirefine.nets.inference import PredictConfig, predict_crop, run_network
     from mirefine.core.crop import crop_around_mask
+    from mirefine.nets.inference import PredictConfig, predict_crop, run_network
 
     class NoisyOracle(oracle_net):
         calls = 0
@@ -334,8 +334,8 @@ def test_detection_heatmap_samples_the_image_where_its_pixels_are_when_enlarged(
     0.004 on this ramp, and by up to 0.9 px at other ratios)."""
     import torch
 
-    from mirefine.nets.inference import PredictConfig
     from mirefine.nets.detect import detection_heatmap
+    from mirefine.nets.inference import PredictConfig
 
     class LuminanceNet(oracle_net):
         def __call__(self, x, obj_ids):
@@ -357,8 +357,8 @@ def test_detection_boxes_stay_centred_when_the_image_is_enlarged_or_shrunk(oracl
     """Detection at another width than the image's: the box of a bright rectangle keeps its centre
     when the image is enlarged (bilinear; within 0.3 px) or shrunk (area averaging; within the
     1 px that the coarser detection grid allows)."""
-    from mirefine.nets.inference import PredictConfig
     from mirefine.nets.detect import detect
+    from mirefine.nets.inference import PredictConfig
 
     img = np.zeros((240, 320, 3), np.uint8)
     img[61:122, 101:190] = (200, 120, 60)                                     # centre (145, 91)

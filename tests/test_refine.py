@@ -3,11 +3,14 @@ import numpy as np
 import pytest
 import torch
 
-from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
 from mirefine.core.errors import InputError
-from mirefine.eval.metrics import add, rotation_error_deg, translation_error
-from mirefine.refine.refiner import MultiViewRefiner, RefineConfig, View, compose_update
 from mirefine.core.rotations import perturb_rotation
+from mirefine.eval.metrics import add, rotation_error_deg, translation_error
+from mirefine.refine.config import RefineConfig
+from mirefine.refine.descent import compose_update
+from mirefine.refine.refiner import MultiViewRefiner
+from mirefine.refine.types import View, views_from_arrays
+from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
 
 MILD = Corruption(noise=1.0, smooth_noise=0.0, blobs=0, occlusion=0.0, mask_dilate=0, mask_erode=0)
 
@@ -34,7 +37,7 @@ def test_recovers_the_ground_truth_from_a_10deg_10mm_perturbation(default_model,
     sc = make_scenario(default_model, CameraRig(views=views), MILD, seed=views)
     rng = np.random.default_rng(views)
     inits = [perturbed(sc.gt_poses[i], default_model, rng) for i in range(views)]
-    res = refiner.refine(sc.views(inits))
+    res = refiner.refine(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras, inits))
     assert res.ok and res.iterations > 0
     for i in range(views):
         gt, est = sc.gt_poses[i], res.poses[i]
@@ -48,7 +51,7 @@ def test_reference_selection_picks_the_good_frame(default_model, refiner):
     rng = np.random.default_rng(0)
     inits = [perturbed(sc.gt_poses[i], default_model, rng, angle=35.0, shift=30.0) for i in range(4)]
     inits[2] = perturbed(sc.gt_poses[2], default_model, rng, angle=1.0, shift=1.0)
-    res = refiner.refine(sc.views(inits))
+    res = refiner.refine(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras, inits))
     assert res.reference == 2
     scores = res.reference_choice.scores
     assert np.argmin(scores) == 2 and np.all(np.isfinite(scores))
@@ -57,7 +60,7 @@ def test_reference_selection_picks_the_good_frame(default_model, refiner):
 
 def test_a_wholly_wrong_view_is_dropped_and_flagged(default_model, refiner):
     sc = make_scenario(default_model, CameraRig(views=4), Corruption(wrong_views=1), seed=103)
-    res = refiner.refine(sc.views())
+    res = refiner.refine(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras))
     wrong = sc.wrong[0]
     assert res.views[wrong].status == "dropped_wrong" and res.views[wrong].flagged_at
     for i in range(4):
@@ -71,7 +74,7 @@ def test_refinement_beats_pnp_on_corrupted_predictions(default_model, refiner):
     pnp_ok = ref_ok = total = 0
     for seed in range(6):
         sc = make_scenario(default_model, CameraRig(views=4), Corruption(), seed=200 + seed)
-        res = refiner.refine(sc.views())
+        res = refiner.refine(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras))
         for i in range(4):
             gt = sc.gt_poses[i]
             ini = res.initial_poses[i]
@@ -85,7 +88,7 @@ def test_refinement_beats_pnp_on_corrupted_predictions(default_model, refiner):
 
 def test_views_without_prediction_or_pnp_are_skipped_not_fatal(default_model, refiner):
     sc = make_scenario(default_model, CameraRig(views=3), MILD, seed=7)
-    views = sc.views()
+    views = views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras)
     empty = View(np.zeros_like(sc.pred_nocs[0]), np.zeros_like(sc.pred_mask[0]), sc.cameras.intrinsics[0],
                  sc.cameras.world_to_camera[0], name="empty")
     tiny_mask = np.zeros_like(sc.pred_mask[1])
@@ -108,7 +111,7 @@ def test_no_usable_view_gives_a_failed_result(default_model, refiner):
 
 def test_diagnostics_and_timings(default_model, refiner):
     sc = make_scenario(default_model, CameraRig(views=2), MILD, seed=5)
-    res = refiner.refine(sc.views())
+    res = refiner.refine(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras))
     assert len(res.loss_history) == res.iterations and all(np.isfinite(res.loss_history))
     assert set(res.timings) == {"init", "reference", "refine", "total"}
     assert all(v.residual_median < 5.0 for v in res.views)
@@ -146,7 +149,7 @@ def test_softras_backend_refines_through_the_same_loop(default_model):
     sc = make_scenario(default_model, CameraRig(views=2), MILD, seed=2)
     rng = np.random.default_rng(2)
     inits = [perturbed(sc.gt_poses[i], default_model, rng, angle=5.0, shift=5.0) for i in range(2)]
-    res = MultiViewRefiner(default_model, RefineConfig(backend="softras", iterations=40)).refine(sc.views(inits))
+    res = MultiViewRefiner(default_model, RefineConfig(backend="softras", iterations=40)).refine(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras, inits))
     for i in range(2):
         gt, est = sc.gt_poses[i], res.poses[i]
         assert add(est[:3, :3], est[:3, 3], gt[:3, :3], gt[:3, 3], default_model.vertices) < 0.03 * default_model.diameter

@@ -7,10 +7,10 @@ import torch
 
 from mirefine.core.errors import InputError
 from mirefine.core.geometry import Cameras, Intrinsics, look_at, rigid
+from mirefine.core.rotations import random_rotation
 from mirefine.render import MitsubaRenderer
 
 from .reference import interior, ray_cast
-from mirefine.core.rotations import random_rotation
 
 
 def ring_cameras(intrinsics, count, distance=350.0, seed=0):
@@ -280,8 +280,8 @@ def test_no_mitsuba_warning_dump_for_a_decimated_non_manifold_mesh(lmo_dir, capf
     update warned about them with a 20-line mesh dump on stdout in every refine run."""
     import torch
 
-    from mirefine.data.bop import BopModels
     from mirefine.core.geometry import Cameras, Intrinsics
+    from mirefine.data.bop import BopModels
     from mirefine.render import MitsubaRenderer
 
     model = BopModels(lmo_dir / "models").load(12).decimated(1000)

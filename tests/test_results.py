@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from mirefine.data.results import HEADER, PoseEstimate, read_results, write_results
 from mirefine.core.errors import InputError
 from mirefine.core.rotations import random_rotation
+from mirefine.data.results import HEADER, PoseEstimate, read_results, write_results
 
 
 def estimates(n=3):

@@ -3,7 +3,15 @@ import numpy as np
 import pytest
 import torch
 
-from mirefine.core.rotations import (axis_angle_to_matrix, euler_xyz_to_matrix, matrix_to_rotation_6d, perturb_rotation, random_rotation, rotation_6d_to_matrix, rotation_angle_deg)
+from mirefine.core.rotations import (
+    axis_angle_to_matrix,
+    euler_xyz_to_matrix,
+    matrix_to_rotation_6d,
+    perturb_rotation,
+    random_rotation,
+    rotation_6d_to_matrix,
+    rotation_angle_deg,
+)
 from mirefine.core.threads import torch_threads
 
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from mirefine.cli import main
+from mirefine.core.errors import InputError
 from mirefine.data.bop import BopModels, BopScene
 from mirefine.data.results import PoseEstimate, write_results
-from mirefine.core.errors import InputError
 
 
 @pytest.fixture(scope="module")
@@ -96,11 +96,11 @@ def test_eval_vsd_on_a_generated_scene_with_depth(default_model, tmp_path):
     import cv2
     import torch
 
+    from mirefine.core.geometry import Cameras
+    from mirefine.eval.scores import compute_errors, summarize
+    from mirefine.render import MitsubaRenderer
     from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
     from mirefine.synth.tiny_bop import write_bop_dataset
-    from mirefine.eval.scores import compute_errors, summarize
-    from mirefine.core.geometry import Cameras
-    from mirefine.render import MitsubaRenderer
 
     sc = make_scenario(default_model, CameraRig(views=2), Corruption.none(), seed=1)
     models_dir, scene_dir = write_bop_dataset(tmp_path, default_model, sc, obj_id=1, scene_id=1)

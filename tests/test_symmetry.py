@@ -6,10 +6,15 @@ import numpy as np
 import pytest
 import torch
 
-from mirefine.data.bop import BopModels, ModelInfo
 from mirefine.core.errors import InputError
+from mirefine.data.bop import BopModels, ModelInfo
 from mirefine.nets.dpod import network_loss, nocs_to_bins
-from mirefine.nets.symmetry import MAX_MAPS, nocs_symmetry_maps, symmetry_maps_for, twin_targets
+from mirefine.nets.symmetry import (
+    MAX_MAPS,
+    nocs_symmetry_maps,
+    symmetry_maps_for,
+    twin_targets,
+)
 
 
 def _half_turn_info(centre=(5.0, -3.0, 0.0)):
@@ -97,8 +102,8 @@ def test_maps_come_from_the_synth_folders_or_models(lmo_dir, tmp_path):
 
 
 def test_training_a_symmetric_object(lmo_dir, tmp_path):
-    from mirefine.synth.training_crops import SynthConfig, synthesize
     from mirefine.nets.train import TrainConfig, train
+    from mirefine.synth.training_crops import SynthConfig, synthesize
 
     models = BopModels(lmo_dir / "models")
     synthesize(models, 11, 2, tmp_path / "obj11", SynthConfig(size=32, spp=2, shard_size=2, clutter=0), log=lambda m: None)

@@ -3,11 +3,11 @@ import numpy as np
 import pytest
 
 from mirefine.cli import main
-from mirefine.data.bop import BopModels
-from mirefine.synth.training_crops import SynthConfig, synthesize
-from mirefine.data.shards import load_shard
 from mirefine.core.errors import InputError
 from mirefine.core.geometry import Intrinsics, project_points
+from mirefine.data.bop import BopModels
+from mirefine.data.shards import load_shard
+from mirefine.synth.training_crops import SynthConfig, synthesize
 
 SMALL = SynthConfig(size=64, spp=4, shard_size=2, clutter=1, relayout_every=1)
 
@@ -49,9 +49,9 @@ def test_path_traced_image_is_aligned_with_the_ground_truth(lmo_dir):
     import mitsuba as mi
     import torch
 
-    from mirefine.synth.training_crops import SynthGenerator
-    from mirefine.eval.vsd import depth_to_distance
     from mirefine.core.geometry import Cameras
+    from mirefine.eval.vsd import depth_to_distance
+    from mirefine.synth.training_crops import SynthGenerator
 
     gen = SynthGenerator(BopModels(lmo_dir / "models"), 8, SynthConfig(size=96, spp=2, clutter=1))
     rng = np.random.default_rng(0)
@@ -109,9 +109,9 @@ def test_synth_with_photo_boxes_cuts_the_mask_where_anything_is_in_front(lmo_dir
     import mitsuba as mi
     import torch
 
-    from mirefine.synth.training_crops import SynthGenerator
-    from mirefine.eval.vsd import depth_to_distance
     from mirefine.core.geometry import Cameras
+    from mirefine.eval.vsd import depth_to_distance
+    from mirefine.synth.training_crops import SynthGenerator
 
     cfg = SynthConfig(size=96, spp=2, clutter=2, distractors=4, box_size=(0.8, 1.5))
     gen = SynthGenerator(BopModels(lmo_dir / "models"), 1, cfg, backgrounds=bank)
@@ -157,8 +157,8 @@ def test_smooth_shading_changes_normals_and_colours_not_geometry(lmo_dir):
     import mitsuba as mi
     import trimesh
 
-    from mirefine.synth.assets import colored_mesh
     from mirefine.render import use_variant
+    from mirefine.synth.assets import colored_mesh
 
     use_variant()
     path = BopModels(lmo_dir / "models").model_path(1)
@@ -307,8 +307,8 @@ def test_on_top_rests_a_neighbour_on_the_target_and_occludes_it(lmo_dir):
     on the table, and seen from above it hides part of the target's mask; ``on_top=0`` never."""
     import torch
 
-    from mirefine.synth.training_crops import SynthGenerator
     from mirefine.core.geometry import Cameras, Intrinsics
+    from mirefine.synth.training_crops import SynthGenerator
 
     models = BopModels(lmo_dir / "models")
     cfg = SynthConfig(size=48, spp=1, clutter=2, on_top=1.0, elevation_deg=(89.0, 89.5), look_jitter=0.0,

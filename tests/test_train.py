@@ -5,14 +5,14 @@ import numpy as np
 import pytest
 
 from mirefine.cli import main
-from mirefine.data.bop import BopModels
-from mirefine.synth.training_crops import SynthConfig, synthesize
 from mirefine.core.errors import InputError
+from mirefine.data.bop import BopModels
+from mirefine.nets.augment import augment
+from mirefine.nets.checkpoint import load_network
+from mirefine.nets.crop_data import load_crops
 from mirefine.nets.dpod import predict_crops
 from mirefine.nets.train import TrainConfig, train
-from mirefine.nets.augment import augment
-from mirefine.nets.crop_data import load_crops
-from mirefine.nets.checkpoint import load_network
+from mirefine.synth.training_crops import SynthConfig, synthesize
 
 
 @pytest.fixture(scope="module")

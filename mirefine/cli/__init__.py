@@ -94,7 +94,7 @@ def cmd_render(args) -> int:
 
 def cmd_demo(args) -> int:
     from mirefine.pipelines.demo import run_demo
-    from mirefine.refine.refiner import RefineConfig
+    from mirefine.refine.config import RefineConfig
 
     run_demo(args.output, views=args.views, seed=args.seed, overwrite=args.overwrite,
              config=RefineConfig(iterations=args.iters))
@@ -136,11 +136,11 @@ def _check_init_poses(path, init: dict, models, scene, obj_id: int) -> None:
 
 
 def cmd_refine(args) -> int:
+    from mirefine.core.io import atomic_path
     from mirefine.data.bop import BopModels, BopScene
     from mirefine.data.results import read_results, write_results
-    from mirefine.core.io import atomic_path
-    from mirefine.refine.refiner import RefineConfig
     from mirefine.pipelines.refine_scene import refine_scene
+    from mirefine.refine.config import RefineConfig
 
     models = BopModels(args.models)
     scene = BopScene(args.scene)
@@ -168,9 +168,8 @@ def cmd_refine(args) -> int:
         raise MirefineError(text) from None
     detector = None
     if args.group_detect:
+        from mirefine.nets.checkpoint import BUNDLED_CHECKPOINT, load_network
         from mirefine.nets.group_detect import GroupDetector
-        from mirefine.nets.checkpoint import BUNDLED_CHECKPOINT
-        from mirefine.nets.checkpoint import load_network
 
         diameter = models.info_of(args.obj_id).diameter
         net = load_network(args.checkpoint or BUNDLED_CHECKPOINT, obj_id=args.obj_id)
@@ -198,10 +197,16 @@ def cmd_refine(args) -> int:
 
 
 def cmd_eval(args) -> int:
+    from mirefine.core.io import atomic_path, check_output_path
     from mirefine.data.bop import BopModels, BopScene, load_targets
     from mirefine.data.results import read_results
-    from mirefine.eval.scores import compute_errors, split_by_visibility, summarize, targets_for, write_errors
-    from mirefine.core.io import atomic_path, check_output_path
+    from mirefine.eval.scores import (
+        compute_errors,
+        split_by_visibility,
+        summarize,
+        targets_for,
+        write_errors,
+    )
 
     if not 0.0 <= args.visib_gt_min <= 1.0:
         raise MirefineError(f"--visib-gt-min must be in [0, 1] (BOP 2019: 0.1), got {args.visib_gt_min}")
@@ -344,8 +349,8 @@ def cmd_synth(args) -> int:
 
 
 def cmd_backgrounds(args) -> int:
-    from mirefine.synth.backgrounds import build_bank, collect_images
     from mirefine.core.io import check_output_path
+    from mirefine.synth.backgrounds import build_bank, collect_images
 
     check_output_path(args.output, args.overwrite, inputs=args.images, what="--output")
     if Path(args.output).suffix != ".npz":
@@ -371,8 +376,8 @@ def cmd_train(args) -> int:
 
 
 def cmd_predict(args) -> int:
-    from mirefine.data.bop import BopModels, BopScene
     from mirefine.core.io import check_output_dir
+    from mirefine.data.bop import BopModels, BopScene
     from mirefine.nets.predict import predict_scene
 
     models = BopModels(args.models)
@@ -418,9 +423,9 @@ def cmd_pipeline(args) -> int:
 
 
 def cmd_autolabel(args) -> int:
-    from mirefine.pipelines.autolabel import AutolabelConfig, autolabel, declared_split
     from mirefine.data.bop import BopModels, BopScene
     from mirefine.nets.checkpoint import BUNDLED_CHECKPOINT
+    from mirefine.pipelines.autolabel import AutolabelConfig, autolabel, declared_split
 
     models = BopModels(args.models)
     scene = BopScene(args.scene)

@@ -19,3 +19,16 @@ class InputError(MirefineError, ValueError):
 
 class BackendUnavailableError(MirefineError, RuntimeError):
     """The rendering backend (Mitsuba variant, libLLVM, CUDA) cannot be used on this machine."""
+
+
+class ConfigError(InputError):
+    """A field of a settings dataclass holds a value it cannot take.
+
+    ``config`` and ``field`` name the field (e.g. ``RefineConfig``, ``render_size``) and ``problem``
+    says what is wrong (``"must be an integer >= 8, got 7"``), so that a front end can name its own
+    spelling of the field: the CLI reports ``--crop-size must be an integer >= 8, got 7``.
+    """
+
+    def __init__(self, config: str, field: str, problem: str):
+        self.config, self.field, self.problem = config, field, problem
+        super().__init__(f"{config}.{field} {problem}")

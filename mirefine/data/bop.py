@@ -9,7 +9,8 @@ deviates from orthonormality by up to 2e-3, too much for the renderer's 1e-4 che
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field as dc_field
+from dataclasses import dataclass
+from dataclasses import field as dc_field
 from functools import cached_property
 from pathlib import Path
 
@@ -17,9 +18,9 @@ import numpy as np
 
 from mirefine.core.errors import InputError
 from mirefine.core.geometry import Intrinsics, as_rotation, rigid, rotation_from_file
-from mirefine.models import ObjectModel, load_model
-from mirefine.data.jsonio import field, numbers, read_json_object
 from mirefine.core.io import read_json
+from mirefine.data.jsonio import field, numbers, read_json_object
+from mirefine.models import ObjectModel, load_model
 
 
 @dataclass(frozen=True)

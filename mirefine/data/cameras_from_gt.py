@@ -4,7 +4,9 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+
 import numpy as np
+
 from mirefine.core.errors import InputError
 from mirefine.core.geometry import invert_rigid
 from mirefine.core.io import atomic_path, make_dir, read_json

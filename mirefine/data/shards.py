@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 
-
 NOCS_SCALE = 65535.0
 
 

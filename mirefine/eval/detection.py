@@ -4,7 +4,6 @@ from __future__ import annotations
 from mirefine.core.crop import box_iou
 
 
-
 def detection_box_iou(box, bbox_obj) -> float:
     """IoU of a detected box ``(x0, y0, x1, y1)`` (pixel edges) and a BOP ``bbox_obj`` ``(x, y, w, h)``."""
     x, y, bw, bh = bbox_obj

@@ -8,7 +8,6 @@ from __future__ import annotations
 import numpy as np
 
 
-
 def _transform(points, R, t):
     return points @ np.asarray(R, dtype=np.float64).T + np.asarray(t, dtype=np.float64).reshape(3)
 

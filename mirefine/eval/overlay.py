@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+
 from mirefine.core.errors import InputError
 from mirefine.core.geometry import Cameras
 from mirefine.core.io import check_output_path, refuse_inputs

@@ -25,12 +25,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mirefine.data.bop import BopModels, BopScene
 from mirefine.core.errors import InputError
 from mirefine.core.io import atomic_path, check_output_path
-from mirefine.eval.metrics import add, adi, mspd, mssd, rotation_error_deg, translation_error
-from mirefine.models.symmetry import symmetry_transformations
+from mirefine.data.bop import BopModels, BopScene
+from mirefine.eval.metrics import (
+    add,
+    adi,
+    mspd,
+    mssd,
+    rotation_error_deg,
+    translation_error,
+)
 from mirefine.eval.vsd import VSD_DELTA_MM, VSD_TAUS, vsd_errors
+from mirefine.models.symmetry import symmetry_transformations
 
 VISIB_GT_MIN = 0.1                                                      # BOP 2019
 MSSD_THRESHOLDS = tuple(np.round(np.arange(0.05, 0.51, 0.05), 2))       # x diameter

@@ -2,13 +2,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
 import numpy as np
+
 from mirefine.core.errors import InputError
 from mirefine.core.geometry import Intrinsics, as_rigid, pose_change
-from mirefine.models import ObjectModel
-from mirefine.init.pnp import checked_correspondences
 from mirefine.init.correspondence_group import _Group
+from mirefine.init.pnp import checked_correspondences
 from mirefine.init.pose_lm import _local_optimization
+from mirefine.models import ObjectModel
 
 
 @dataclass(frozen=True)

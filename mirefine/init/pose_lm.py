@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+
 from mirefine.core.rotations import axis_angle_to_matrix
 from mirefine.init.correspondence_group import _Group
 

@@ -5,10 +5,10 @@ import pickle
 import zipfile
 from dataclasses import asdict
 from pathlib import Path
+
 from mirefine.core.errors import InputError
 from mirefine.core.io import atomic_path
 from mirefine.nets.dpod import NetConfig, build_network
-
 
 #: The bundled network for the 8 LM-O objects (``scripts/train_lmo.sh`` reproduces it).
 BUNDLED_CHECKPOINT = Path(__file__).resolve().parent.parent.parent / "checkpoints" / "lmo.pt"

@@ -4,7 +4,9 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+
 import numpy as np
+
 from mirefine.core.errors import InputError
 from mirefine.core.io import load_npz
 

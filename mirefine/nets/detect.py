@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+
 from mirefine.core.crop import box_iou
 from mirefine.nets.inference import PredictConfig, run_network
 

@@ -40,9 +40,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mirefine.core.crop import Crop
 from mirefine.core.errors import InputError
 from mirefine.core.geometry import Intrinsics
-from mirefine.core.crop import Crop
 
 
 @dataclass(frozen=True)

@@ -2,14 +2,19 @@
 from __future__ import annotations
 
 from pathlib import Path
+
 import numpy as np
-from mirefine.core.errors import InputError
+
 from mirefine.core.crop import Crop
-from mirefine.nets.inference import PredictConfig, predict_crop
-from mirefine.nets.detect import detect_candidates, detection_heatmap, stored_heatmap, weak_candidates
+from mirefine.core.errors import InputError
 from mirefine.nets.checkpoint import BUNDLED_CHECKPOINT
-
-
+from mirefine.nets.detect import (
+    detect_candidates,
+    detection_heatmap,
+    stored_heatmap,
+    weak_candidates,
+)
+from mirefine.nets.inference import PredictConfig, predict_crop
 
 
 def _predict_box(net, rgb: np.ndarray, box, obj_id: int, cfg: PredictConfig):
@@ -84,8 +89,8 @@ def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: Predic
     ``checkpoint``; ``model``: the object's ``ObjectModel``, to verify the detection candidates by
     PnP (see :func:`predict_image`); ``checkpoint`` may be a list of checkpoints, whose ensemble
     predicts (:mod:`mirefine.nets.ensemble`). Returns per image the detected box (or None)."""
-    from mirefine.data.predictions import prediction_path, write_prediction
     from mirefine.core.io import check_output_path
+    from mirefine.data.predictions import prediction_path, write_prediction
     from mirefine.nets.checkpoint import load_network
 
     if isinstance(checkpoint, (list, tuple)):           # several checkpoints: their ensemble

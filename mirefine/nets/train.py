@@ -5,13 +5,15 @@ import json
 import math
 import time
 from dataclasses import asdict, dataclass
+
 import numpy as np
+
 from mirefine.core.errors import InputError
 from mirefine.core.io import atomic_path, check_output_dir, make_dir
-from mirefine.nets.dpod import NetConfig, build_network, decode_bins, network_loss
 from mirefine.nets.augment import augment
 from mirefine.nets.checkpoint import load_network, save_model
 from mirefine.nets.crop_data import load_crops, validation_split
+from mirefine.nets.dpod import NetConfig, build_network, decode_bins, network_loss
 
 
 @dataclass(frozen=True)

@@ -133,9 +133,9 @@ def write_label_scene(scene, labels: dict, out_scene: Path) -> Path:
 
 def cut_crops(scene, render_dir: Path, config: AutolabelConfig, rng) -> dict:
     """Training crops (``mirefine synth`` arrays) of every rendered label of ``scene``."""
+    from mirefine.core.crop import Crop
     from mirefine.data.predictions import prediction_path
     from mirefine.data.shards import NOCS_SCALE
-    from mirefine.core.crop import Crop
 
     out = {"rgb": [], "nocs": [], "mask": [], "pose": [], "K": [], "obj": []}
     for im_id in scene.im_ids:
@@ -202,15 +202,15 @@ def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
     """
     import contextlib
 
+    from mirefine.core.threads import torch_threads
     from mirefine.data.bop import BopScene
-    from mirefine.synth.render_gt import render_scene_gt
+    from mirefine.nets.checkpoint import load_network
     from mirefine.nets.group_detect import GroupDetector
     from mirefine.nets.predict import predict_scene
     from mirefine.nets.train import TrainConfig, train
-    from mirefine.nets.checkpoint import load_network
-    from mirefine.refine.refiner import RefineConfig
     from mirefine.pipelines.refine_scene import refine_scene
-    from mirefine.core.threads import torch_threads
+    from mirefine.refine.config import RefineConfig
+    from mirefine.synth.render_gt import render_scene_gt
 
     t_start = time.perf_counter()
     out_dir = Path(out_dir)

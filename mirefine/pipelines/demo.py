@@ -14,11 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
-from mirefine.eval.metrics import add, rotation_error_deg, translation_error
 from mirefine.core.io import atomic_path, check_output_path, nocs_to_rgb8, save_png
+from mirefine.eval.metrics import add, rotation_error_deg, translation_error
 from mirefine.models import default_model
-from mirefine.refine.refiner import MultiViewRefiner, RefineConfig
+from mirefine.refine.config import RefineConfig
+from mirefine.refine.refiner import MultiViewRefiner
+from mirefine.refine.types import views_from_arrays
+from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
 from mirefine.viz.outlines import BLUE, GREEN, draw_outlines, full_masks, zoom
 from mirefine.viz.plots import plot_lines
 
@@ -38,8 +40,8 @@ def run_demo(out_dir, views: int = 4, seed: int = 3, overwrite: bool = False, co
     full = MitsubaRenderer(model, rig.intrinsics.width, rig.intrinsics.height)   # truth and outlines
     scenario = make_scenario(model, rig, Corruption(), seed=seed, renderer=full)
     refiner = MultiViewRefiner(model, config)
-    refiner.refine(scenario.views())                      # warm-up: compiles the kernels once
-    result = refiner.refine(scenario.views())             # the timed, steady-state run
+    refiner.refine(views_from_arrays(scenario.pred_nocs, scenario.pred_mask, scenario.cameras))                      # warm-up: compiles the kernels once
+    result = refiner.refine(views_from_arrays(scenario.pred_nocs, scenario.pred_mask, scenario.cameras))             # the timed, steady-state run
     rows = []
     for i in range(views):
         gt = scenario.gt_poses[i]

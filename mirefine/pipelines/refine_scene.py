@@ -16,14 +16,16 @@ from pathlib import Path
 
 import numpy as np
 
+from mirefine.core.errors import InputError
 from mirefine.data.bop import BopModels, BopScene
 from mirefine.data.predictions import crop_to_image, prediction_path, read_prediction
 from mirefine.data.results import PoseEstimate
-from mirefine.core.errors import InputError
+from mirefine.models.symmetry import symmetries_for
+from mirefine.refine.config import RefineConfig
 from mirefine.refine.grouping import group_views
 from mirefine.refine.noise import perturb_extrinsics
-from mirefine.refine.refiner import MultiViewRefiner, RefineConfig, View
-from mirefine.models.symmetry import symmetries_for
+from mirefine.refine.refiner import MultiViewRefiner
+from mirefine.refine.types import View
 
 RELATIVE_POSE_SOURCES = ("auto", "extrinsics", "gt")
 

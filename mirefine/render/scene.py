@@ -23,7 +23,6 @@ import numpy as np
 
 from mirefine.core.errors import InputError
 from mirefine.core.io import read_json
-
 from mirefine.models import ObjectModel
 from mirefine.render.integrator import INTEGRATOR_NAME
 

@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 from pathlib import Path
+
 import numpy as np
+
 from mirefine.core.geometry import Cameras
 from mirefine.core.io import check_output_path, make_dir, save_npz
 from mirefine.data.bop import BopModels, BopScene
 from mirefine.data.predictions import prediction_path
-
 
 #: Depth tolerance (mm) when deciding which object is in front at a pixel.
 OCCLUSION_EPS_MM = 1e-3

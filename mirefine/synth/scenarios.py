@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
 import numpy as np
+
 from mirefine.core.errors import InputError
 from mirefine.core.geometry import Cameras, Intrinsics, look_at
-from mirefine.models import ObjectModel
 from mirefine.core.rotations import random_direction, random_rotation
-
+from mirefine.models import ObjectModel
 
 #: LM-O's intrinsics (fx != fy), 640x480.
 LMO_INTRINSICS = Intrinsics(572.4114, 573.57043, 325.2611, 242.04899, 640, 480)
@@ -90,7 +91,7 @@ class Scenario:
 
     def views(self, init_poses=None):
         """The scenario as refiner input (:class:`mirefine.refine.refiner.View`)."""
-        from mirefine.refine.refiner import View
+        from mirefine.refine.types import View
 
         return [View(self.pred_nocs[i], self.pred_mask[i], self.cameras.intrinsics[i], self.cameras.world_to_camera[i],
                      None if init_poses is None else init_poses[i], name=i) for i in range(len(self.cameras))]

@@ -5,12 +5,21 @@ import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+
 import numpy as np
+
 from mirefine.core.errors import InputError
 from mirefine.core.geometry import Cameras, Intrinsics, look_at
 from mirefine.core.io import atomic_path, check_output_dir, make_dir, read_json
 from mirefine.data.shards import NOCS_SCALE
-from mirefine.synth.assets import (_camera_to_mitsuba, _table_texture, _yaw, box_mesh, colored_mesh, marker_board_texture)
+from mirefine.synth.assets import (
+    _camera_to_mitsuba,
+    _table_texture,
+    _yaw,
+    box_mesh,
+    colored_mesh,
+    marker_board_texture,
+)
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 
-
 GREEN = (0, 200, 0)      # ground truth (RGB)
 
 

@@ -1,0 +1,117 @@
+"""Settings of the refiner: one frozen dataclass, the one place of every default (the CLI reads its
+defaults and help texts from here)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mirefine.core.errors import ConfigError
+from mirefine.init.multiview_pnp import MultiViewPnPConfig
+from mirefine.init.pnp import PnPConfig
+from mirefine.models import DEFAULT_FACE_COUNT
+from mirefine.render.backends import BACKEND_NAMES
+from mirefine.render.softras import SoftRasConfig
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """Settings of the refiner.
+
+    Attributes:
+        iterations: maximum optimization steps (the paper: 50).
+        lr_rotation: Adam step size of the 6D rotation parameters (about radians per step).
+        lr_translation: Adam step size of the translation, in model diameters per step.
+        lr_final_fraction: cosine schedule from the learning rates down to this fraction of them.
+        scale_factor: the loss scale ``c = scale_factor * median(e)`` (the paper: 2).
+        reference_scale: fixed ``c`` for scoring start candidates, as a fraction of the diameter.
+            With the median-based ``c`` the mean rho is nearly the same for every candidate (it
+            normalizes itself), so it cannot rank them; at 5% rho saturates near 1 for any
+            candidate off by about 10%. docs/refinement.md gives the measurement behind 15%.
+        score_scale: a view's reported ``score`` (and the agreement that decides the start and
+            the safeguard) counts predicted pixels whose residual is below this fraction of the
+            diameter.
+        render_size: crop and render resolution in pixels (the paper: 128).
+        crop_margin: the crop's side is the predicted mask box's longer side times 1 + this.
+        faces: the rendered mesh is decimated to about this many faces (the paper: 1000).
+        wrong_view_ratio: a view is dropped as wrong when its median 3D residual is above this
+            many times the reference view's ...
+        wrong_view_floor: ... and above this fraction of the diameter,
+        wrong_view_min_iou: or when its predicted and rendered masks have an IoU below this.
+        wrong_view_checks: iterations at which views are checked (dropped or re-admitted). Not at
+            0: the reference's initial pose, carried into the other views, can be off enough to
+            make good views look wrong.
+        early_stop_tol: stop when the pose moved less than this (fraction of the diameter, at
+            the object's surface) for ``early_stop_patience`` consecutive iterations.
+        early_stop_patience: see ``early_stop_tol``.
+        keep_better: return the start instead of the refined pose when the start agrees better
+            with the predictions (:meth:`mirefine.refine.scoring.Scorer.agreement`): a safeguard
+            for single views, whose depth is weakly constrained.
+        every_view_start: when the joint PnP ran, every view's own PnP pose (each scored with the
+            main predictions) enters the start contest, not only the paper's pick. The paper's
+            score leaves out the frames a pose misses, so a wrong pose that fits one view exactly
+            can win it; off by default (docs/refinement.md says why).
+        symmetry_steps: continuous symmetries are discretized into this many rotations for the
+            loss's symmetric variants.
+        pnp: settings of the per-view PnP.
+        joint_init: also score the group's joint multi-view PnP as a starting pose (not when the
+            caller gives initial poses, nor for a single view). A view whose own PnP failed but
+            that has correspondences then takes part too.
+        joint_pnp: settings of the joint PnP.
+        recrop: where views carry a ``recrop`` (a network that predicts on a crop of the image,
+            :meth:`mirefine.nets.group_detect.GroupDetector.predict_at`), crop each view again
+            where the joint PnP's pose puts the object and run the joint PnP once more with those
+            predictions as further candidates (and the first pose as a hypothesis).
+        recrop_missed: a view whose prediction the start misses (predicted and rendered masks'
+            IoU below ``wrong_view_min_iou``, so the descent would drop it) and that carries a
+            ``recrop`` predicts again on the crop where the start puts the object, and is refined
+            with that prediction: such a view's detection found another object.
+        backend: the renderer, a name of :data:`mirefine.render.backends.BACKENDS`: ``mitsuba``
+            (Mitsuba 3 through Dr.Jit, the default) or ``softras`` (the PyTorch soft rasterizer).
+            Same loss, initialization and optimizer for both.
+        softras: settings of the soft rasterizer (its sigma and gamma).
+        mask_gradient: let gradients flow through the rendered mask in the loss's indicator
+            ``S~ S(T)`` (only the soft rasterizer's mask has any). Off by default: through it the
+            loss falls by shrinking the overlap where residuals are large (the paper's degenerate
+            solution).
+    """
+
+    iterations: int = 50
+    lr_rotation: float = 0.02
+    lr_translation: float = 0.01
+    lr_final_fraction: float = 0.1
+    scale_factor: float = 2.0
+    reference_scale: float = 0.15
+    score_scale: float = 0.05
+    render_size: int = 128
+    crop_margin: float = 0.25
+    faces: int = DEFAULT_FACE_COUNT
+    wrong_view_ratio: float = 3.0
+    wrong_view_floor: float = 0.15
+    wrong_view_min_iou: float = 0.25
+    wrong_view_checks: tuple = (10, 25)
+    early_stop_tol: float = 2e-4
+    keep_better: bool = True
+    every_view_start: bool = False
+    early_stop_patience: int = 5
+    symmetry_steps: int = 36
+    pnp: PnPConfig = PnPConfig()
+    joint_init: bool = True
+    joint_pnp: MultiViewPnPConfig = MultiViewPnPConfig()
+    recrop: bool = True
+    recrop_missed: bool = True
+    backend: str = "mitsuba"
+    softras: SoftRasConfig = SoftRasConfig()
+    mask_gradient: bool = False
+
+    def __post_init__(self):
+        if int(self.iterations) != self.iterations or self.iterations < 0:
+            raise ConfigError("RefineConfig", "iterations", f"must be an integer >= 0, got {self.iterations!r}")
+        for name in ("lr_rotation", "lr_translation", "scale_factor", "reference_scale"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ConfigError("RefineConfig", name, f"must be > 0, got {v!r}")
+        if int(self.render_size) != self.render_size or self.render_size < 8:
+            raise ConfigError("RefineConfig", "render_size", f"must be an integer >= 8, got {self.render_size!r}")
+        if self.backend not in BACKEND_NAMES:
+            raise ConfigError("RefineConfig", "backend", f"must be one of {BACKEND_NAMES}, got {self.backend!r}")
