@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.mirefine-installed
 OUT ?= mirefine-demo
 
-.PHONY: demo test test-fast bench setup clean notebooks
+.PHONY: demo test test-fast bench setup clean notebooks docs
 
 $(STAMP): pyproject.toml scripts/bootstrap.sh
 	VENV=$(VENV) bash scripts/bootstrap.sh
@@ -26,6 +26,9 @@ bench: $(STAMP)
 
 notebooks: $(STAMP)
 	$(VENV)/bin/jupytext --to ipynb notebooks/[0-9]*.py
+
+docs: $(STAMP)
+	$(PY) -m mirefine.cli.reference docs/cli.md
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

@@ -71,7 +71,7 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
     from mirefine.nets.group_detect import GroupDetectConfig, GroupDetector
     from mirefine.nets.inference import PredictConfig
     from mirefine.nets.predict import predict_scene
-    from mirefine.pipelines.refine_scene import refine_scene
+    from mirefine.pipelines.refine_scene import SceneRunConfig, refine_scene
     from mirefine.refine.config import RefineConfig
     from mirefine.refine.refiner import MultiViewRefiner
     from mirefine.synth.render_gt import render_scene_gt
@@ -156,8 +156,8 @@ def evaluate(models, scene, checkpoint, objects, seeds=(0, 1, 2), im_ids=None, g
                     continue
                 vals, vals_det = [], []
                 for seed in run_seeds:
-                    est, _ = refine_scene(models, scene, obj_id, views=n, strategy=strategy, seed=seed,
-                                          config=run_refiner.config, pred_dir=pred_dir, relative_poses="gt",
+                    est, _ = refine_scene(models, scene, obj_id, SceneRunConfig(n, strategy, seed, "gt"),
+                                          config=run_refiner.config, pred_dir=pred_dir,
                                           refiner=run_refiner, im_ids=sorted(gts), group_detector=detector,
                                           log=lambda m: None)
                     poses = {e.im_id: e.model_to_camera for e in est}

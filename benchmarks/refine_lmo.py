@@ -44,7 +44,7 @@ def main() -> None:
     from mirefine.data.bop import BopModels, BopScene
     from mirefine.data.predictions import prediction_path, write_prediction
     from mirefine.models.symmetry import symmetries_for
-    from mirefine.pipelines.refine_scene import refine_scene
+    from mirefine.pipelines.refine_scene import SceneRunConfig, refine_scene
     from mirefine.refine.config import RefineConfig
     from mirefine.refine.refiner import MultiViewRefiner
     from mirefine.synth.render_gt import render_scene_gt
@@ -83,8 +83,8 @@ def main() -> None:
             row = {"frames": len(gts), "PnP": success(pnp)}
             times = {}
             for name, n, strategy in RUNS:
-                est, reports = refine_scene(models, scene, obj_id, views=n, strategy=strategy, seed=args.seed,
-                                            config=config, pred_dir=pred_dir, relative_poses="gt", refiner=refiner,
+                est, reports = refine_scene(models, scene, obj_id, SceneRunConfig(n, strategy, args.seed, "gt"),
+                                            config=config, pred_dir=pred_dir, refiner=refiner,
                                             log=lambda m: None)
                 row[name] = success({e.im_id: e.model_to_camera for e in est})
                 times[name] = float(np.median([r.time_s for r in reports]))

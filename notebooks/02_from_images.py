@@ -39,7 +39,7 @@ from mirefine.init.pnp import PnPConfig, pnp_from_nocs
 from mirefine.nets.checkpoint import BUNDLED_CHECKPOINT, load_network
 from mirefine.nets.group_detect import GroupDetector
 from mirefine.nets.predict import predict_scene
-from mirefine.pipelines.refine_scene import refine_scene
+from mirefine.pipelines.refine_scene import SceneRunConfig, refine_scene
 from mirefine.viz.outlines import BLUE, GREEN, draw_outlines, full_masks, zoom
 
 LMO = pathlib.Path(os.environ.get('MIREFINE_LMO', pathlib.Path(mirefine.__file__).resolve().parents[2] / 'shared' / 'data' / 'lmo'))
@@ -90,7 +90,7 @@ for i in IM_IDS:
 # %%
 detector = GroupDetector(net, OBJ, model.diameter, scene.load_rgb)
 with torch_threads(1):
-    estimates, reports = refine_scene(models, scene, OBJ, views=4, pred_dir=out / 'pred', im_ids=IM_IDS,
+    estimates, reports = refine_scene(models, scene, OBJ, SceneRunConfig(views=4), pred_dir=out / 'pred', im_ids=IM_IDS,
                                       group_detector=detector, log=print)
 report = reports[0]
 print('start:', report.start, '| reference image', report.ref_im_id, '|', report.iterations, 'iterations,',

@@ -184,7 +184,7 @@ def test_refine_with_group_detection_notes_files_without_heatmaps(tiny_scene, tm
     from mirefine.data.bop import BopModels
     from mirefine.nets.group_detect import GroupDetector
     from mirefine.nets.inference import PredictConfig
-    from mirefine.pipelines.refine_scene import refine_scene
+    from mirefine.pipelines.refine_scene import SceneRunConfig, refine_scene
     from mirefine.refine.config import RefineConfig
 
     models_dir, scene_dir, ckpt, _ = tiny_scene
@@ -193,7 +193,7 @@ def test_refine_with_group_detection_notes_files_without_heatmaps(tiny_scene, tm
     predict_scene(scene, 1, ckpt, out, cfg=PredictConfig(keep_heatmap=False))
     assert read_prediction(prediction_path(out, 0, 1)).detect_prob is None
     msgs = []
-    est, reports = refine_scene(models, scene, 1, views=2, pred_dir=out, config=RefineConfig(iterations=2),
+    est, reports = refine_scene(models, scene, 1, SceneRunConfig(views=2), pred_dir=out, config=RefineConfig(iterations=2),
                                 group_detector=GroupDetector(oracle_net(), 1, models.info[1].diameter, scene.load_rgb),
                                 log=msgs.append)
     assert sum("hold no detection heatmap" in m for m in msgs) == 1

@@ -26,9 +26,10 @@ class ConfigError(InputError):
 
     ``config`` and ``field`` name the field (e.g. ``RefineConfig``, ``render_size``) and ``problem``
     says what is wrong (``"must be an integer >= 8, got 7"``), so that a front end can name its own
-    spelling of the field: the CLI reports ``--crop-size must be an integer >= 8, got 7``.
+    spelling of the field: the CLI reports ``--crop-size must be an integer >= 8, got 7``. ``flag``
+    adds the command-line spelling to the message for library callers, where one is well known.
     """
 
-    def __init__(self, config: str, field: str, problem: str):
+    def __init__(self, config: str, field: str, problem: str, flag: str | None = None):
         self.config, self.field, self.problem = config, field, problem
-        super().__init__(f"{config}.{field} {problem}")
+        super().__init__(f"{config}.{field}{f' ({flag})' if flag else ''} {problem}")

@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from mirefine.core.errors import InputError
+from mirefine.core.errors import ConfigError, InputError
 from mirefine.core.io import atomic_path, check_output_dir, make_dir
 from mirefine.nets.augment import augment
 from mirefine.nets.checkpoint import load_network, save_model
@@ -18,37 +18,38 @@ from mirefine.nets.dpod import NetConfig, build_network, decode_bins, network_lo
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Settings of a training run (documented per field).
+    """Settings of a training run.
 
     Attributes:
         steps: optimizer steps.
         batch_size: crops per step.
-        lr: AdamW learning rate (cosine decay to 5%); ``weight_decay``: AdamW weight decay.
-        bins, decoder_width: the network's NOCS bins and decoder width.
-        pretrained: start from the ImageNet encoder.
+        lr: AdamW learning rate (cosine decay to 5% of it).
+        weight_decay: AdamW weight decay.
+        bins: NOCS bins per axis of a new network.
+        decoder_width: decoder channels of a new network.
+        pretrained: start a new network from the ImageNet encoder.
         val_fraction: share of the crops held out for validation, by a stable per-crop key
-            (:func:`crop_split_keys`: the same crop validates in every run that holds it).
+            (:func:`mirefine.nets.crop_data.crop_split_keys`: the same crop validates in every run
+            that holds it).
         checkpoint_every: steps between checkpoints (and validation).
-        brightness, contrast, saturation: colour jitter amplitudes.
-        blur_prob: probability of a Gaussian blur; ``blur_sigma``: the range of its sigma (px).
-            The path-traced crops carry a fine speckle on the objects (scanned vertex colours,
-            bumpy normals) that camera images lack; a network trained with little blur learns to
-            need it (``benchmarks/domain_gap.py``), so the LM-O fine-tuning blurs most crops.
-        noise_std: std of additive Gaussian noise (images in [0, 1]); ``noise_prob``: the share of
-            crops that get it. With every crop noisy (the first training stages) the network
-            learned to expect noise, and clean camera crops left holes in its masks
-            (``PredictConfig.input_noise`` patches that at test time).
+        brightness: brightness jitter amplitude (augmentation).
+        contrast: contrast jitter amplitude.
+        saturation: saturation jitter amplitude.
+        blur_prob: share of crops blurred. The path-traced crops carry a fine speckle on the
+            objects (scanned vertex colours, bumpy normals) that camera images lack, and a network
+            trained with little blur learns to need it.
+        blur_sigma: range (low, high) of the blur's sigma in px.
+        noise_std: std of the added Gaussian noise (images in [0, 1]).
+        noise_prob: share of crops that get the noise (a network that always saw noise left holes in
+            its masks on clean camera images).
         gamma: amplitude of a random gamma curve: each crop is raised to an exponent drawn
-            log-uniformly from [1 / (1 + gamma), 1 + gamma] (0: none), which changes the
-            contrast of the shading as lighting and camera response do.
-        cutouts: maximum number of random occluding rectangles per crop; ``cutout_size``: their
-            maximum side as a fraction of the crop.
-        symmetry_aware: for objects with symmetries in models_info.json, the NOCS loss of a crop
-            is its smallest over the target's symmetric twins (:mod:`mirefine.nets.symmetry`);
-            the objects' models_info.json comes from ``train(models_dir=...)`` (``--models``) or
-            from the synth folders' synth.json. The bundled checkpoint predates it (trained on the
-            plain targets; ``scripts/train_lmo.sh`` passes ``--no-symmetry-aware``).
-        seed: seeds data order and augmentation.
+            log-uniformly from [1 / (1 + gamma), 1 + gamma] (0: none), as lighting and camera response
+            change the contrast of the shading.
+        cutouts: most random occluding rectangles per crop (they also leave the target mask).
+        cutout_size: their largest side as a fraction of the crop.
+        symmetry_aware: for objects with symmetries in models_info.json, a crop's NOCS loss is its
+            smallest over the target's symmetric twins (:mod:`mirefine.nets.symmetry`).
+        seed: seeds the new layers' weights, the data order and the augmentation.
     """
 
     steps: int = 4000
@@ -74,21 +75,33 @@ class TrainConfig:
     seed: int = 0
 
     def __post_init__(self):
+        def fail(name, problem):
+            raise ConfigError("TrainConfig", name, problem, flag=FLAGS.get(name))
+
         for name in ("steps", "batch_size", "checkpoint_every", "bins"):
             v = getattr(self, name)
             if int(v) != v or v < 1:
-                raise InputError(f"TrainConfig.{name} must be a positive integer, got {v!r}")
+                fail(name, f"must be a positive integer, got {v!r}")
+        for name in ("lr", "weight_decay", "brightness", "contrast", "saturation"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0) or (name == "lr" and v == 0):
+                fail(name, f"must be a number {'>' if name == 'lr' else '>='} 0, got {v!r}")
         if not 0.0 <= self.blur_prob <= 1.0:
-            raise InputError(f"TrainConfig.blur_prob (--blur-prob) must be in [0, 1], got {self.blur_prob!r}")
+            fail("blur_prob", f"must be in [0, 1], got {self.blur_prob!r}")
         if len(self.blur_sigma) != 2 or not 0.0 < self.blur_sigma[0] <= self.blur_sigma[1] <= 10.0:
-            raise InputError(f"TrainConfig.blur_sigma (--blur-sigma) must be (low, high) with 0 < low <= high <= 10 px, got {self.blur_sigma!r}")
+            fail("blur_sigma", f"must be (low, high) with 0 < low <= high <= 10 px, got {self.blur_sigma!r}")
         if not 0.0 <= self.noise_std <= 1.0:
-            raise InputError(f"TrainConfig.noise_std (--noise-std) must be in [0, 1], got {self.noise_std!r}")
+            fail("noise_std", f"must be in [0, 1], got {self.noise_std!r}")
         if not 0.0 <= self.noise_prob <= 1.0:
-            raise InputError(f"TrainConfig.noise_prob (--noise-prob) must be in [0, 1], got {self.noise_prob!r}")
+            fail("noise_prob", f"must be in [0, 1], got {self.noise_prob!r}")
         if not 0.0 <= self.gamma <= 2.0:
-            raise InputError(f"TrainConfig.gamma (--gamma) must be in [0, 2], got {self.gamma!r}")
+            fail("gamma", f"must be in [0, 2], got {self.gamma!r}")
 
+
+#: The command-line spelling of TrainConfig's fields (``mirefine train``), for its error messages.
+FLAGS = {name: "--" + name.replace("_", "-") for name in (
+    "steps", "batch_size", "lr", "checkpoint_every", "seed", "blur_prob", "blur_sigma", "noise_std", "noise_prob",
+    "gamma", "brightness", "contrast")}
 
 def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = True, progress: bool = False,
           log=print, init_checkpoint=None, folder_weights=None, models_dir=None) -> dict:

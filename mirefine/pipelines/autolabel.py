@@ -32,35 +32,42 @@ from pathlib import Path
 
 import numpy as np
 
-from mirefine.core.errors import InputError
+from mirefine.core.errors import ConfigError, InputError
 from mirefine.core.io import atomic_path, make_dir
+from mirefine.pipelines.refine_scene import SceneRunConfig
+from mirefine.refine.grouping import STRATEGIES
 
 
 @dataclass(frozen=True)
 class AutolabelConfig:
-    """Settings of an autolabeling run (documented per field).
+    """Settings of an autolabeling run.
 
     Attributes:
-        views: views per refinement group; ``strategy``: how groups are drawn; ``seed``: seeds
-            the groups and the crops.
+        views: views per refinement group.
+        strategy: how the groups are drawn (``closest``, ``random``, ``furthest``).
+        seed: seeds the groups, the crops and the fine-tuning.
         min_iou: a refined view becomes a label when its rendered mask and the predicted mask
             overlap by at least this IoU ...
         min_agreeing_views: ... and at least this many views of its refinement group (itself
             included) do (1: the view alone decides).
         min_visible_px: labels with fewer visible (rendered) pixels give no crops.
         crops_per_instance: jittered crops cut per label.
-        crop_margin: the crop's side is the visible box's longer side times ``1 + margin``
-            times a random scale in ``crop_scale``; its centre moves by up to ``crop_shift`` of
-            the side.
-        steps, lr, batch_size: the fine-tuning run.
-        real_share: share of each batch drawn from the autolabeled crops when synthetic crops
-            are mixed in.
+        crop_size: side of the crops in pixels.
+        crop_margin: a crop's side is the visible box's longer side times 1 + this, times a random
+            scale in ``crop_scale``.
+        crop_scale: range of that random scale.
+        crop_shift: a crop's centre moves by up to this fraction of its side.
+        steps: fine-tuning steps.
+        lr: fine-tuning learning rate.
+        batch_size: fine-tuning crops per step.
+        real_share: share of each batch drawn from the autolabeled crops when synthetic crops are
+            mixed in.
         group_detect: refine with the multi-view detection vote (:mod:`mirefine.nets.group_detect`).
     """
 
-    views: int = 4
-    strategy: str = "random"
-    seed: int = 0
+    views: int = SceneRunConfig.views
+    strategy: str = SceneRunConfig.strategy
+    seed: int = SceneRunConfig.seed
     min_iou: float = 0.5
     min_agreeing_views: int = 2
     min_visible_px: int = 150
@@ -76,18 +83,29 @@ class AutolabelConfig:
     group_detect: bool = True
 
     def __post_init__(self):
+        def fail(name, problem, flag=None):
+            raise ConfigError("AutolabelConfig", name, problem, flag=flag or FLAGS.get(name))
+
         for name in ("views", "min_agreeing_views", "crops_per_instance", "crop_size", "steps", "batch_size"):
             v = getattr(self, name)
             if int(v) != v or v < 1:
-                raise InputError(f"AutolabelConfig.{name} must be a positive integer, got {v!r}")
+                fail(name, f"must be a positive integer, got {v!r}")
+        if self.strategy not in STRATEGIES:
+            fail("strategy", f"must be one of {STRATEGIES}, got {self.strategy!r}")
         if not 0.0 <= self.min_iou <= 1.0:
-            raise InputError(f"AutolabelConfig.min_iou (--min-iou) must be in [0, 1], got {self.min_iou}")
+            fail("min_iou", f"must be in [0, 1], got {self.min_iou}")
         if not 0.0 < self.real_share <= 1.0:
-            raise InputError(f"AutolabelConfig.real_share must be in (0, 1], got {self.real_share}")
+            fail("real_share", f"must be in (0, 1], got {self.real_share}")
+        if not (np.isfinite(self.lr) and self.lr > 0):
+            fail("lr", f"must be > 0, got {self.lr!r}")
         if self.min_agreeing_views > self.views:
-            raise InputError(f"AutolabelConfig.min_agreeing_views (--min-agreeing-views {self.min_agreeing_views}) cannot exceed "
-                             f"views ({self.views})")
+            fail("min_agreeing_views", f"cannot exceed views ({self.views})",
+                 flag=f"--min-agreeing-views {self.min_agreeing_views}")
 
+
+#: The command-line spelling of AutolabelConfig's fields (``mirefine autolabel``), for its error messages.
+FLAGS = {name: "--" + name.replace("_", "-") for name in (
+    "views", "strategy", "seed", "min_iou", "min_agreeing_views", "steps", "crops_per_instance")}
 
 def declared_split(im_ids, fraction: float = 0.5) -> tuple[list, list]:
     """``(A, B)``: the first ``fraction`` of the sorted image ids and the rest. Contiguous halves
@@ -208,7 +226,7 @@ def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
     from mirefine.nets.group_detect import GroupDetector
     from mirefine.nets.predict import predict_scene
     from mirefine.nets.train import TrainConfig, train
-    from mirefine.pipelines.refine_scene import refine_scene
+    from mirefine.pipelines.refine_scene import SceneRunConfig, refine_scene
     from mirefine.refine.config import RefineConfig
     from mirefine.synth.render_gt import render_scene_gt
 
@@ -244,9 +262,9 @@ def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
                                 model=models.load(o))
         detected = sum(r["box"] is not None for r in records)
         try:
-            estimates, reports = refine_scene(models, scene, o, views=config.views, strategy=config.strategy,
-                                              seed=config.seed, config=refine_config, pred_dir=pred_dir,
-                                              relative_poses=relative_poses, im_ids=ids, log=lambda m: None,
+            estimates, reports = refine_scene(models, scene, o, SceneRunConfig(views=config.views, strategy=config.strategy,
+                                              seed=config.seed, relative_poses=relative_poses), config=refine_config, pred_dir=pred_dir,
+                                              im_ids=ids, log=lambda m: None,
                                               group_detector=GroupDetector(net, o, models.info[o].diameter,
                                                                            scene.load_rgb)
                                               if config.group_detect else None)

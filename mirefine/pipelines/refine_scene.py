@@ -1,12 +1,12 @@
 """Scripted refinement of one object through a BOP scene: the engine of ``mirefine refine``.
 
-Reads the predictions (``{im_id:06d}_{obj_id:06d}.npz``), the intrinsics and the camera
-motion, splits the frames into groups of N views, refines each group and returns one BOP pose
-estimate per image plus a report per group.
+Reads the predictions (``{im_id:06d}_{obj_id:06d}.npz``), the intrinsics and the camera motion,
+splits the frames into groups of N views (:func:`plan_scene`), refines each group
+(:func:`refine_group`) and returns one BOP pose estimate per image plus a report per group.
 
 Camera motion: the scene's ``cam_R_w2c``/``cam_t_w2c`` when it has them; otherwise (LM-O has
-none) the paper's protocol: a group's relative camera transforms come from the ground truth of
-the object being refined (world = the model's frame), optionally with added noise.
+none) the paper's protocol: a group's relative camera transforms come from the ground truth of the
+object being refined (world = the model's frame), optionally with added noise.
 """
 from __future__ import annotations
 
@@ -16,18 +16,58 @@ from pathlib import Path
 
 import numpy as np
 
-from mirefine.core.errors import InputError
+from mirefine.core.errors import ConfigError, InputError
+from mirefine.core.geometry import project_points, transform_points
 from mirefine.data.bop import BopModels, BopScene
 from mirefine.data.predictions import crop_to_image, prediction_path, read_prediction
-from mirefine.data.results import PoseEstimate
+from mirefine.data.results import PoseEstimate, read_results
 from mirefine.models.symmetry import symmetries_for
 from mirefine.refine.config import RefineConfig
-from mirefine.refine.grouping import group_views
+from mirefine.refine.grouping import STRATEGIES, group_views
 from mirefine.refine.noise import perturb_extrinsics
 from mirefine.refine.refiner import MultiViewRefiner
-from mirefine.refine.types import View
+from mirefine.refine.types import RefineResult, View
 
 RELATIVE_POSE_SOURCES = ("auto", "extrinsics", "gt")
+
+
+@dataclass(frozen=True)
+class SceneRunConfig:
+    """How a scene's frames become groups, and where their relative cameras come from.
+
+    Attributes:
+        views: views per group (the last group may be smaller).
+        strategy: how groups are drawn: ``closest``, ``random`` or ``furthest`` (:mod:`mirefine.refine.grouping`).
+        seed: seeds the grouping and the relative-pose noise.
+        relative_poses: camera motion: ``extrinsics`` (scene_camera.json), ``gt`` (the object's
+            ground truth, the paper's protocol) or ``auto`` (extrinsics when present, else gt).
+        rel_noise_rot: relative-pose rotation noise, degrees (std per axis; the paper's noise table).
+        rel_noise_trans: relative-pose translation noise, as a fraction of the diameter (3 sigma).
+    """
+
+    views: int = 4
+    strategy: str = "random"
+    seed: int = 0
+    relative_poses: str = "auto"
+    rel_noise_rot: float = 0.0
+    rel_noise_trans: float = 0.0
+
+    def __post_init__(self):
+        if isinstance(self.views, bool) or int(self.views) != self.views or self.views < 1:
+            raise ConfigError("SceneRunConfig", "views", f"must be a positive integer, got {self.views!r}")
+        if self.strategy not in STRATEGIES:
+            raise ConfigError("SceneRunConfig", "strategy", f"must be one of {STRATEGIES}, got {self.strategy!r}")
+        if self.relative_poses not in RELATIVE_POSE_SOURCES:
+            raise ConfigError("SceneRunConfig", "relative_poses",
+                              f"must be one of {RELATIVE_POSE_SOURCES}, got {self.relative_poses!r}")
+        for name in ("rel_noise_rot", "rel_noise_trans"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ConfigError("SceneRunConfig", name, f"must be a number >= 0, got {v!r}")
+
+    @property
+    def noisy(self) -> bool:
+        return bool(self.rel_noise_rot or self.rel_noise_trans)
 
 
 @dataclass
@@ -48,7 +88,29 @@ class GroupReport:
     start_rank: int | None = None     # "joint": 0 the joint PnP's winner, k its k-th runner-up
     kept_start: bool = False          # the refined pose agreed less with the predictions than the start did,
     agreement_start: float | None = None    # so the start was returned (RefineConfig.keep_better);
-    agreement_refined: float | None = None  # the agreements (MultiViewRefiner.agreement) of both
+    agreement_refined: float | None = None  # the agreements (Scorer.agreement) of both
+
+    @classmethod
+    def of(cls, ids: list, res: RefineResult, detect_info: dict | None = None) -> "GroupReport":
+        """The report of ``res``, the refinement of the images ``ids``."""
+        init_time = res.timings.get("init", 0.0)
+        views = [{"im_id": ids[k], "status": rep.status, "pnp": None if rep.pnp is None else (rep.pnp.reason or "ok"),
+                  "score": rep.score, "iou": rep.iou, "candidate": rep.candidate, "recropped": rep.recropped,
+                  "residual_median_mm": _num(rep.residual_median), "flagged_at": rep.flagged_at}
+                 for k, rep in enumerate(res.views)]
+        choice = res.reference_choice
+        ref_scores = {}
+        if choice is not None:
+            ref_scores = {str(ids[k]): _num(s) for k, s in enumerate(choice.scores)}
+            if res.joint is not None:
+                ref_scores["joint"] = _num(choice.joint_score)
+        return cls(im_ids=ids, ref_im_id=ids[res.reference] if res.ok else None, ref_scores=ref_scores,
+                   loss_init=res.loss_init, loss_final=res.loss_final, iterations=res.iterations,
+                   time_s=res.timings.get("total", 0.0) - init_time, init_time_s=init_time, views=views,
+                   start=None if choice is None else choice.source, group_detect=detect_info,
+                   start_rank=choice.joint_rank if choice is not None and choice.source == "joint" else None,
+                   kept_start=bool(res.kept_initial), agreement_start=res.agreement_init,
+                   agreement_refined=res.agreement_final)
 
     def to_json(self) -> dict:
         return {"im_ids": self.im_ids, "ref_im_id": self.ref_im_id, "ref_scores": self.ref_scores,
@@ -63,52 +125,69 @@ def _num(x):
     return None if x is None or not np.isfinite(x) else float(x)
 
 
-def _recrop(detector, name, intrinsics, center, image_size):
-    """The view's ``View.recrop``: the detector's prediction where a model-to-camera pose puts the
-    object's ``center``, image-sized."""
-    def recrop(model_to_camera):
-        c = detector.predict_at(name, intrinsics, model_to_camera[:3, :3] @ center + model_to_camera[:3, 3])
-        return None if c is None else crop_to_image(*c, *image_size)
-    return recrop
-
-
-def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4, strategy: str = "random",
-                 seed: int = 0, config: RefineConfig = RefineConfig(), pred_dir=None, init_poses: dict | None = None,
-                 relative_poses: str = "auto", rel_noise_rot: float = 0.0, rel_noise_trans: float = 0.0,
-                 im_ids=None, refiner: MultiViewRefiner | None = None, group_detector=None, progress: bool = False,
-                 log=print):
-    """Refine ``obj_id`` in every image of ``scene`` in groups of ``views``.
-
-    Args:
-        pred_dir: prediction folder (default ``SCENE/pred``).
-        init_poses: ``{im_id: (4, 4)}`` initial poses from another method; PnP where absent.
-        relative_poses: ``extrinsics`` (scene_camera.json), ``gt`` (the object's ground truth,
-            the paper's protocol) or ``auto`` (extrinsics when present, else gt).
-        rel_noise_rot, rel_noise_trans: relative-pose noise (deg, fraction of the diameter).
-        im_ids: restrict to these images.
-        group_detector: a :class:`mirefine.nets.group_detect.GroupDetector`: per group, the object's
-            centre is voted from the views' detection heatmaps (kept in the prediction files) and
-            each view's crop around it is offered to the joint PnP as one more candidate; the
-            views also get the detector's re-crop at the joint pose (``RefineConfig.recrop``).
-            Neither for a group whose views span less than its ``min_spread_deg`` (default 0).
-
-    Returns ``(estimates, reports)``: a :class:`PoseEstimate` per image of every group that got
-    a pose, and a :class:`GroupReport` per group.
-    """
-    if relative_poses not in RELATIVE_POSE_SOURCES:
-        raise InputError(f"relative_poses must be one of {RELATIVE_POSE_SOURCES}, got {relative_poses!r}")
+def starting_poses(path, models: BopModels, scene: BopScene, obj_id: int, what: str = "starting poses") -> dict:
+    """``{im_id: (4, 4)}`` model-to-camera poses of ``obj_id`` in ``scene`` from a BOP results CSV
+    (another method's estimates), after refusing poses that put the object's box centre behind
+    the camera, nearer than its diameter or far outside the image (a pose in another dataset's
+    units, or a placeholder row). Errors start with ``what`` and the path."""
+    if not Path(path).is_file():
+        raise InputError(f"{what} {path}: expected 'pnp' or an existing BOP results CSV; no such file")
+    init = {e.im_id: e.model_to_camera for e in read_results(path) if e.obj_id == obj_id
+            and e.scene_id == scene.scene_id}
+    if not init:
+        raise InputError(f"{what} {path}: no pose of obj_id {obj_id} in scene {scene.scene_id}")
     info = models.info_of(obj_id)
-    model = models.load(obj_id)
+    centre = (info.bbox_min + info.bbox_size / 2)[None]
+    for im_id, T in sorted(init.items()):
+        if im_id not in scene.cameras:
+            continue
+        k = scene.cameras[im_id].intrinsics
+        c = transform_points(T, centre)[0]
+        u, v = project_points(centre, T, k)[0]             # NaN behind the camera
+        inside = -k.width <= u <= 2 * k.width and -k.height <= v <= 2 * k.height
+        if not (c[2] >= info.diameter and inside):
+            raise InputError(f"{what} {path}: the pose of obj_id {obj_id} in image {im_id} puts the object's centre "
+                             f"at {np.round(c, 1).tolist()} mm in the camera frame; expected it at least one diameter "
+                             f"({info.diameter:.0f} mm) in front of the camera and projecting near the image "
+                             "(translations in mm, as BOP results are)")
+    return init
+
+
+@dataclass
+class ScenePlan:
+    """The frames of one object in a scene and how they are grouped.
+
+    Attributes:
+        obj_id: the object.
+        pred_dir: the prediction folder.
+        frames: the images with a prediction (and, for ``gt`` camera motion, the object's ground truth).
+        source: the camera motion used, ``extrinsics`` or ``gt``.
+        world_to_camera: per frame ``(4, 4)``, the cameras in the common world frame.
+        gt: the object's ground truth per image where the camera motion or its noise needs it.
+        groups: the groups, as lists of im_ids.
+    """
+
+    obj_id: int
+    pred_dir: Path
+    frames: list
+    source: str
+    world_to_camera: dict
+    gt: dict
+    groups: list
+
+
+def plan_scene(scene: BopScene, obj_id: int, run: SceneRunConfig, pred_dir=None, im_ids=None, log=print) -> ScenePlan:
+    """The frames of ``obj_id`` that have predictions, their cameras and their groups (``run``)."""
     pred_dir = Path(pred_dir) if pred_dir is not None else scene.path / "pred"
     if not pred_dir.is_dir():
         raise InputError(f"prediction folder not found: {pred_dir} (run `mirefine predict` or pass --pred)")
-    source = relative_poses
+    source = run.relative_poses
     if source == "auto":
         source = "extrinsics" if scene.has_extrinsics else "gt"
     if source == "extrinsics" and not scene.has_extrinsics:
         raise InputError(f"{scene.path / 'scene_camera.json'}: images lack cam_R_w2c/cam_t_w2c; use "
                          "relative_poses='gt' (--relative-poses gt) or `mirefine cameras-from-gt`")
-    gt = scene.gt_of(obj_id) if (source == "gt" or rel_noise_rot or rel_noise_trans) else {}
+    gt = scene.gt_of(obj_id) if (source == "gt" or run.noisy) else {}
     wanted = scene.im_ids if im_ids is None else list(dict.fromkeys(int(i) for i in im_ids))   # each image once
     frames, skipped = [], []
     for im_id in wanted:
@@ -128,84 +207,124 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, views: int = 4
         w2c = {i: gt[i].model_to_camera for i in frames}
     else:
         w2c = {i: scene.cameras[i].world_to_camera for i in frames}
-    if views > len(frames):
-        log(f"note: {views} views per group asked, but only {len(frames)} image(s) have predictions: one group of "
-            f"{len(frames)}")
-    groups = group_views(np.stack([w2c[i] for i in frames]), views, strategy, seed)
+    if run.views > len(frames):
+        log(f"note: {run.views} views per group asked, but only {len(frames)} image(s) have predictions: one group "
+            f"of {len(frames)}")
+    groups = group_views(np.stack([w2c[i] for i in frames]), run.views, run.strategy, run.seed)
+    return ScenePlan(obj_id, pred_dir, frames, source, w2c, gt, [[frames[k] for k in g] for g in groups])
+
+
+def _recrop(detector, name, intrinsics, center, image_size):
+    """The view's ``View.recrop``: the detector's prediction where a model-to-camera pose puts the
+    object's ``center``, image-sized."""
+    def recrop(model_to_camera):
+        c = detector.predict_at(name, intrinsics, model_to_camera[:3, :3] @ center + model_to_camera[:3, 3])
+        return None if c is None else crop_to_image(*c, *image_size)
+    return recrop
+
+
+def group_cameras(plan: ScenePlan, ids: list, run: SceneRunConfig, model, rng) -> np.ndarray:
+    """``(V, 4, 4)`` the group's cameras, with the relative-pose noise of ``run`` drawn from ``rng``
+    (every view but the first perturbed about the object's centre)."""
+    T = np.stack([plan.world_to_camera[i] for i in ids])
+    if not run.noisy:
+        return T
+    if plan.source == "gt":
+        centre = model.center
+    else:
+        if ids[0] not in plan.gt:
+            raise InputError(f"relative-pose noise needs the object's ground truth (image {ids[0]})")
+        g = plan.gt[ids[0]].model_to_camera
+        centre = (np.linalg.inv(T[0]) @ np.r_[g[:3, :3] @ model.center + g[:3, 3], 1.0])[:3]
+    return perturb_extrinsics(T, run.rel_noise_rot, run.rel_noise_trans, model.diameter, centre, rng, keep=(0,))
+
+
+def group_views_of(scene: BopScene, plan: ScenePlan, ids: list, cameras: np.ndarray, model, init_poses=None,
+                   group_detector=None, log=print):
+    """The refiner's views of the group ``ids`` (their predictions, detection candidates and, with
+    ``group_detector``, the multi-view detection's crops and re-crops) and the vote's record."""
+    preds = [read_prediction(prediction_path(plan.pred_dir, im_id, plan.obj_id), scene.image_size) for im_id in ids]
+    extra, detect_info = [[] for _ in ids], None
+    if group_detector is not None and all(p.detect_prob is None for p in preds):
+        log(f"note: the prediction files of {ids} hold no detection heatmap (detect_prob; made by an older "
+            "`mirefine predict`): no multi-view vote for them, only the re-crop at the joint pose")
+    if group_detector is not None:
+        t0 = time.perf_counter()
+        found, crops = group_detector(ids, [p.detect_prob for p in preds], [scene.cameras[i].intrinsics for i in ids],
+                                      cameras)
+        w, h = scene.image_size
+        for k, view_crops in enumerate(crops):
+            extra[k].extend(crop_to_image(*c, w, h) for c in view_crops)
+        if found:
+            detect_info = {"score": found[0].score, "evidence": [float(e) for e in found[0].evidence],
+                           "scores": [d.score for d in found], "crops": sum(len(c) for c in crops),
+                           "detect_time_s": time.perf_counter() - t0}
+    recrop_ok = group_detector is not None and group_detector.spread_ok(cameras)
+    views = []
+    for k, im_id in enumerate(ids):
+        init = None if init_poses is None else init_poses.get(im_id)
+        intr = scene.cameras[im_id].intrinsics
+        views.append(View(preds[k].nocs, preds[k].mask, intr, cameras[k], init, name=im_id,
+                          candidates=tuple(preds[k].candidates()) + tuple(extra[k]),
+                          recrop=_recrop(group_detector, im_id, intr, model.center, scene.image_size)
+                          if recrop_ok else None))
+    return views, detect_info
+
+
+def estimates_of(scene: BopScene, obj_id: int, ids: list, res: RefineResult, report: GroupReport) -> list:
+    """One :class:`PoseEstimate` per image of a refined group (its score: the view's agreement;
+    its time: the group's, shared by its images)."""
+    per_image = (report.init_time_s + report.time_s) / len(ids)
+    return [PoseEstimate(scene.scene_id, im_id, obj_id, float(np.clip(res.views[k].score, 0, 1)),
+                         res.poses[k][:3, :3].copy(), res.poses[k][:3, 3].copy(), per_image)
+            for k, im_id in enumerate(ids)]
+
+
+def refine_scene(models: BopModels, scene: BopScene, obj_id: int, run: SceneRunConfig = SceneRunConfig(),
+                 config: RefineConfig = RefineConfig(), pred_dir=None, init_poses: dict | None = None, im_ids=None,
+                 refiner: MultiViewRefiner | None = None, group_detector=None, progress: bool = False, log=print):
+    """Refine ``obj_id`` in every image of ``scene`` in the groups of ``run`` (:class:`SceneRunConfig`).
+
+    Args:
+        config: the refiner's settings (unless ``refiner`` is given: its own).
+        pred_dir: prediction folder (default ``SCENE/pred``).
+        init_poses: ``{im_id: (4, 4)}`` initial poses from another method; PnP where absent.
+        im_ids: restrict to these images.
+        group_detector: a :class:`mirefine.nets.group_detect.GroupDetector`: per group, the object's
+            centre is voted from the views' detection heatmaps (kept in the prediction files) and
+            each view's crop around it is offered to the joint PnP as one more candidate; the
+            views also get the detector's re-crop at the joint pose (``RefineConfig.recrop``).
+            Neither for a group whose views span less than its ``min_spread_deg`` (default 0).
+
+    Returns ``(estimates, reports)``: a :class:`PoseEstimate` per image of every group that got
+    a pose, and a :class:`GroupReport` per group.
+    """
+    info = models.info_of(obj_id)
+    model = models.load(obj_id)
+    plan = plan_scene(scene, obj_id, run, pred_dir, im_ids, log)
     refiner = refiner or MultiViewRefiner(model, config, symmetries=symmetries_for(info, config.symmetry_steps))
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(run.seed)
     estimates, reports = [], []
-    warned = False
-    iterator = groups
+    warned = [False]
+
+    def warn_once(message):
+        if not warned[0]:
+            warned[0] = True
+            log(message)
+
+    groups = plan.groups
     if progress:
         from tqdm import tqdm
 
-        iterator = tqdm(groups, desc=f"obj {obj_id}: groups of {views}", unit="group")
-    for group in iterator:
-        ids = [frames[k] for k in group]
-        T = np.stack([w2c[i] for i in ids])
-        if rel_noise_rot or rel_noise_trans:
-            if source == "gt":
-                centre = model.center
-            else:
-                if ids[0] not in gt:
-                    raise InputError(f"relative-pose noise needs the object's ground truth (image {ids[0]})")
-                g = gt[ids[0]].model_to_camera
-                centre = (np.linalg.inv(T[0]) @ np.r_[g[:3, :3] @ model.center + g[:3, 3], 1.0])[:3]
-            T = perturb_extrinsics(T, rel_noise_rot, rel_noise_trans, model.diameter, centre, rng, keep=(0,))
-        group_views_ = []
-        preds = [read_prediction(prediction_path(pred_dir, im_id, obj_id), scene.image_size) for im_id in ids]
-        extra, detect_info = [[] for _ in ids], None
-        if group_detector is not None and not warned and all(p.detect_prob is None for p in preds):
-            log(f"note: the prediction files of {ids} hold no detection heatmap (detect_prob; made by an older "
-                "`mirefine predict`): no multi-view vote for them, only the re-crop at the joint pose")
-            warned = True
-        if group_detector is not None:
-            t0 = time.perf_counter()
-            found, crops = group_detector(ids, [p.detect_prob for p in preds], [scene.cameras[i].intrinsics for i in ids], T)
-            w, h = scene.image_size
-            for k, view_crops in enumerate(crops):
-                extra[k].extend(crop_to_image(*c, w, h) for c in view_crops)
-            if found:
-                detect_info = {"score": found[0].score, "evidence": [float(e) for e in found[0].evidence],
-                               "scores": [d.score for d in found], "crops": sum(len(c) for c in crops),
-                               "detect_time_s": time.perf_counter() - t0}
-        recrop_ok = group_detector is not None and group_detector.spread_ok(T)
-        for k, im_id in enumerate(ids):
-            init = None if init_poses is None else init_poses.get(im_id)
-            intr = scene.cameras[im_id].intrinsics
-            group_views_.append(View(preds[k].nocs, preds[k].mask, intr, T[k], init, name=im_id,
-                                     candidates=tuple(preds[k].candidates()) + tuple(extra[k]),
-                                     recrop=_recrop(group_detector, im_id, intr, model.center, scene.image_size)
-                                     if recrop_ok else None))
-        res = refiner.refine(group_views_)
-        init_time = res.timings.get("init", 0.0)
-        refine_time = res.timings.get("total", 0.0) - init_time
-        view_info = []
-        for k, rep in enumerate(res.views):
-            view_info.append({"im_id": ids[k], "status": rep.status,
-                              "pnp": None if rep.pnp is None else (rep.pnp.reason or "ok"),
-                              "score": rep.score, "iou": rep.iou, "candidate": rep.candidate,
-                              "recropped": rep.recropped,
-                              "residual_median_mm": _num(rep.residual_median), "flagged_at": rep.flagged_at})
-        ref_scores = {}
-        if res.reference_choice is not None:
-            ref_scores = {str(ids[k]): _num(s) for k, s in enumerate(res.reference_choice.scores)}
-            if res.joint is not None:
-                ref_scores["joint"] = _num(res.reference_choice.joint_score)
-        reports.append(GroupReport(ids, ids[res.reference] if res.ok else None, ref_scores, res.loss_init,
-                                   res.loss_final, res.iterations, refine_time, init_time, view_info,
-                                   res.reference_choice.source if res.reference_choice is not None else None,
-                                   detect_info,
-                                   res.reference_choice.joint_rank if res.reference_choice is not None and
-                                   res.reference_choice.source == "joint" else None,
-                                   bool(res.kept_initial), res.agreement_init, res.agreement_final))
+        groups = tqdm(groups, desc=f"obj {obj_id}: groups of {run.views}", unit="group")
+    for ids in groups:
+        cameras = group_cameras(plan, ids, run, model, rng)
+        views, detect_info = group_views_of(scene, plan, ids, cameras, model, init_poses, group_detector, warn_once)
+        res = refiner.refine(views)
+        report = GroupReport.of(ids, res, detect_info)
+        reports.append(report)
         if not res.ok:
             log(f"group {ids}: no view had an initial pose; no estimate written")
             continue
-        per_image = (init_time + refine_time) / len(ids)
-        for k, im_id in enumerate(ids):
-            P = res.poses[k]
-            estimates.append(PoseEstimate(scene.scene_id, im_id, obj_id, float(np.clip(res.views[k].score, 0, 1)),
-                                          P[:3, :3].copy(), P[:3, 3].copy(), per_image))
+        estimates += estimates_of(scene, obj_id, ids, res, report)
     return estimates, reports

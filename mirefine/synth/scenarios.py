@@ -89,13 +89,6 @@ class Scenario:
     pred_mask: np.ndarray
     wrong: list = field(default_factory=list)
 
-    def views(self, init_poses=None):
-        """The scenario as refiner input (:class:`mirefine.refine.refiner.View`)."""
-        from mirefine.refine.types import View
-
-        return [View(self.pred_nocs[i], self.pred_mask[i], self.cameras.intrinsics[i], self.cameras.world_to_camera[i],
-                     None if init_poses is None else init_poses[i], name=i) for i in range(len(self.cameras))]
-
 
 def make_cameras(model: ObjectModel, rig: CameraRig, rng: np.random.Generator) -> Cameras:
     """Cameras around the model (world = model frame) per ``rig``; the object is fully in view."""

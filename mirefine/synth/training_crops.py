@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mirefine.core.errors import InputError
+from mirefine.core.errors import ConfigError, InputError
 from mirefine.core.geometry import Cameras, Intrinsics, look_at
 from mirefine.core.io import atomic_path, check_output_dir, make_dir, read_json
 from mirefine.data.shards import NOCS_SCALE
@@ -90,30 +90,37 @@ class SynthConfig:
     on_top: float = 0.0
 
     def __post_init__(self):
+        def fail(name, problem):
+            raise ConfigError("SynthConfig", name, problem, flag=FLAGS.get(name))
+
         for name in ("size", "spp", "shard_size", "relayout_every"):
             v = getattr(self, name)
             if int(v) != v or v < 1:
-                raise InputError(f"SynthConfig.{name} must be a positive integer, got {v!r}")
+                fail(name, f"must be a positive integer, got {v!r}")
         if int(self.smooth_shading) != self.smooth_shading or self.smooth_shading < 0:
-            raise InputError(f"SynthConfig.smooth_shading (--smooth-shading) must be a non-negative integer, got {self.smooth_shading!r}")
+            fail("smooth_shading", f"must be a non-negative integer, got {self.smooth_shading!r}")
         if self.auto_exposure is not None:
             lo_hi = tuple(self.auto_exposure)
             if len(lo_hi) != 2 or not (0.0 < lo_hi[0] <= lo_hi[1]):
-                raise InputError(f"SynthConfig.auto_exposure (--auto-exposure) must be None or (low, high) with 0 < low <= high, "
-                                 f"got {self.auto_exposure!r}")
+                fail("auto_exposure", f"must be None or (low, high) with 0 < low <= high, got {self.auto_exposure!r}")
         for name in ("clutter", "distractors"):
             v = getattr(self, name)
             if int(v) != v or v < 0:
-                raise InputError(f"SynthConfig.{name} (--{name}) must be a non-negative integer, got {v!r}")
+                fail(name, f"must be a non-negative integer, got {v!r}")
         if not 0 < self.table_uv_scale < float("inf"):
-            raise InputError(f"SynthConfig.table_uv_scale (--table-uv-scale) must be positive and finite, got {self.table_uv_scale!r}")
+            fail("table_uv_scale", f"must be positive and finite, got {self.table_uv_scale!r}")
         if not 0.0 <= self.marker_board <= 1.0:
-            raise InputError(f"SynthConfig.marker_board (--marker-board) must be a share in [0, 1], got {self.marker_board!r}")
+            fail("marker_board", f"must be a share in [0, 1], got {self.marker_board!r}")
         if not 0 <= self.clutter_spread < float("inf"):
-            raise InputError(f"SynthConfig.clutter_spread (--clutter-spread) must be non-negative and finite, got {self.clutter_spread!r}")
+            fail("clutter_spread", f"must be non-negative and finite, got {self.clutter_spread!r}")
         if not 0.0 <= self.on_top <= 1.0:
-            raise InputError(f"SynthConfig.on_top (--on-top) must be a share in [0, 1], got {self.on_top!r}")
+            fail("on_top", f"must be a share in [0, 1], got {self.on_top!r}")
 
+
+#: The command-line spelling of SynthConfig's fields, for its error messages (``mirefine synth``).
+FLAGS = {name: "--" + name.replace("_", "-") for name in (
+    "size", "spp", "shard_size", "smooth_shading", "auto_exposure", "clutter", "distractors", "table_uv_scale",
+    "marker_board", "clutter_spread", "on_top")}
 
 class SynthGenerator:
     """Generates shards for one target object of a BOP models folder (see the module docstring).

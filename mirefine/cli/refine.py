@@ -1,0 +1,187 @@
+"""Commands that refine: ``demo``, ``refine`` and ``pipeline`` (predict, then refine).
+
+``refine`` and ``pipeline`` share their refinement options (:func:`add_refine_options`); each
+option's default and help come from the settings dataclasses (:class:`SceneRunConfig`,
+:class:`RefineConfig`).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mirefine.cli.options import CheckpointPaths, ConfigFlags, default_of, positive_int
+from mirefine.core.errors import MirefineError
+from mirefine.pipelines.refine_scene import RELATIVE_POSE_SOURCES, SceneRunConfig
+from mirefine.refine.config import RefineConfig
+from mirefine.refine.grouping import STRATEGIES
+from mirefine.render.backends import BACKENDS, BACKEND_NAMES
+
+
+def add_refine_options(p) -> None:
+    """The options of a refinement run through a scene (``refine``, ``pipeline``); the command
+    builds its settings with ``args.run_flags.build(args)`` and ``args.refine_flags.build(args)``."""
+    run, refine = ConfigFlags(SceneRunConfig), ConfigFlags(RefineConfig)
+    p.set_defaults(run_flags=run, refine_flags=refine)
+    p.add_argument("--im-ids", type=int, nargs="+", default=None, help="only these images (default: all)")
+    run.add(p, "views", "--views", type=int)
+    run.add(p, "strategy", "--strategy", choices=STRATEGIES)
+    run.add(p, "seed", "--seed", type=int)
+    p.add_argument("--init", default="pnp", help="'pnp' (default) or a BOP results CSV with initial poses")
+    run.add(p, "relative_poses", "--relative-poses", choices=RELATIVE_POSE_SOURCES,
+            help="camera motion: scene extrinsics, or the object's ground truth (paper protocol)")
+    run.add(p, "rel_noise_rot", "--rel-noise-rot", type=float, metavar="DEG")
+    run.add(p, "rel_noise_trans", "--rel-noise-trans", type=float, metavar="FRAC")
+    refine.add(p, "backend", "--backend", choices=BACKEND_NAMES,
+               help="renderer: " + "; ".join(f"{b.name}, {b.description}" for b in BACKENDS.values()))
+    refine.add(p, "iterations", "--iters", type=int)
+    refine.add(p, "joint_init", "--no-joint-init", invert=True,
+               help="start only from the views' own PnP poses (the paper), not also from the joint multi-view PnP")
+    refine.add(p, "lr_rotation", "--lr-rot", type=float)
+    refine.add(p, "lr_translation", "--lr-trans", type=float)
+    refine.add(p, "render_size", "--crop-size", type=int)
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _refine_outputs(args, scene) -> tuple[Path, Path]:
+    """``refine``'s results CSV and the report beside it, checked before any work: neither may
+    replace an input (the scene's files and images, the predictions, ``--init``)."""
+    from mirefine.core.io import check_output_path
+
+    inputs = [*scene.input_paths(), args.pred if args.pred is not None else scene.path / "pred",
+              None if args.init == "pnp" else args.init, args.models]
+    out = check_output_path(args.output, args.overwrite, inputs=inputs, what="--output")
+    if out.suffix != ".csv":
+        raise MirefineError(f"--output {out}: expected a .csv file name (BOP results format)")
+    return out, check_output_path(out.with_suffix(".json"), args.overwrite, inputs=inputs, what="report")
+
+
+def cmd_refine(args) -> int:
+    from mirefine.core.io import atomic_path
+    from mirefine.data.bop import BopModels, BopScene
+    from mirefine.data.results import write_results
+    from mirefine.pipelines.refine_scene import refine_scene, starting_poses
+
+    models = BopModels(args.models)
+    scene = BopScene(args.scene)
+    out, report_path = _refine_outputs(args, scene)
+    init = None if args.init == "pnp" else starting_poses(args.init, models, scene, args.obj_id, what="--init")
+    if args.command == "refine" and args.checkpoint is not None and not args.group_detect:
+        raise MirefineError("--checkpoint is used only by --group-detect (the multi-view detection); add "
+                            "--group-detect or leave --checkpoint out")
+    config = args.refine_flags.build(args)
+    run = args.run_flags.build(args)
+    detector = None
+    if args.group_detect:
+        from mirefine.nets.checkpoint import BUNDLED_CHECKPOINT, load_network
+        from mirefine.nets.group_detect import GroupDetector
+
+        diameter = models.info_of(args.obj_id).diameter
+        net = load_network(args.checkpoint or BUNDLED_CHECKPOINT, obj_id=args.obj_id)
+        detector = GroupDetector(net, args.obj_id, diameter, scene.load_rgb)
+    t0 = time.perf_counter()
+    estimates, reports = refine_scene(models, scene, args.obj_id, run, config=config, pred_dir=args.pred,
+                                      init_poses=init, group_detector=detector, im_ids=args.im_ids,
+                                      progress=not args.quiet, log=lambda m: print(m, file=sys.stderr))
+    write_results(out, estimates, overwrite=args.overwrite)
+    doc = {"models": str(args.models), "scene": str(args.scene), "obj_id": args.obj_id, "views": run.views,
+           "strategy": run.strategy, "seed": run.seed, "backend": config.backend, "init": args.init,
+           "rel_noise_rot_deg": run.rel_noise_rot, "rel_noise_trans_frac": run.rel_noise_trans,
+           "config": {"backend": config.backend, "iterations": config.iterations, "lr_rotation": config.lr_rotation,
+                      "lr_translation": config.lr_translation, "render_size": config.render_size,
+                      "joint_init": config.joint_init, "group_detect": bool(args.group_detect)},
+           "groups": [r.to_json() for r in reports]}
+    with atomic_path(report_path) as tmp:
+        tmp.write_text(json.dumps(doc, indent=1) + "\n")
+    times = [r.time_s for r in reports]
+    print(f"wrote {out} ({len(estimates)} estimates, {len(reports)} groups) and {report_path}; "
+          f"refinement {np.median(times):.2f} s per group (median), total {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def cmd_pipeline(args) -> int:
+    from mirefine.cli.nets import cmd_predict
+    from mirefine.data.bop import BopScene
+    from mirefine.data.predictions import prediction_path
+
+    scene = BopScene(args.scene)
+    _refine_outputs(args, scene)                     # refuse a bad -o before predicting for minutes
+    pred_dir = args.pred if args.pred is not None else scene.path / "pred"
+    ids = args.im_ids if args.im_ids else scene.im_ids
+    existing = [i for i in ids if prediction_path(pred_dir, i, args.obj_id).exists()]
+    if existing and not args.overwrite:
+        same = ["--models", str(args.models), "--scene", str(args.scene), "--obj-id", str(args.obj_id)]
+        if args.pred is not None:
+            same += ["--pred", str(args.pred)]
+        if not args.no_group_detect:                  # the pipeline's default: the multi-view detection
+            ckpts = args.checkpoint if isinstance(args.checkpoint, (list, tuple)) else [args.checkpoint]
+            same += ["--group-detect"] + (["--checkpoint", *map(str, ckpts)] if args.checkpoint else [])
+        if args.im_ids:
+            same += ["--im-ids", *map(str, args.im_ids)]
+        raise MirefineError(f"{pred_dir} already holds predictions of obj_id {args.obj_id} ({len(existing)} images, "
+                            f"e.g. {prediction_path(pred_dir, existing[0], args.obj_id).name}). To refine them again: "
+                            f"mirefine refine {' '.join(same)} -o OUT.csv (and your --views/--strategy/--seed); "
+                            "to predict anew, pass --overwrite or another --pred folder")
+    pred_args = argparse.Namespace(models=args.models, scene=args.scene, obj_id=args.obj_id, checkpoint=args.checkpoint,
+                                   output=args.pred, overwrite=args.overwrite, quiet=args.quiet, im_ids=args.im_ids)
+    cmd_predict(pred_args)
+    args.group_detect = not args.no_group_detect
+    return cmd_refine(args)
+
+
+def cmd_demo(args) -> int:
+    from mirefine.pipelines.demo import run_demo
+
+    run_demo(args.output, views=args.views, seed=args.seed, overwrite=args.overwrite,
+             config=args.refine_flags.build(args))
+    return 0
+
+
+def add_demo(sub) -> None:
+    from mirefine.pipelines.demo import run_demo
+
+    p = sub.add_parser("demo", help="refine the bundled object from 4 synthetic noisy views; pictures and a table")
+    p.add_argument("-o", "--output", type=Path, default=Path("mirefine-demo"), help="output folder")
+    p.add_argument("--views", type=positive_int, default=default_of(run_demo, "views"))
+    p.add_argument("--seed", type=int, default=default_of(run_demo, "seed"))
+    flags = ConfigFlags(RefineConfig)
+    flags.add(p, "iterations", "--iters", type=int)
+    p.set_defaults(refine_flags=flags)
+    p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    p.set_defaults(func=cmd_demo)
+
+
+def add_refine(sub) -> None:
+    p = sub.add_parser("refine", help="multi-view refinement of one object through a BOP scene")
+    p.add_argument("--models", required=True, type=Path, help="BOP models folder (obj_XXXXXX.ply, models_info.json)")
+    p.add_argument("--scene", required=True, type=Path, help="BOP scene folder (scene_camera.json, ...)")
+    p.add_argument("--obj-id", required=True, type=int)
+    p.add_argument("--pred", type=Path, default=None, help="prediction folder (default SCENE/pred)")
+    add_refine_options(p)
+    p.add_argument("--group-detect", action="store_true",
+                   help="also vote the object's centre from the views' detection heatmaps and offer each view's "
+                        "crop around it to the joint PnP (needs the network: --checkpoint)")
+    p.add_argument("--checkpoint", type=Path, nargs="+", action=CheckpointPaths, default=None,
+                   help="network for --group-detect's crops (default: the bundled one; several: their ensemble)")
+    p.add_argument("-o", "--output", required=True, type=Path, help="results CSV (report beside it as .json)")
+    p.set_defaults(func=cmd_refine)
+
+
+def add_pipeline(sub) -> None:
+    p = sub.add_parser("pipeline", help="predict, then refine (= mirefine predict + mirefine refine)")
+    p.add_argument("--models", required=True, type=Path, help="BOP models folder (obj_XXXXXX.ply, models_info.json)")
+    p.add_argument("--scene", required=True, type=Path, help="BOP scene folder with rgb/ and scene_camera.json")
+    p.add_argument("--obj-id", required=True, type=int)
+    p.add_argument("--checkpoint", type=Path, nargs="+", action=CheckpointPaths, default=None,
+                   help="model.pt of `mirefine train` (default: bundled; several: their ensemble)")
+    p.add_argument("--pred", type=Path, default=None, help="prediction folder (default SCENE/pred)")
+    add_refine_options(p)
+    p.add_argument("--no-group-detect", action="store_true",
+                   help="do not vote the object's centre across the views (multi-view detection)")
+    p.add_argument("-o", "--output", required=True, type=Path, help="results CSV (report beside it as .json)")
+    p.set_defaults(func=cmd_pipeline)
