@@ -1,37 +1,31 @@
 """Autolabeling on the real LM-O frames with a declared split (the paper's autolabel experiment):
 
-    python benchmarks/autolabel_lmo.py --checkpoint checkpoints/lmo.pt --synth data/synth/obj* [--views 4]
+    python -m benchmarks.autolabel_lmo --checkpoint checkpoints/lmo.pt --synth data/synth/obj* [--views 4]
 
 Split A = the first half of the sorted frames, split B = the rest. ``mirefine autolabel`` labels
 split A (predict + multi-view refinement; split A's ground truth gives only the relative camera
 transforms) and fine-tunes on those labels (mixed with the synthetic crops); both networks are
-then evaluated on split B only (``benchmarks/real_lmo.py``'s evaluation). The labels' own
+then evaluated on split B only (``benchmarks.real_lmo``'s evaluation). The labels' own
 accuracy on split A is scored too (evaluation only: nothing trains on that score).
 
-``--label-split B`` swaps the halves (label B, evaluate A); ``benchmarks/autolabel_folds.py``
+``--label-split B`` swaps the halves (label B, evaluate A); ``benchmarks.autolabel_folds``
 combines the two runs into figures over every frame, each scored by the network that never saw
 its labels.
 """
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-from benchmarks.common import (  # noqa: E402
-    NAMES,
-    add_lmo_arguments,
-    environment,
-    success_rate,
-    write_json,
-)
-from benchmarks.real_lmo import RUNS, evaluate, mean_row, print_table  # noqa: E402
+from benchmarks.common import NAMES, RESULTS, add_lmo_arguments, write_json
+from benchmarks.real_lmo import print_table
+from mirefine.core.environment import environment
+from mirefine.eval.metrics import success_rate
+from mirefine.eval.tables import RUNS, mean_row
+from mirefine.pipelines.autolabel import AutolabelConfig
 
 
 def keep_rule_table(candidates: list, scene, models, views: int) -> dict:
@@ -54,20 +48,20 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_lmo_arguments(ap)
     ap.add_argument("--synth", type=Path, nargs="*", default=[], help="synthetic crop folders mixed into fine-tuning")
-    ap.add_argument("--views", type=int, default=4)
-    ap.add_argument("--steps", type=int, default=600)
+    ap.add_argument("--views", type=int, default=AutolabelConfig.views)
+    ap.add_argument("--steps", type=int, default=AutolabelConfig.steps)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--pred-cache", type=Path, default=None,
-                    help="the synthetic-only network's predictions, kept by benchmarks/real_lmo.py --pred-cache")
+                    help="the synthetic-only network's predictions, kept by benchmarks.real_lmo --pred-cache")
     ap.add_argument("--work", type=Path, default=None, help="keep the autolabel run here (default: a temporary folder)")
     ap.add_argument("--label-split", choices=("A", "B"), default="A",
                     help="the half that is autolabeled and fine-tuned on (default A, the declared split); the other "
                          "half is the one evaluated. B swaps the roles, so that two runs evaluate every frame once, "
-                         "each with a network that never saw its labels (benchmarks/autolabel_folds.py "
+                         "each with a network that never saw its labels (benchmarks.autolabel_folds "
                          "combines the two)")
     ap.add_argument("--runs", nargs="+", default=None, choices=RUNS,
                     help="evaluate only these columns (default all; PnP and the per-object statistics always)")
-    ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "autolabel_lmo.json")
+    ap.add_argument("--out", type=Path, default=RESULTS / "autolabel_lmo.json")
     args = ap.parse_args()
     if isinstance(args.checkpoint, list):
         ap.error("--checkpoint: autolabeling fine-tunes one network; give one checkpoint, not an ensemble")
@@ -77,7 +71,8 @@ def main() -> None:
     torch.set_num_threads(1)
     from mirefine.core.errors import InputError
     from mirefine.data.bop import BopModels, BopScene
-    from mirefine.pipelines.autolabel import AutolabelConfig, autolabel, declared_split
+    from mirefine.pipelines.autolabel import autolabel, declared_split, kept_run
+    from mirefine.pipelines.real_frames import evaluate_real_frames
 
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")
@@ -88,12 +83,8 @@ def main() -> None:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         work = args.work or Path(tmp) / "autolabel"
-        if (work / "autolabel.json").is_file():          # a finished run kept with --work: evaluate it again
-            doc = json.loads((work / "autolabel.json").read_text())
-            if sorted(int(i) for i in doc.get("im_ids", [])) != sorted(labeled):
-                raise SystemExit(f"{work / 'autolabel.json'}: that run labeled frames {sorted(doc.get('im_ids', []))[:6]}..., "
-                                 f"not split {args.label_split}'s {sorted(labeled)[:6]}...; scoring it on split {other} "
-                                 "would score frames it trained on. Use another --work folder")
+        doc = kept_run(work, labeled, args.label_split, other)
+        if doc is not None:                             # a finished run kept with --work: evaluate it again
             print(f"re-using the autolabel run in {work}")
         else:
             try:
@@ -102,8 +93,8 @@ def main() -> None:
                                 relative_poses="gt", train_threads=os.cpu_count())
             except InputError as exc:                 # e.g. no label kept: say so, score the network as it is
                 print(f"autolabel produced no fine-tuned network: {exc}")
-                before = evaluate(models, scene, args.checkpoint, args.objects, args.seeds, im_ids=held_out,
-                                  runs=args.runs)
+                before = evaluate_real_frames(models, scene, args.checkpoint, args.objects, args.seeds,
+                                              im_ids=held_out, runs=args.runs)
                 print_table(before, f"split {other} ({len(held_out)} frames): synthetic-only network {args.checkpoint}")
                 write_json(args.out, {"benchmark": "autolabel_lmo", "checkpoint": str(args.checkpoint),
                                       "labeled_frames": labeled, "evaluated_frames": held_out,
@@ -122,9 +113,9 @@ def main() -> None:
                                 "correct_of_labeled": success_rate(poses, gts, model, models.info[o].is_symmetric,
                                                                    set(poses)) if poses else None}
         keep_rule = keep_rule_table(doc.get("candidates", []), scene, models, args.views)
-        before = evaluate(models, scene, args.checkpoint, args.objects, args.seeds, im_ids=held_out,
+        before = evaluate_real_frames(models, scene, args.checkpoint, args.objects, args.seeds, im_ids=held_out,
                           pred_cache=args.pred_cache, runs=args.runs)
-        after = evaluate(models, scene, work / "train" / "model.pt", args.objects, args.seeds, im_ids=held_out,
+        after = evaluate_real_frames(models, scene, work / "train" / "model.pt", args.objects, args.seeds, im_ids=held_out,
                          runs=args.runs)
     print_table(before, f"split {other} ({len(held_out)} frames): synthetic-only network {args.checkpoint}")
     print_table(after, f"split {other} ({len(held_out)} frames): fine-tuned on split {args.label_split}'s autolabels")

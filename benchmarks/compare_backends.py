@@ -1,6 +1,6 @@
 """Mitsuba vs the PyTorch soft-rasterizer baseline on the same refinement problems.
 
-    python benchmarks/compare_backends.py [--trials 3] [--objects ...] [--out benchmarks/results/compare_backends.json]
+    python -m benchmarks.compare_backends [--trials 3] [--objects ...] [--out benchmarks/results/compare_backends.json]
 
 The synthetic groups of benchmarks/refine.py (the LM-O meshes, seeded corruption, 4 views per
 trial refined as 4 x 1, 2 x 2 and 1 x 4), refined with each backend through the same loss,
@@ -21,9 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-from benchmarks.common import default_lmo, write_json  # noqa: E402
+from benchmarks.common import RESULTS, default_lmo, write_json
 
 OBJECTS = [1, 5, 6, 8, 9, 10, 11, 12]
 
@@ -89,7 +87,7 @@ def main() -> None:
     ap.add_argument("--lmo", type=Path, default=default_lmo())
     ap.add_argument("--trials", type=int, default=3)
     ap.add_argument("--objects", type=int, nargs="+", default=OBJECTS)
-    ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "compare_backends.json")
+    ap.add_argument("--out", type=Path, default=RESULTS / "compare_backends.json")
     ap.add_argument("--worker", choices=["mitsuba", "softras"], help=argparse.SUPPRESS)
     ap.add_argument("--worker-out", type=Path, help=argparse.SUPPRESS)
     args = ap.parse_args()

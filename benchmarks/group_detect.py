@@ -1,32 +1,29 @@
 """How often the multi-view detection vote finds the object, against each view's own detector, on
-real LM-O predictions kept by ``benchmarks/real_lmo.py --pred-cache DIR`` (which hold the heatmaps):
+real LM-O predictions kept by ``benchmarks.real_lmo --pred-cache DIR`` (which hold the heatmaps):
 
-    python benchmarks/group_detect.py --pred-cache data/pred_cache [--objects ...] [--seeds 0 1 2]
+    python -m benchmarks.group_detect --pred-cache data/pred_cache [--objects ...] [--seeds 0 1 2]
 
 Groups of ``--views`` random views (the refiner's grouping; relative cameras from the object's
 ground truth, as in the paper). A view is a **hit** when the object's centre as the method places
 it projects within a quarter of the projected diameter of the true centre's projection. Columns:
 ``winner`` (the detector's chosen box's centre), ``any candidate`` (the winner or one of the kept
 candidates), ``vote`` (the voted 3D centre; it must also have the depth within 20%), ``any centre``
-(one of the ``GroupDetectConfig.hypotheses`` voted centres; ``--group-set hypotheses=3``). No
+(one of the ``GroupDetectConfig.hypotheses`` voted centres; ``--group-hypotheses 3``). No
 network runs: the vote uses the heatmaps only.
 """
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-from benchmarks.common import (  # noqa: E402
+from benchmarks.common import (
     NAMES,
+    RESULTS,
     add_cached_group_arguments,
-    add_group_detect_arguments,
-    group_detect_config_from,
+    add_group_detect_options,
     write_json,
 )
 
@@ -34,8 +31,8 @@ from benchmarks.common import (  # noqa: E402
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_cached_group_arguments(ap)
-    add_group_detect_arguments(ap)
-    ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "group_detect.json")
+    group_flags = add_group_detect_options(ap)
+    ap.add_argument("--out", type=Path, default=RESULTS / "group_detect.json")
     args = ap.parse_args()
 
     from dataclasses import asdict
@@ -47,7 +44,7 @@ def main() -> None:
     from mirefine.nets.group_detect import vote_centers
     from mirefine.refine.grouping import group_views
 
-    config = group_detect_config_from(args)
+    config = group_flags.build(args)
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")
     table, t0, seconds = {}, time.perf_counter(), []
@@ -56,7 +53,7 @@ def main() -> None:
         gts = scene.gt_of(o)
         frames = [i for i in sorted(gts) if prediction_path(args.pred_cache, i, o).is_file()]
         if not frames:
-            raise InputError(f"{args.pred_cache}: no prediction of obj_id {o}; run benchmarks/real_lmo.py --pred-cache")
+            raise InputError(f"{args.pred_cache}: no prediction of obj_id {o}; run benchmarks.real_lmo --pred-cache")
         preds = {i: read_prediction(prediction_path(args.pred_cache, i, o), scene.image_size) for i in frames}
         if any(p.detect_prob is None for p in preds.values()):
             raise InputError(f"{args.pred_cache}: prediction files without detect_prob (made before heatmaps were kept)")

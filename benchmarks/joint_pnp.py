@@ -1,7 +1,7 @@
 """The joint multi-view PnP alone (no rendering, no refinement) against each view's own PnP, on
-real LM-O predictions kept by ``benchmarks/real_lmo.py --pred-cache DIR``:
+real LM-O predictions kept by ``benchmarks.real_lmo --pred-cache DIR``:
 
-    python benchmarks/joint_pnp.py --pred-cache data/pred_cache [--objects ...] [--seeds 0 1 2]
+    python -m benchmarks.joint_pnp --pred-cache data/pred_cache [--objects ...] [--seeds 0 1 2]
 
 Groups of ``--views`` random views (the refiner's grouping, relative cameras from the object's
 ground truth as in the paper); ADD(-S) < 10% of the diameter over all annotated instances.
@@ -15,23 +15,20 @@ PnP once more, as the refiner does: ``RefineConfig.recrop``; this is the refiner
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-from benchmarks.common import (  # noqa: E402
+from benchmarks.common import (
     NAMES,
+    RESULTS,
     add_cached_group_arguments,
-    add_group_detect_arguments,
-    group_detect_config_from,
-    success_rate,
+    add_group_detect_options,
     write_json,
 )
+from mirefine.eval.metrics import success_rate
 
 
 def main() -> None:
@@ -41,8 +38,8 @@ def main() -> None:
     ap.add_argument("--max-points", type=int, default=None, help="MultiViewPnPConfig.max_points_per_view")
     ap.add_argument("--checkpoint", type=Path, default=None, help="network for the group crops (default: bundled)")
     ap.add_argument("--no-group", action="store_true", help="leave out the joint+group columns")
-    add_group_detect_arguments(ap)
-    ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "joint_pnp.json")
+    group_flags = add_group_detect_options(ap)
+    ap.add_argument("--out", type=Path, default=RESULTS / "joint_pnp.json")
     args = ap.parse_args()
 
     from mirefine.core.errors import InputError
@@ -69,14 +66,14 @@ def main() -> None:
     scene = BopScene(args.lmo / "test" / "000002")
     table, t0 = {}, time.perf_counter()
     net = None if args.no_group else load_network(args.checkpoint or BUNDLED_CHECKPOINT)
-    group_config = group_detect_config_from(args)
+    group_config = group_flags.build(args)
     columns = ["joint", "joint+cand"] + ([] if args.no_group else ["joint+group", "joint+group+recrop"])
     for o in args.objects:
         info, model = models.info[o], models.load(o)
         gts = scene.gt_of(o)
         frames = [i for i in sorted(gts) if prediction_path(args.pred_cache, i, o).is_file()]
         if not frames:
-            raise InputError(f"{args.pred_cache}: no prediction of obj_id {o}; run benchmarks/real_lmo.py --pred-cache")
+            raise InputError(f"{args.pred_cache}: no prediction of obj_id {o}; run benchmarks.real_lmo --pred-cache")
         preds = {i: read_prediction(prediction_path(args.pred_cache, i, o), scene.image_size) for i in frames}
         own = {}
         for i in frames:

@@ -1,7 +1,7 @@
 """Refinement benchmark on the 8 LM-O meshes: success rate of PnP only and after refinement with
 N = 1, 2, 4 views, median errors, time per refinement (a table like the paper's LineMOD table).
 
-    python benchmarks/refine.py [--trials 10] [--objects 1 5 6 8 9 10 11 12] [--out benchmarks/results/refine.json]
+    python -m benchmarks.refine [--trials 10] [--objects 1 5 6 8 9 10 11 12] [--out benchmarks/results/refine.json]
 
 Each trial is a seeded synthetic group of 4 views of one object (cameras 600-1000 mm away, LM-O's
 intrinsics, truth rendered with the full mesh, predictions corrupted like a network's: noise,
@@ -17,15 +17,13 @@ from __future__ import annotations
 import argparse
 import os
 import resource
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-from benchmarks.common import NAMES, default_lmo, environment, write_json  # noqa: E402
+from benchmarks.common import NAMES, RESULTS, default_lmo, write_json
+from mirefine.core.environment import environment
 
 SYMMETRIC = {10, 11}
 
@@ -36,7 +34,7 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=10)
     ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "refine.json")
+    ap.add_argument("--out", type=Path, default=RESULTS / "refine.json")
     args = ap.parse_args()
 
     import torch

@@ -1,7 +1,7 @@
 """Refinement on the real LM-O frames (scene 2, 50 images) with network-like predictions made
 from the ground truth: the paper's Occlusion protocol without a network.
 
-    python benchmarks/refine_lmo.py [--objects 1 5 6 8 9 10 11 12] [--out benchmarks/results/refine_lmo.json]
+    python -m benchmarks.refine_lmo [--objects 1 5 6 8 9 10 11 12] [--out benchmarks/results/refine_lmo.json]
 
 For every object: the visible NOCS and mask of each frame are rendered from its ground truth
 with the occlusions between the scene's modelled objects (``mirefine render-gt``), then
@@ -16,16 +16,15 @@ occlusions; it says nothing about a network's real-image predictions (issue 6's 
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-from benchmarks.common import NAMES, default_lmo, pnp_poses, success_rate, write_json  # noqa: E402
+from benchmarks.common import NAMES, RESULTS, default_lmo, write_json
+from mirefine.eval.metrics import success_rate
+from mirefine.pipelines.real_frames import pnp_poses
 
 RUNS = [("DR1", 1, "random"), ("DR2", 2, "random"), ("DR4", 4, "random"), ("DR4c", 4, "closest"), ("DR4f", 4, "furthest")]
 
@@ -35,20 +34,19 @@ def main() -> None:
     ap.add_argument("--lmo", type=Path, default=default_lmo())
     ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "refine_lmo.json")
+    ap.add_argument("--out", type=Path, default=RESULTS / "refine_lmo.json")
     args = ap.parse_args()
 
     import torch
 
     torch.set_num_threads(1)
     from mirefine.data.bop import BopModels, BopScene
-    from mirefine.data.predictions import prediction_path, write_prediction
     from mirefine.models.symmetry import symmetries_for
     from mirefine.pipelines.refine_scene import SceneRunConfig, refine_scene
     from mirefine.refine.config import RefineConfig
     from mirefine.refine.refiner import MultiViewRefiner
-    from mirefine.synth.render_gt import render_scene_gt
-    from mirefine.synth.scenarios import Corruption, corrupt, in_symmetric_frame
+    from mirefine.synth.corrupted_gt import corrupted_gt_predictions
+    from mirefine.synth.scenarios import Corruption
 
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")
@@ -58,18 +56,7 @@ def main() -> None:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         gt_dir, pred_dir = Path(tmp) / "gt", Path(tmp) / "pred"
-        render_scene_gt(models, scene, gt_dir)
-        rng = np.random.default_rng(args.seed)
-        for f in sorted(gt_dir.glob("*.npz")):
-            im_id, obj_id = (int(x) for x in f.stem.split("_"))
-            data = np.load(f)
-            nocs, mask = data["nocs"], data["mask"]
-            syms = symmetries_for(models.info[obj_id], config.symmetry_steps)
-            model = models.load(obj_id)
-            if syms is not None and rng.random() < 0.5:
-                nocs = in_symmetric_frame(model, nocs, mask, syms[int(rng.integers(1, len(syms)))])
-            p_nocs, p_mask = corrupt(model, nocs, mask, corruption, rng)
-            write_prediction(prediction_path(pred_dir, im_id, obj_id), p_nocs, p_mask)
+        corrupted_gt_predictions(models, scene, gt_dir, pred_dir, corruption, seed=args.seed)
         for obj_id in args.objects:
             info = models.info[obj_id]
             model = models.load(obj_id)

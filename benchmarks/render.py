@@ -1,6 +1,6 @@
 """Renderer benchmark: forward and forward+backward time per call, 1/2/4/8 views, 128x128.
 
-    python benchmarks/render.py [--repeats 30] [--out benchmarks/results/render.json]
+    python -m benchmarks.render [--repeats 30] [--out benchmarks/results/render.json]
 
 Measures, for the bundled ~1000-face model: the first call (kernel compile, with Dr.Jit's
 on-disk cache as it is, and once cold in a fresh process with an empty cache), and the steady
@@ -21,8 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+from benchmarks.common import REPO, RESULTS, write_json
 
 
 def make_case(rng, model, views, size):
@@ -54,7 +53,7 @@ def time_calls(renderer, model, views, size, repeats, backward, rng):
 
 def cold_first_call(views: int, size: int) -> float:
     """First forward+backward in a fresh process whose Dr.Jit kernel cache is empty (ms)."""
-    code = (f"import sys, time, torch; sys.path.insert(0, {str(REPO)!r}); torch.set_num_threads(1)\n"
+    code = ("import time, torch; torch.set_num_threads(1)\n"
             "from benchmarks.render import make_case\n"
             "import numpy as np\n"
             "from mirefine.models import default_model\nfrom mirefine.render import MitsubaRenderer\n"
@@ -64,7 +63,7 @@ def cold_first_call(views: int, size: int) -> float:
             "o = r.render(T, cams); o.nocs.sum().backward(); print(1e3 * (time.perf_counter() - t0))\n")
     with tempfile.TemporaryDirectory() as home:
         done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                              env={**os.environ, "HOME": home}, timeout=600)
+                              env={**os.environ, "HOME": home}, timeout=600, cwd=REPO)
     if done.returncode != 0:
         raise RuntimeError(done.stderr)
     return float(done.stdout.strip().splitlines()[-1])
@@ -76,7 +75,7 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--views", type=int, nargs="+", default=[1, 2, 4, 8])
     ap.add_argument("--no-cold", action="store_true", help="skip the cold-cache subprocess measurement")
-    ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "render.json")
+    ap.add_argument("--out", type=Path, default=RESULTS / "render.json")
     args = ap.parse_args()
 
     import torch
@@ -119,7 +118,7 @@ def main() -> None:
         verdict = "meets" if four["forward_backward_ms_median"] <= 25.0 else "MISSES"
         print(f"target: 4-view forward+backward <= 25 ms in steady state: {verdict} "
               f"({four['forward_backward_ms_median']:.1f} ms)")
-    from benchmarks.common import environment, write_json
+    from mirefine.core.environment import environment
 
     result = {"benchmark": "render", "model": model.name, "faces": int(len(model.faces)), "size": args.size,
               "repeats": args.repeats, "torch_threads": 1, "environment": environment(),

@@ -1,4 +1,4 @@
-"""Two-fold autolabeling's combination (benchmarks/autolabel_folds.py): instance-weighted rates,
+"""Two-fold autolabeling's combination (:mod:`mirefine.eval.tables`, ``python -m benchmarks.autolabel_folds``): instance-weighted rates,
 detected-only rates weighted by the detected instances, and the checks that the two results are
 the two folds of one experiment."""
 from __future__ import annotations
@@ -10,11 +10,10 @@ from pathlib import Path
 
 import pytest
 
+from mirefine.core.errors import InputError
+from mirefine.eval.tables import check_folds, combine_folds, mean_row
+
 REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-from benchmarks.autolabel_folds import check_folds, combine_tables  # noqa: E402
-from benchmarks.real_lmo import mean_row  # noqa: E402
-from mirefine.core.errors import InputError  # noqa: E402
 
 
 def row(frames, recall, dr4, dr4_det, pnp=0.0):
@@ -31,7 +30,7 @@ def test_rates_are_weighted_by_instances_and_detected_only_by_detections():
     # 10 instances at 50% DR4 and 30 at 10%: 4 of 40 = 20% (not the 30% of a plain mean)
     first = {"1": row(10, 40.0, 50.0, 100.0)}        # 4 detected, all right
     second = {"1": row(30, 20.0, 10.0, 50.0)}        # 6 detected, 3 right
-    t = combine_tables(first, second)
+    t = combine_folds(first, second)
     assert t[1]["frames"] == 40
     assert t[1]["DR4"] == pytest.approx((0.5 * 10 + 0.1 * 30) / 40 * 100)
     assert t[1]["recall"] == pytest.approx(10 / 40 * 100)
@@ -40,7 +39,7 @@ def test_rates_are_weighted_by_instances_and_detected_only_by_detections():
 
 
 def test_an_object_in_one_half_only_keeps_its_rates_and_the_mean_is_over_objects():
-    t = combine_tables({"1": row(10, 40.0, 50.0, 100.0)}, {"1": row(10, 40.0, 30.0, 50.0),
+    t = combine_folds({"1": row(10, 40.0, 50.0, 100.0)}, {"1": row(10, 40.0, 30.0, 50.0),
                                                             "5": row(5, 0.0, 0.0, 0.0)})
     assert t[5]["DR4"] == 0.0 and t[5]["DR4_detected"] == 0.0       # nothing detected: 0, not a division by 0
     assert mean_row(t)["DR4"] == pytest.approx((40.0 + 0.0) / 2)
@@ -66,8 +65,8 @@ def test_the_script_writes_the_combined_json(tmp_path):
     (tmp_path / "a.json").write_text(json.dumps(a))
     (tmp_path / "b.json").write_text(json.dumps(b))
     out = tmp_path / "folds.json"
-    res = subprocess.run([sys.executable, str(REPO / "benchmarks" / "autolabel_folds.py"), str(tmp_path / "a.json"),
-                          str(tmp_path / "b.json"), "--out", str(out)], capture_output=True, text=True)
+    res = subprocess.run([sys.executable, "-m", "benchmarks.autolabel_folds", str(tmp_path / "a.json"),
+                          str(tmp_path / "b.json"), "--out", str(out)], capture_output=True, text=True, cwd=REPO)
     assert res.returncode == 0, res.stderr
     doc = json.loads(out.read_text())
     assert doc["mean_before"]["DR4"] == pytest.approx(20.0)
@@ -85,9 +84,9 @@ def test_autolabel_benchmark_refuses_a_work_folder_labeled_on_the_other_split(lm
     work = tmp_path / "al_A"
     work.mkdir()
     (work / "autolabel.json").write_text(json.dumps({"im_ids": split_a}))
-    done = subprocess.run([sys.executable, str(REPO / "benchmarks" / "autolabel_lmo.py"), "--lmo", str(lmo_dir),
+    done = subprocess.run([sys.executable, "-m", "benchmarks.autolabel_lmo", "--lmo", str(lmo_dir),
                            "--checkpoint", str(REPO / "checkpoints" / "lmo.pt"), "--work", str(work),
                            "--label-split", "B", "--out", str(tmp_path / "out.json")],
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=300, cwd=REPO)
     assert done.returncode != 0 and "would score frames it trained on" in done.stderr, done.stderr[-2000:]
     assert not (tmp_path / "out.json").exists()

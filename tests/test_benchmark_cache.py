@@ -1,19 +1,19 @@
-"""The real-frame benchmark's prediction cache: keyed on the checkpoint, the predict settings and
-the library versions whose arithmetic the predictions depend on; any other cache is refused."""
+"""The real-frame evaluation's prediction cache (:mod:`mirefine.pipelines.real_frames`): keyed on the
+checkpoint, the predict settings and the library versions whose arithmetic the predictions depend
+on; any other cache is refused."""
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 
+from mirefine.core.environment import library_versions
+from mirefine.core.errors import InputError
+from mirefine.pipelines.real_frames import evaluate_real_frames as evaluate
+
 REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-from benchmarks.common import library_versions  # noqa: E402
-from benchmarks.real_lmo import evaluate  # noqa: E402
-from mirefine.core.errors import InputError  # noqa: E402
 
 CHECKPOINT = REPO / "checkpoints" / "lmo.pt"
 NO_FRAMES = SimpleNamespace(im_ids=[])            # no object is evaluated: only the cache's stamp is checked
@@ -51,10 +51,14 @@ def test_a_cache_made_with_other_library_versions_is_refused(tmp_path, edit):
 def test_predict_arguments_parse_crop_variants_and_name_a_bad_one():
     import argparse
 
-    from benchmarks.common import add_predict_arguments, predict_config_from
+    from mirefine.cli.nets import add_predict_options
 
     ap = argparse.ArgumentParser()
-    add_predict_arguments(ap)
+    add_predict_options(ap)
+
+    def predict_config_from(args):
+        return args.predict_flags.build(args)
+
     assert predict_config_from(ap.parse_args([])).crop_variants == ()
     cfg = predict_config_from(ap.parse_args(["--crop-variants", "0.87,0,0", "1,0.07,-0.07"]))
     assert cfg.crop_variants == ((0.87, 0.0, 0.0), (1.0, 0.07, -0.07))

@@ -1,14 +1,10 @@
-"""The domain-gap benchmark's scoring: with an oracle network on a generated scene, every
+"""The domain-gap scoring (:mod:`mirefine.eval.domain_gap`): with an oracle network on a generated scene, every
 ground-truth crop must score a near-perfect mask, a small NOCS error and a PnP success."""
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from benchmarks.domain_gap import nocs_twins, real_rows, summarize  # noqa: E402
+from mirefine.eval.domain_gap import nocs_twins, real_rows, summarize
 
 
 def test_ground_truth_crops_score_perfectly_with_an_oracle(tmp_path, default_model, rgb_scene_writer, oracle_net):

@@ -1,6 +1,5 @@
 """Network ensembles: probabilities averaged exactly, a drop-in for one network, checkpoints that
 cannot be combined refused with both named, inference only."""
-import sys
 from dataclasses import asdict
 from pathlib import Path
 
@@ -94,14 +93,14 @@ def test_an_ensemble_is_for_inference_only(ckpts):
     assert ens.eval() is ens and not ens.training
 
 
-def test_benchmark_checkpoint_argument_one_path_or_an_ensemble():
+def test_checkpoint_argument_one_path_or_an_ensemble():
     import argparse
 
-    sys.path.insert(0, str(REPO))
-    from benchmarks.common import add_lmo_arguments, checkpoint_label
+    from mirefine.cli.options import CheckpointPaths
+    from mirefine.nets.checkpoint import checkpoint_label
 
     ap = argparse.ArgumentParser()
-    add_lmo_arguments(ap)
+    ap.add_argument("--checkpoint", type=Path, nargs="+", action=CheckpointPaths)
     one = ap.parse_args(["--checkpoint", "a.pt"]).checkpoint
     two = ap.parse_args(["--checkpoint", "a.pt", "b.pt"]).checkpoint
     assert one == Path("a.pt") and two == [Path("a.pt"), Path("b.pt")]

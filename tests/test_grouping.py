@@ -4,7 +4,7 @@ import pytest
 
 from mirefine.core.errors import InputError
 from mirefine.core.geometry import look_at
-from mirefine.core.rotations import rotation_angle_deg
+from mirefine.eval.metrics import rotation_error_deg
 from mirefine.refine.grouping import group_views, viewing_directions
 from mirefine.refine.noise import perturb_extrinsics
 
@@ -53,6 +53,6 @@ def test_noise_statistics_and_reference_kept():
     # the object's centre moves by the translation noise only (rotation is about the centre)
     moved = np.array([(n @ np.r_[centre, 1])[:3] - (t @ np.r_[centre, 1])[:3] for n, t in zip(noisy[1:], T[1:])])
     assert moved.std(0) == pytest.approx(np.full(3, 0.10 * 100.0 / 3), rel=0.1)
-    angles = np.array([rotation_angle_deg(n[:3, :3], t[:3, :3]) for n, t in zip(noisy[1:], T[1:])])
+    angles = np.array([rotation_error_deg(n[:3, :3], t[:3, :3]) for n, t in zip(noisy[1:], T[1:])])
     # three N(0, 5 deg) axis angles: the total angle's RMS is about 5 sqrt(3) deg
     assert np.sqrt((angles ** 2).mean()) == pytest.approx(5.0 * np.sqrt(3), rel=0.1)

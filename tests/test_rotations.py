@@ -10,9 +10,9 @@ from mirefine.core.rotations import (
     perturb_rotation,
     random_rotation,
     rotation_6d_to_matrix,
-    rotation_angle_deg,
 )
 from mirefine.core.threads import torch_threads
+from mirefine.eval.metrics import rotation_error_deg
 
 
 def test_6d_round_trip_and_orthonormality(rng):
@@ -31,8 +31,8 @@ def test_6d_gradcheck(rng):
 
 
 def test_angles(rng):
-    assert rotation_angle_deg(np.eye(3), axis_angle_to_matrix([0, 0, np.radians(40)])) == pytest.approx(40)
-    assert rotation_angle_deg(np.eye(3), perturb_rotation(rng, 10.0)) == pytest.approx(10.0)
+    assert rotation_error_deg(np.eye(3), axis_angle_to_matrix([0, 0, np.radians(40)])) == pytest.approx(40)
+    assert rotation_error_deg(np.eye(3), perturb_rotation(rng, 10.0)) == pytest.approx(10.0)
     Rz = euler_xyz_to_matrix([0, 0, np.radians(30)])
     np.testing.assert_allclose(Rz, axis_angle_to_matrix([0, 0, np.radians(30)]), atol=1e-12)
 

@@ -4,7 +4,13 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from mirefine.cli.options import CheckpointPaths, ConfigFlags, default_of, non_negative, positive_int
+from mirefine.cli.options import (
+    CheckpointPaths,
+    ConfigFlags,
+    default_of,
+    non_negative,
+    positive_int,
+)
 from mirefine.core.errors import MirefineError
 
 
@@ -41,6 +47,30 @@ def cmd_train(args) -> int:
     return 0
 
 
+def crop_variants(values) -> tuple:
+    """``--crop-variants`` as ``PredictConfig.crop_variants``: ``SCALE,DX,DY`` words as triples."""
+    from mirefine.core.errors import InputError
+
+    try:
+        return tuple(tuple(float(x) for x in v.split(",")) for v in values)
+    except ValueError:
+        raise InputError(f"--crop-variants takes SCALE,DX,DY triples of numbers, got {values}") from None
+
+
+def add_predict_options(p) -> None:
+    """The prediction settings a run may change (``PredictConfig``); the command builds them with
+    ``args.predict_flags.build(args)``."""
+    from mirefine.nets.inference import PredictConfig
+
+    flags = ConfigFlags(PredictConfig)
+    p.set_defaults(predict_flags=flags)
+    flags.add(p, "mask_threshold", "--mask-threshold", type=float)
+    flags.add(p, "input_noise", "--input-noise", type=float)
+    flags.add(p, "crop_variants", "--crop-variants", nargs="*", metavar="SCALE,DX,DY", convert=crop_variants,
+              help="test-time crop variants: each SCALE,DX,DY one more crop, its side SCALE times the crop's and "
+                   "its centre moved by (DX, DY) crop sides, averaged in")
+
+
 def cmd_predict(args) -> int:
     from mirefine.core.io import check_output_dir
     from mirefine.data.bop import BopModels, BopScene
@@ -51,8 +81,9 @@ def cmd_predict(args) -> int:
     scene = BopScene(args.scene)
     if args.output is not None:
         check_output_dir(args.output, inputs=[*scene.input_paths(), models.path], what="-o/--output")
-    records = predict_scene(scene, args.obj_id, args.checkpoint, args.output, overwrite=args.overwrite,
-                            progress=not args.quiet, model=models.load(args.obj_id), im_ids=args.im_ids)
+    records = predict_scene(scene, args.obj_id, args.checkpoint, args.output, cfg=args.predict_flags.build(args),
+                            overwrite=args.overwrite, progress=not args.quiet, model=models.load(args.obj_id),
+                            im_ids=args.im_ids)
     found = sum(r["box"] is not None for r in records)
     print(f"predicted obj {args.obj_id} in {len(records)} images ({found} detected) -> "
           f"{args.output or scene.path / 'pred'}")
@@ -189,4 +220,5 @@ def add_predict(sub) -> None:
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("-o", "--output", type=Path, default=None, help="prediction folder (default SCENE/pred)")
+    add_predict_options(p)
     p.set_defaults(func=cmd_predict)

@@ -151,10 +151,14 @@ class ConfigFlags:
         self.cls = cls
         self.docs = field_docs(cls)
         self.flags: dict[str, tuple] = {}          # field -> (flag, dest, inverted)
+        self.converts: dict = {}
 
-    def add(self, parser, field: str, flag: str, *, help: str | None = None, invert: bool = False, **kwargs):
+    def add(self, parser, field: str, flag: str, *, help: str | None = None, invert: bool = False, convert=None,
+            **kwargs):
         """Add ``flag`` for ``field``. ``invert``: a ``--no-...`` switch that sets a boolean field
-        to False. Other keyword arguments go to ``add_argument`` (``type``, ``nargs``, ...)."""
+        to False; ``convert``: turns the parsed value into the field's (it may raise
+        :class:`mirefine.core.errors.InputError` naming the flag). Other keyword arguments go to
+        ``add_argument`` (``type``, ``nargs``, ...)."""
         default = default_of(self.cls, field)
         text = help if help is not None else first_sentence(self.docs.get(field, ""))
         dest = flag.lstrip("-").replace("-", "_")
@@ -166,6 +170,17 @@ class ConfigFlags:
             parser.add_argument(flag, dest=dest, default=default, help=f"{text} (default: {_shown(default)})".strip(),
                                 **kwargs)
         self.flags[field] = (flag, dest, invert)
+        if convert is not None:
+            self.converts[field] = convert
+
+    def add_all(self, parser, prefix: str, exclude=()) -> None:
+        """A flag ``prefix`` + the field's name with dashes for every number or string field, e.g.
+        ``--group-hypotheses`` for ``GroupDetectConfig.hypotheses`` with ``prefix="--group-"``."""
+        for f in dataclasses.fields(self.cls):
+            default = default_of(self.cls, f.name)
+            if f.name in exclude or isinstance(default, bool) or not isinstance(default, (int, float, str)):
+                continue
+            self.add(parser, f.name, prefix + f.name.replace("_", "-"), type=type(default))
 
     def values(self, args) -> dict:
         """The fields' values in ``args`` (tuples for several values, as the dataclasses hold them)."""
@@ -174,6 +189,8 @@ class ConfigFlags:
             value = getattr(args, dest)
             if invert:
                 value = not value
+            elif field in self.converts:
+                value = self.converts[field](value)
             elif isinstance(value, list):
                 value = tuple(value)
             out[field] = value

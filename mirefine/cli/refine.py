@@ -14,12 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
+from mirefine.cli.nets import add_predict_options
 from mirefine.cli.options import CheckpointPaths, ConfigFlags, default_of, positive_int
 from mirefine.core.errors import MirefineError
 from mirefine.pipelines.refine_scene import RELATIVE_POSE_SOURCES, SceneRunConfig
 from mirefine.refine.config import RefineConfig
 from mirefine.refine.grouping import STRATEGIES
-from mirefine.render.backends import BACKENDS, BACKEND_NAMES
+from mirefine.render.backends import BACKEND_NAMES, BACKENDS
 
 
 def add_refine_options(p) -> None:
@@ -83,7 +84,8 @@ def cmd_refine(args) -> int:
 
         diameter = models.info_of(args.obj_id).diameter
         net = load_network(args.checkpoint or BUNDLED_CHECKPOINT, obj_id=args.obj_id)
-        detector = GroupDetector(net, args.obj_id, diameter, scene.load_rgb)
+        predict = args.predict_flags.build(args) if hasattr(args, "predict_flags") else None
+        detector = GroupDetector(net, args.obj_id, diameter, scene.load_rgb, predict_config=predict)
     t0 = time.perf_counter()
     estimates, reports = refine_scene(models, scene, args.obj_id, run, config=config, pred_dir=args.pred,
                                       init_poses=init, group_detector=detector, im_ids=args.im_ids,
@@ -127,9 +129,7 @@ def cmd_pipeline(args) -> int:
                             f"e.g. {prediction_path(pred_dir, existing[0], args.obj_id).name}). To refine them again: "
                             f"mirefine refine {' '.join(same)} -o OUT.csv (and your --views/--strategy/--seed); "
                             "to predict anew, pass --overwrite or another --pred folder")
-    pred_args = argparse.Namespace(models=args.models, scene=args.scene, obj_id=args.obj_id, checkpoint=args.checkpoint,
-                                   output=args.pred, overwrite=args.overwrite, quiet=args.quiet, im_ids=args.im_ids)
-    cmd_predict(pred_args)
+    cmd_predict(argparse.Namespace(**{**vars(args), "output": args.pred}))
     args.group_detect = not args.no_group_detect
     return cmd_refine(args)
 
@@ -181,6 +181,7 @@ def add_pipeline(sub) -> None:
                    help="model.pt of `mirefine train` (default: bundled; several: their ensemble)")
     p.add_argument("--pred", type=Path, default=None, help="prediction folder (default SCENE/pred)")
     add_refine_options(p)
+    add_predict_options(p)
     p.add_argument("--no-group-detect", action="store_true",
                    help="do not vote the object's centre across the views (multi-view detection)")
     p.add_argument("-o", "--output", required=True, type=Path, help="results CSV (report beside it as .json)")

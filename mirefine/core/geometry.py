@@ -26,6 +26,7 @@ from typing import Sequence
 import numpy as np
 
 from mirefine.core.errors import InputError
+from mirefine.core.rotations import rotation_angle
 
 #: Metres per unit, for the unit names mirefine accepts.
 UNITS: dict[str, float] = {"m": 1.0, "cm": 1e-2, "mm": 1e-3}
@@ -214,9 +215,7 @@ def pose_change(T_a, T_b, radius: float, centre=(0.0, 0.0, 0.0)) -> float:
     within ``radius`` of ``centre``)."""
     c = np.asarray(centre, np.float64)
     shift = np.linalg.norm((T_a[:3, :3] @ c + T_a[:3, 3]) - (T_b[:3, :3] @ c + T_b[:3, 3]))
-    dR = T_a[:3, :3] @ T_b[:3, :3].T
-    angle = np.arccos(np.clip((np.trace(dR) - 1) / 2, -1, 1))
-    return float(shift + angle * radius)
+    return float(shift + rotation_angle(T_a[:3, :3], T_b[:3, :3]) * radius)
 
 
 def pose_from_bop(cam_R_m2c: Sequence[float], cam_t_m2c: Sequence[float]) -> np.ndarray:

@@ -1,9 +1,12 @@
-"""Rotation parameterizations, in torch (differentiable) and numpy.
+"""Rotations: the refiner's differentiable 6D parameterization in torch, and numpy conversions
+through SciPy's ``Rotation`` (``scipy.spatial.transform``).
 
 The refiner optimizes rotations in the continuous 6D representation of Zhou et al. (CVPR 2019,
 "On the Continuity of Rotation Representations in Neural Networks"): the first two columns of
 the rotation matrix, re-orthonormalized by Gram-Schmidt. It has no singularities, unlike Euler
-angles, and no double cover, unlike quaternions.
+angles, and no double cover, unlike quaternions. Everything else (rotation vectors, Euler angles,
+quaternions, random rotations) is SciPy's, which is tested far more widely than a hand-written
+Rodrigues formula would be.
 """
 from __future__ import annotations
 
@@ -32,49 +35,41 @@ def matrix_to_rotation_6d(R):
 
 
 def axis_angle_to_matrix(rotvec) -> np.ndarray:
-    """Rodrigues' formula: a rotation vector (axis * angle in radians) to a 3x3 matrix (numpy)."""
-    rotvec = np.asarray(rotvec, dtype=np.float64).reshape(3)
-    theta = float(np.linalg.norm(rotvec))
-    if theta < 1e-12:
-        return np.eye(3)
-    k = rotvec / theta
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(theta) * K + (1 - np.cos(theta)) * K @ K
+    """A rotation vector (axis * angle in radians) as a 3x3 matrix."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(np.asarray(rotvec, dtype=np.float64).reshape(3)).as_matrix()
 
 
 def euler_xyz_to_matrix(angles) -> np.ndarray:
-    """Rotation ``Rz(c) @ Ry(b) @ Rx(a)`` for angles ``(a, b, c)`` in radians about x, y, z."""
-    a, b, c = np.asarray(angles, dtype=np.float64).reshape(3)
-    Rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
-    Ry = np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
-    Rz = np.array([[np.cos(c), -np.sin(c), 0], [np.sin(c), np.cos(c), 0], [0, 0, 1]])
-    return Rz @ Ry @ Rx
+    """Rotation ``Rz(c) @ Ry(b) @ Rx(a)`` for angles ``(a, b, c)`` in radians about the fixed x, y, z axes."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_euler("xyz", np.asarray(angles, dtype=np.float64).reshape(3)).as_matrix()
 
 
-def rotation_angle_deg(R_a, R_b) -> float:
-    """Geodesic angle between two rotations, in degrees (0..180)."""
-    R = np.asarray(R_a, dtype=np.float64).T @ np.asarray(R_b, dtype=np.float64)
-    cos = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    return float(np.degrees(np.arccos(cos)))
+def rotation_angle(R_a, R_b) -> float:
+    """Geodesic angle between two rotations, radians in [0, pi]: ``atan2(sin, cos)`` of the relative
+    rotation ``R_a R_b^T``, accurate at every angle (``arccos`` of the trace alone loses half the
+    digits near 0: a rotation compared with itself gives about 1e-8 rad instead of 0)."""
+    dR = np.asarray(R_a, dtype=np.float64) @ np.asarray(R_b, dtype=np.float64).T
+    sin = 0.5 * np.linalg.norm([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]])
+    return float(np.arctan2(sin, 0.5 * (np.trace(dR) - 1.0)))
 
 
 def random_rotation(rng: np.random.Generator) -> np.ndarray:
-    """A rotation drawn uniformly from SO(3) (a normalized Gaussian quaternion)."""
-    q = rng.normal(size=4)
-    q /= np.linalg.norm(q)
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    """A rotation drawn uniformly from SO(3): a normalized Gaussian quaternion ``(w, x, y, z)``."""
+    from scipy.spatial.transform import Rotation
+
+    w, x, y, z = rng.normal(size=4)
+    return Rotation.from_quat([x, y, z, w]).as_matrix()
 
 
 def perturb_rotation(rng: np.random.Generator, angle_deg: float) -> np.ndarray:
     """A rotation by exactly ``angle_deg`` degrees about a uniformly random axis."""
     if not np.isfinite(angle_deg):
         raise InputError(f"angle_deg must be finite, got {angle_deg}")
-    axis = rng.normal(size=3)
-    axis /= np.linalg.norm(axis)
-    return axis_angle_to_matrix(axis * np.radians(angle_deg))
+    return axis_angle_to_matrix(random_direction(rng) * np.radians(angle_deg))
 
 
 def random_direction(rng: np.random.Generator) -> np.ndarray:

@@ -10,6 +10,7 @@ import numpy as np
 from mirefine.core.errors import InputError
 from mirefine.core.geometry import invert_rigid
 from mirefine.core.io import atomic_path, make_dir, read_json
+from mirefine.core.rotations import rotation_angle
 from mirefine.data.bop import BopScene
 
 
@@ -86,7 +87,7 @@ def cameras_from_gt(scene: BopScene, obj_id: int, out_dir, overwrite: bool = Fal
         pos = np.array(pos)
         dev = np.linalg.norm(pos - np.median(pos, axis=0), axis=1)
         R0 = rots[int(np.argmin(dev))]
-        ang = [np.degrees(np.arccos(np.clip((np.trace(R0.T @ R) - 1) / 2, -1, 1))) for R in rots]
+        ang = [np.degrees(rotation_angle(R0, R)) for R in rots]
         report["others"][other] = {"images": len(pos), "position_dev_mm_median": float(np.median(dev)),
                                    "position_dev_mm_max": float(dev.max()), "rotation_dev_deg_median": float(np.median(ang)),
                                    "rotation_dev_deg_max": float(np.max(ang))}

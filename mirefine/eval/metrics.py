@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from mirefine.core.rotations import rotation_angle
+
 
 def _transform(points, R, t):
     return points @ np.asarray(R, dtype=np.float64).T + np.asarray(t, dtype=np.float64).reshape(3)
@@ -32,8 +34,7 @@ def adi(R_est, t_est, R_gt, t_gt, points) -> float:
 
 def rotation_error_deg(R_est, R_gt) -> float:
     """Geodesic angle between the rotations, degrees in [0, 180]."""
-    R = np.asarray(R_est, dtype=np.float64) @ np.asarray(R_gt, dtype=np.float64).T
-    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
+    return float(np.degrees(rotation_angle(R_est, R_gt)))
 
 
 def translation_error(t_est, t_gt) -> float:
@@ -71,8 +72,24 @@ def mspd(R_est, t_est, R_gt, t_gt, points, symmetries: np.ndarray, K) -> float:
     return best
 
 
+#: The Linemod criterion's threshold: ADD(-S) below this fraction of the diameter is a success.
+ADD_THRESHOLD = 0.1
+
+
 def linemod_correct(R_est, t_est, R_gt, t_gt, points, diameter: float, symmetric: bool,
-                    threshold: float = 0.1) -> bool:
+                    threshold: float = ADD_THRESHOLD) -> bool:
     """The Linemod criterion: ADD (ADD-S for symmetric objects) below ``threshold`` x diameter."""
     err = adi(R_est, t_est, R_gt, t_gt, points) if symmetric else add(R_est, t_est, R_gt, t_gt, points)
     return err < threshold * diameter
+
+
+def success_rate(poses: dict, gts: dict, model, symmetric: bool, only=None) -> float:
+    """% of the ground-truth instances ``gts`` (im_id -> record with ``model_to_camera``) whose
+    estimate in ``poses`` (im_id -> (4, 4)) passes :func:`linemod_correct` (ADD, ADD-S when
+    ``symmetric``, below 10% of the diameter); a missing estimate is a failure. ``only``: restrict
+    to these im_ids. 0 when no instance is left."""
+    ids = [i for i in gts if only is None or i in only]
+    ok = [i in poses and linemod_correct(poses[i][:3, :3], poses[i][:3, 3], gts[i].model_to_camera[:3, :3],
+                                         gts[i].model_to_camera[:3, 3], model.vertices, model.diameter, symmetric)
+          for i in ids]
+    return 100.0 * float(np.mean(ok)) if ok else 0.0

@@ -29,6 +29,7 @@ from mirefine.core.errors import InputError
 from mirefine.core.io import atomic_path, check_output_path
 from mirefine.data.bop import BopModels, BopScene
 from mirefine.eval.metrics import (
+    ADD_THRESHOLD,
     add,
     adi,
     mspd,
@@ -187,7 +188,7 @@ def summarize(rows, models: BopModels, symmetric_objects=None, has_vsd: bool | N
         d = models.info[obj_id].diameter
         err = np.array([r.adi if obj_id in symmetric else r.add for r in mine])
         res = {"targets": len(mine), "estimates": sum(r.has_estimate for r in mine),
-               "add_pct": 100.0 * float(np.mean(err < 0.1 * d)),
+               "add_pct": 100.0 * float(np.mean(err < ADD_THRESHOLD * d)),
                "metric": "ADD-S" if obj_id in symmetric else "ADD"}
         res.update(_recalls(mine, np.full(len(mine), d), ev.has_vsd))
         ev.per_object[obj_id] = res

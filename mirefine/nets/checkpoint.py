@@ -62,3 +62,8 @@ def load_network(path, obj_id: int | None = None):
         raise InputError(f"{path}: the checkpoint's weights hold NaN or inf ({len(bad)} tensors, e.g. {bad[0]!r})")
     net.eval()
     return net
+
+
+def checkpoint_label(checkpoint):
+    """``checkpoint`` (a path, or a list of paths for an ensemble) as results record it: a string, or a list of them."""
+    return [str(c) for c in checkpoint] if isinstance(checkpoint, (list, tuple)) else str(checkpoint)

@@ -34,6 +34,7 @@ import numpy as np
 
 from mirefine.core.errors import ConfigError, InputError
 from mirefine.core.io import atomic_path, make_dir
+from mirefine.data.shards import write_shard
 from mirefine.pipelines.refine_scene import SceneRunConfig
 from mirefine.refine.grouping import STRATEGIES
 
@@ -117,6 +118,21 @@ def declared_split(im_ids, fraction: float = 0.5) -> tuple[list, list]:
     return ids[:k], ids[k:]
 
 
+def kept_run(work, labeled, split: str = "A", other: str = "B") -> dict | None:
+    """The record (``autolabel.json``) of a finished run kept in ``work``, or None when there is
+    none; an error when that run labeled other frames than ``labeled`` (split ``split``): scored on
+    split ``other`` it would be scored on frames it trained on."""
+    path = Path(work) / "autolabel.json"
+    if not path.is_file():
+        return None
+    doc = json.loads(path.read_text())
+    if sorted(int(i) for i in doc.get("im_ids", [])) != sorted(int(i) for i in labeled):
+        raise InputError(f"{path}: that run labeled frames {sorted(doc.get('im_ids', []))[:6]}..., not split {split}'s "
+                         f"{sorted(labeled)[:6]}...; scoring it on split {other} would score frames it trained on. "
+                         "Use another --work folder")
+    return doc
+
+
 def _link_or_copy(src: Path, dst: Path) -> None:
     try:
         os.symlink(src.resolve(), dst)
@@ -196,13 +212,7 @@ def _write_shards(crops: dict, folder: Path) -> list[Path]:
     for k, o in enumerate(sorted(set(obj.tolist()))):
         sel = np.nonzero(obj == o)[0]
         path = folder / f"shard_{k:05d}.npz"
-        with atomic_path(path) as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, rgb=np.stack([crops["rgb"][i] for i in sel]),
-                                    nocs=np.stack([crops["nocs"][i] for i in sel]),
-                                    mask=np.stack([crops["mask"][i] for i in sel]),
-                                    pose=np.stack([crops["pose"][i] for i in sel]),
-                                    K=np.stack([crops["K"][i] for i in sel]), obj_id=np.int64(o))
+        write_shard(path, *(np.stack([crops[k][i] for i in sel]) for k in ("rgb", "nocs", "mask", "pose", "K")), o)
         paths.append(path)
     return paths
 

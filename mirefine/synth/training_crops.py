@@ -11,7 +11,7 @@ import numpy as np
 from mirefine.core.errors import ConfigError, InputError
 from mirefine.core.geometry import Cameras, Intrinsics, look_at
 from mirefine.core.io import atomic_path, check_output_dir, make_dir, read_json
-from mirefine.data.shards import NOCS_SCALE
+from mirefine.data.shards import NOCS_SCALE, write_shard
 from mirefine.synth.assets import (
     _camera_to_mitsuba,
     _table_texture,
@@ -328,10 +328,7 @@ class SynthGenerator:
             masks.append(mask)
             poses.append(pose)
             Ks.append(K)
-        with atomic_path(path) as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, rgb=np.stack(rgbs), nocs=np.stack(nocss), mask=np.stack(masks),
-                                    pose=np.stack(poses), K=np.stack(Ks), obj_id=np.int64(self.obj_id))
+        write_shard(path, np.stack(rgbs), np.stack(nocss), np.stack(masks), np.stack(poses), np.stack(Ks), self.obj_id)
         return cfg.shard_size
 
 

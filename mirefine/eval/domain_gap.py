@@ -1,0 +1,108 @@
+"""The network on ground-truth crops, real frames beside held-out synthetic crops: the domain gap.
+
+Detection is taken out of the picture: every real instance is cropped around its ground-truth
+visible mask (rendered from the labels, the crop framed as ``mirefine predict`` frames a detected
+box), and every synthetic crop is used as rendered. Per crop: the network's mask IoU, its median
+NOCS error (mm, on the pixels both masks share; for a symmetric object against the nearest
+symmetric twin of the target) and whether PnP on the crop succeeds (ADD(-S) below 10% of the
+diameter). The gap between the domains is the sim-to-real gap; the synthetic figures alone say how
+well the network has learned its training distribution (``benchmarks/domain_gap.py``).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def nocs_twins(info) -> np.ndarray:
+    """``(S, 4, 4)`` inverses of the object's symmetry transforms, identity first: a network may
+    predict, at a pixel showing model point x, any ``S^-1 x`` (see :mod:`mirefine.nets.symmetry`)."""
+    from mirefine.models.symmetry import symmetry_transformations
+
+    return np.linalg.inv(symmetry_transformations(info.symmetries_discrete, info.symmetries_continuous, info.diameter))
+
+
+def score_crop(model, info, predicted, K, gt_mask, gt_nocs, gt_pose, cfg):
+    """``(mask IoU, median NOCS error mm or None, PnP success bool)`` of the network's
+    ``predicted`` ``(mask probability, NOCS)`` on one crop; ``info``: the object's models_info
+    entry. For a symmetric object the NOCS error is against the nearest of the target's symmetric
+    twins (the crop's median, minimised over the twins)."""
+    from mirefine.eval.metrics import linemod_correct
+    from mirefine.init.pnp import pnp_from_nocs
+
+    prob, nocs = predicted
+    mask = prob > cfg.mask_threshold
+    union = (mask | gt_mask).sum()
+    iou = float((mask & gt_mask).sum() / union) if union else 0.0
+    both = mask & gt_mask
+    err = None
+    if both.any():
+        pred, truth = model.from_nocs(nocs[both]), model.from_nocs(gt_nocs[both])
+        err = min(float(np.median(np.linalg.norm(pred - (truth @ S[:3, :3].T + S[:3, 3]), axis=1))) for S in nocs_twins(info))
+    res = pnp_from_nocs(np.clip(nocs, 0.0, 1.0), mask, model, K)
+    ok = bool(res.ok and linemod_correct(res.pose[:3, :3], res.pose[:3, 3], gt_pose[:3, :3], gt_pose[:3, 3],
+                                         model.vertices, model.diameter, info.is_symmetric))
+    return iou, err, ok
+
+
+def summarize(rows: list) -> dict:
+    """The mean mask IoU, the median NOCS error and the PnP success (%) of :func:`score_crop` rows."""
+    errs = [e for _, e, _ in rows if e is not None]
+    return {"crops": len(rows), "mask_iou": float(np.mean([r[0] for r in rows])) if rows else None,
+            "nocs_err_mm": float(np.median(errs)) if errs else None,
+            "PnP": 100.0 * float(np.mean([r[2] for r in rows])) if rows else None}
+
+
+def real_rows(net, models, scene, obj_id: int, gt_dir: Path, min_visible_px: int, cfg) -> list:
+    """:func:`score_crop` of every real instance of ``obj_id`` with at least ``min_visible_px`` visible
+    pixels, cropped around its ground-truth visible mask (``gt_dir``: :func:`render_scene_gt`'s files)
+    as ``mirefine predict`` frames a detected box."""
+    from mirefine.core.crop import crop_around_mask
+    from mirefine.nets.inference import predict_crop
+
+    model, info = models.load(obj_id), models.info[obj_id]
+    rows = []
+    for im_id, g in sorted(scene.gt_of(obj_id).items()):
+        truth = np.load(gt_dir / f"{im_id:06d}_{obj_id:06d}.npz")
+        if truth["mask"].sum() < min_visible_px:
+            continue
+        crop = crop_around_mask(truth["mask"], size=cfg.crop_size, margin=cfg.crop_margin)
+        rgb = scene.load_rgb(im_id)
+        rows.append(score_crop(model, info, predict_crop(net, rgb, crop, obj_id, cfg),
+                               crop.intrinsics(scene.cameras[im_id].intrinsics), crop.sample(truth["mask"]),
+                               crop.sample(truth["nocs"]), g.model_to_camera, cfg))
+    return rows
+
+
+def synth_rows(net, models, folder: Path, limit: int, cfg) -> tuple[int, list]:
+    """``(obj_id, rows)``: :func:`score_crop` of up to ``limit`` held-out synthetic crops of one
+    ``mirefine synth`` folder (one object per folder), as stored."""
+    from mirefine.core.errors import InputError
+    from mirefine.core.geometry import Intrinsics
+    from mirefine.data.shards import NOCS_SCALE, load_shard
+    from mirefine.nets.inference import run_network
+
+    shards = sorted(Path(folder).glob("shard_*.npz"))
+    if not shards:
+        raise InputError(f"--synth-val {folder}: no shard_*.npz files (make them with `mirefine synth`)")
+    rows, obj_id, loaded = [], None, {}
+    for path in shards:
+        sh = load_shard(path)
+        ids = np.unique(sh["obj_id"])
+        if len(ids) != 1:
+            raise InputError(f"--synth-val {path}: holds crops of objects {ids.tolist()}; expected one object per folder")
+        obj_id = int(ids[0])
+        if obj_id not in loaded:
+            loaded[obj_id] = models.load(obj_id)
+        model, info = loaded[obj_id], models.info[obj_id]
+        for i in range(len(sh["rgb"])):
+            if len(rows) >= limit:
+                return obj_id, rows
+            K = sh["K"][i]
+            size = sh["rgb"].shape[1]
+            nocs = sh["nocs"][i].astype(np.float32) / (NOCS_SCALE if sh["nocs"].dtype != np.float32 else 1.0)
+            rows.append(score_crop(model, info, run_network(net, sh["rgb"][i], obj_id, cfg.input_noise),
+                                   Intrinsics(K[0, 0], K[1, 1], K[0, 2], K[1, 2], size, size),
+                                   sh["mask"][i].astype(bool), nocs, sh["pose"][i], cfg))
+    return obj_id, rows
