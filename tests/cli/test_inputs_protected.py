@@ -1,0 +1,202 @@
+"""No command writes over its inputs, none leaves partial outputs when it refuses, and damaged
+files get one-line errors that name them (found by trying users' mistakes on every command)."""
+import hashlib
+import shutil
+
+import numpy as np
+import pytest
+
+from mirefine.cli import main
+from mirefine.core.errors import InputError
+
+
+def digest(folder):
+    """Every file under ``folder`` with its content hash: what must stay as it was."""
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture
+def tiny_scene_rgb(tmp_path, default_model, rgb_scene_writer):
+    return rgb_scene_writer(tmp_path, default_model, seed=3)
+
+
+# ------------------------------------------------------------------------------ commands
+def test_refine_never_writes_over_the_scene_or_its_init(tiny_bop, tmp_path, capsys):
+    from mirefine.data.results import PoseEstimate, write_results
+
+    models_dir, scene_dir, sc = tiny_bop
+    before = digest(scene_dir)
+    base = ["refine", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--views", "2",
+            "--quiet", "--overwrite"]
+    # the report beside SCENE/scene_gt.csv would be SCENE/scene_gt.json
+    assert main(base + ["-o", str(scene_dir / "scene_gt.csv")]) == 2
+    assert "report" in (err := capsys.readouterr().err) and "scene_gt.json is also an input" in err
+    assert main(base + ["-o", str(scene_dir / "pred" / "res.csv")]) == 2
+    assert "inside the input folder" in capsys.readouterr().err
+    init = tmp_path / "init.csv"
+    write_results(init, [PoseEstimate(3, i, 1, 1.0, sc.gt_poses[i][:3, :3], sc.gt_poses[i][:3, 3], 0.1)
+                         for i in range(6)])
+    kept = init.read_bytes()
+    assert main(base + ["--init", str(init), "-o", str(init)]) == 2
+    assert "is also an input" in capsys.readouterr().err
+    assert main(base + ["--init", str(tmp_path / "pnpp"), "-o", str(tmp_path / "r.csv")]) == 2
+    assert "--init " in (err := capsys.readouterr().err) and "expected 'pnp' or an existing BOP results CSV" in err
+    for t in ([0.0, 0.0, 0.0], [1e300, 0.0, 500.0], [0.0, 0.0, -500.0]):   # at the camera, off the image, behind it
+        bad = tmp_path / "bad_init.csv"
+        write_results(bad, [PoseEstimate(3, i, 1, 1.0, sc.gt_poses[i][:3, :3], np.array(t), 0.1) for i in range(6)],
+                      overwrite=True)
+        assert main(base + ["--init", str(bad), "-o", str(tmp_path / "r.csv")]) == 2
+        assert "the pose of obj_id 1 in image 0 puts the object's centre" in capsys.readouterr().err
+    assert main(base + ["--checkpoint", str(init), "-o", str(tmp_path / "r.csv")]) == 2
+    assert "--checkpoint is used only by --group-detect" in capsys.readouterr().err
+    (tmp_path / "file").write_text("x")
+    assert main(base + ["-o", str(tmp_path / "file" / "r.csv")]) == 2
+    assert "file is a file, not a folder" in capsys.readouterr().err
+    assert init.read_bytes() == kept and digest(scene_dir) == before and not (tmp_path / "r.csv").exists()
+
+
+def test_eval_never_writes_over_its_results_and_says_when_nothing_matches(tiny_bop, tmp_path, capsys):
+    from mirefine.data.results import PoseEstimate, write_results
+
+    models_dir, scene_dir, sc = tiny_bop
+    res = tmp_path / "res.csv"
+    write_results(res, [PoseEstimate(3, i, 1, 1.0, sc.gt_poses[i][:3, :3], sc.gt_poses[i][:3, 3], 0.1)
+                        for i in range(6)])
+    kept = res.read_bytes()
+    base = ["eval", "--models", str(models_dir), "--scene", str(scene_dir), "--results", str(res), "--overwrite"]
+    for flag in ("-o", "--errors", "--plot"):
+        assert main(base + [flag, str(res)]) == 2
+        assert "is also an input" in capsys.readouterr().err
+    assert res.read_bytes() == kept
+    other = tmp_path / "other_scene.csv"
+    write_results(other, [PoseEstimate(7, i, 1, 1.0, sc.gt_poses[i][:3, :3], sc.gt_poses[i][:3, 3], 0.1)
+                          for i in range(6)])
+    assert main(base[:-3] + ["--results", str(other)]) == 0
+    out = capsys.readouterr().out
+    assert "holds no estimate for any target of scene 3" in out and "scene(s) [7]" in out
+    assert "AR_VSD" in out and "0.000" not in out.split("AR_VSD")[1].splitlines()[0]      # n/a without depth
+    twin = tmp_path / "twin" / "res.csv"                # same file name: one errors file for both
+    twin.parent.mkdir()
+    shutil.copy(res, twin)
+    assert main(base[:-1] + ["--results", str(res), str(twin), "--errors", str(tmp_path / "e.csv"), "--overwrite"]) == 2
+    assert "would share one errors file" in capsys.readouterr().err and not list(tmp_path.glob("e_*.csv"))
+    assert main(base[:-1] + ["--results", str(res), str(twin)]) == 0
+    header = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("object"))
+    assert str(res) in header and str(twin) in header          # the two columns named apart
+    header_only = tmp_path / "header.csv"
+    header_only.write_text(res.read_text().splitlines()[0] + "\n")
+    assert main(base[:-3] + ["--results", str(header_only)]) == 2
+    assert "header.csv: no estimate in the results file" in capsys.readouterr().err
+    empty = tmp_path / "targets.json"
+    empty.write_text("[]")
+    assert main(base[:-1] + ["--targets", str(empty)]) == 2
+    assert "nothing to evaluate: no target of scene 3 is left" in capsys.readouterr().err
+
+
+def test_overlay_and_render_gt_refuse_the_scene_before_writing(tiny_bop, tiny_scene_rgb, tmp_path, capsys):
+    from mirefine.data.results import PoseEstimate, write_results
+
+    models_dir, scene_dir, _, sc = tiny_scene_rgb
+    res = tmp_path / "res.csv"
+    write_results(res, [PoseEstimate(1, i, 1, 1.0, sc.gt_poses[i][:3, :3], sc.gt_poses[i][:3, 3], 0.1)
+                        for i in range(4)])
+    before = digest(scene_dir)
+    assert main(["overlay", "--models", str(models_dir), "--scene", str(scene_dir), "--results", str(res), "-o",
+                 str(scene_dir / "rgb"), "--overwrite"]) == 2            # its overlays are named like the photos
+    assert "overlay folder" in (err := capsys.readouterr().err) and "inside the input folder" in err
+    assert main(["overlay", "--models", str(models_dir), "--scene", str(scene_dir), "--results", str(res), "-o",
+                 str(scene_dir), "--overwrite"]) == 2
+    assert "is the input scene" in capsys.readouterr().err
+    assert digest(scene_dir) == before
+    # render-gt: one existing output among many stops the run before the first file is written
+    models_dir, scene_dir, _ = tiny_bop
+    before = digest(scene_dir)
+    out = tmp_path / "gt"
+    out.mkdir()
+    (out / "000005_000001.npz").write_bytes(b"mine")
+    assert main(["render-gt", "--models", str(models_dir), "--scene", str(scene_dir), "-o", str(out), "--quiet"]) == 2
+    assert "000005_000001.npz already exists" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["000005_000001.npz"]
+    assert digest(scene_dir) == before
+
+
+def test_backgrounds_wants_an_npz_outside_its_photos(tmp_path, capsys):
+    import cv2
+
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    cv2.imwrite(str(photos / "a.png"), np.full((300, 300, 3), 90, np.uint8))
+    before = digest(photos)
+    assert main(["backgrounds", "--images", str(photos), "-o", str(photos / "a.png"), "--overwrite"]) == 2
+    assert "inside the input folder" in capsys.readouterr().err
+    assert main(["backgrounds", "--images", str(photos), "-o", str(tmp_path / "bank.zip")]) == 2
+    assert "expected a file name ending in .npz" in capsys.readouterr().err
+    assert digest(photos) == before and not (tmp_path / "bank.zip").exists()
+
+
+def test_predict_checks_every_output_and_image_before_writing(tiny_scene_rgb, tmp_path, capsys):
+    models_dir, scene_dir, ckpt, _ = tiny_scene_rgb
+    out = tmp_path / "pred"
+    out.mkdir()
+    (out / "000002_000001.npz").write_bytes(b"mine")
+    base = ["predict", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--checkpoint",
+            str(ckpt), "--quiet"]
+    assert main(base + ["-o", str(out)]) == 2
+    assert "000002_000001.npz already exists" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["000002_000001.npz"]
+    (scene_dir / "rgb" / "000003.png").unlink()
+    assert main(base + ["-o", str(tmp_path / "p2")]) == 2
+    assert "no rgb image for im_id 3" in capsys.readouterr().err and not (tmp_path / "p2").exists()
+    assert main(base + ["-o", str(scene_dir / "rgb")]) == 2
+    assert "inside the input folder" in capsys.readouterr().err
+
+
+def test_pipeline_checks_its_output_before_predicting(tiny_scene_rgb, tmp_path, capsys):
+    models_dir, scene_dir, ckpt, _ = tiny_scene_rgb
+    taken = tmp_path / "res.csv"
+    taken.write_text("mine")
+    for out, message in ((taken, "already exists"), (tmp_path / "res.txt", "expected a .csv")):
+        assert main(["pipeline", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1",
+                     "--checkpoint", str(ckpt), "--pred", str(tmp_path / "p"), "-o", str(out), "--quiet"]) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "p").exists() and taken.read_text() == "mine"
+
+
+def test_synth_settings_are_checked_and_an_unknown_object_writes_nothing(tiny_bop, tmp_path):
+    from mirefine.data.bop import BopModels
+    from mirefine.synth.training_crops import SynthConfig, synthesize
+
+    for kwargs, message in (({"table_uv_scale": float("inf")}, r"table_uv_scale \(--table-uv-scale\) must be positive and finite"),
+                            ({"clutter_spread": float("inf")}, r"clutter_spread \(--clutter-spread\) must be non-negative and finite"),
+                            ({"clutter": -2}, r"clutter \(--clutter\) must be a non-negative integer"),
+                            ({"distractors": -1}, r"distractors \(--distractors\) must be a non-negative integer")):
+        with pytest.raises(InputError, match=message):
+            SynthConfig(**kwargs)
+    models_dir, _, _ = tiny_bop
+    with pytest.raises(InputError, match=r"unknown obj_id 2: .* has models \[1\]"):
+        synthesize(BopModels(models_dir), 2, 10, tmp_path / "synth")
+    assert not (tmp_path / "synth").exists()
+
+
+def test_no_command_writes_into_the_models_folder(tiny_bop, tiny_scene_rgb, tmp_path, capsys):
+    """The models folder is an input of every command that reads it (it was protected by eval and
+    overlay only): refine, predict, pipeline and render refuse outputs inside it."""
+    models_dir, scene_dir, _ = tiny_bop
+    before = digest(models_dir)
+    assert main(["refine", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--views", "2",
+                 "--quiet", "-o", str(models_dir / "r.csv")]) == 2
+    assert "inside the input folder" in capsys.readouterr().err
+    mesh = next(models_dir.glob("obj_*.ply"))
+    assert main(["render", str(mesh), "--K", "40 40 16 16", "--size", "32x32", "--R", "1 0 0 0 1 0 0 0 1",
+                 "--t", "0 0 400", "-o", str(models_dir / "x.npz")]) == 2
+    assert "inside the input folder" in capsys.readouterr().err
+    assert digest(models_dir) == before
+    rgb_models, rgb_scene, ckpt, _ = tiny_scene_rgb
+    before = digest(rgb_models)
+    base = ["--models", str(rgb_models), "--scene", str(rgb_scene), "--obj-id", "1", "--checkpoint", str(ckpt), "--quiet"]
+    assert main(["predict", *base, "-o", str(rgb_models / "pred")]) == 2
+    assert "-o/--output" in (err := capsys.readouterr().err) and "inside the input folder" in err
+    assert main(["pipeline", *base, "--pred", str(rgb_models / "pred"), "-o", str(tmp_path / "r.csv")]) == 2
+    assert "inside the input folder" in capsys.readouterr().err
+    assert digest(rgb_models) == before and not (tmp_path / "r.csv").exists()

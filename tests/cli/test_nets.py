@@ -1,0 +1,85 @@
+"""The real-frame evaluation's prediction cache (:mod:`mirefine.pipelines.real_frames`): keyed on the
+checkpoint, the predict settings and the library versions whose arithmetic the predictions depend
+on; any other cache is refused.
+
+predict and pipeline on a tiny generated scene with RGB images.
+
+Synthetic training data: path-traced crops consistent with the renderer, resumable shards.
+
+Training: on tiny synth shards, checkpoints, resume, the saved network, bad input."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mirefine.cli import main
+from mirefine.core.errors import InputError
+from mirefine.data.predictions import prediction_path, read_prediction
+from mirefine.nets.checkpoint import load_network
+
+
+@pytest.fixture
+def tiny_scene(tmp_path, default_model, rgb_scene_writer):
+    return rgb_scene_writer(tmp_path, default_model, seed=3)
+
+
+def test_predict_arguments_parse_crop_variants_and_name_a_bad_one():
+    import argparse
+
+    from mirefine.cli.nets import add_predict_options
+
+    ap = argparse.ArgumentParser()
+    add_predict_options(ap)
+
+    def predict_config_from(args):
+        return args.predict_flags.build(args)
+
+    assert predict_config_from(ap.parse_args([])).crop_variants == ()
+    cfg = predict_config_from(ap.parse_args(["--crop-variants", "0.87,0,0", "1,0.07,-0.07"]))
+    assert cfg.crop_variants == ((0.87, 0.0, 0.0), (1.0, 0.07, -0.07))
+    with pytest.raises(InputError, match=r"--crop-variants takes SCALE,DX,DY triples of numbers"):
+        predict_config_from(ap.parse_args(["--crop-variants", "0.87,a,0"]))
+    with pytest.raises(InputError, match=r"crop_variants must hold \(scale > 0, dx, dy\) triples"):
+        predict_config_from(ap.parse_args(["--crop-variants", "0.87,0"]))
+
+
+def test_predict_cli_with_an_ensemble_of_checkpoints(tiny_scene, tmp_path, capsys):
+    """``--checkpoint A B`` predicts with both networks' averaged probabilities: one network twice
+    predicts as that network; networks for other objects are refused with both files named."""
+    import shutil
+
+    models_dir, scene_dir, ckpt, _ = tiny_scene
+    twin = tmp_path / "twin.pt"
+    shutil.copy(ckpt, twin)
+    base = ["predict", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--quiet"]
+    assert main(base + ["--checkpoint", str(ckpt), "-o", str(tmp_path / "one")]) == 0
+    assert main(base + ["--checkpoint", str(ckpt), str(twin), "-o", str(tmp_path / "two")]) == 0
+    for i in range(4):
+        a = read_prediction(prediction_path(tmp_path / "one", i, 1))
+        b = read_prediction(prediction_path(tmp_path / "two", i, 1))
+        assert (a.mask != b.mask).mean() < 1e-3
+        both = a.mask & b.mask
+        assert np.allclose(a.nocs[both], b.nocs[both], atol=1e-4)
+    import torch
+
+    state = torch.load(ckpt, weights_only=False)
+    state["net_config"]["obj_ids"] = [1, 5]
+    state["model"]["embed.weight"] = torch.cat([state["model"]["embed.weight"]] * 2)
+    torch.save(state, tmp_path / "other.pt")
+    assert main(base + ["--checkpoint", str(ckpt), str(tmp_path / "other.pt"), "-o", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "other.pt serves objects [1, 5]" in err and "an ensemble's networks must agree" in err
+
+
+def test_synth_cli_errors(lmo_dir, tmp_path, capsys):
+    assert main(["synth", "--models", str(lmo_dir / "models"), "--obj-id", "3", "--count", "2", "-o",
+                 str(tmp_path / "s"), "--quiet"]) == 2
+    assert "unknown obj_id 3" in capsys.readouterr().err
+
+
+def test_train_cli_bad_input(tmp_path, capsys):
+    (tmp_path / "empty").mkdir()
+    assert main(["train", "--data", str(tmp_path / "empty"), "-o", str(tmp_path / "run"), "--quiet"]) == 2
+    assert "no shard_*.npz files" in capsys.readouterr().err
+    with pytest.raises(InputError, match="checkpoint not found"):
+        load_network(tmp_path / "none.pt")

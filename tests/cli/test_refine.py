@@ -1,0 +1,154 @@
+"""The command-line interface: render and demo, outputs, refusals and messages.
+
+predict and pipeline on a tiny generated scene with RGB images."""
+import json
+
+import numpy as np
+import pytest
+
+from mirefine.cli import main
+from mirefine.data.predictions import prediction_path, read_prediction
+
+
+@pytest.fixture
+def tiny_scene(tmp_path, default_model, rgb_scene_writer):
+    return rgb_scene_writer(tmp_path, default_model, seed=3)
+
+
+def test_demo_refines_and_writes_pictures(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "-o", str(out), "--iters", "30"]) == 0
+    text = capsys.readouterr().out
+    assert "ADD < 10% of the diameter" in text and "reference view" in text
+    for i in range(4):
+        assert (out / f"view{i}_overlay.png").stat().st_size > 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["iterations"] == 30 and len(summary["per_view"]) == 4
+    assert sum(v["refined"]["add_pct"] < 10 for v in summary["per_view"]) >= 3
+    assert main(["demo", "-o", str(out)]) == 2      # refuses to overwrite without --overwrite
+
+
+def test_refine_cli_on_a_generated_bop_scene(tiny_bop, tmp_path, capsys):
+    from mirefine.data.results import read_results
+    from mirefine.eval.metrics import add
+
+    models_dir, scene_dir, sc = tiny_bop
+    out = tmp_path / "res.csv"
+    args = ["refine", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--views", "3",
+            "--strategy", "random", "--seed", "0", "-o", str(out), "--quiet"]
+    assert main(args) == 0
+    rows = read_results(out)
+    assert sorted(r.im_id for r in rows) == list(range(6)) and all(r.scene_id == 3 for r in rows)
+    report = json.loads(out.with_suffix(".json").read_text())
+    assert len(report["groups"]) == 2
+    g = report["groups"][0]
+    assert set(g) >= {"im_ids", "ref_im_id", "ref_scores", "loss_init", "loss_final", "iterations", "time_s", "views",
+                      "start", "start_rank", "kept_start", "agreement_start", "agreement_refined"}
+    for g in report["groups"]:          # the start is written exactly when it agreed better than the refined pose
+        assert g["kept_start"] == (g["agreement_start"] > g["agreement_refined"])
+    assert all((g["start"] == "joint") == isinstance(g["start_rank"], int) for g in report["groups"])
+    assert {v["status"] for g in report["groups"] for v in g["views"]} <= {"used", "pnp_failed", "dropped_wrong"}
+    good = sum(add(r.R, r.t, sc.gt_poses[r.im_id][:3, :3], sc.gt_poses[r.im_id][:3, 3],
+                   sc.model.vertices) < 0.1 * sc.model.diameter for r in rows)
+    assert good >= 5
+    assert all(0 <= r.score <= 1 for r in rows)
+    # one time per image, the group's time shared by its images
+    assert len({round(r.time, 6) for r in rows}) <= 2
+    assert main(args) == 2 and "already exists" in capsys.readouterr().err
+    # the paper's protocol without extrinsics gives the same camera motion here (synthetic truth)
+    out2 = tmp_path / "res_gt.csv"
+    assert main(args[:-3] + ["-o", str(out2), "--relative-poses", "gt", "--quiet"]) == 0
+    assert len(read_results(out2)) == 6
+    out3 = tmp_path / "res_some.csv"                      # only some images
+    assert main(args[:-3] + ["-o", str(out3), "--im-ids", "1", "4", "5", "4", "--quiet"]) == 0   # each image once
+    assert sorted(r.im_id for r in read_results(out3)) == [1, 4, 5]
+    assert main(args[:-3] + ["-o", str(tmp_path / "r4.csv"), "--im-ids", "1", "99", "--quiet"]) == 2
+    assert "im_id 99 is not in" in capsys.readouterr().err
+
+
+def test_results_json_says_when_the_safeguard_wrote_the_start(tiny_bop, tmp_path):
+    """Started at the truth with a step far too large, the descent leaves it; the safeguard
+    writes the start, and results.json says so."""
+    from mirefine.data.results import PoseEstimate, read_results, write_results
+
+    models_dir, scene_dir, sc = tiny_bop
+    init = write_results(tmp_path / "init.csv", [PoseEstimate(3, i, 1, 1.0, sc.gt_poses[i][:3, :3],
+                                                              sc.gt_poses[i][:3, 3], 0.1) for i in range(6)])
+    out = tmp_path / "res.csv"
+    assert main(["refine", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--views", "3",
+                 "--init", str(init), "--no-joint-init", "--lr-trans", "2", "--lr-rot", "2", "--iters", "5",
+                 "-o", str(out), "--quiet"]) == 0
+    groups = json.loads(out.with_suffix(".json").read_text())["groups"]
+    assert all(g["kept_start"] and g["agreement_start"] > g["agreement_refined"] for g in groups)
+    for r in read_results(out):                    # the written poses are the starts: the truth here
+        np.testing.assert_allclose(r.t, sc.gt_poses[r.im_id][:3, 3], atol=1e-6)
+
+
+def test_refine_cli_init_from_csv_and_noise(tiny_bop, tmp_path):
+    from mirefine.data.results import PoseEstimate, read_results, write_results
+
+    models_dir, scene_dir, sc = tiny_bop
+    init = tmp_path / "init.csv"
+    write_results(init, [PoseEstimate(3, i, 1, 1.0, sc.gt_poses[i][:3, :3], sc.gt_poses[i][:3, 3] + [3, -2, 5], 0.1)
+                         for i in range(6)])
+    out = tmp_path / "res.csv"
+    assert main(["refine", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--views", "2",
+                 "--init", str(init), "--rel-noise-rot", "2", "--rel-noise-trans", "0.05", "-o", str(out),
+                 "--quiet"]) == 0
+    assert len(read_results(out)) == 6
+
+
+def test_refine_cli_errors_name_the_input(tiny_bop, tmp_path, capsys):
+    models_dir, scene_dir, _ = tiny_bop
+    base = ["refine", "--models", str(models_dir), "--scene", str(scene_dir), "--views", "2", "--quiet"]
+    assert main(base + ["--obj-id", "99", "-o", str(tmp_path / "a.csv")]) == 2
+    assert "unknown obj_id 99" in capsys.readouterr().err
+    assert main(base + ["--obj-id", "1", "--pred", str(tmp_path / "nope"), "-o", str(tmp_path / "b.csv")]) == 2
+    assert "prediction folder not found" in capsys.readouterr().err
+    assert main(base + ["--obj-id", "1", "-o", str(tmp_path / "c.txt")]) == 2
+    assert "expected a .csv" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(base + ["--obj-id", "1", "--backend", "opengl", "-o", str(tmp_path / "d.csv")])
+    assert "invalid choice: 'opengl'" in capsys.readouterr().err
+    assert main(base + ["--obj-id", "1", "--crop-size", "7", "-o", str(tmp_path / "e.csv")]) == 2
+    assert "--crop-size must be an integer >= 8, got 7" in capsys.readouterr().err
+
+
+def test_pipeline_cli_end_to_end_and_errors(tiny_scene, tmp_path, capsys, monkeypatch):
+    models_dir, scene_dir, ckpt, _ = tiny_scene
+    out = tmp_path / "res.csv"
+    rc = main(["pipeline", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--checkpoint",
+               str(ckpt), "--pred", str(tmp_path / "p"), "--views", "2", "-o", str(out), "--quiet"])
+    report = json.loads(out.with_suffix(".json").read_text())
+    assert rc == 0 and out.is_file() and report["groups"] and report["config"]["group_detect"]
+    assert all("group_detect" in g for g in report["groups"])
+    heat = read_prediction(prediction_path(tmp_path / "p", 0, 1)).detect_prob       # kept for the vote
+    assert heat is not None and heat.shape == (240, 320) and 0 <= heat.min() and heat.max() <= 1
+    # run again: the predictions are there; say how to refine them again instead of a bare "exists"
+    again = ["pipeline", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--checkpoint",
+             str(ckpt), "--pred", str(tmp_path / "p"), "--views", "2", "-o", str(tmp_path / "res2.csv"), "--quiet"]
+    assert main(again) == 2
+    err = capsys.readouterr().err
+    assert "already holds predictions of obj_id 1 (4 images" in err and f"--pred {tmp_path / 'p'} --group-detect --checkpoint {ckpt}" in err
+    assert not (tmp_path / "res2.csv").exists()
+    assert main(again + ["--im-ids", "0", "1", "--overwrite"]) == 0            # anew, for two images only
+    assert sorted(json.loads((tmp_path / "res2.json").read_text())["groups"][0]["im_ids"]) == [0, 1]
+    # the bundled checkpoint is the default; where it is missing (e.g. a copy without it), a clear message
+    import mirefine.nets.predict as predict_module
+
+    assert main(["predict", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "-o",
+                 str(tmp_path / "q"), "--quiet"]) == 0
+    assert len(list((tmp_path / "q").glob("*_000001.npz"))) == 4
+    monkeypatch.setattr(predict_module, "BUNDLED_CHECKPOINT", tmp_path / "gone" / "lmo.pt")
+    assert main(["predict", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "-o",
+                 str(tmp_path / "q2"), "--quiet"]) == 2
+    assert "bundled checkpoint" in capsys.readouterr().err
+    import shutil
+
+    shutil.rmtree(scene_dir / "rgb")
+    assert main(["predict", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--checkpoint",
+                 str(ckpt), "-o", str(tmp_path / "r"), "--quiet"]) == 2
+    assert "no rgb/ folder" in capsys.readouterr().err
+    assert main(["predict", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "7", "--checkpoint",
+                 str(ckpt), "--quiet"]) == 2
+    assert "unknown obj_id 7" in capsys.readouterr().err

@@ -1,0 +1,33 @@
+"""Training: on tiny synth shards, checkpoints, resume, the saved network, bad input."""
+import numpy as np
+import pytest
+
+from mirefine.data.bop import BopModels
+from mirefine.nets.crop_data import load_crops
+from mirefine.synth.training_crops import SynthConfig, synthesize
+
+
+@pytest.fixture(scope="module")
+def tiny_data(lmo_dir, tmp_path_factory):
+    root = tmp_path_factory.mktemp("synth")
+    models = BopModels(lmo_dir / "models")
+    cfg = SynthConfig(size=32, spp=2, shard_size=3, clutter=0)
+    for obj in (1, 9):
+        synthesize(models, obj, 3, root / f"obj{obj}", cfg, log=lambda m: None)
+    return [root / "obj1", root / "obj9"]
+
+
+def test_a_crop_validates_in_every_run_that_holds_it(tiny_data):
+    """The split key is the crop's own (synth seed, object, shard, index), not its position in one
+    run's data: a later stage with another folder mix never validates on crops it trained on."""
+    from mirefine.nets.crop_data import validation_split
+
+    both, one = load_crops(tiny_data), load_crops(tiny_data[1:])          # obj 1 + obj 9, obj 9 alone
+    np.testing.assert_array_equal(both.split_key[both.folder == 1], one.split_key)
+    assert len(set(both.split_key.tolist())) == len(both)                # every crop its own key
+    t = float(np.sort(one.split_key)[1])                                 # obj 9: one crop below, two above
+    val_one = set(validation_split(one, t)[0].tolist())
+    val_both, train_both = validation_split(both, t)
+    offset = int((both.folder == 0).sum())
+    assert {i - offset for i in val_both if i >= offset} == val_one and len(val_one) == 1
+    assert set(val_both.tolist()).isdisjoint(train_both.tolist()) and len(val_both) + len(train_both) == len(both)

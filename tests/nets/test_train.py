@@ -1,0 +1,142 @@
+"""Training: on tiny synth shards, checkpoints, resume, the saved network, bad input."""
+import json
+
+import numpy as np
+import pytest
+
+from mirefine.core.errors import InputError
+from mirefine.data.bop import BopModels
+from mirefine.nets.checkpoint import load_network
+from mirefine.nets.crop_data import load_crops
+from mirefine.nets.dpod import predict_crops
+from mirefine.nets.train import TrainConfig, train
+from mirefine.synth.training_crops import SynthConfig, synthesize
+
+
+@pytest.fixture(scope="module")
+def tiny_data(lmo_dir, tmp_path_factory):
+    root = tmp_path_factory.mktemp("synth")
+    models = BopModels(lmo_dir / "models")
+    cfg = SynthConfig(size=32, spp=2, shard_size=3, clutter=0)
+    for obj in (1, 9):
+        synthesize(models, obj, 3, root / f"obj{obj}", cfg, log=lambda m: None)
+    return [root / "obj1", root / "obj9"]
+
+
+def _weights(path):
+    import torch
+
+    return torch.load(path, map_location="cpu", weights_only=False)["model"]
+
+
+def test_train_checkpoints_resumes_and_saves(tiny_data, tmp_path):
+    out = tmp_path / "run"
+    cfg = TrainConfig(steps=4, batch_size=2, checkpoint_every=2, pretrained=False, decoder_width=16, bins=8)
+    s = train(tiny_data, out, cfg, log=lambda m: None)
+    assert s["obj_ids"] == [1, 9] and s["crops"] == 6 and s["train"] + s["val"] == 6
+    assert (out / "checkpoint.pt").is_file() and (out / "loss.png").stat().st_size > 0
+    logs = []
+    s2 = train(tiny_data, out, TrainConfig(**{**cfg.__dict__, "steps": 6}), log=logs.append)
+    assert any("resuming from step 4" in m for m in logs) and s2["steps"] == 6
+    # a checkpoint from before a setting existed resumes (the setting at its default)
+    import torch
+
+    state = torch.load(out / "checkpoint.pt", weights_only=False)
+    del state["config"]["blur_sigma"]
+    torch.save(state, out / "checkpoint.pt")
+    logs = []
+    train(tiny_data, out, TrainConfig(**{**cfg.__dict__, "steps": 7}), log=logs.append)
+    assert any("resuming from step 6" in m for m in logs)
+    with pytest.raises(InputError, match="made with other settings"):
+        train(tiny_data, out, TrainConfig(**{**cfg.__dict__, "lr": 0.5}), log=lambda m: None)
+    net = load_network(out / "model.pt", obj_id=9)
+    data = load_crops(tiny_data)
+    mask, nocs = predict_crops(net, data.rgb[:2], [1, 1])
+    assert mask.shape == (2, 32, 32) and np.isfinite(nocs).all()
+    with pytest.raises(InputError, match=r"serves objects \[1, 9\], not obj_id 5"):
+        load_network(out / "model.pt", obj_id=5)
+    assert json.loads((out / "train.json").read_text())["steps"] == 7
+
+
+def test_fine_tuning_from_a_checkpoint_with_folder_weights(tiny_data, tmp_path):
+    cfg = TrainConfig(steps=2, batch_size=2, checkpoint_every=2, pretrained=False, decoder_width=16, bins=8)
+    base = train(tiny_data, tmp_path / "base", cfg, log=lambda m: None)
+    logs = []
+    # fine-tune on obj 9 only, drawing every batch from the second folder (weight 0 for the first)
+    s = train(tiny_data, tmp_path / "tuned", TrainConfig(**{**cfg.__dict__, "bins": 4}), log=logs.append,
+              init_checkpoint=tmp_path / "base" / "model.pt", folder_weights=[0.0, 1.0])
+    assert any("fine-tuning" in m for m in logs) and s["obj_ids"] == base["obj_ids"] == [1, 9]
+    tuned = load_network(tmp_path / "tuned" / "model.pt", obj_id=1)
+    assert tuned.config.bins == 8                       # the checkpoint's network settings are kept
+    with pytest.raises(InputError, match=r"folder_weights \(--weights\) must be 2 non-negative numbers"):
+        train(tiny_data, tmp_path / "x", cfg, folder_weights=[1.0], log=lambda m: None)
+    with pytest.raises(InputError, match=r"serves objects \[1\]; the crops also hold \[9\]"):
+        one = train(tiny_data[:1], tmp_path / "one", cfg, log=lambda m: None)
+        assert one["obj_ids"] == [1]
+        train(tiny_data, tmp_path / "y", cfg, init_checkpoint=tmp_path / "one" / "model.pt", log=lambda m: None)
+
+
+def test_train_json_holds_no_nan_without_validation_crops(lmo_dir, tmp_path):
+    def strict(text):
+        return json.loads(text, parse_constant=lambda c: pytest.fail(f"train.json holds {c}"))
+
+    synthesize(BopModels(lmo_dir / "models"), 1, 1, tmp_path / "one", SynthConfig(size=32, spp=2, shard_size=1, clutter=0),
+               log=lambda m: None)
+    logs = []
+    s = train([tmp_path / "one"], tmp_path / "run", TrainConfig(steps=1, batch_size=1, pretrained=False,
+                                                                decoder_width=16, bins=8), log=logs.append)
+    assert s["val"] == 0 and s["val_nocs_mae"] is None
+    assert strict((tmp_path / "run" / "train.json").read_text())["val_nocs_mae"] is None
+    assert any("no validation error (0 crop(s) held out" in m for m in logs)
+
+
+def test_training_is_reproducible_and_a_resumed_run_equals_an_uninterrupted_one(tiny_data, tmp_path):
+    """The new layers' initial weights follow the seed, and a resumed run continues the batch and
+    augmentation streams where the checkpoint left them."""
+    import torch
+
+    cfg = TrainConfig(steps=4, batch_size=2, checkpoint_every=2, pretrained=False, decoder_width=16, bins=8, seed=3)
+    train(tiny_data, tmp_path / "a", cfg, log=lambda m: None)
+    train(tiny_data, tmp_path / "b", cfg, log=lambda m: None)
+    a, b = _weights(tmp_path / "a" / "checkpoint.pt"), _weights(tmp_path / "b" / "checkpoint.pt")
+    assert all(torch.equal(a[k], b[k]) for k in a)                       # same command, same network
+    import mirefine.nets.train as train_module
+
+    real_loss, calls = train_module.network_loss, []
+
+    def crash_at_step_3(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt("interrupted")
+        return real_loss(*args, **kwargs)
+
+    train_module.network_loss = crash_at_step_3
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            train(tiny_data, tmp_path / "c", cfg, log=lambda m: None)    # interrupted after step 2's checkpoint ...
+    finally:
+        train_module.network_loss = real_loss
+    state = torch.load(tmp_path / "c" / "checkpoint.pt", weights_only=False)
+    assert state["step"] == 2 and "rng" in state
+    train(tiny_data, tmp_path / "c", cfg, log=lambda m: None)            # ... and resumed to step 4
+    c = _weights(tmp_path / "c" / "checkpoint.pt")
+    assert all(torch.allclose(a[k].float(), c[k].float(), atol=1e-6) for k in a), \
+        max(float((a[k].float() - c[k].float()).abs().max()) for k in a)
+
+
+def test_frozen_layers_keep_their_batchnorm_statistics():
+    import torch
+
+    from mirefine.nets.dpod import NetConfig, build_network
+
+    net = build_network(NetConfig(obj_ids=(1,), bins=8, decoder_width=16, pretrained=False)).train()
+    frozen = [m for m in list(net.stem.modules()) + list(net.blocks[0].modules()) if isinstance(m, torch.nn.BatchNorm2d)]
+    free = [m for m in net.blocks[1].modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    assert frozen and free and not any(m.training for m in frozen) and all(m.training for m in free)
+    before = [m.running_mean.clone() for m in frozen]
+    free_before = free[0].running_mean.clone()
+    net(torch.rand(2, 3, 32, 32) * 3, [1, 1])
+    assert all(torch.equal(b, m.running_mean) for b, m in zip(before, frozen))
+    assert not torch.equal(free_before, free[0].running_mean)           # the trained layers do learn statistics
+    net.eval()
+    assert not any(m.training for m in free)

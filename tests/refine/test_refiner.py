@@ -1,0 +1,144 @@
+"""The refiner: ground-truth recovery, reference selection, wrong views, diagnostics, bad input."""
+import numpy as np
+import pytest
+
+from mirefine.core.errors import InputError
+from mirefine.core.rotations import perturb_rotation
+from mirefine.eval.metrics import add, rotation_error_deg, translation_error
+from mirefine.refine.config import RefineConfig
+from mirefine.refine.refiner import MultiViewRefiner
+from mirefine.refine.types import View, views_from_arrays
+from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
+
+MILD = Corruption(noise=1.0, smooth_noise=0.0, blobs=0, occlusion=0.0, mask_dilate=0, mask_erode=0)
+
+
+@pytest.fixture(scope="module")
+def refiner(default_model):
+    return MultiViewRefiner(default_model)
+
+
+def perturbed(gt, model, rng, angle=10.0, shift=10.0):
+    """``gt`` rotated by ``angle`` degrees about the object's centre and moved by ``shift`` mm."""
+    R = perturb_rotation(rng, angle)
+    c = gt[:3, :3] @ model.center + gt[:3, 3]
+    d = rng.normal(size=3)
+    T = np.eye(4)
+    T[:3, :3] = R @ gt[:3, :3]
+    T[:3, 3] = R @ (gt[:3, 3] - c) + c + shift * d / np.linalg.norm(d)
+    return T
+
+
+@pytest.mark.parametrize("views, max_rot_deg, max_trans_mm", [(1, 1.0, 3.0), (2, 1.0, 1.0), (4, 1.0, 1.0)])
+def test_recovers_the_ground_truth_from_a_10deg_10mm_perturbation(default_model, refiner, views, max_rot_deg,
+                                                                  max_trans_mm):
+    sc = make_scenario(default_model, CameraRig(views=views), MILD, seed=views)
+    rng = np.random.default_rng(views)
+    inits = [perturbed(sc.gt_poses[i], default_model, rng) for i in range(views)]
+    res = refiner.refine(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras, inits))
+    assert res.ok and res.iterations > 0
+    for i in range(views):
+        gt, est = sc.gt_poses[i], res.poses[i]
+        assert rotation_error_deg(est[:3, :3], gt[:3, :3]) < max_rot_deg
+        assert translation_error(est[:3, 3], gt[:3, 3]) < max_trans_mm
+        assert res.views[i].status == "used" and res.views[i].score > 0.8
+
+
+def test_reference_selection_picks_the_good_frame(default_model, refiner):
+    sc = make_scenario(default_model, CameraRig(views=4), MILD, seed=11)
+    rng = np.random.default_rng(0)
+    inits = [perturbed(sc.gt_poses[i], default_model, rng, angle=35.0, shift=30.0) for i in range(4)]
+    inits[2] = perturbed(sc.gt_poses[2], default_model, rng, angle=1.0, shift=1.0)
+    res = refiner.refine(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras, inits))
+    assert res.reference == 2
+    scores = res.reference_choice.scores
+    assert np.argmin(scores) == 2 and np.all(np.isfinite(scores))
+    assert res.reference_choice.losses.shape == (4, 4)
+
+
+def test_a_wholly_wrong_view_is_dropped_and_flagged(default_model, refiner):
+    sc = make_scenario(default_model, CameraRig(views=4), Corruption(wrong_views=1), seed=103)
+    res = refiner.refine(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras))
+    wrong = sc.wrong[0]
+    assert res.views[wrong].status == "dropped_wrong" and res.views[wrong].flagged_at
+    for i in range(4):
+        if i != wrong:
+            gt, est = sc.gt_poses[i], res.poses[i]
+            assert add(est[:3, :3], est[:3, 3], gt[:3, :3], gt[:3, 3], default_model.vertices) < 0.1 * default_model.diameter
+
+
+def test_refinement_beats_pnp_on_corrupted_predictions(default_model, refiner):
+    """Realistic corruption, 4 views, 6 seeded groups: refined ADD success >= PnP's, and high."""
+    pnp_ok = ref_ok = total = 0
+    for seed in range(6):
+        sc = make_scenario(default_model, CameraRig(views=4), Corruption(), seed=200 + seed)
+        res = refiner.refine(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras))
+        for i in range(4):
+            gt = sc.gt_poses[i]
+            ini = res.initial_poses[i]
+            total += 1
+            pnp_ok += ini is not None and add(ini[:3, :3], ini[:3, 3], gt[:3, :3], gt[:3, 3],
+                                              default_model.vertices) < 0.1 * default_model.diameter
+            ref_ok += add(res.poses[i][:3, :3], res.poses[i][:3, 3], gt[:3, :3], gt[:3, 3],
+                          default_model.vertices) < 0.1 * default_model.diameter
+    assert ref_ok > pnp_ok and ref_ok / total >= 0.8, (pnp_ok, ref_ok, total)
+
+
+def test_views_without_prediction_or_pnp_are_skipped_not_fatal(default_model, refiner):
+    sc = make_scenario(default_model, CameraRig(views=3), MILD, seed=7)
+    views = views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras)
+    empty = View(np.zeros_like(sc.pred_nocs[0]), np.zeros_like(sc.pred_mask[0]), sc.cameras.intrinsics[0],
+                 sc.cameras.world_to_camera[0], name="empty")
+    tiny_mask = np.zeros_like(sc.pred_mask[1])
+    tiny_mask[200, 200:205] = True
+    tiny = View(sc.pred_nocs[1], tiny_mask, sc.cameras.intrinsics[1], sc.cameras.world_to_camera[1], name="tiny")
+    res = refiner.refine([empty, tiny, views[2]])
+    assert [v.status for v in res.views] == ["no_prediction", "pnp_failed", "used"]
+    assert res.ok and res.reference == 2 and res.poses.shape == (3, 4, 4)
+    # the skipped views still get the group's pose, carried by their camera transform
+    gt = sc.gt_poses[0]
+    assert add(res.poses[0][:3, :3], res.poses[0][:3, 3], gt[:3, :3], gt[:3, 3], default_model.vertices) < 10
+
+
+def test_no_usable_view_gives_a_failed_result(default_model, refiner):
+    sc = make_scenario(default_model, CameraRig(views=1), MILD, seed=7)
+    res = refiner.refine([View(np.zeros_like(sc.pred_nocs[0]), np.zeros_like(sc.pred_mask[0]),
+                               sc.cameras.intrinsics[0], sc.cameras.world_to_camera[0])])
+    assert not res.ok and res.views[0].status == "no_prediction" and res.poses is None
+
+
+def test_diagnostics_and_timings(default_model, refiner):
+    sc = make_scenario(default_model, CameraRig(views=2), MILD, seed=5)
+    res = refiner.refine(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras))
+    assert len(res.loss_history) == res.iterations and all(np.isfinite(res.loss_history))
+    assert set(res.timings) == {"init", "reference", "refine", "total"}
+    assert all(v.residual_median < 5.0 for v in res.views)
+    assert res.loss_final <= res.loss_init * 1.5
+
+
+def test_bad_views_are_named(default_model, refiner):
+    sc = make_scenario(default_model, CameraRig(views=1), MILD, seed=1)
+    with pytest.raises(InputError, match="at least one view"):
+        refiner.refine([])
+    v = View(sc.pred_nocs[0][:, :, :2], sc.pred_mask[0], sc.cameras.intrinsics[0], sc.cameras.world_to_camera[0], name=7)
+    with pytest.raises(InputError, match="view 7: nocs must be"):
+        refiner.refine([v])
+    bad = sc.cameras.world_to_camera[0].copy()
+    bad[:3, :3] *= 1.1
+    v = View(sc.pred_nocs[0], sc.pred_mask[0], sc.cameras.intrinsics[0], bad, name=3)
+    with pytest.raises(InputError, match="view 3 world_to_camera rotation is not orthonormal"):
+        refiner.refine([v])
+    with pytest.raises(InputError, match="RefineConfig.lr_rotation must be > 0"):
+        RefineConfig(lr_rotation=0.0)
+
+
+def test_softras_backend_refines_through_the_same_loop(default_model):
+    sc = make_scenario(default_model, CameraRig(views=2), MILD, seed=2)
+    rng = np.random.default_rng(2)
+    inits = [perturbed(sc.gt_poses[i], default_model, rng, angle=5.0, shift=5.0) for i in range(2)]
+    res = MultiViewRefiner(default_model, RefineConfig(backend="softras", iterations=40)).refine(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras, inits))
+    for i in range(2):
+        gt, est = sc.gt_poses[i], res.poses[i]
+        assert add(est[:3, :3], est[:3, 3], gt[:3, :3], gt[:3, 3], default_model.vertices) < 0.03 * default_model.diameter
+    with pytest.raises(InputError, match="RefineConfig.backend must be one of"):
+        RefineConfig(backend="opengl")

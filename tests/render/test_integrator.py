@@ -1,0 +1,42 @@
+"""The Mitsuba renderer and its torch bridge: conventions, reference agreement, gradients,
+kernel re-use and bad input."""
+import numpy as np
+import pytest
+
+from mirefine.core.geometry import Cameras, Intrinsics, look_at, rigid
+from mirefine.render import MitsubaRenderer
+
+
+def ring_cameras(intrinsics, count, distance=350.0, seed=0):
+    """``count`` cameras looking at the world origin from seeded random directions."""
+    rng = np.random.default_rng(seed)
+    eyes = rng.normal(size=(count, 3))
+    eyes = distance * eyes / np.linalg.norm(eyes, axis=1, keepdims=True)
+    w2c = np.stack([look_at(e, rng.normal(size=3) * 5.0, up=(0.0, 0.0, 1.0)) for e in eyes])
+    if isinstance(intrinsics, Intrinsics):
+        intrinsics = (intrinsics,) * count
+    return Cameras(tuple(intrinsics), w2c)
+
+
+def centred_pose(model, R=np.eye(3)):
+    """Model-to-world pose putting the model's box centre at the origin, rotated by R."""
+    return rigid(R, -R @ model.center)
+
+
+@pytest.fixture(scope="module")
+def renderer_small(default_model):
+    return MitsubaRenderer(default_model, 96, 72)
+
+
+def test_mi_render_through_the_batch_film_gives_the_same_image(default_model, renderer_small, mi):
+    """``mi.render`` of the scene (batch sensor film, box filter, integrator's own rays) matches
+    the torch bridge's render, so the scene is a valid Mitsuba scene in its own right."""
+    cams = ring_cameras(Intrinsics(151.0, 171.5, 47.2, 36.1, 96, 72), 2, seed=7)
+    out = renderer_small.render(centred_pose(default_model), cams)   # sets views and vertices
+    scene = renderer_small._scene(2)[0]
+    image = np.asarray(mi.render(scene, spp=1))                      # (H, V*W, 5): RGB, A, depth
+    assert image.shape == (72, 2 * 96, 5)
+    tiles = image.reshape(72, 2, 96, 5).transpose(1, 0, 2, 3)
+    np.testing.assert_allclose(tiles[..., :3], out.nocs.numpy(), atol=1e-6)
+    np.testing.assert_allclose(tiles[..., 3], out.mask.numpy(), atol=1e-6)
+    np.testing.assert_allclose(tiles[..., 4], out.depth.numpy(), rtol=1e-6, atol=1e-4)
