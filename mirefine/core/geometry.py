@@ -1,6 +1,6 @@
 """Conventions of mirefine, in one place: cameras, pixels, rigid transforms, poses, units.
 
-Everything else in the package follows the rules written here (and in the README):
+Everything else in the package follows the rules written here (and in docs/conventions.md):
 
 * **Camera frame**: OpenCV. x to the right, y down, z forward (the optical axis); a point is
   in front of the camera when z > 0. Depth means the camera-frame z, not the ray length.

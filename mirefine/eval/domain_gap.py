@@ -6,7 +6,7 @@ box), and every synthetic crop is used as rendered. Per crop: the network's mask
 NOCS error (mm, on the pixels both masks share; for a symmetric object against the nearest
 symmetric twin of the target) and whether PnP on the crop succeeds (ADD(-S) below 10% of the
 diameter). The gap between the domains is the sim-to-real gap; the synthetic figures alone say how
-well the network has learned its training distribution (``benchmarks/domain_gap.py``).
+well the network has learned its training distribution (``python -m benchmarks.domain_gap``).
 """
 from __future__ import annotations
 

@@ -49,7 +49,7 @@ def mean_row(table: dict) -> dict:
 
 
 def check_folds(first: dict, second: dict, names=("first", "second")) -> None:
-    """Raise :class:`InputError` unless two autolabel results (``benchmarks/autolabel_lmo.py``) are
+    """Raise :class:`InputError` unless two autolabel results (``python -m benchmarks.autolabel_lmo``) are
     the two folds of one experiment: opposite halves labeled, complementary frames, the same
     checkpoint, seeds and columns."""
     for doc, name in zip((first, second), names):

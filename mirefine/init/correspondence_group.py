@@ -1,10 +1,14 @@
-"""GROUP_DOC"""
+"""The stacked 2D-3D correspondences of a group's views for the joint PnP: every used view's
+predictions ("sub-views": its main prediction, its detection candidates, and each read in the
+object's other symmetric frames), their reprojection errors under model-to-world poses, and the
+MSAC score that counts each view with its best sub-view, every view weighted alike.
+"""
 from __future__ import annotations
 
 import numpy as np
 
 
-class _Group:
+class CorrespondenceGroup:
     """The stacked correspondences of the used views' alternatives ("sub-views": a view's main
     prediction and its other detection candidates); ``owner`` maps a sub-view to its view."""
 

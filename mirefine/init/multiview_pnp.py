@@ -1,4 +1,39 @@
-"""MV_DOC"""
+"""Joint initial pose of a group: one RANSAC over the dense correspondences of every view.
+
+Per-view PnP (:mod:`mirefine.init.pnp`) must fix the object's depth from one image, which is
+where noisy NOCS predictions hurt most: a few centimetres of NOCS error move the PnP pose by
+far more along the optical axis than across it. With the relative camera transforms known, all
+views' 2D-3D correspondences constrain one model-to-world pose, and one view's depth is
+another's lateral position. This goes beyond the paper (which starts from the best single
+view's PnP) and gives the differentiable refinement a start inside its basin more often.
+
+Algorithm (LO-RANSAC over a generalized camera):
+
+1. Per view, the masked pixels and their de-normalized predicted NOCS (subsampled, seeded).
+2. Hypotheses: the caller's poses (e.g. each view's own PnP carried into the world), each
+   prediction's own RANSAC PnP (``subview_ransac`` iterations; every detection candidate too)
+   and ``iterations`` minimal samples, each ``sample_size`` correspondences from one view,
+   solved by EPnP and carried into the world.
+3. Score (MSAC, every view weighted alike, :class:`mirefine.init.correspondence_group.CorrespondenceGroup`):
+   per view the mean of ``min(e, thr)^2 / thr^2`` over its points, ``e`` the reprojection error in
+   pixels; lower is better. A view may bring several predictions (the detector's other
+   candidates): it counts with its best one, so the group picks, per view, the detection that
+   agrees with the others. **Support first**: a hypothesis pays 1 for each view short of
+   ``min_support_views`` (at most the group's used views) in which ``support_fraction`` of the
+   points are inliers, so a pose that more views support ranks before a cheaper one that fewer
+   views support: a neighbour the network mistakes for the object can fit one or two views'
+   candidates almost perfectly, at a lower MSAC cost than the truth that every view supports
+   partly.
+4. Local optimization of the ``local_optimizations`` best hypotheses (:mod:`mirefine.init.pose_lm`):
+   Levenberg-Marquardt on the inliers' reprojection errors in all views (every view weighted
+   alike), in rounds that re-select the inliers; the lowest ranked cost after it wins.
+5. **Runners-up** (``alternatives``): the next best hypotheses that are distinct from those
+   (``alternative_distance``) are optimized too, and the distinct optimized poses after the
+   winner are returned with their own choice of predictions per view. The ranked cost cannot
+   tell every wrong pose from the truth (a neighbour that the network takes for the object in
+   all views fits them); the refiner renders each of them and keeps the one that explains most
+   of the views' predicted pixels (:mod:`mirefine.refine.start`).
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -7,9 +42,9 @@ import numpy as np
 
 from mirefine.core.errors import InputError
 from mirefine.core.geometry import Intrinsics, as_rigid, pose_change
-from mirefine.init.correspondence_group import _Group
+from mirefine.init.correspondence_group import CorrespondenceGroup
 from mirefine.init.pnp import checked_correspondences
-from mirefine.init.pose_lm import _local_optimization
+from mirefine.init.pose_lm import local_optimization
 from mirefine.models import ObjectModel
 
 
@@ -26,9 +61,8 @@ class MultiViewPnPConfig:
         min_points: views with fewer finite correspondences are left out.
         min_inlier_fraction: the winner fails ("no consensus") below this fraction of inliers
             over the used views (each view weighted alike).
-        max_points_per_view: correspondences per view are subsampled to this many. On the real
-            LM-O predictions (``benchmarks/joint_pnp.py``, 4 objects) 100 iterations and 600
-            points gave the same success as 200 and 1,500 (53.0% vs 53.3%) in half the time.
+        max_points_per_view: correspondences per view are subsampled to this many (more points
+            and more iterations gave the same success in twice the time).
         max_symmetries: a symmetric object's predictions are also read in up to this many of
             its other symmetric frames (see :func:`multiview_pnp`).
         subview_ransac: RANSAC iterations of each prediction's own PnP (each view's and each
@@ -38,9 +72,6 @@ class MultiViewPnPConfig:
         min_support_views, support_fraction: a hypothesis ranks after every hypothesis that more
             views support, up to this many views (1: by MSAC cost alone), a view supporting it
             when this fraction of its points are inliers (see the module docstring).
-            Measured on the real LM-O frames (the refiner's starting pose, DR4 random, the
-            stage-6 network's cached predictions; ``benchmarks/real_lmo.py``): see the README's
-            "support-first joint PnP".
         alternatives: at most this many runners-up kept beside the winner: locally optimized
             poses (of the best hypotheses and of up to this many next ones that are distinct
             from them), each at least ``alternative_distance`` diameters from the winner and from
@@ -209,7 +240,7 @@ def multiview_pnp(nocs_maps, masks, intrinsics, world_to_camera, model: ObjectMo
     if not used:
         empty.reason = f"no view has {config.min_points} or more correspondences"
         return empty
-    g = _Group(np.concatenate(xyz), np.concatenate(uv), np.concatenate(view), np.stack(Ks), np.stack(w2cs),
+    g = CorrespondenceGroup(np.concatenate(xyz), np.concatenate(uv), np.concatenate(view), np.stack(Ks), np.stack(w2cs),
                np.array(owner))
     thr = float(config.reprojection_error)
 
@@ -272,7 +303,7 @@ def multiview_pnp(nocs_maps, masks, intrinsics, world_to_camera, model: ObjectMo
             extra.append(h)
     optimized = []
     for k, h in enumerate(seeds + extra):
-        pose = _local_optimization(g, H[h], thr, config.lm_rounds, model.center)
+        pose = local_optimization(g, H[h], thr, config.lm_rounds, model.center)
         if np.all(np.isfinite(pose)):
             optimized.append((k >= len(seeds), float(ranked(pose[None])[0]), k, pose))
     if not any(not extra_ for extra_, *_ in optimized):         # no seed survived
@@ -298,7 +329,7 @@ def multiview_pnp(nocs_maps, masks, intrinsics, world_to_camera, model: ObjectMo
     return out
 
 
-def _hypothesis(g: _Group, pose: np.ndarray, thr: float, used: list, alt: list, n_views: int) -> "JointHypothesis":
+def _hypothesis(g: CorrespondenceGroup, pose: np.ndarray, thr: float, used: list, alt: list, n_views: int) -> "JointHypothesis":
     """A pose's per-view choice of prediction, inlier fractions and RMS (views left out: -1, 0, nan)."""
     msac, chosen, _ = g.msac(pose[None], thr)
     chosen = chosen[0]                                          # sub-view per used view

@@ -1,13 +1,19 @@
-"""LM_DOC"""
+"""Levenberg-Marquardt on a group's reprojection errors: the joint PnP's local optimization.
+
+The update ``X -> R(w) (X - c) + c + t`` acts on world points about the object's centre ``c``,
+which decouples rotation from translation; the Jacobian is analytic (tested against central
+finite differences) and re-linearized at every step. Every view is weighted alike (each point
+by one over the square root of its view's point count), in rounds that re-select the inliers.
+"""
 from __future__ import annotations
 
 import numpy as np
 
 from mirefine.core.rotations import axis_angle_to_matrix
-from mirefine.init.correspondence_group import _Group
+from mirefine.init.correspondence_group import CorrespondenceGroup
 
 
-def _local_optimization(g: _Group, pose: np.ndarray, thr: float, rounds: int, centre_model,
+def local_optimization(g: CorrespondenceGroup, pose: np.ndarray, thr: float, rounds: int, centre_model,
                         max_iterations: int = 20) -> np.ndarray:
     """Levenberg-Marquardt on the inliers' reprojection errors (every view weighted alike),
     re-selecting the inliers each round.
@@ -20,16 +26,16 @@ def _local_optimization(g: _Group, pose: np.ndarray, thr: float, rounds: int, ce
         inl = (e < thr) & np.isin(g.view, chosen)
         if inl.sum() < 6:
             break
-        sub = _Group(g.xyz[inl], g.uv[inl], g.view[inl], g.K, g.w2c, g.owner)
+        sub = CorrespondenceGroup(g.xyz[inl], g.uv[inl], g.view[inl], g.K, g.w2c, g.owner)
         weight = 1.0 / np.sqrt(np.maximum(sub.counts[sub.view], 1))
         damping = 1e-3
-        r, J = _residuals_and_jacobian(sub, pose, centre_model, weight)
+        r, J = residuals_and_jacobian(sub, pose, centre_model, weight)
         cost = float(r @ r)
         for _ in range(max_iterations):
             A = J.T @ J
             step = -np.linalg.solve(A + damping * np.diag(np.diag(A) + 1e-12), J.T @ r)
-            trial = _moved(pose, step, pose[:3, :3] @ centre_model + pose[:3, 3])
-            r_t, J_t = _residuals_and_jacobian(sub, trial, centre_model, weight)
+            trial = moved(pose, step, pose[:3, :3] @ centre_model + pose[:3, 3])
+            r_t, J_t = residuals_and_jacobian(sub, trial, centre_model, weight)
             cost_t = float(r_t @ r_t)
             if np.isfinite(cost_t) and cost_t < cost:
                 pose, r, J, done = trial, r_t, J_t, cost - cost_t < 1e-10 * cost
@@ -44,16 +50,16 @@ def _local_optimization(g: _Group, pose: np.ndarray, thr: float, rounds: int, ce
     return pose
 
 
-def _moved(pose: np.ndarray, x: np.ndarray, c: np.ndarray) -> np.ndarray:
+def moved(pose: np.ndarray, x: np.ndarray, c: np.ndarray) -> np.ndarray:
     U = np.eye(4)
     U[:3, :3] = axis_angle_to_matrix(x[:3])
     U[:3, 3] = c - U[:3, :3] @ c + x[3:]
     return U @ pose
 
 
-def _residuals_and_jacobian(g: _Group, pose: np.ndarray, centre_model, weight: np.ndarray):
+def residuals_and_jacobian(g: CorrespondenceGroup, pose: np.ndarray, centre_model, weight: np.ndarray):
     """Weighted reprojection residuals ``(2P,)`` (u then v) of model-to-world ``pose`` and their
-    Jacobian ``(2P, 6)`` with respect to the update ``(w, t)`` of :func:`_moved` at zero."""
+    Jacobian ``(2P, 6)`` with respect to the update ``(w, t)`` of :func:`moved` at zero."""
     c = pose[:3, :3] @ centre_model + pose[:3, 3]
     Xw = g.xyz @ pose[:3, :3].T + pose[:3, 3]                   # (P, 3) world points
     R = g.w2c[g.view, :3, :3]                                  # (P, 3, 3)

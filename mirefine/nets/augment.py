@@ -1,4 +1,8 @@
-"""AUG_DOC"""
+"""On-the-fly, seeded augmentation of training crops: colour (saturation, contrast, brightness,
+per-channel gain, an optional gamma curve), Gaussian blur, sensor noise, and cut-outs (random
+rectangles of random colour that also remove the covered pixels from the target mask: the network
+learns to leave occluders out).
+"""
 from __future__ import annotations
 
 import numpy as np

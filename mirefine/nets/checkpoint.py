@@ -1,4 +1,8 @@
-"""CKPT_DOC"""
+"""Network checkpoints: ``model.pt`` (half-precision weights and the network's settings, a few MB)
+written by :func:`save_model` and read by :func:`load_network`, which also builds an ensemble from
+several; the bundled network for the 8 LM-O objects is :data:`BUNDLED_CHECKPOINT`. Loading a network
+does not import the trainer.
+"""
 from __future__ import annotations
 
 import pickle

@@ -1,4 +1,7 @@
-"""CROPDATA_DOC"""
+"""The training crops in memory: every shard of some ``mirefine synth`` folders (uint8 / uint16,
+compact), and the validation split by a stable per-crop key, so that a crop held out in one run is
+held out in every run that holds it.
+"""
 from __future__ import annotations
 
 import json

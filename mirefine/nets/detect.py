@@ -1,4 +1,8 @@
-"""DETECT_DOC"""
+"""Detection with the correspondence network itself (the paper used YOLOv3; one checkpoint does
+both here): the network runs on the whole image, and the connected blobs of its mask probability
+are candidate 2D boxes, largest first, plus the fainter blobs of lower thresholds as further
+candidates for the joint PnP.
+"""
 from __future__ import annotations
 
 import numpy as np

@@ -1,8 +1,7 @@
 """Several trained networks used as one: their mask and NOCS-bin probabilities averaged per pixel.
 
 Two fine-tunings of one network on different synthetic data make different mistakes on real
-images (see the README's stage-7 and stage-8 sections: the same mean success, different objects
-won and lost). An ensemble averages their probabilities before the NOCS bins are decoded, as the
+images (the same mean success, different objects won and lost). An ensemble averages their probabilities before the NOCS bins are decoded, as the
 test-time crop variants average one network's views of a crop. It answers ``forward(images,
 obj_ids)`` with logits like a single network, ``logit(mean sigmoid)`` for the mask and
 ``log(mean softmax)`` for the bins, so detection, cropping, decoding and the multi-view

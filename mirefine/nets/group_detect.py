@@ -27,12 +27,9 @@ Once the joint PnP has a pose, :meth:`GroupDetector.predict_at` crops each view 
 pose puts the object (the refiner's re-crop, ``RefineConfig.recrop``), and the joint PnP runs once
 more with those crops as further candidates.
 
-Measured on the 50 real LM-O frames (``benchmarks/group_detect.py``: random 4-view groups, 3
-seeds; a hit: the centre's projection within a quarter of the projected diameter of the truth's,
-and for the vote its depth within 20%): the vote hits ape 54%, duck 56%, holepuncher 81% of the
-views, against 45%, 43%, 46% for the single-view detector's winning box; on the cat it hits 22%
-(its detector 45%), and on can, driller, eggbox and glue 0-5%. So the vote adds a candidate
-rather than replacing the view's own detections, and the joint PnP decides.
+The vote adds a candidate rather than replacing the view's own detections, and the joint PnP
+decides: on some objects the vote finds the object more often than the single-view detector, on
+others less (docs/networks.md, "Multi-view detection").
 """
 from __future__ import annotations
 
@@ -62,22 +59,13 @@ class GroupDetectConfig:
         min_spread_deg: the vote (and the re-crop) need two of those views whose optical axes
             are at least this many degrees apart (0: off, the default). Views from nearly one
             direction cannot triangulate, so there the vote only finds the strongest blob, often
-            a neighbouring object that is static too. Measured with 30 deg on the real LM-O
-            frames (the paper's "closest" groups span a median 19-28 deg, random 4-view groups
-            68-78 deg): closest-group DR4 holepuncher 32% -> 48%, but duck 16% -> 8%, cat 49% ->
-            33%; mean closest 21.3% -> 20.3%, furthest 31.8% -> 30.8%. Not worth it by default.
+            a neighbouring static object; on the real frames requiring 30 degrees helped some
+            objects and hurt others, on balance a loss.
         hypotheses: how many voted centres to keep, best first; each gives every view one more
-            crop candidate for the joint PnP, which takes a crop only where the group agrees.
-            A static neighbouring object that the network also marks wins the vote as the object
-            does, and the object is then often the second or third centre. Measured with 3 on the
-            real LM-O frames (``benchmarks/group_detect.py --group-set hypotheses=3``): one of the
-            3 centres hits the object in 34.7% of the views against 27.2% for the best alone
-            (cat 21.8 -> 41.5%, duck 55.8 -> 66.7%, holepuncher 81.3 -> 93.3%, ape 53.9 -> 62.4%).
-            But the joint PnP then takes a wrong crop more often than it gains a right one: its
-            success with the re-crop (the refiner's start; ``benchmarks/joint_pnp.py --group-set
-            hypotheses=3``) went ape 63.1 -> 60.3%, cat 54.4 -> 49.0%, duck 65.3 -> 59.9%,
-            holepuncher 73.3 -> 76.0% (mean 64.0 -> 61.3%) at 2.3-2.4 s per group instead of
-            1.4-1.7 s. So the default stays 1.
+            crop candidate for the joint PnP, which takes a crop only where the group agrees. A
+            static neighbour that the network also marks wins the vote as the object does; more
+            centres find the object more often, but the joint PnP then takes a wrong crop more
+            often than it gains a right one, so the default is 1.
         separation: a kept centre is at least this many diameters from every better one.
     """
 

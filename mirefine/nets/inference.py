@@ -1,4 +1,7 @@
-"""INFERENCE_DOC"""
+"""The network on one image or crop: its mask probability and decoded NOCS, with the optional seeded
+input noise and the test-time crop variants; :class:`PredictConfig` holds every setting of
+detection and prediction.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -15,26 +18,18 @@ class PredictConfig:
 
     Attributes:
         detect_width: the image is resized to this width for detection (height in proportion,
-            both rounded to multiples of 16). On the 50 real LM-O frames (every second frame, 8
-            objects) the largest blob's box reached IoU >= 0.5 in 10% of the instances at 416 px,
-            16% at 640 px (native) and 13% at 832 px (measured when an enlarged image was
-            resampled by area averaging; it is enlarged bilinearly now, shrunk by area averaging).
+            both rounded to multiples of 16; enlarged bilinearly, shrunk by area averaging).
         candidates: how many of the largest blobs are verified by PnP (1: the largest blob, no
-            verification). Verifying 5 raised that share from 16% to 20% (the best of the 5
-            would give 31%); pooling the blobs of 416 and 640 px gained nothing.
+            verification).
         detect_threshold: mask probability for detection.
         min_pixels: a blob smaller than this (at detection resolution) is no detection.
         crop_size: network input size for the crop.
         crop_margin: the crop's side is the box's longer side times 1 + this.
         mask_threshold: mask probability on the crop.
         input_noise: std of the Gaussian noise added to the image before the network sees it
-            (images in [0, 1], seeded: predictions are deterministic; 0: none, the default). A
-            network trained only on noisy path-traced crops finds clean camera images outside its
-            distribution: for the earlier bundled network (stage 3) 0.03 raised the mean mask IoU
-            on ground-truth crops of the real LM-O frames from 0.29 to 0.53 and PnP success from
-            2.4% to 4.8%. The bundled network now (stage 5, trained with half its crops clean and
-            little render grain) does best without: real PnP 7.8% at 0, 5.3% at 0.03
-            (``benchmarks/domain_gap.py``).
+            (images in [0, 1], seeded: predictions stay deterministic; 0: none, the default). For
+            a network trained only on noisy renders, which finds clean camera images outside its
+            distribution; the bundled network does best without.
         keep_candidates: write the other verified candidates into the prediction file too, for
             the refiner's multi-view PnP to choose from (:mod:`mirefine.data.predictions`).
         keep_heatmap: write the detection heatmap (at half the detection resolution, float16:
@@ -44,12 +39,7 @@ class PredictConfig:
             become further candidates for the refiner's joint multi-view PnP only (kept with the
             losing candidates; never the view's main prediction, so recall and single-view PnP
             do not change). An occluded object often leaves the heatmap between 0.15 and 0.5,
-            or its blob merges with a neighbour's at 0.5. On the 50 real LM-O frames (stage-6
-            network) some blob box had IoU >= 0.5 with the true box in these shares of the frames
-            (ape, can, cat, driller): 64, 46, 59, 12% at 0.5 (5 blobs); adding 2 blobs at 0.3
-            and 2 at 0.15 (the default): 64, 72, 61, 44%; 3 and 3: 64, 72, 65, 46%.
-            DR4 random (seeds 0-2, the README's "Weak-threshold candidates"): mean 43.1 -> 44.7%
-            (can 34.7 -> 45.3, glue 16.0 -> 21.3, holepuncher 74.7 -> 80.0; ape, cat, duck 3-5 lower).
+            or its blob merges with a neighbour's at 0.5.
         weak_candidates: at most this many blobs per weak threshold, largest first, each one
             whose box overlaps no earlier candidate's with IoU >= ``weak_overlap``.
         weak_overlap: see ``weak_candidates``.
@@ -58,14 +48,8 @@ class PredictConfig:
             ``(dx, dy)`` crop sides; the network runs on each, and the mask probabilities and the
             NOCS bin probabilities are resampled into the crop's pixels and averaged (the NOCS
             weighted by each variant's mask probability) before decoding (:func:`predict_crop`;
-            the variants run as one batch). Empty (the default): the crop alone. Measured with the
-            bundled network and 4 variants, ``((0.87, 0, 0), (1.15, 0, 0), (1, 0.07, 0.07),
-            (1, -0.07, -0.07))``: on ground-truth crops of the real LM-O frames the median NOCS
-            error fell for 5 of the 8 objects (ape 9.0 -> 8.6 mm, duck 7.3 -> 6.6) but rose for the
-            can (24.5 -> 29.3), mean 19.5 -> 19.6 mm; DR4 random 47.9 -> 49.5% on grouping seeds
-            0-2 but 49.2 -> 49.0% on seeds 3-4, single-view PnP 4.1 -> 2.8%, at about 2.5x the
-            prediction time and 1.26x the refinement time (the README's "Test-time crop variants").
-            So it stays off.
+            the variants run as one batch). Empty (the default): the crop alone; on the real
+            frames the variants helped some objects and hurt others at 2.5x the prediction time.
     """
 
     detect_width: int = 640

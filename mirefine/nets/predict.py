@@ -1,4 +1,20 @@
-"""PREDICT_DOC"""
+"""From real images to the prediction files the refiner reads (``mirefine predict``).
+
+Per image and object, without any ground truth:
+
+1. **Detection** (:mod:`mirefine.nets.detect`): the candidate boxes of the network's whole-image
+   mask. Where the object model and the intrinsics are known (``mirefine predict`` always knows
+   them), each of the ``candidates`` largest blobs is cropped and predicted, and the candidate whose
+   NOCS map gives the most PnP-RANSAC inliers wins: a blob of clutter rarely yields correspondences
+   that one rigid pose explains. Without them, the largest blob wins. The losing candidates are kept
+   too (as crops in the prediction file) for the refiner's joint multi-view PnP, which can see which
+   candidate agrees with the group's other views (:mod:`mirefine.init.multiview_pnp`).
+2. **Crop**: a square around the box (grown by ``crop_margin``), resampled bilinearly to the
+   network's input size.
+3. **Prediction** (:mod:`mirefine.nets.inference`): mask and binned NOCS on the crop, pasted back
+   into image-sized maps (nearest neighbour), written as ``{im_id:06d}_{obj_id:06d}.npz``
+   (:mod:`mirefine.data.predictions`); an empty mask where nothing was detected.
+"""
 from __future__ import annotations
 
 from pathlib import Path

@@ -1,4 +1,14 @@
-"""TRAIN_DOC"""
+"""Training the correspondence network on ``mirefine synth`` shards (``mirefine train``).
+
+    mirefine train --data synth/obj1 synth/obj8 ... -o runs/lmo --steps 4000
+
+Reproducible from its command (seeded initial weights, data order and augmentation); checkpoints
+every ``checkpoint_every`` steps and resumes from the last one (an interrupted and resumed run
+equals an uninterrupted one); progress bar; a loss plot; the final weights as ``model.pt``
+(:mod:`mirefine.nets.checkpoint`). Runs on the CPU and uses a CUDA GPU when one is present.
+Symmetric objects (models_info.json symmetries) are trained with a symmetry-aware NOCS loss: each
+crop's loss is its smallest over the target's symmetric twins (:mod:`mirefine.nets.symmetry`).
+"""
 from __future__ import annotations
 
 import json

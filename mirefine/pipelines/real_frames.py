@@ -6,7 +6,7 @@ against the rendered truth), PnP alone, and the refinement in groups of 1, 2 and
 paper, the ground truth gives the groups' relative camera transforms. A missed detection counts as
 a failure; the paper's detected-only figures are reported beside. DR4 is averaged over the
 grouping seeds for random groups and also given for closest and furthest groups
-(``benchmarks/real_lmo.py`` prints and records the table).
+(``python -m benchmarks.real_lmo`` prints and records the table).
 """
 from __future__ import annotations
 

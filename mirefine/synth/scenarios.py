@@ -1,4 +1,10 @@
-"""SCENARIO_DOC"""
+"""Seeded synthetic multi-view scenarios: cameras around an object, rendered ground-truth NOCS
+and masks, and predictions corrupted the way a correspondence network errs.
+
+Used by the tests, the demo and the benchmarks. Everything is in the model's units (mm for BOP
+models); images are full-size (640x480 with LM-O's intrinsics by default). A scenario holds
+arrays; :func:`mirefine.refine.types.views_from_arrays` turns them into the refiner's views.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass, field

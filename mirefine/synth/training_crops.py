@@ -1,4 +1,22 @@
-"""TRAINING_DOC"""
+"""Physically based synthetic training crops (``mirefine synth``): path-traced RGB with ground-truth
+NOCS, visible mask and pose.
+
+One Mitsuba scene per run, built once (:mod:`mirefine.synth.assets`): the vertex-coloured BOP model
+of the target resting on a table, other models of the dataset as clutter and occluders around it,
+distractor boxes, a constant environment light and a point light. The table top and the boxes
+wear real photographs from a background bank (:mod:`mirefine.synth.backgrounds`; procedural
+textures when no bank is given). Per image only cheap parameters change: the camera (a tabletop
+prior: random azimuth, elevation and distance, looking at the object with some jitter), the
+lights, the target's material (principled BSDF over the scanned vertex colours, random roughness
+and specularity) and, every ``relayout_every`` images, the clutter's and the boxes' places and the
+textures (moving meshes costs a BVH rebuild, so it is amortized). Ground truth: the target's NOCS
+from mirefine's own renderer with the same camera; the visible mask cut by one ray cast per pixel
+through the path-traced scene (anything hit in front of the target occludes it).
+
+Output: shards (:mod:`mirefine.data.shards`) and ``synth.json`` (the settings). Shard i is
+generated from seed ``(seed, obj_id, i)`` alone, so a run is resumable: complete shards are kept
+and skipped. The real test images are never used.
+"""
 from __future__ import annotations
 
 import json

@@ -2,8 +2,8 @@
 wrong view, its use by the refiner, bad input."""
 import numpy as np
 
-from mirefine.init.correspondence_group import _Group
-from mirefine.init.pose_lm import _moved, _residuals_and_jacobian
+from mirefine.init.correspondence_group import CorrespondenceGroup
+from mirefine.init.pose_lm import moved, residuals_and_jacobian
 
 
 def test_jacobian_matches_finite_differences(default_model):
@@ -16,14 +16,14 @@ def test_jacobian_matches_finite_differences(default_model):
     pose = np.eye(4)
     pose[:3, 3] = [10, -20, 600]
     view = np.repeat([0, 1], 20)
-    g = _Group(xyz, rng.uniform(100, 500, (40, 2)), view, np.stack([K, K]), w2c, np.array([0, 1]))
+    g = CorrespondenceGroup(xyz, rng.uniform(100, 500, (40, 2)), view, np.stack([K, K]), w2c, np.array([0, 1]))
     weight = rng.uniform(0.5, 2.0, 40)
-    r0, J = _residuals_and_jacobian(g, pose, default_model.center, weight)
+    r0, J = residuals_and_jacobian(g, pose, default_model.center, weight)
     c = pose[:3, :3] @ default_model.center + pose[:3, 3]
     eps = 1e-6
     for k in range(6):
         dx = np.zeros(6)
         dx[k] = eps
-        rp, _ = _residuals_and_jacobian(g, _moved(pose, dx, c), default_model.center, weight)
-        rm, _ = _residuals_and_jacobian(g, _moved(pose, -dx, c), default_model.center, weight)
+        rp, _ = residuals_and_jacobian(g, moved(pose, dx, c), default_model.center, weight)
+        rm, _ = residuals_and_jacobian(g, moved(pose, -dx, c), default_model.center, weight)
         np.testing.assert_allclose((rp - rm) / (2 * eps), J[:, k], rtol=1e-4, atol=1e-4)
