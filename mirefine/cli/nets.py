@@ -111,7 +111,8 @@ def cmd_autolabel(args) -> int:
 
 
 def add_synth(sub) -> None:
-    from mirefine.synth.training_crops import FLAGS, SynthConfig, synthesize
+    from mirefine.synth.config import FLAGS, SynthConfig
+    from mirefine.synth.training_crops import synthesize
 
     p = sub.add_parser("synth", help="path-traced synthetic training crops with ground truth (resumable shards)")
     flags = ConfigFlags(SynthConfig)

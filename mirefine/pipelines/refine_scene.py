@@ -280,6 +280,16 @@ def estimates_of(scene: BopScene, obj_id: int, ids: list, res: RefineResult, rep
             for k, im_id in enumerate(ids)]
 
 
+def refine_group(refiner: MultiViewRefiner, scene: BopScene, plan: ScenePlan, ids: list, cameras: np.ndarray, model,
+                 init_poses: dict | None = None, group_detector=None, log=print) -> tuple[list, GroupReport]:
+    """Refine the group ``ids`` of ``plan`` seen by ``cameras`` (:func:`group_cameras`): its
+    :class:`PoseEstimate` per image (empty when no view had an initial pose) and its report."""
+    views, detect_info = group_views_of(scene, plan, ids, cameras, model, init_poses, group_detector, log)
+    res = refiner.refine(views)
+    report = GroupReport.of(ids, res, detect_info)
+    return (estimates_of(scene, plan.obj_id, ids, res, report) if res.ok else []), report
+
+
 def refine_scene(models: BopModels, scene: BopScene, obj_id: int, run: SceneRunConfig = SceneRunConfig(),
                  config: RefineConfig = RefineConfig(), pred_dir=None, init_poses: dict | None = None, im_ids=None,
                  refiner: MultiViewRefiner | None = None, group_detector=None, progress: bool = False, log=print):
@@ -318,13 +328,10 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, run: SceneRunC
 
         groups = tqdm(groups, desc=f"obj {obj_id}: groups of {run.views}", unit="group")
     for ids in groups:
-        cameras = group_cameras(plan, ids, run, model, rng)
-        views, detect_info = group_views_of(scene, plan, ids, cameras, model, init_poses, group_detector, warn_once)
-        res = refiner.refine(views)
-        report = GroupReport.of(ids, res, detect_info)
+        group_estimates, report = refine_group(refiner, scene, plan, ids, group_cameras(plan, ids, run, model, rng),
+                                               model, init_poses, group_detector, warn_once)
         reports.append(report)
-        if not res.ok:
+        if not group_estimates:
             log(f"group {ids}: no view had an initial pose; no estimate written")
-            continue
-        estimates += estimates_of(scene, obj_id, ids, res, report)
+        estimates += group_estimates
     return estimates, reports

@@ -165,7 +165,8 @@ def test_pipeline_checks_its_output_before_predicting(tiny_scene_rgb, tmp_path, 
 
 def test_synth_settings_are_checked_and_an_unknown_object_writes_nothing(tiny_bop, tmp_path):
     from mirefine.data.bop import BopModels
-    from mirefine.synth.training_crops import SynthConfig, synthesize
+    from mirefine.synth.config import SynthConfig
+    from mirefine.synth.training_crops import synthesize
 
     for kwargs, message in (({"table_uv_scale": float("inf")}, r"table_uv_scale \(--table-uv-scale\) must be positive and finite"),
                             ({"clutter_spread": float("inf")}, r"clutter_spread \(--clutter-spread\) must be non-negative and finite"),

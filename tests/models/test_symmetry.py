@@ -3,12 +3,7 @@ import numpy as np
 import pytest
 
 from mirefine.core.rotations import axis_angle_to_matrix, random_rotation
-from mirefine.eval.metrics import (
-    add,
-    adi,
-    linemod_correct,
-    mssd,
-)
+from mirefine.eval.metrics import add, adi, linemod_correct, mssd
 from mirefine.models import load_model
 from mirefine.models.symmetry import symmetry_transformations
 

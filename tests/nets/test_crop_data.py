@@ -4,7 +4,8 @@ import pytest
 
 from mirefine.data.bop import BopModels
 from mirefine.nets.crop_data import load_crops
-from mirefine.synth.training_crops import SynthConfig, synthesize
+from mirefine.synth.config import SynthConfig
+from mirefine.synth.training_crops import synthesize
 
 
 @pytest.fixture(scope="module")

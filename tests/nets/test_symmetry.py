@@ -103,7 +103,8 @@ def test_maps_come_from_the_synth_folders_or_models(lmo_dir, tmp_path):
 
 def test_training_a_symmetric_object(lmo_dir, tmp_path):
     from mirefine.nets.train import TrainConfig, train
-    from mirefine.synth.training_crops import SynthConfig, synthesize
+    from mirefine.synth.config import SynthConfig
+    from mirefine.synth.training_crops import synthesize
 
     models = BopModels(lmo_dir / "models")
     synthesize(models, 11, 2, tmp_path / "obj11", SynthConfig(size=32, spp=2, shard_size=2, clutter=0), log=lambda m: None)

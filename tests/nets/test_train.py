@@ -10,7 +10,8 @@ from mirefine.nets.checkpoint import load_network
 from mirefine.nets.crop_data import load_crops
 from mirefine.nets.dpod import predict_crops
 from mirefine.nets.train import TrainConfig, train
-from mirefine.synth.training_crops import SynthConfig, synthesize
+from mirefine.synth.config import SynthConfig
+from mirefine.synth.training_crops import synthesize
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,6 @@ from mirefine.core.environment import library_versions
 from mirefine.core.errors import InputError
 from mirefine.pipelines.real_frames import evaluate_real_frames as evaluate
 
-
 REPO = Path(__file__).resolve().parents[2]
 CHECKPOINT = REPO / "checkpoints" / "lmo.pt"
 NO_FRAMES = SimpleNamespace(im_ids=[])            # no object is evaluated: only the cache's stamp is checked

@@ -8,9 +8,8 @@ from mirefine.core.geometry import Cameras, Intrinsics, look_at, rigid
 from mirefine.models import model_from_arrays
 from mirefine.render import MitsubaRenderer
 from mirefine.render.softras import SoftRasConfig, SoftRasRenderer
-from tests.reference import interior
-
 from tests.helpers import centred_pose, ring_cameras
+from tests.reference import interior
 
 
 def tetrahedron():

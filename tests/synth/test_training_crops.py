@@ -6,7 +6,8 @@ from mirefine.core.errors import InputError
 from mirefine.core.geometry import Intrinsics, project_points
 from mirefine.data.bop import BopModels
 from mirefine.data.shards import load_shard
-from mirefine.synth.training_crops import SynthConfig, synthesize
+from mirefine.synth.config import SynthConfig
+from mirefine.synth.training_crops import synthesize
 
 SMALL = SynthConfig(size=64, spp=4, shard_size=2, clutter=1, relayout_every=1)
 
