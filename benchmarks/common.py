@@ -60,3 +60,16 @@ def write_json(path: Path, doc: dict) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(doc, indent=1, default=str) + "\n")
     return path
+
+
+def cached_predictions(pred_cache: Path, scene, obj_id: int) -> tuple[dict, dict]:
+    """``(gts, preds)``: the object's ground truth per image and the predictions of those images kept
+    by ``benchmarks.real_lmo --pred-cache`` (:class:`mirefine.data.predictions.Prediction` per im_id)."""
+    from mirefine.core.errors import InputError
+    from mirefine.data.predictions import prediction_path, read_prediction
+
+    gts = scene.gt_of(obj_id)
+    frames = [i for i in sorted(gts) if prediction_path(pred_cache, i, obj_id).is_file()]
+    if not frames:
+        raise InputError(f"{pred_cache}: no prediction of obj_id {obj_id}; run benchmarks.real_lmo --pred-cache")
+    return gts, {i: read_prediction(prediction_path(pred_cache, i, obj_id), scene.image_size) for i in frames}

@@ -19,13 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import (
-    NAMES,
-    RESULTS,
-    add_cached_group_arguments,
-    add_group_detect_options,
-    write_json,
-)
+from benchmarks.common import NAMES, RESULTS, add_cached_group_arguments, add_group_detect_options
+from benchmarks.common import cached_predictions, write_json
 
 
 def main() -> None:
@@ -40,7 +35,6 @@ def main() -> None:
     from mirefine.core.crop import crop_around_mask
     from mirefine.core.errors import InputError
     from mirefine.data.bop import BopModels, BopScene
-    from mirefine.data.predictions import prediction_path, read_prediction
     from mirefine.nets.group_detect import vote_centers
     from mirefine.refine.grouping import group_views
 
@@ -50,11 +44,8 @@ def main() -> None:
     table, t0, seconds = {}, time.perf_counter(), []
     for o in args.objects:
         model = models.load(o)
-        gts = scene.gt_of(o)
-        frames = [i for i in sorted(gts) if prediction_path(args.pred_cache, i, o).is_file()]
-        if not frames:
-            raise InputError(f"{args.pred_cache}: no prediction of obj_id {o}; run benchmarks.real_lmo --pred-cache")
-        preds = {i: read_prediction(prediction_path(args.pred_cache, i, o), scene.image_size) for i in frames}
+        gts, preds = cached_predictions(args.pred_cache, scene, o)
+        frames = list(preds)
         if any(p.detect_prob is None for p in preds.values()):
             raise InputError(f"{args.pred_cache}: prediction files without detect_prob (made before heatmaps were kept)")
         truth, radius = {}, {}

@@ -21,13 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import (
-    NAMES,
-    RESULTS,
-    add_cached_group_arguments,
-    add_group_detect_options,
-    write_json,
-)
+from benchmarks.common import NAMES, RESULTS, add_cached_group_arguments, add_group_detect_options
+from benchmarks.common import cached_predictions, write_json
 from mirefine.eval.metrics import success_rate
 
 
@@ -42,13 +37,10 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=RESULTS / "joint_pnp.json")
     args = ap.parse_args()
 
-    from mirefine.core.errors import InputError
     from mirefine.core.geometry import invert_rigid
     from mirefine.data.bop import BopModels, BopScene
     from mirefine.data.predictions import (
         crop_to_image,
-        prediction_path,
-        read_prediction,
     )
     from mirefine.init.multiview_pnp import MultiViewPnPConfig, multiview_pnp
     from mirefine.init.pnp import PnPConfig, pnp_from_nocs
@@ -70,11 +62,8 @@ def main() -> None:
     columns = ["joint", "joint+cand"] + ([] if args.no_group else ["joint+group", "joint+group+recrop"])
     for o in args.objects:
         info, model = models.info[o], models.load(o)
-        gts = scene.gt_of(o)
-        frames = [i for i in sorted(gts) if prediction_path(args.pred_cache, i, o).is_file()]
-        if not frames:
-            raise InputError(f"{args.pred_cache}: no prediction of obj_id {o}; run benchmarks.real_lmo --pred-cache")
-        preds = {i: read_prediction(prediction_path(args.pred_cache, i, o), scene.image_size) for i in frames}
+        gts, preds = cached_predictions(args.pred_cache, scene, o)
+        frames = list(preds)
         own = {}
         for i in frames:
             if preds[i].mask.any():

@@ -3,10 +3,15 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from mirefine.data.bop import BopModels
+from mirefine.synth.config import SynthConfig
+from mirefine.synth.training_crops import synthesize
 
 REPO = Path(__file__).resolve().parent.parent
 LMO = Path(os.environ.get("MIREFINE_LMO", REPO.parent / "shared" / "data" / "lmo"))
@@ -107,3 +112,50 @@ def tiny_bop(tmp_path_factory, default_model):
     root = tmp_path_factory.mktemp("bop")
     models_dir, scene_dir = write_bop_dataset(root, default_model, sc, obj_id=1, scene_id=3)
     return models_dir, scene_dir, sc
+
+
+@pytest.fixture(scope="module")
+def lmo_small(lmo_dir, tmp_path_factory):
+    """Three LM-O images (scene folder copied without images, rgb linked) for fast tests."""
+    root = tmp_path_factory.mktemp("lmo")
+    src = lmo_dir / "test" / "000002"
+    dst = root / "test" / "000002"
+    dst.mkdir(parents=True)
+    keep = ["3", "8", "17"]
+    for name in ("scene_camera.json", "scene_gt.json", "scene_gt_info.json"):
+        data = json.loads((src / name).read_text())
+        (dst / name).write_text(json.dumps({k: data[k] for k in keep}))
+    (dst / "rgb").symlink_to(src / "rgb")
+    shutil.copy(lmo_dir / "camera.json", root / "camera.json")
+    return root, dst
+
+
+@pytest.fixture
+def bank(tmp_path):
+    import cv2
+
+    from mirefine.synth.backgrounds import build_bank, collect_images
+
+    rng = np.random.default_rng(0)
+    folder = tmp_path / "photos" / "nested"
+    folder.mkdir(parents=True)
+    for k in range(2):
+        img = cv2.resize(rng.integers(0, 255, (20, 30, 3), dtype=np.uint8), (300, 200), interpolation=cv2.INTER_CUBIC)
+        cv2.imwrite(str(folder / f"p{k}.jpg"), img)
+    (folder / "tiny.png").write_bytes(cv2.imencode(".png", np.zeros((10, 10, 3), np.uint8))[1].tobytes())
+    images = collect_images([tmp_path / "photos"])
+    assert [p.name for p in images] == ["p0.jpg", "p1.jpg", "tiny.png"]
+    skipped = []
+    n = build_bank(images, tmp_path / "bank.npz", size=64, per_image=3, log=skipped.append)
+    assert n == 6 and "tiny.png" in skipped[0] and "6 patches" in skipped[-1]
+    return tmp_path / "bank.npz"
+
+
+@pytest.fixture(scope="module")
+def tiny_data(lmo_dir, tmp_path_factory):
+    root = tmp_path_factory.mktemp("synth")
+    models = BopModels(lmo_dir / "models")
+    cfg = SynthConfig(size=32, spp=2, shard_size=3, clutter=0)
+    for obj in (1, 9):
+        synthesize(models, obj, 3, root / f"obj{obj}", cfg, log=lambda m: None)
+    return [root / "obj1", root / "obj9"]

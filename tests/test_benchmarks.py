@@ -1,6 +1,5 @@
-"""Two-fold autolabeling's combination (:mod:`mirefine.eval.tables`, ``python -m benchmarks.autolabel_folds``): instance-weighted rates,
-detected-only rates weighted by the detected instances, and the checks that the two results are
-the two folds of one experiment."""
+"""The benchmark scripts run as ``python -m benchmarks.NAME``: the autolabel folds' combined JSON, and
+a refused ``--work`` folder."""
 from __future__ import annotations
 
 import json
@@ -10,22 +9,14 @@ from pathlib import Path
 
 import pytest
 
+from tests.helpers import autolabel_fold, fold_row
+
 REPO = Path(__file__).resolve().parent.parent
 
 
-def row(frames, recall, dr4, dr4_det, pnp=0.0):
-    return {"frames": frames, "recall": recall, "mask_iou": recall / 100, "PnP": pnp, "DR4": dr4,
-            "PnP_detected": pnp, "DR4_detected": dr4_det, "nocs_err_mm": 9.0}
-
-
-def fold(split, labeled, evaluated, before, after):
-    return {"label_split": split, "labeled_frames": labeled, "evaluated_frames": evaluated, "checkpoint": "c.pt",
-            "seeds": [0, 1, 2], "runs": ["DR4"], "before": before, "after": after, "seconds": 5.0}
-
-
 def test_the_script_writes_the_combined_json(tmp_path):
-    a = fold("A", [1, 2], [3, 4], {"1": row(10, 40.0, 50.0, 100.0)}, {"1": row(10, 50.0, 60.0, 100.0)})
-    b = fold("B", [3, 4], [1, 2], {"1": row(30, 20.0, 10.0, 50.0)}, {"1": row(30, 20.0, 20.0, 50.0)})
+    a = autolabel_fold("A", [1, 2], [3, 4], {"1": fold_row(10, 40.0, 50.0, 100.0)}, {"1": fold_row(10, 50.0, 60.0, 100.0)})
+    b = autolabel_fold("B", [3, 4], [1, 2], {"1": fold_row(30, 20.0, 10.0, 50.0)}, {"1": fold_row(30, 20.0, 20.0, 50.0)})
     (tmp_path / "a.json").write_text(json.dumps(a))
     (tmp_path / "b.json").write_text(json.dumps(b))
     out = tmp_path / "folds.json"

@@ -22,13 +22,7 @@ def _error_paths(args) -> dict:
 
 def _evaluate_file(path, args, models, scene, targets, error_path):
     from mirefine.data.results import read_results
-    from mirefine.eval.scores import (
-        compute_errors,
-        split_by_visibility,
-        summarize,
-        targets_for,
-        write_errors,
-    )
+    from mirefine.eval.scores import compute_errors, split_by_visibility, summarize, targets_for, write_errors
 
     estimates = read_results(path)
     if not estimates:

@@ -156,12 +156,17 @@ def add_demo(sub) -> None:
     p.set_defaults(func=cmd_demo)
 
 
-def add_refine(sub) -> None:
-    p = sub.add_parser("refine", help="multi-view refinement of one object through a BOP scene")
+def _scene_arguments(p, scene_help: str) -> None:
+    """``--models``, ``--scene``, ``--obj-id`` and ``--pred``: what a run through a scene reads."""
     p.add_argument("--models", required=True, type=Path, help="BOP models folder (obj_XXXXXX.ply, models_info.json)")
-    p.add_argument("--scene", required=True, type=Path, help="BOP scene folder (scene_camera.json, ...)")
+    p.add_argument("--scene", required=True, type=Path, help=scene_help)
     p.add_argument("--obj-id", required=True, type=int)
     p.add_argument("--pred", type=Path, default=None, help="prediction folder (default SCENE/pred)")
+
+
+def add_refine(sub) -> None:
+    p = sub.add_parser("refine", help="multi-view refinement of one object through a BOP scene")
+    _scene_arguments(p, "BOP scene folder (scene_camera.json, ...)")
     add_refine_options(p)
     p.add_argument("--group-detect", action="store_true",
                    help="also vote the object's centre from the views' detection heatmaps and offer each view's "
@@ -174,12 +179,9 @@ def add_refine(sub) -> None:
 
 def add_pipeline(sub) -> None:
     p = sub.add_parser("pipeline", help="predict, then refine (= mirefine predict + mirefine refine)")
-    p.add_argument("--models", required=True, type=Path, help="BOP models folder (obj_XXXXXX.ply, models_info.json)")
-    p.add_argument("--scene", required=True, type=Path, help="BOP scene folder with rgb/ and scene_camera.json")
-    p.add_argument("--obj-id", required=True, type=int)
+    _scene_arguments(p, "BOP scene folder with rgb/ and scene_camera.json")
     p.add_argument("--checkpoint", type=Path, nargs="+", action=CheckpointPaths, default=None,
                    help="model.pt of `mirefine train` (default: bundled; several: their ensemble)")
-    p.add_argument("--pred", type=Path, default=None, help="prediction folder (default SCENE/pred)")
     add_refine_options(p)
     add_predict_options(p)
     p.add_argument("--no-group-detect", action="store_true",

@@ -273,27 +273,23 @@ class BopScene:
                 return p
         raise InputError(f"{self.path}: no {kind} image for im_id {im_id} (looked for {kind}/{im_id:06d}.png/.jpg/.tif)")
 
-    def load_rgb(self, im_id: int) -> np.ndarray:
-        """``(H, W, 3)`` uint8 RGB."""
+    def _read(self, im_id: int, kind: str, color: bool, what: str) -> np.ndarray:
         import cv2
 
-        path = self.image_path(im_id, "rgb")
-        img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        path = self.image_path(im_id, kind)
+        img = cv2.imread(str(path), cv2.IMREAD_COLOR if color else cv2.IMREAD_UNCHANGED)
         if img is None:
-            raise InputError(f"cannot read image {path}")
+            raise InputError(f"cannot read {what} {path}")
         self._check_size(img, path)
-        return img[..., ::-1].copy()
+        return img
+
+    def load_rgb(self, im_id: int) -> np.ndarray:
+        """``(H, W, 3)`` uint8 RGB."""
+        return self._read(im_id, "rgb", True, "image")[..., ::-1].copy()
 
     def load_depth(self, im_id: int) -> np.ndarray:
         """``(H, W)`` float64 depth in mm (stored values times depth_scale)."""
-        import cv2
-
-        path = self.image_path(im_id, "depth")
-        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if img is None:
-            raise InputError(f"cannot read depth image {path}")
-        self._check_size(img, path)
-        return img.astype(np.float64) * self.cameras[im_id].depth_scale
+        return self._read(im_id, "depth", False, "depth image").astype(np.float64) * self.cameras[im_id].depth_scale
 
     def has_depth(self) -> bool:
         return (self.path / "depth").is_dir() and any((self.path / "depth").iterdir())

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from mirefine.core.errors import InputError
-from mirefine.core.io import read_json  # noqa: F401  (re-exported: the readers import it from here)
+from mirefine.core.io import read_json
 
 
 def read_json_object(path, what: str) -> dict:

@@ -1,7 +1,6 @@
 """No command writes over its inputs, none leaves partial outputs when it refuses, and damaged
 files get one-line errors that name them (found by trying users' mistakes on every command)."""
 import hashlib
-import shutil
 
 import numpy as np
 import pytest
@@ -54,44 +53,6 @@ def test_refine_never_writes_over_the_scene_or_its_init(tiny_bop, tmp_path, caps
     assert main(base + ["-o", str(tmp_path / "file" / "r.csv")]) == 2
     assert "file is a file, not a folder" in capsys.readouterr().err
     assert init.read_bytes() == kept and digest(scene_dir) == before and not (tmp_path / "r.csv").exists()
-
-
-def test_eval_never_writes_over_its_results_and_says_when_nothing_matches(tiny_bop, tmp_path, capsys):
-    from mirefine.data.results import PoseEstimate, write_results
-
-    models_dir, scene_dir, sc = tiny_bop
-    res = tmp_path / "res.csv"
-    write_results(res, [PoseEstimate(3, i, 1, 1.0, sc.gt_poses[i][:3, :3], sc.gt_poses[i][:3, 3], 0.1)
-                        for i in range(6)])
-    kept = res.read_bytes()
-    base = ["eval", "--models", str(models_dir), "--scene", str(scene_dir), "--results", str(res), "--overwrite"]
-    for flag in ("-o", "--errors", "--plot"):
-        assert main(base + [flag, str(res)]) == 2
-        assert "is also an input" in capsys.readouterr().err
-    assert res.read_bytes() == kept
-    other = tmp_path / "other_scene.csv"
-    write_results(other, [PoseEstimate(7, i, 1, 1.0, sc.gt_poses[i][:3, :3], sc.gt_poses[i][:3, 3], 0.1)
-                          for i in range(6)])
-    assert main(base[:-3] + ["--results", str(other)]) == 0
-    out = capsys.readouterr().out
-    assert "holds no estimate for any target of scene 3" in out and "scene(s) [7]" in out
-    assert "AR_VSD" in out and "0.000" not in out.split("AR_VSD")[1].splitlines()[0]      # n/a without depth
-    twin = tmp_path / "twin" / "res.csv"                # same file name: one errors file for both
-    twin.parent.mkdir()
-    shutil.copy(res, twin)
-    assert main(base[:-1] + ["--results", str(res), str(twin), "--errors", str(tmp_path / "e.csv"), "--overwrite"]) == 2
-    assert "would share one errors file" in capsys.readouterr().err and not list(tmp_path.glob("e_*.csv"))
-    assert main(base[:-1] + ["--results", str(res), str(twin)]) == 0
-    header = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("object"))
-    assert str(res) in header and str(twin) in header          # the two columns named apart
-    header_only = tmp_path / "header.csv"
-    header_only.write_text(res.read_text().splitlines()[0] + "\n")
-    assert main(base[:-3] + ["--results", str(header_only)]) == 2
-    assert "header.csv: no estimate in the results file" in capsys.readouterr().err
-    empty = tmp_path / "targets.json"
-    empty.write_text("[]")
-    assert main(base[:-1] + ["--targets", str(empty)]) == 2
-    assert "nothing to evaluate: no target of scene 3 is left" in capsys.readouterr().err
 
 
 def test_overlay_and_render_gt_refuse_the_scene_before_writing(tiny_bop, tiny_scene_rgb, tmp_path, capsys):

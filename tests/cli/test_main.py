@@ -1,4 +1,5 @@
-"""The command-line interface: render and demo, outputs, refusals and messages."""
+"""The ``mirefine`` command (mirefine.cli): the console script and ``--threads`` before or after the
+subcommand."""
 import subprocess
 import sys
 

@@ -1,12 +1,5 @@
-"""The real-frame evaluation's prediction cache (:mod:`mirefine.pipelines.real_frames`): keyed on the
-checkpoint, the predict settings and the library versions whose arithmetic the predictions depend
-on; any other cache is refused.
-
-predict and pipeline on a tiny generated scene with RGB images.
-
-Synthetic training data: path-traced crops consistent with the renderer, resumable shards.
-
-Training: on tiny synth shards, checkpoints, resume, the saved network, bad input."""
+"""The learned part's commands (mirefine.cli.nets): ``synth``, ``train`` and ``predict`` errors, an
+ensemble of checkpoints, the prediction options."""
 from __future__ import annotations
 
 import numpy as np

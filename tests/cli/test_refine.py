@@ -1,6 +1,5 @@
-"""The command-line interface: render and demo, outputs, refusals and messages.
-
-predict and pipeline on a tiny generated scene with RGB images."""
+"""``mirefine demo``, ``refine`` and ``pipeline`` (mirefine.cli.refine) on generated BOP scenes:
+outputs, results.json, refusals and messages."""
 import json
 
 import numpy as np

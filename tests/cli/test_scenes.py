@@ -1,4 +1,5 @@
-"""The command-line interface: render and demo, outputs, refusals and messages."""
+"""``mirefine render`` (mirefine.cli.scenes): full-size renders, decimation, refusals, and errors that
+name the argument."""
 import numpy as np
 import pytest
 

@@ -1,4 +1,5 @@
-"""Crops: intrinsics recomputed for the crop agree with resampling the full-size render."""
+"""mirefine.core.crop: square crops around a mask, and crop intrinsics whose render lands exactly on
+the resampled full render."""
 import numpy as np
 import pytest
 

@@ -1,4 +1,5 @@
-"""Conventions: intrinsics, crops, rotations, BOP poses, projection, look-at (vs OpenCV)."""
+"""mirefine.core.geometry, the conventions: intrinsics, crops, rotations, BOP poses, projection, look-
+at (against OpenCV), cameras, pose change."""
 import cv2
 import numpy as np
 import pytest

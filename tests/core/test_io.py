@@ -1,5 +1,5 @@
-"""No command writes over its inputs, none leaves partial outputs when it refuses, and damaged
-files get one-line errors that name them (found by trying users' mistakes on every command)."""
+"""mirefine.core.io: output paths that refuse input folders and create nothing when checked, and
+damaged ``.npz`` files named in one line."""
 import numpy as np
 import pytest
 

@@ -1,4 +1,5 @@
-"""Rotation parameterizations and the torch thread context manager."""
+"""mirefine.core.rotations: the 6D parameterization (round trip, orthonormality, gradcheck) and the
+SciPy-backed conversions."""
 import numpy as np
 import pytest
 import torch

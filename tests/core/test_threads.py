@@ -1,4 +1,4 @@
-"""Rotation parameterizations and the torch thread context manager."""
+"""mirefine.core.threads: the torch thread context manager restores the setting."""
 import pytest
 import torch
 

@@ -1,7 +1,5 @@
-"""BOP reader on the real LM-O sample, prediction files, and malformed input.
-
-No command writes over its inputs, none leaves partial outputs when it refuses, and damaged
-files get one-line errors that name them (found by trying users' mistakes on every command)."""
+"""mirefine.data.bop: the BOP reader on the real LM-O sample, and malformed files named with their
+field."""
 import json
 import shutil
 

@@ -1,4 +1,5 @@
-"""render-gt, cameras-from-gt, eval and overlay on the real LM-O sample and generated scenes."""
+"""mirefine.data.cameras_from_gt: camera motion from an object's ground truth on LM-O, and the
+predictions it does not link."""
 import shutil
 
 import numpy as np

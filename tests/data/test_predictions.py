@@ -1,4 +1,5 @@
-"""BOP reader on the real LM-O sample, prediction files, and malformed input."""
+"""mirefine.data.predictions: prediction files round-trip and validate, with their detection candidates
+and heatmap."""
 import numpy as np
 import pytest
 

@@ -1,7 +1,5 @@
-"""No command writes over its inputs, none leaves partial outputs when it refuses, and damaged
-files get one-line errors that name them (found by trying users' mistakes on every command).
-
-BOP results CSV: exact format, round trip, validation with line numbers."""
+"""mirefine.data.results: the BOP results CSV round-trips, refuses to overwrite, and names a bad line,
+a non-text file or a NaN time."""
 import numpy as np
 import pytest
 

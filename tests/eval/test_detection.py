@@ -1,4 +1,4 @@
-"""predict and pipeline on a tiny generated scene with RGB images."""
+"""mirefine.eval.detection: detected boxes against BOP's boxes."""
 from mirefine.eval.detection import detection_box_iou
 
 

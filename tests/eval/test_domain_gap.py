@@ -1,5 +1,5 @@
-"""The domain-gap scoring (:mod:`mirefine.eval.domain_gap`): with an oracle network on a generated scene, every
-ground-truth crop must score a near-perfect mask, a small NOCS error and a PnP success."""
+"""mirefine.eval.domain_gap: with an oracle network every ground-truth crop scores a near-perfect mask,
+a small NOCS error and a PnP success; a symmetric object's NOCS error is against the nearest twin."""
 from __future__ import annotations
 
 import numpy as np

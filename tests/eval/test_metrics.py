@@ -1,4 +1,5 @@
-"""Pose error metrics: hand-computed cases, slow references, LM-O eggbox symmetry."""
+"""mirefine.eval.metrics: ADD, ADD-S, MSSD, MSPD and the rotation error on hand-computed cases and
+against slow references."""
 import numpy as np
 import pytest
 

@@ -1,28 +1,9 @@
-"""render-gt, cameras-from-gt, eval and overlay on the real LM-O sample and generated scenes."""
-import json
-import shutil
+"""mirefine.eval.overlay: outlines of estimates and ground truth over the real LM-O photos."""
 
-import pytest
 
 from mirefine.cli import main
 from mirefine.data.bop import BopScene
 from mirefine.data.results import PoseEstimate, write_results
-
-
-@pytest.fixture(scope="module")
-def lmo_small(lmo_dir, tmp_path_factory):
-    """Three LM-O images (scene folder copied without images, rgb linked) for fast tests."""
-    root = tmp_path_factory.mktemp("lmo")
-    src = lmo_dir / "test" / "000002"
-    dst = root / "test" / "000002"
-    dst.mkdir(parents=True)
-    keep = ["3", "8", "17"]
-    for name in ("scene_camera.json", "scene_gt.json", "scene_gt_info.json"):
-        data = json.loads((src / name).read_text())
-        (dst / name).write_text(json.dumps({k: data[k] for k in keep}))
-    (dst / "rgb").symlink_to(src / "rgb")
-    shutil.copy(lmo_dir / "camera.json", root / "camera.json")
-    return root, dst
 
 
 def test_overlay_on_lmo(lmo_dir, lmo_small, tmp_path, capsys):

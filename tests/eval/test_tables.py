@@ -1,28 +1,18 @@
-"""Two-fold autolabeling's combination (:mod:`mirefine.eval.tables`, ``python -m benchmarks.autolabel_folds``): instance-weighted rates,
-detected-only rates weighted by the detected instances, and the checks that the two results are
-the two folds of one experiment."""
+"""mirefine.eval.tables: two autolabel folds combine by instances (detected-only rates by detected
+instances), and the folds must be the two halves of one experiment."""
 from __future__ import annotations
 
 import pytest
 
 from mirefine.core.errors import InputError
 from mirefine.eval.tables import check_folds, combine_folds, mean_row
-
-
-def row(frames, recall, dr4, dr4_det, pnp=0.0):
-    return {"frames": frames, "recall": recall, "mask_iou": recall / 100, "PnP": pnp, "DR4": dr4,
-            "PnP_detected": pnp, "DR4_detected": dr4_det, "nocs_err_mm": 9.0}
-
-
-def fold(split, labeled, evaluated, before, after):
-    return {"label_split": split, "labeled_frames": labeled, "evaluated_frames": evaluated, "checkpoint": "c.pt",
-            "seeds": [0, 1, 2], "runs": ["DR4"], "before": before, "after": after, "seconds": 5.0}
+from tests.helpers import autolabel_fold, fold_row
 
 
 def test_rates_are_weighted_by_instances_and_detected_only_by_detections():
     # 10 instances at 50% DR4 and 30 at 10%: 4 of 40 = 20% (not the 30% of a plain mean)
-    first = {"1": row(10, 40.0, 50.0, 100.0)}        # 4 detected, all right
-    second = {"1": row(30, 20.0, 10.0, 50.0)}        # 6 detected, 3 right
+    first = {"1": fold_row(10, 40.0, 50.0, 100.0)}        # 4 detected, all right
+    second = {"1": fold_row(30, 20.0, 10.0, 50.0)}        # 6 detected, 3 right
     t = combine_folds(first, second)
     assert t[1]["frames"] == 40
     assert t[1]["DR4"] == pytest.approx((0.5 * 10 + 0.1 * 30) / 40 * 100)
@@ -32,20 +22,20 @@ def test_rates_are_weighted_by_instances_and_detected_only_by_detections():
 
 
 def test_an_object_in_one_half_only_keeps_its_rates_and_the_mean_is_over_objects():
-    t = combine_folds({"1": row(10, 40.0, 50.0, 100.0)}, {"1": row(10, 40.0, 30.0, 50.0),
-                                                            "5": row(5, 0.0, 0.0, 0.0)})
+    t = combine_folds({"1": fold_row(10, 40.0, 50.0, 100.0)}, {"1": fold_row(10, 40.0, 30.0, 50.0),
+                                                            "5": fold_row(5, 0.0, 0.0, 0.0)})
     assert t[5]["DR4"] == 0.0 and t[5]["DR4_detected"] == 0.0       # nothing detected: 0, not a division by 0
     assert mean_row(t)["DR4"] == pytest.approx((40.0 + 0.0) / 2)
 
 
 def test_the_folds_must_label_opposite_complementary_halves():
-    a = fold("A", [1, 2], [3, 4], {}, {})
-    b = fold("B", [3, 4], [1, 2], {}, {})
+    a = autolabel_fold("A", [1, 2], [3, 4], {}, {})
+    b = autolabel_fold("B", [3, 4], [1, 2], {}, {})
     check_folds(a, b)
     with pytest.raises(InputError, match="label splits A and A"):
         check_folds(a, a)
     with pytest.raises(InputError, match="the frames one labels must be the frames the other evaluates"):
-        check_folds(a, fold("B", [3], [1, 2, 4], {}, {}))
+        check_folds(a, autolabel_fold("B", [3], [1, 2, 4], {}, {}))
     with pytest.raises(InputError, match="differ in seeds"):
         check_folds(a, {**b, "seeds": [0]})
     with pytest.raises(InputError, match=r"b\.json: not an autolabel_lmo\.py result with a --label-split"):

@@ -1,5 +1,5 @@
-"""The joint multi-view PnP: Jacobian vs finite differences, ground-truth recovery, robustness to a
-wrong view, its use by the refiner, bad input."""
+"""mirefine.init.multiview_pnp: ground-truth recovery, robustness to noisy and wrong views, detection
+candidates, symmetric frames, support first, runners-up, bad input."""
 from dataclasses import replace
 
 import numpy as np
@@ -14,8 +14,7 @@ from mirefine.refine.config import RefineConfig
 from mirefine.refine.refiner import MultiViewRefiner
 from mirefine.refine.types import views_from_arrays
 from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
-
-MILD = Corruption(noise=1.0, smooth_noise=0.0, blobs=0, occlusion=0.0, mask_dilate=0, mask_erode=0)
+from tests.helpers import HEAVY, MILD, distractor_candidates
 
 
 def run(sc, config=MultiViewPnPConfig(), views=None, hypotheses=()):
@@ -27,31 +26,6 @@ def run(sc, config=MultiViewPnPConfig(), views=None, hypotheses=()):
 
 def in_camera(sc, pose, i):
     return sc.cameras.world_to_camera[i] @ pose
-
-
-#: Noisy predictions: per-view PnP is off by 60-770 mm ADD on these seeds (the ape: 102 mm).
-HEAVY = Corruption(noise=10.0, smooth_noise=10.0, blobs=2, occlusion=0.25)
-
-
-def _distractor(sc, default_model, seed=0):
-    """Per view a candidate where another object stands (a diameter away, turned), its NOCS
-    scrambled: the joint PnP may take it, no render at any pose explains it."""
-    from mirefine.core.geometry import Cameras
-    from mirefine.core.rotations import axis_angle_to_matrix
-    from mirefine.synth.scenarios import render_truth
-
-    wrong = np.eye(4)
-    wrong[:3, :3] = axis_angle_to_matrix(np.array([0.0, 2.5, 0.0]))
-    c = default_model.center
-    wrong[:3, 3] = c - wrong[:3, :3] @ c + np.array([1.0, 0.3, 0.0]) * default_model.diameter
-    nocs, mask = render_truth(default_model, Cameras(tuple(sc.cameras.intrinsics), sc.cameras.world_to_camera @ wrong))
-    rng = np.random.default_rng(seed)
-    cands = []
-    for n, m in zip(nocs, mask):
-        n = n.copy()
-        n[m] = n[m][rng.permutation(int(m.sum()))]
-        cands.append((n, m))
-    return wrong, cands
 
 
 def test_recovers_the_ground_truth_from_clean_predictions(default_model):
@@ -244,7 +218,7 @@ def test_the_joint_pnp_keeps_distinct_runners_up(default_model):
     from mirefine.synth.scenarios import render_truth
 
     sc = make_scenario(default_model, CameraRig(views=4), MILD, seed=5)
-    wrong, cands = _distractor(sc, default_model)
+    wrong, cands = distractor_candidates(sc, default_model)
     nocs, mask = render_truth(default_model, Cameras(tuple(sc.cameras.intrinsics), sc.cameras.world_to_camera @ wrong))
     clean = [[(n, m)] for n, m in zip(nocs, mask)]
     truth = invert_rigid(sc.cameras.world_to_camera[0]) @ sc.gt_poses[0]

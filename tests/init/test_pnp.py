@@ -1,4 +1,5 @@
-"""Dense PnP initialization."""
+"""mirefine.init.pnp: dense PnP recovers the pose from clean NOCS, is seeded, and reports failures
+instead of raising."""
 import numpy as np
 import pytest
 

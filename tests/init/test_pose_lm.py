@@ -1,5 +1,5 @@
-"""The joint multi-view PnP: Jacobian vs finite differences, ground-truth recovery, robustness to a
-wrong view, its use by the refiner, bad input."""
+"""mirefine.init.pose_lm: the analytic Jacobian of the reprojection residuals against central finite
+differences."""
 import numpy as np
 
 from mirefine.init.correspondence_group import CorrespondenceGroup

@@ -1,4 +1,5 @@
-"""Object models: loading, box, NOCS, diameter, decimation, bad input."""
+"""mirefine.models.object_model: loading, box, NOCS, diameter, decimation, units, the bundled model,
+bad input."""
 import json
 
 import numpy as np

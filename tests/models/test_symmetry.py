@@ -1,4 +1,5 @@
-"""Pose error metrics: hand-computed cases, slow references, LM-O eggbox symmetry."""
+"""mirefine.models.symmetry: the symmetries of models_info.json as transforms (the LM-O eggbox),
+continuous ones discretized."""
 import numpy as np
 import pytest
 

@@ -1,4 +1,5 @@
-"""Training: on tiny synth shards, checkpoints, resume, the saved network, bad input."""
+"""mirefine.nets.augment: cut-outs leave the mask, blur removes pixel speckle, the noise share and
+gamma keep the range, settings checked."""
 import pytest
 
 from mirefine.core.errors import InputError

@@ -1,5 +1,4 @@
-"""No command writes over its inputs, none leaves partial outputs when it refuses, and damaged
-files get one-line errors that name them (found by trying users' mistakes on every command)."""
+"""mirefine.nets.checkpoint: files that are not checkpoints are named in one line."""
 import pytest
 
 from mirefine.core.errors import InputError

@@ -1,21 +1,7 @@
-"""Training: on tiny synth shards, checkpoints, resume, the saved network, bad input."""
+"""mirefine.nets.crop_data: a crop validates in every run that holds it."""
 import numpy as np
-import pytest
 
-from mirefine.data.bop import BopModels
 from mirefine.nets.crop_data import load_crops
-from mirefine.synth.config import SynthConfig
-from mirefine.synth.training_crops import synthesize
-
-
-@pytest.fixture(scope="module")
-def tiny_data(lmo_dir, tmp_path_factory):
-    root = tmp_path_factory.mktemp("synth")
-    models = BopModels(lmo_dir / "models")
-    cfg = SynthConfig(size=32, spp=2, shard_size=3, clutter=0)
-    for obj in (1, 9):
-        synthesize(models, obj, 3, root / f"obj{obj}", cfg, log=lambda m: None)
-    return [root / "obj1", root / "obj9"]
 
 
 def test_a_crop_validates_in_every_run_that_holds_it(tiny_data):

@@ -1,4 +1,5 @@
-"""predict and pipeline on a tiny generated scene with RGB images."""
+"""mirefine.nets.detect: weak candidates add faint blobs once and never the main prediction; the
+heatmap and the boxes stay where their pixels are when the image is resized."""
 import numpy as np
 import pytest
 

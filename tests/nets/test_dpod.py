@@ -1,4 +1,5 @@
-"""The correspondence network: shapes, bin decoding round trip, a tiny overfit, bad input."""
+"""mirefine.nets.dpod: the correspondence network's shapes, bin decoding round trip, packaged weights,
+a tiny overfit."""
 import numpy as np
 import pytest
 import torch

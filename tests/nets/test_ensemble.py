@@ -1,4 +1,4 @@
-"""Network ensembles: probabilities averaged exactly, a drop-in for one network, checkpoints that
+"""mirefine.nets.ensemble: probabilities averaged exactly, a drop-in for one network, checkpoints that
 cannot be combined refused with both named, inference only."""
 from dataclasses import asdict
 from pathlib import Path

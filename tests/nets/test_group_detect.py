@@ -1,4 +1,5 @@
-"""The multi-view detection vote: recover the centre from heatmaps with clutter, conventions, errors."""
+"""mirefine.nets.group_detect: the multi-view vote recovers the centre through clutter, its
+conventions, crops, image cache and errors."""
 import numpy as np
 import pytest
 

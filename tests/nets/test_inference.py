@@ -1,4 +1,5 @@
-"""predict and pipeline on a tiny generated scene with RGB images."""
+"""mirefine.nets.inference: seeded input noise, and test-time crop variants that keep an exact network
+exact and average out a noisy one."""
 import numpy as np
 import pytest
 

@@ -1,4 +1,5 @@
-"""predict and pipeline on a tiny generated scene with RGB images."""
+"""mirefine.nets.predict: detection, cropping and pasting are exact on an oracle, PnP verification
+beats larger clutter, prediction files image-sized."""
 import numpy as np
 import pytest
 

@@ -1,4 +1,4 @@
-"""Symmetry-aware NOCS targets: the twins' maps, the min-over-twins loss, and where the maps come from."""
+"""mirefine.nets.symmetry: the twins' NOCS maps, the min-over-twins loss, and where the maps come from."""
 import json
 import shutil
 

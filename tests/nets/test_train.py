@@ -1,4 +1,5 @@
-"""Training: on tiny synth shards, checkpoints, resume, the saved network, bad input."""
+"""mirefine.nets.train: training on tiny shards checkpoints, resumes and saves; fine-tuning;
+reproducible; frozen statistics; no NaN in train.json."""
 import json
 
 import numpy as np
@@ -12,16 +13,6 @@ from mirefine.nets.dpod import predict_crops
 from mirefine.nets.train import TrainConfig, train
 from mirefine.synth.config import SynthConfig
 from mirefine.synth.training_crops import synthesize
-
-
-@pytest.fixture(scope="module")
-def tiny_data(lmo_dir, tmp_path_factory):
-    root = tmp_path_factory.mktemp("synth")
-    models = BopModels(lmo_dir / "models")
-    cfg = SynthConfig(size=32, spp=2, shard_size=3, clutter=0)
-    for obj in (1, 9):
-        synthesize(models, obj, 3, root / f"obj{obj}", cfg, log=lambda m: None)
-    return [root / "obj1", root / "obj9"]
 
 
 def _weights(path):

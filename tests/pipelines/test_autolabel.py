@@ -1,6 +1,6 @@
-"""Autolabeling on a tiny generated scene: an oracle network predicts, multi-view refinement
-labels, the labels are written as a new BOP scene, crops are cut, and a tiny network is
-fine-tuned; plus the refusals (never over labels, wrong objects, bad splits)."""
+"""mirefine.pipelines.autolabel: on a tiny generated scene an oracle network predicts, refinement
+labels, labels become a BOP scene, crops and a fine-tuned network; a view labels only with its group
+agreeing."""
 import json
 
 import numpy as np
@@ -113,3 +113,15 @@ def test_autolabel_bad_inputs(unlabeled_scene, tmp_path, capsys):
     rc = main(["autolabel", "--models", str(models_dir), "--scene", str(scene_dir), "--checkpoint", str(ckpt),
                "--split-fraction", "1.5", "-o", str(tmp_path / "f"), "--quiet"])
     assert rc == 2 and "--split-fraction" in capsys.readouterr().err
+
+
+def test_a_kept_run_is_reused_only_for_the_frames_it_labeled(tmp_path):
+    import json
+
+    from mirefine.pipelines.autolabel import kept_run
+
+    assert kept_run(tmp_path, [1, 2]) is None                     # nothing kept there
+    (tmp_path / "autolabel.json").write_text(json.dumps({"im_ids": [2, 1], "labels": 3}))
+    assert kept_run(tmp_path, [1, 2])["labels"] == 3
+    with pytest.raises(InputError, match="scoring it on split A would score frames it trained on"):
+        kept_run(tmp_path, [3, 4], split="B", other="A")

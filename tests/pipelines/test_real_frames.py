@@ -1,6 +1,5 @@
-"""The real-frame evaluation's prediction cache (:mod:`mirefine.pipelines.real_frames`): keyed on the
-checkpoint, the predict settings and the library versions whose arithmetic the predictions depend
-on; any other cache is refused."""
+"""mirefine.pipelines.real_frames: the prediction cache is keyed on the checkpoint, the predict
+settings and the library versions; any other cache is refused."""
 from __future__ import annotations
 
 import json

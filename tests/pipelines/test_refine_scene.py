@@ -1,6 +1,9 @@
-"""predict and pipeline on a tiny generated scene with RGB images."""
+"""mirefine.pipelines.refine_scene: scene settings, the plan of groups, starting poses from a results
+CSV, and the multi-view detection's notes."""
+import numpy as np
 import pytest
 
+from mirefine.core.errors import InputError
 from mirefine.data.bop import BopScene
 from mirefine.data.predictions import prediction_path, read_prediction
 from mirefine.nets.predict import predict_scene
@@ -31,3 +34,55 @@ def test_refine_with_group_detection_notes_files_without_heatmaps(tiny_scene, tm
                                 log=msgs.append)
     assert sum("hold no detection heatmap" in m for m in msgs) == 1
     assert len(reports) == 2 and all(r.group_detect is None for r in reports)
+
+
+def test_scene_run_settings_are_checked():
+    from mirefine.core.errors import ConfigError
+    from mirefine.pipelines.refine_scene import SceneRunConfig
+
+    assert SceneRunConfig().views == 4 and not SceneRunConfig().noisy and SceneRunConfig(rel_noise_rot=1.0).noisy
+    for change, field in ((dict(views=0), "views"), (dict(strategy="nearest"), "strategy"),
+                          (dict(relative_poses="imu"), "relative_poses"), (dict(rel_noise_trans=-0.1), "rel_noise_trans")):
+        with pytest.raises(ConfigError, match=f"SceneRunConfig.{field} must be") as info:
+            SceneRunConfig(**change)
+        assert info.value.field == field
+
+
+def test_the_plan_groups_the_frames_with_predictions(tiny_bop):
+    from mirefine.data.bop import BopScene
+    from mirefine.pipelines.refine_scene import SceneRunConfig, plan_scene
+
+    _, scene_dir, sc = tiny_bop
+    scene = BopScene(scene_dir)
+    notes = []
+    plan = plan_scene(scene, 1, SceneRunConfig(views=4, seed=1), log=notes.append)
+    assert plan.frames == scene.im_ids and plan.source == "extrinsics"
+    assert sorted(i for g in plan.groups for i in g) == scene.im_ids and [len(g) for g in plan.groups] == [4, 2]
+    assert plan_scene(scene, 1, SceneRunConfig(views=4, seed=1), log=notes.append).groups == plan.groups   # seeded
+    gt_plan = plan_scene(scene, 1, SceneRunConfig(views=3, relative_poses="gt"), im_ids=[0, 2, 2, 4], log=notes.append)
+    assert gt_plan.source == "gt" and gt_plan.frames == [0, 2, 4]
+    assert any("paper's protocol" in n for n in notes)
+    with pytest.raises(InputError, match="prediction folder not found"):
+        plan_scene(scene, 1, SceneRunConfig(), pred_dir=scene_dir / "nope", log=notes.append)
+
+
+def test_starting_poses_come_from_a_results_csv_and_bad_ones_are_refused(tiny_bop, tmp_path):
+    from mirefine.data.bop import BopModels, BopScene
+    from mirefine.data.results import PoseEstimate, write_results
+    from mirefine.pipelines.refine_scene import starting_poses
+
+    models_dir, scene_dir, sc = tiny_bop
+    models, scene = BopModels(models_dir), BopScene(scene_dir)
+    good = write_results(tmp_path / "good.csv", [PoseEstimate(3, i, 1, 1.0, sc.gt_poses[i][:3, :3], sc.gt_poses[i][:3, 3])
+                                                 for i in range(6)])
+    poses = starting_poses(good, models, scene, 1)
+    assert sorted(poses) == list(range(6)) and np.allclose(poses[2], sc.gt_poses[2])
+    behind = sc.gt_poses[0].copy()
+    behind[2, 3] = -behind[2, 3]
+    bad = write_results(tmp_path / "bad.csv", [PoseEstimate(3, 0, 1, 1.0, behind[:3, :3], behind[:3, 3])])
+    with pytest.raises(InputError, match=r"--init .*bad.csv: the pose of obj_id 1 in image 0 puts the object's centre"):
+        starting_poses(bad, models, scene, 1, what="--init")
+    with pytest.raises(InputError, match="no pose of obj_id 2 in scene 3"):
+        starting_poses(good, models, scene, 2)
+    with pytest.raises(InputError, match="expected 'pnp' or an existing BOP results CSV; no such file"):
+        starting_poses(tmp_path / "nope.csv", models, scene, 1)

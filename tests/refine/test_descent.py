@@ -1,4 +1,4 @@
-"""The refiner: ground-truth recovery, reference selection, wrong views, diagnostics, bad input."""
+"""mirefine.refine.descent: the pose update is the identity at the start and turns about the centre."""
 import numpy as np
 import torch
 

@@ -1,4 +1,5 @@
-"""View grouping and relative-pose noise."""
+"""mirefine.refine.grouping: groups partition the frames, closest groups are tighter than furthest,
+seeded and checked."""
 import numpy as np
 import pytest
 

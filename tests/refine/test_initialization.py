@@ -1,5 +1,4 @@
-"""The joint multi-view PnP: Jacobian vs finite differences, ground-truth recovery, robustness to a
-wrong view, its use by the refiner, bad input."""
+"""mirefine.refine.initialization: each view's re-crop at the joint pose joins the joint PnP."""
 from dataclasses import replace
 
 from mirefine.eval.metrics import add

@@ -1,4 +1,5 @@
-"""The robust multi-view NOCS loss."""
+"""mirefine.refine.loss: the robust multi-view NOCS loss against a hand-computed value, no NaN without
+overlap, symmetric variants, gradcheck."""
 import math
 
 import numpy as np

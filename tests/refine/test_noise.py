@@ -1,4 +1,5 @@
-"""View grouping and relative-pose noise."""
+"""mirefine.refine.noise: relative-pose noise has the paper's statistics and leaves the reference
+exact."""
 import numpy as np
 import pytest
 

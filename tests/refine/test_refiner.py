@@ -1,32 +1,20 @@
-"""The refiner: ground-truth recovery, reference selection, wrong views, diagnostics, bad input."""
+"""mirefine.refine.refiner: ground-truth recovery, reference selection, wrong views, skipped views,
+diagnostics, bad views, the soft-rasterizer backend."""
 import numpy as np
 import pytest
 
 from mirefine.core.errors import InputError
-from mirefine.core.rotations import perturb_rotation
 from mirefine.eval.metrics import add, rotation_error_deg, translation_error
 from mirefine.refine.config import RefineConfig
 from mirefine.refine.refiner import MultiViewRefiner
 from mirefine.refine.types import View, views_from_arrays
 from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
-
-MILD = Corruption(noise=1.0, smooth_noise=0.0, blobs=0, occlusion=0.0, mask_dilate=0, mask_erode=0)
+from tests.helpers import MILD, perturbed
 
 
 @pytest.fixture(scope="module")
 def refiner(default_model):
     return MultiViewRefiner(default_model)
-
-
-def perturbed(gt, model, rng, angle=10.0, shift=10.0):
-    """``gt`` rotated by ``angle`` degrees about the object's centre and moved by ``shift`` mm."""
-    R = perturb_rotation(rng, angle)
-    c = gt[:3, :3] @ model.center + gt[:3, 3]
-    d = rng.normal(size=3)
-    T = np.eye(4)
-    T[:3, :3] = R @ gt[:3, :3]
-    T[:3, 3] = R @ (gt[:3, 3] - c) + c + shift * d / np.linalg.norm(d)
-    return T
 
 
 @pytest.mark.parametrize("views, max_rot_deg, max_trans_mm", [(1, 1.0, 3.0), (2, 1.0, 1.0), (4, 1.0, 1.0)])
@@ -128,8 +116,6 @@ def test_bad_views_are_named(default_model, refiner):
     v = View(sc.pred_nocs[0], sc.pred_mask[0], sc.cameras.intrinsics[0], bad, name=3)
     with pytest.raises(InputError, match="view 3 world_to_camera rotation is not orthonormal"):
         refiner.refine([v])
-    with pytest.raises(InputError, match="RefineConfig.lr_rotation must be > 0"):
-        RefineConfig(lr_rotation=0.0)
 
 
 def test_softras_backend_refines_through_the_same_loop(default_model):
@@ -140,5 +126,3 @@ def test_softras_backend_refines_through_the_same_loop(default_model):
     for i in range(2):
         gt, est = sc.gt_poses[i], res.poses[i]
         assert add(est[:3, :3], est[:3, 3], gt[:3, :3], gt[:3, 3], default_model.vertices) < 0.03 * default_model.diameter
-    with pytest.raises(InputError, match="RefineConfig.backend must be one of"):
-        RefineConfig(backend="opengl")

@@ -1,5 +1,5 @@
-"""The joint multi-view PnP: Jacobian vs finite differences, ground-truth recovery, robustness to a
-wrong view, its use by the refiner, bad input."""
+"""mirefine.refine.start: the joint start where every view fails alone, each start scored with its own
+predictions, runners-up, every view's own pose, the re-crop of a view the start misses."""
 from dataclasses import replace
 
 import numpy as np
@@ -11,34 +11,8 @@ from mirefine.init.pnp import PnPConfig
 from mirefine.refine.config import RefineConfig
 from mirefine.refine.refiner import MultiViewRefiner
 from mirefine.refine.types import views_from_arrays
-from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
-
-MILD = Corruption(noise=1.0, smooth_noise=0.0, blobs=0, occlusion=0.0, mask_dilate=0, mask_erode=0)
-
-
-#: Noisy predictions: per-view PnP is off by 60-770 mm ADD on these seeds (the ape: 102 mm).
-HEAVY = Corruption(noise=10.0, smooth_noise=10.0, blobs=2, occlusion=0.25)
-
-
-def _distractor(sc, default_model, seed=0):
-    """Per view a candidate where another object stands (a diameter away, turned), its NOCS
-    scrambled: the joint PnP may take it, no render at any pose explains it."""
-    from mirefine.core.geometry import Cameras
-    from mirefine.core.rotations import axis_angle_to_matrix
-    from mirefine.synth.scenarios import render_truth
-
-    wrong = np.eye(4)
-    wrong[:3, :3] = axis_angle_to_matrix(np.array([0.0, 2.5, 0.0]))
-    c = default_model.center
-    wrong[:3, 3] = c - wrong[:3, :3] @ c + np.array([1.0, 0.3, 0.0]) * default_model.diameter
-    nocs, mask = render_truth(default_model, Cameras(tuple(sc.cameras.intrinsics), sc.cameras.world_to_camera @ wrong))
-    rng = np.random.default_rng(seed)
-    cands = []
-    for n, m in zip(nocs, mask):
-        n = n.copy()
-        n[m] = n[m][rng.permutation(int(m.sum()))]
-        cands.append((n, m))
-    return wrong, cands
+from mirefine.synth.scenarios import CameraRig, make_scenario
+from tests.helpers import HEAVY, MILD, distractor_candidates
 
 
 def _fake_joint(refiner, winner, choice, alternatives, n_views):
@@ -101,7 +75,7 @@ def test_each_start_is_scored_with_its_own_predictions(default_model):
     from mirefine.init.multiview_pnp import JointHypothesis
 
     sc = make_scenario(default_model, CameraRig(views=4), MILD, seed=5)
-    wrong, cands = _distractor(sc, default_model)
+    wrong, cands = distractor_candidates(sc, default_model)
     truth = invert_rigid(sc.cameras.world_to_camera[0]) @ sc.gt_poses[0]
     views = [replace(v, candidates=(cands[i],)) for i, v in enumerate(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras))]
 
@@ -139,7 +113,7 @@ def test_every_views_own_pose_enters_the_contest(default_model):
     from mirefine.synth.scenarios import render_truth
 
     sc = make_scenario(default_model, CameraRig(views=4), MILD, seed=5)
-    wrong, cands = _distractor(sc, default_model)
+    wrong, cands = distractor_candidates(sc, default_model)
     near = sc.gt_poses[0].copy()
     near[:3, 3] *= 0.6                         # nearer to camera 0 on its ray: far from the object in the others
     near = invert_rigid(sc.cameras.world_to_camera[0]) @ near
@@ -177,7 +151,7 @@ def test_a_view_the_start_misses_predicts_again_where_the_start_puts_the_object(
     with that; view 0, which the start explains, is not asked. Without it they keep the
     distractor's maps."""
     sc = make_scenario(default_model, CameraRig(views=4), MILD, seed=5)
-    wrong, cands = _distractor(sc, default_model)
+    wrong, cands = distractor_candidates(sc, default_model)
     asked = []
 
     def recrop_for(i):

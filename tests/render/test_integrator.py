@@ -1,26 +1,10 @@
-"""The Mitsuba renderer and its torch bridge: conventions, reference agreement, gradients,
-kernel re-use and bad input."""
+"""mirefine.render.integrator: ``mi.render`` through the batch film gives the renderer's image."""
 import numpy as np
 import pytest
 
-from mirefine.core.geometry import Cameras, Intrinsics, look_at, rigid
+from mirefine.core.geometry import Intrinsics
 from mirefine.render import MitsubaRenderer
-
-
-def ring_cameras(intrinsics, count, distance=350.0, seed=0):
-    """``count`` cameras looking at the world origin from seeded random directions."""
-    rng = np.random.default_rng(seed)
-    eyes = rng.normal(size=(count, 3))
-    eyes = distance * eyes / np.linalg.norm(eyes, axis=1, keepdims=True)
-    w2c = np.stack([look_at(e, rng.normal(size=3) * 5.0, up=(0.0, 0.0, 1.0)) for e in eyes])
-    if isinstance(intrinsics, Intrinsics):
-        intrinsics = (intrinsics,) * count
-    return Cameras(tuple(intrinsics), w2c)
-
-
-def centred_pose(model, R=np.eye(3)):
-    """Model-to-world pose putting the model's box centre at the origin, rotated by R."""
-    return rigid(R, -R @ model.center)
+from tests.helpers import centred_pose, ring_cameras
 
 
 @pytest.fixture(scope="module")

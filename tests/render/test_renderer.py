@@ -1,5 +1,5 @@
-"""The Mitsuba renderer and its torch bridge: conventions, reference agreement, gradients,
-kernel re-use and bad input."""
+"""mirefine.render.renderer: conventions, agreement with a brute-force ray caster, finite-difference
+gradients, kernel re-use and bad input."""
 import cv2
 import numpy as np
 import pytest

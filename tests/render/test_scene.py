@@ -1,5 +1,4 @@
-"""The Mitsuba renderer and its torch bridge: conventions, reference agreement, gradients,
-kernel re-use and bad input."""
+"""mirefine.render.scene: the scene template keeps the settings the conventions depend on."""
 import pytest
 
 from mirefine.core.errors import InputError

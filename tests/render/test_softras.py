@@ -1,4 +1,4 @@
-"""The soft-rasterizer baseline: agreement with Mitsuba, float64 gradcheck, bad input."""
+"""mirefine.render.softras: agreement with Mitsuba, float64 gradcheck, soft-mask gradients, bad input."""
 import numpy as np
 import pytest
 import torch

@@ -1,4 +1,5 @@
-"""Variant selection and checks; importing mirefine changes no global state."""
+"""mirefine.render.variant: variant selection and libLLVM checks; importing mirefine changes no global
+state."""
 import os
 import subprocess
 import sys

@@ -1,17 +1,7 @@
-"""Synthetic training data: path-traced crops consistent with the renderer, resumable shards."""
+"""mirefine.synth.assets: Laplacian smoothing and marker boards that OpenCV's ArUco detector decodes."""
 import numpy as np
 
-
-def _decoded_markers(texture):
-    """Ids of the ArUco markers OpenCV's detector reads in a (H, W, 3) float texture."""
-    import cv2
-
-    gray = (np.clip(texture.mean(axis=2), 0, 1) * 255).astype(np.uint8)
-    gray = cv2.copyMakeBorder(cv2.resize(gray, None, fx=2, fy=2, interpolation=cv2.INTER_NEAREST),
-                              20, 20, 20, 20, cv2.BORDER_CONSTANT, value=int(gray.max()))
-    detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_250))
-    _, ids, _ = detector.detectMarkers(gray)
-    return [] if ids is None else sorted(int(i) for i in ids.ravel())
+from tests.helpers import decoded_markers
 
 
 def test_laplacian_smooth_keeps_constants_and_removes_vertex_noise():
@@ -37,7 +27,7 @@ def test_marker_board_texture_holds_real_markers():
 
     tex = marker_board_texture(np.random.default_rng(4), 256)
     assert tex.shape == (256, 256, 3) and tex.dtype == np.float32 and 0.0 < tex.min() and tex.max() < 1.0
-    assert len(_decoded_markers(tex)) == 9
+    assert len(decoded_markers(tex)) == 9
     lum = tex.mean(axis=2)
     assert np.quantile(lum, 0.1) < 0.2 and np.quantile(lum, 0.9) > 0.55
     np.testing.assert_array_equal(tex, marker_board_texture(np.random.default_rng(4), 256))

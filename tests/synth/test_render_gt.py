@@ -1,28 +1,9 @@
-"""render-gt, cameras-from-gt, eval and overlay on the real LM-O sample and generated scenes."""
-import json
-import shutil
+"""mirefine.synth.render_gt: ground-truth renders with occlusion on the real LM-O sample."""
 
 import numpy as np
-import pytest
 
 from mirefine.cli import main
 from mirefine.data.bop import BopScene
-
-
-@pytest.fixture(scope="module")
-def lmo_small(lmo_dir, tmp_path_factory):
-    """Three LM-O images (scene folder copied without images, rgb linked) for fast tests."""
-    root = tmp_path_factory.mktemp("lmo")
-    src = lmo_dir / "test" / "000002"
-    dst = root / "test" / "000002"
-    dst.mkdir(parents=True)
-    keep = ["3", "8", "17"]
-    for name in ("scene_camera.json", "scene_gt.json", "scene_gt_info.json"):
-        data = json.loads((src / name).read_text())
-        (dst / name).write_text(json.dumps({k: data[k] for k in keep}))
-    (dst / "rgb").symlink_to(src / "rgb")
-    shutil.copy(lmo_dir / "camera.json", root / "camera.json")
-    return root, dst
 
 
 def test_render_gt_with_occlusion_on_lmo(lmo_dir, lmo_small, tmp_path, capsys):

@@ -1,4 +1,5 @@
-"""Synthetic training data: path-traced crops consistent with the renderer, resumable shards."""
+"""mirefine.synth.training_crops: path-traced crops consistent with the renderer, occlusion cuts,
+shading, exposure, clutter, resumable shards."""
 import numpy as np
 import pytest
 
@@ -8,41 +9,9 @@ from mirefine.data.bop import BopModels
 from mirefine.data.shards import load_shard
 from mirefine.synth.config import SynthConfig
 from mirefine.synth.training_crops import synthesize
+from tests.helpers import decoded_markers
 
 SMALL = SynthConfig(size=64, spp=4, shard_size=2, clutter=1, relayout_every=1)
-
-
-@pytest.fixture
-def bank(tmp_path):
-    import cv2
-
-    from mirefine.synth.backgrounds import build_bank, collect_images
-
-    rng = np.random.default_rng(0)
-    folder = tmp_path / "photos" / "nested"
-    folder.mkdir(parents=True)
-    for k in range(2):
-        img = cv2.resize(rng.integers(0, 255, (20, 30, 3), dtype=np.uint8), (300, 200), interpolation=cv2.INTER_CUBIC)
-        cv2.imwrite(str(folder / f"p{k}.jpg"), img)
-    (folder / "tiny.png").write_bytes(cv2.imencode(".png", np.zeros((10, 10, 3), np.uint8))[1].tobytes())
-    images = collect_images([tmp_path / "photos"])
-    assert [p.name for p in images] == ["p0.jpg", "p1.jpg", "tiny.png"]
-    skipped = []
-    n = build_bank(images, tmp_path / "bank.npz", size=64, per_image=3, log=skipped.append)
-    assert n == 6 and "tiny.png" in skipped[0] and "6 patches" in skipped[-1]
-    return tmp_path / "bank.npz"
-
-
-def _decoded_markers(texture):
-    """Ids of the ArUco markers OpenCV's detector reads in a (H, W, 3) float texture."""
-    import cv2
-
-    gray = (np.clip(texture.mean(axis=2), 0, 1) * 255).astype(np.uint8)
-    gray = cv2.copyMakeBorder(cv2.resize(gray, None, fx=2, fy=2, interpolation=cv2.INTER_NEAREST),
-                              20, 20, 20, 20, cv2.BORDER_CONSTANT, value=int(gray.max()))
-    detector = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_250))
-    _, ids, _ = detector.detectMarkers(gray)
-    return [] if ids is None else sorted(int(i) for i in ids.ravel())
 
 
 def _moved_affine(gen, k):
@@ -199,20 +168,6 @@ def test_auto_exposure_sets_the_bright_level(lmo_dir):
         assert abs(np.percentile(linear.mean(axis=2), 99.0) - 0.5) < 0.02
 
 
-@pytest.mark.parametrize("field, value, message", [
-    ("smooth_shading", -1, r"smooth_shading \(--smooth-shading\) must be a non-negative integer"),
-    ("auto_exposure", (0.0, 1.0), r"auto_exposure \(--auto-exposure\) must be None or \(low, high\)"),
-    ("auto_exposure", (0.9, 0.5), r"auto_exposure \(--auto-exposure\) must be None or \(low, high\)"),
-    ("table_uv_scale", 0.0, r"table_uv_scale \(--table-uv-scale\) must be positive"),
-    ("marker_board", 1.5, r"marker_board \(--marker-board\) must be a share in \[0, 1\]"),
-    ("clutter_spread", -0.1, r"clutter_spread \(--clutter-spread\) must be non-negative"),
-    ("on_top", 1.2, r"on_top \(--on-top\) must be a share in \[0, 1\]"),
-])
-def test_synth_config_errors(field, value, message):
-    with pytest.raises(InputError, match=message):
-        SynthConfig(**{field: value})
-
-
 def test_folder_made_before_a_setting_existed_resumes(lmo_dir, tmp_path):
     """A synth.json written before ``smooth_shading``/``auto_exposure``/``table_uv_scale`` existed
     holds data made at their defaults: it resumes with the defaults and refuses other values."""
@@ -243,7 +198,7 @@ def test_marker_board_table_and_tight_clutter(lmo_dir):
     for _ in range(2):
         gen._relayout(rng)
         table = np.array(gen.params["table.bsdf.reflectance.data"])
-        assert len(_decoded_markers(table)) == 9
+        assert len(decoded_markers(table)) == 9
         _, A = _moved_affine(gen, 0)
         neighbour = gen.clutter_models[0]
         centre = np.r_[neighbour.center, 1.0] @ A

@@ -1,0 +1,36 @@
+"""mirefine.viz.outlines: outlines of rendered masks drawn in their colours, and zoomed views."""
+import numpy as np
+
+from mirefine.viz.outlines import BLUE, GREEN, draw_outlines, full_masks, outline, zoom
+
+
+def test_the_outline_of_a_square_is_its_border_in_its_colour():
+    mask = np.zeros((40, 40), bool)
+    mask[10:30, 10:30] = True
+    assert len(outline(mask)) == 1
+    img = draw_outlines(np.zeros((40, 40, 3), np.uint8), [(mask, GREEN)], thickness=1)
+    on, inside = img[10, 20].astype(int), img[20, 20]
+    assert on[1] > 100 and on[0] == on[2] == 0 and not inside.any()       # green on the border (anti-aliased), not inside
+    blue = draw_outlines(img, [(mask, BLUE)], 1)[10, 20].astype(int)
+    assert blue[2] > blue[0] and blue[2] > 100                            # drawn over it: blue
+
+
+def test_zoom_frames_the_mask():
+    image = np.zeros((200, 300, 3), np.uint8)
+    mask = np.zeros((200, 300), bool)
+    mask[90:110, 140:160] = True
+    image[mask] = 255
+    out = zoom(image, mask, margin=0.5, size=64)
+    assert out.shape == (64, 64, 3) and 0.1 < (out[..., 0] > 0).mean() < 0.6
+
+
+def test_full_masks_render_each_views_pose(default_model):
+    from mirefine.core.geometry import Intrinsics, look_at
+
+    small = default_model.decimated(300)
+    K = Intrinsics(200.0, 200.0, 31.5, 31.5, 64, 64)
+    near = look_at([0, -400, 0], small.center, up=(0, 0, 1))
+    far = look_at([0, -1600, 0], small.center, up=(0, 0, 1))
+    masks = full_masks(small, np.stack([near, far]), [K, K])
+    assert masks.shape == (2, 64, 64) and masks.dtype == bool
+    assert masks[0].sum() > 8 * masks[1].sum() > 0              # four times as near: about 16 times the area
