@@ -22,7 +22,7 @@ test-fast: $(STAMP)
 	$(PY) -m pytest -q -m "not slow"
 
 bench: $(STAMP)
-	$(PY) benchmarks/render.py
+	$(PY) -m benchmarks.render
 
 notebooks: $(STAMP)
 	$(VENV)/bin/jupytext --to ipynb notebooks/[0-9]*.py

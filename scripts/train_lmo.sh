@@ -4,13 +4,13 @@
 #
 #   bash scripts/train_lmo.sh [COUNT_PER_OBJECT=1000] [STEPS=2800] [EXTEND_TO=6000]
 #
-# Training runs in five stages, as the bundled checkpoint was made (numbered as in the README):
+# Training runs in five stages, as the bundled checkpoint was made (numbered as in checkpoints/README.md and docs/networks.md):
 #   1. STEPS steps from the ImageNet encoder (runs/lmo);
 #   2. the same run resumed and extended to EXTEND_TO steps (its cosine schedule re-stretched to
 #      the new length, so the learning rate steps back up once; EXTEND_TO=0 skips it);
 #   3. 1,000 steps of fine-tuning with blur on 90% of the crops (sigma 0.7-2 px) at lr 3e-4
 #      (runs/lmo_blur): the path-traced crops' speckle is a cue camera images lack
-#      (benchmarks/domain_gap.py measures it);
+#      (python -m benchmarks.domain_gap measures it);
 #   5. new data closer to the camera's look (600 crops per object, seed 2: 48 spp, smoothed shading,
 #      auto-exposure, finer table photographs) and 2,000 steps of fine-tuning on it from stage 3 at
 #      lr 5e-4, half the crops clean (runs/lmo_s5). (Stage 4 was an experiment, not shipped.)
@@ -74,7 +74,4 @@ mkdir -p checkpoints
 cp runs/lmo_s6/model.pt checkpoints/lmo.pt
 cp runs/lmo_s6/train.json checkpoints/lmo.train.json
 cp runs/lmo_s6/loss.png checkpoints/lmo.loss.png
-cp runs/lmo_s5/loss.png checkpoints/lmo.stage5.loss.png
-cp runs/lmo_blur/loss.png checkpoints/lmo.stage3.loss.png
-cp runs/lmo/loss.png checkpoints/lmo.stage12.loss.png
 echo "wrote checkpoints/lmo.pt"
