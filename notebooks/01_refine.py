@@ -39,50 +39,59 @@ model = default_model()
 
 # %% [markdown]
 # ## 1. Data: cameras, truth, corrupted predictions
-# Noise, a smooth distortion, outlier blobs, an occluder and mask errors, seeded.
+# Per-pixel NOCS noise of 8 mm (as the demo), a smooth distortion, outlier blobs, an occluder and mask
+# errors, seeded: each view's PnP and the start of the refinement both have work left for the refinement.
 
 # %%
-scenario = make_scenario(model, CameraRig(views=4), Corruption(), seed=3)
+scenario = make_scenario(model, CameraRig(views=4), Corruption(noise=8.0), seed=6)
 tiles = [np.concatenate([nocs_to_rgb8(scenario.pred_nocs[i], scenario.pred_mask[i]),
                          nocs_to_rgb8(scenario.gt_nocs[i], scenario.gt_mask[i])], 0) for i in range(4)]
 display(Image(filename=str(save_png(out / 'predictions.png', np.concatenate(tiles, 1)[::2, ::2]))))
 
 # %% [markdown]
-# ## 2. PnP per view, reference frame, refinement
+# ## 2. PnP per view, the start, the refinement
+# The start is the start contest's winner: each view's own PnP pose or the group's joint PnP.
 
 # %%
 refiner = MultiViewRefiner(model, RefineConfig())
 with torch_threads(1):
     result = refiner.refine(views_from_arrays(scenario.pred_nocs, scenario.pred_mask, scenario.cameras))
-print('reference view', result.reference, 'scores', np.round(result.reference_choice.scores, 1))
-for i in range(4):
+print('start:', result.reference_choice.source, '| reference view', result.reference)
+
+
+def add_pct(P, i):
     gt = scenario.gt_poses[i]
-    e0 = add(result.initial_poses[i][:3, :3], result.initial_poses[i][:3, 3], gt[:3, :3], gt[:3, 3], model.vertices)
-    e1 = add(result.poses[i][:3, :3], result.poses[i][:3, 3], gt[:3, :3], gt[:3, 3], model.vertices)
-    print(f'view {i}: ADD PnP {100 * e0 / model.diameter:5.1f}% -> refined {100 * e1 / model.diameter:5.1f}% of the diameter')
-assert all(add(result.poses[i][:3, :3], result.poses[i][:3, 3], scenario.gt_poses[i][:3, :3],
-               scenario.gt_poses[i][:3, 3], model.vertices) < 0.1 * model.diameter for i in range(4))
+    return 100 * add(P[:3, :3], P[:3, 3], gt[:3, :3], gt[:3, 3], model.vertices) / model.diameter
+
+
+for i in range(4):
+    print(f'view {i}: ADD (% of the diameter) PnP {add_pct(result.initial_poses[i], i):5.1f}, '
+          f'start {add_pct(result.start_poses[i], i):5.1f}, refined {add_pct(result.poses[i], i):5.1f}')
+assert all(add_pct(result.poses[i], i) < 10 for i in range(4))
+assert all(add_pct(result.poses[i], i) < add_pct(result.start_poses[i], i) for i in range(4))
 
 # %% [markdown]
-# ## 3. Pictures: PnP (left) and refined (right) outlines
+# ## 3. Pictures: one column per view; PnP (top), start (middle) and refined (bottom) outlines
+# Ground truth green, estimate blue.
 
 # %%
 intr = scenario.cameras.intrinsics
-init = full_masks(model, np.stack(result.initial_poses), intr)
-est = full_masks(model, result.poses, intr)
-panels = []
+stages = [full_masks(model, np.stack(P), intr) for P in (result.initial_poses, result.start_poses, result.poses)]
+columns = []
 for i in range(4):
     bg = (0.35 * nocs_to_rgb8(scenario.gt_nocs[i], scenario.gt_mask[i]) + 40).astype(np.uint8)
-    both = scenario.gt_mask[i] | init[i] | est[i]
-    left = zoom(draw_outlines(bg, [(scenario.gt_mask[i], GREEN), (init[i], BLUE)], 1), both, size=200)
-    right = zoom(draw_outlines(bg, [(scenario.gt_mask[i], GREEN), (est[i], BLUE)], 1), both, size=200)
-    panels.append(np.concatenate([left, right], 0))
-display(Image(filename=str(save_png(out / 'overlays.png', np.concatenate(panels, 1)))))
+    both = scenario.gt_mask[i] | stages[1][i] | stages[2][i]
+    columns.append(np.concatenate([zoom(draw_outlines(bg, [(scenario.gt_mask[i], GREEN), (m[i], BLUE)], 1), both, size=200)
+                                   for m in stages], 0))
+display(Image(filename=str(save_png(out / 'overlays.png', np.concatenate(columns, 1)))))
 
 # %% [markdown]
 # ## 4. Convergence
-# The paper's loss is not comparable across iterations (its scale c follows the residuals); the median 3D residual is.
+# The paper's loss is not comparable across iterations (its scale c follows the residuals); the median 3D
+# residual and the reference view's ADD are.
 
 # %%
 print('median residual (mm) every 10 iterations:', np.round(result.residual_history[::10], 2))
+print('ADD of the reference view (%) every 10 iterations:',
+      np.round([add_pct(P, result.reference) for P in result.pose_history[::10]], 2))
 assert result.residual_history[-1] < result.residual_history[0]

@@ -49,6 +49,7 @@ class Descent:
         weights: ``(V,)`` the final view weights (0: dropped as wrong).
         loss_history, scale_history, residual_history: per iteration the loss, its scale ``c`` and
             the median 3D residual over the used views' overlap (model units).
+        pose_history: per iteration the ``(4, 4)`` model-to-reference pose the loss was evaluated at.
         iterations: steps taken; ``converged``: stopped early by the tolerance.
         agreement_init, agreement_final: the agreement of the start and of the refined pose (nan
             without the safeguard); ``kept_initial``: the start was returned.
@@ -59,6 +60,7 @@ class Descent:
     loss_history: list = field(default_factory=list)
     scale_history: list = field(default_factory=list)
     residual_history: list = field(default_factory=list)
+    pose_history: list = field(default_factory=list)
     iterations: int = 0
     converged: bool = False
     agreement_init: float = float("nan")
@@ -121,6 +123,7 @@ def descend(scorer: Scorer, T_pr: np.ndarray, cameras: Cameras, cropped: Cropped
         if it == n_it:
             break
         terms, _ = scorer.evaluate(T, cameras, points, mask, weights=out.weights)
+        out.pose_history.append(T.detach().numpy().copy())
         out.loss_history.append(float(terms.total.detach()))
         out.scale_history.append(terms.scale)
         inside = terms.residuals[(terms.residuals > 0) & (torch.as_tensor(out.weights)[:, None, None] > 0)]

@@ -118,7 +118,7 @@ class MultiViewRefiner:
         cameras = start.cropped.relative_cameras(start.reference)
         descent = descend(scorer, start.pose, cameras, start.cropped, start.reference,
                           [reports[i] for i in start.active], self.model.center)
-        for name in ("loss_history", "scale_history", "residual_history", "iterations", "converged",
+        for name in ("loss_history", "scale_history", "residual_history", "pose_history", "iterations", "converged",
                      "agreement_init", "agreement_final", "kept_initial"):
             setattr(result, name, getattr(descent, name))
         t_opt = time.perf_counter()
@@ -155,6 +155,7 @@ class MultiViewRefiner:
         ref = active[start.reference]
         w2c_all = np.stack([np.asarray(v.world_to_camera, dtype=np.float64) for v in start.views])
         result.poses = np.stack([w2c_all[f] @ invert_rigid(w2c_all[ref]) @ T_final for f in range(n)])
+        result.start_poses = np.stack([w2c_all[f] @ invert_rigid(w2c_all[ref]) @ start.pose for f in range(n)])
         choice = start.choice
         scores, agreements = np.full(n, np.nan), np.full(n, np.nan)
         losses, ious = np.full((n, n), np.nan), np.full((n, n), np.nan)

@@ -140,12 +140,15 @@ class RefineResult:
         pose_reference: ``(4, 4)`` refined model-to-camera pose in the reference view.
         poses: ``(V, 4, 4)`` refined pose in every view of the group (carried by ``Xi``).
         initial_poses: per view the initial pose (PnP or given), None where there was none.
+        start_poses: ``(V, 4, 4)`` the start of the descent (the start contest's winner) carried into
+            every view of the group; None when there was no start.
         joint: the joint multi-view PnP (:class:`MultiViewPnPResult`), None when not run.
         reference_choice: the start contest (see :class:`ReferenceChoice`).
         loss_history: loss per iteration; ``scale_history``: the scale c per iteration;
             ``residual_history``: median 3D residual (model units) over the used views' overlap.
             The paper's loss is not comparable across iterations (c follows the residuals and
-            the overlap grows as the pose improves); the median residual is.
+            the overlap grows as the pose improves); the median residual is. ``pose_history``: per
+            iteration the pose in the reference view (model-to-camera).
         loss_init, loss_final: loss before the first and after the last step.
         iterations: steps taken; ``converged``: stopped early by the tolerance.
         views: per-view :class:`ViewReport`.
@@ -160,11 +163,13 @@ class RefineResult:
     pose_reference: np.ndarray | None = None
     poses: np.ndarray | None = None
     initial_poses: list = field(default_factory=list)
+    start_poses: np.ndarray | None = None
     joint: MultiViewPnPResult | None = None
     reference_choice: ReferenceChoice | None = None
     loss_history: list = field(default_factory=list)
     scale_history: list = field(default_factory=list)
     residual_history: list = field(default_factory=list)
+    pose_history: list = field(default_factory=list)
     loss_init: float = float("nan")
     loss_final: float = float("nan")
     iterations: int = 0

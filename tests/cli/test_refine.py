@@ -18,7 +18,7 @@ def test_demo_refines_and_writes_pictures(tmp_path, capsys):
     out = tmp_path / "demo"
     assert main(["demo", "-o", str(out), "--iters", "30"]) == 0
     text = capsys.readouterr().out
-    assert "ADD < 10% of the diameter" in text and "reference view" in text
+    assert "ADD < 10% of the diameter" in text and "reference view" in text and "start:" in text
     for i in range(4):
         assert (out / f"view{i}_overlay.png").stat().st_size > 0
     summary = json.loads((out / "summary.json").read_text())
