@@ -22,13 +22,34 @@ def _error_paths(args) -> dict:
 
 def _evaluate_file(path, args, models, scene, targets, error_path):
     from mirefine.data.results import read_results
-    from mirefine.eval.scores import compute_errors, split_by_visibility, summarize, targets_for, write_errors
+    from mirefine.eval.scores import (
+        compute_errors,
+        split_by_visibility,
+        summarize,
+        targets_for,
+        write_errors,
+    )
 
     estimates = read_results(path)
     if not estimates:
         raise MirefineError(f"{path}: no estimate in the results file (only its header)")
-    kept, dropped = split_by_visibility(scene, targets_for(scene, estimates, targets), args.visib_gt_min)
+    pairs = targets_for(scene, estimates, targets)
+    if args.im_ids:
+        wanted = set(args.im_ids)
+        unknown = sorted(wanted - set(scene.gt))
+        if unknown:
+            raise MirefineError(f"--im-ids {unknown[:10]}: not in {scene.path / 'scene_gt.json'}")
+        pairs = [(i, o) for i, o in pairs if i in wanted]
+    kept, dropped = split_by_visibility(scene, pairs, args.visib_gt_min)
     rows = compute_errors(models, scene, estimates, pairs=kept)
+    elsewhere = sorted({e.im_id for e in estimates if e.scene_id == scene.scene_id and e.im_id not in scene.gt})
+    if elsewhere:
+        print(f"warning: {path}: estimates for {len(elsewhere)} image(s) that {scene.path / 'scene_gt.json'} does not "
+              f"hold are not scored: im {', '.join(map(str, elsewhere[:10]))}{' ...' if len(elsewhere) > 10 else ''}")
+    missing = sum(not r.has_estimate for r in rows)
+    if missing and any(r.has_estimate for r in rows):
+        print(f"note: {path}: {missing} of {len(rows)} target(s) have no estimate and count as failures"
+              + ("" if args.im_ids else "; --im-ids scores only the images you estimated"))
     if dropped:                 # per results file: without --targets its objects choose its targets
         print(f"note: {path}: {len(dropped)} target(s) less than {args.visib_gt_min:g} visible (scene_gt_info's "
               f"visib_fract) are left out, as BOP does (--visib-gt-min 0 keeps them): "
@@ -124,6 +145,8 @@ def add_eval(sub) -> None:
     p.add_argument("--scene", required=True, type=Path)
     p.add_argument("--results", required=True, type=Path, nargs="+", help="one or more BOP results CSVs")
     p.add_argument("--targets", type=Path, default=None, help="BOP targets JSON (default: all annotated instances)")
+    p.add_argument("--im-ids", type=int, nargs="+", default=None,
+                   help="score only the targets in these images (default: every image of the scene)")
     p.add_argument("--errors", type=Path, default=None, help="per-estimate errors CSV")
     p.add_argument("--visib-gt-min", type=float, default=VISIB_GT_MIN,
                    help="leave out targets less visible than this (scene_gt_info's visib_fract; BOP 2019: 0.1; 0 keeps all)")

@@ -4,7 +4,13 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from mirefine.cli.options import CheckpointPaths, ConfigFlags, default_of, non_negative, positive_int
+from mirefine.cli.options import (
+    CheckpointPaths,
+    ConfigFlags,
+    default_of,
+    non_negative,
+    positive_int,
+)
 from mirefine.core.errors import MirefineError
 
 

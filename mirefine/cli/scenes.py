@@ -10,11 +10,35 @@ from mirefine.cli.options import image_size, numbers, positive_int
 from mirefine.core.errors import MirefineError
 
 
+def _pose_from_arguments(R, t):
+    """The model-to-camera pose of ``--R`` and ``--t``. A rotation copied from a dataset file (BOP's
+    ``cam_R_m2c``) is accepted as the BOP reader accepts it: within ``FILE_ROTATION_ATOL`` of
+    orthonormal, then projected onto the nearest rotation, with a note; beyond it the error says how
+    to give one."""
+    from mirefine.core.geometry import FILE_ROTATION_ATOL, nearest_rotation, rigid
+
+    R = np.asarray(R, dtype=np.float64).reshape(3, 3)
+    ortho = float(np.abs(R.T @ R - np.eye(3)).max())
+    how = ("give the 9 numbers of a rotation matrix row by row, as BOP's cam_R_m2c (a rotation copied from a "
+           f"dataset file is accepted up to {FILE_ROTATION_ATOL:g} and projected onto the nearest rotation)")
+    if ortho > FILE_ROTATION_ATOL:
+        raise MirefineError(f"--R/--t rotation is not orthonormal: max |R^T R - I| = {ortho:.3g} > {FILE_ROTATION_ATOL:g}; {how}")
+    if np.linalg.det(R) <= 0:
+        raise MirefineError(f"--R/--t rotation is not a proper rotation: det = {np.linalg.det(R):.4f} (a reflection?); {how}")
+    if ortho > 1e-9:
+        projected = nearest_rotation(R)
+        print(f"note: --R is {ortho:.2g} from orthonormal (as rotations stored in files are); rendering with the nearest "
+              f"rotation, {float(np.abs(projected - R).max()):.2g} from it")
+        R = projected
+    return rigid(R, t, "--R/--t")
+
+
 def cmd_render(args) -> int:
-    from mirefine.core.geometry import Cameras, Intrinsics, rigid
+    from mirefine.core.geometry import Cameras, Intrinsics
     from mirefine.core.io import check_output_path, save_npz
     from mirefine.models import load_model
     from mirefine.render import MitsubaRenderer
+    from mirefine.render.renderer import check_image_size
 
     model_folder = Path(args.model).parent            # a BOP models folder is an input folder; a lone mesh's is not
     inputs = [args.model] + ([model_folder] if (model_folder / "models_info.json").is_file() else [])
@@ -22,12 +46,16 @@ def cmd_render(args) -> int:
     if out.suffix != ".npz":
         raise MirefineError(f"--output {out}: expected a file name ending in .npz")
     width, height = args.size
+    try:
+        check_image_size(width, height)
+    except MirefineError as exc:
+        raise MirefineError(f"--size {width}x{height}: {exc}") from None
     fx, fy, cx, cy = args.K
     try:
         intr = Intrinsics(fx, fy, cx, cy, width, height)
     except MirefineError as exc:
         raise MirefineError(f"--K {' '.join(f'{v:g}' for v in args.K)} / --size {width}x{height}: {exc}") from None
-    pose = rigid(args.R, args.t, "--R/--t")
+    pose = _pose_from_arguments(args.R, args.t)
     model = load_model(args.model, units=args.units, face_count=args.faces)
     renderer = MitsubaRenderer(model, width, height, variant=args.variant)
     t0 = time.perf_counter()

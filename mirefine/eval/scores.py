@@ -28,7 +28,15 @@ import numpy as np
 from mirefine.core.errors import InputError
 from mirefine.core.io import atomic_path, check_output_path
 from mirefine.data.bop import BopModels, BopScene
-from mirefine.eval.metrics import ADD_THRESHOLD, add, adi, mspd, mssd, rotation_error_deg, translation_error
+from mirefine.eval.metrics import (
+    ADD_THRESHOLD,
+    add,
+    adi,
+    mspd,
+    mssd,
+    rotation_error_deg,
+    translation_error,
+)
 from mirefine.eval.vsd import VSD_DELTA_MM, VSD_TAUS, vsd_errors
 from mirefine.models.symmetry import symmetry_transformations
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from mirefine.core.errors import InputError
 from mirefine.core.geometry import UNITS, unit_scale
+from mirefine.models.ply import check_ply
 
 #: Face count the paper decimates meshes to for refinement.
 DEFAULT_FACE_COUNT = 1000
@@ -192,10 +193,12 @@ def load_model(path, units: str = "mm", bbox_min=None, bbox_size=None, diameter:
         raise InputError(f"{path}: unsupported mesh format {path.suffix!r}; expected one of {_MESH_SUFFIXES}")
     import trimesh
 
+    if path.suffix.lower() == ".ply":
+        check_ply(path)                   # trimesh reads a truncated PLY without complaint
     try:
         mesh = trimesh.load(str(path), process=False, force="mesh")
     except Exception as exc:  # trimesh raises many types on malformed files
-        raise InputError(f"{path}: cannot read mesh: {exc}") from exc
+        raise InputError(f"{path}: not a readable {path.suffix[1:].upper()} mesh ({type(exc).__name__}: {exc})") from None
     faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))))
     if faces.ndim != 2 or len(faces) == 0:
         raise InputError(f"{path}: the mesh has no triangle faces; a point cloud cannot be rendered")

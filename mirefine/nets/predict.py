@@ -24,7 +24,12 @@ import numpy as np
 from mirefine.core.crop import Crop
 from mirefine.core.errors import InputError
 from mirefine.nets.checkpoint import BUNDLED_CHECKPOINT
-from mirefine.nets.detect import detect_candidates, detection_heatmap, stored_heatmap, weak_candidates
+from mirefine.nets.detect import (
+    detect_candidates,
+    detection_heatmap,
+    stored_heatmap,
+    weak_candidates,
+)
 from mirefine.nets.inference import PredictConfig, predict_crop
 
 

@@ -9,7 +9,11 @@ from typing import Sequence
 import numpy as np
 
 from mirefine.core.geometry import as_rigid, invert_rigid
-from mirefine.init.multiview_pnp import JointHypothesis, MultiViewPnPResult, multiview_pnp
+from mirefine.init.multiview_pnp import (
+    JointHypothesis,
+    MultiViewPnPResult,
+    multiview_pnp,
+)
 from mirefine.init.pnp import PnPResult, pnp_from_nocs
 
 

@@ -33,7 +33,13 @@ from mirefine.models import ObjectModel
 from mirefine.refine.config import RefineConfig
 from mirefine.refine.crops import crop_views
 from mirefine.refine.descent import descend
-from mirefine.refine.initialization import Initialization, hypotheses_of, initial_poses, joint_pose, with_recrops
+from mirefine.refine.initialization import (
+    Initialization,
+    hypotheses_of,
+    initial_poses,
+    joint_pose,
+    with_recrops,
+)
 from mirefine.refine.scoring import Scorer
 from mirefine.refine.start import Start, choose_start, recrop_missed
 from mirefine.refine.types import RefineResult, ViewReport

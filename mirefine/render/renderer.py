@@ -25,6 +25,21 @@ from mirefine.render.scene import OBJECT_KEY, build_scene
 
 #: Render resolution of the paper (crops are resampled to it).
 DEFAULT_SIZE = 128
+#: The largest image a render holds: a side, and all views' pixels together (Dr.Jit's arrays hold
+#: five channels per pixel; 2^26 pixels are 1.3 GB of them).
+MAX_SIDE = 16384
+MAX_PIXELS = 1 << 26
+
+
+def check_image_size(width, height, views: int = 1) -> None:
+    """Raise :class:`InputError` unless ``views`` images of ``width x height`` pixels fit one render."""
+    for name, value in (("width", width), ("height", height)):
+        if isinstance(value, bool) or int(value) != value or value <= 0:
+            raise InputError(f"{name} must be a positive integer (pixels), got {value!r}")
+    pixels = int(width) * int(height) * int(views)
+    if max(int(width), int(height)) > MAX_SIDE or pixels > MAX_PIXELS:
+        raise InputError(f"{views} view(s) of {int(width)}x{int(height)} pixels ({pixels:,} pixels) are too large to render: "
+                         f"at most {MAX_SIDE} pixels a side and {MAX_PIXELS:,} pixels in all (e.g. 8192x8192)")
 
 
 @dataclass(frozen=True)
@@ -71,9 +86,7 @@ class MitsubaRenderer:
 
         if not isinstance(model, ObjectModel):
             raise InputError(f"model must be an ObjectModel, got {type(model).__name__}")
-        for name, value in (("width", width), ("height", height)):
-            if isinstance(value, bool) or int(value) != value or value <= 0:
-                raise InputError(f"{name} must be a positive integer (pixels), got {value!r}")
+        check_image_size(width, height)
         self.mi = use_variant(variant)
         self.model = model
         self.width, self.height = int(width), int(height)
@@ -153,6 +166,7 @@ class MitsubaRenderer:
         """
         self.check_cameras(cameras)
         views = len(cameras)
+        check_image_size(self.width, self.height, views)
         scene, params, integrator, fn = self._scene(views)
         integrator.set_views(cameras.intrinsics_array(), cameras.world_to_camera, self.width)
         image = fn(self.posed_vertices(model_to_world))       # (H, V*W, 5)

@@ -33,7 +33,12 @@ import numpy as np
 from mirefine.core.errors import InputError
 from mirefine.core.geometry import Cameras
 from mirefine.models import ObjectModel
-from mirefine.render.renderer import DEFAULT_SIZE, RenderOutput, _check_pose_tensor
+from mirefine.render.renderer import (
+    DEFAULT_SIZE,
+    RenderOutput,
+    _check_pose_tensor,
+    check_image_size,
+)
 
 
 @dataclass(frozen=True)
@@ -89,9 +94,7 @@ class SoftRasRenderer:
 
         if not isinstance(model, ObjectModel):
             raise InputError(f"model must be an ObjectModel, got {type(model).__name__}")
-        for name, value in (("width", width), ("height", height)):
-            if isinstance(value, bool) or int(value) != value or value <= 0:
-                raise InputError(f"{name} must be a positive integer (pixels), got {value!r}")
+        check_image_size(width, height)
         self.model = model
         self.width, self.height = int(width), int(height)
         self.config = config

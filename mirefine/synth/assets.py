@@ -1,9 +1,12 @@
 """Meshes and textures of the path-traced training scenes: vertex-coloured scans, textured boxes, table tops, marker boards."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from mirefine.core.geometry import invert_rigid
+from mirefine.models.ply import check_ply
 
 
 def _yaw(angle: float) -> np.ndarray:
@@ -83,6 +86,8 @@ def colored_mesh(path, name: str, to_world: np.ndarray, smooth_shading: int = 0)
     import mitsuba as mi
     import trimesh
 
+    if Path(path).suffix.lower() == ".ply":
+        check_ply(path)
     tm = trimesh.load(str(path), process=False, force="mesh")
     v = np.asarray(tm.vertices, dtype=np.float64) @ to_world[:3, :3].T + to_world[:3, 3]
     f = np.asarray(tm.faces)

@@ -30,7 +30,14 @@ from mirefine.core.errors import InputError
 from mirefine.core.geometry import Cameras, Intrinsics, look_at
 from mirefine.core.io import atomic_path, check_output_dir, make_dir, read_json
 from mirefine.data.shards import NOCS_SCALE, write_shard
-from mirefine.synth.assets import (_camera_to_mitsuba, _table_texture, _yaw, box_mesh, colored_mesh, marker_board_texture)
+from mirefine.synth.assets import (
+    _camera_to_mitsuba,
+    _table_texture,
+    _yaw,
+    box_mesh,
+    colored_mesh,
+    marker_board_texture,
+)
 from mirefine.synth.config import SynthConfig
 
 

@@ -96,3 +96,24 @@ def test_eval_never_writes_over_its_results_and_says_when_nothing_matches(tiny_b
     empty.write_text("[]")
     assert main(base[:-1] + ["--targets", str(empty)]) == 2
     assert "nothing to evaluate: no target of scene 3 is left" in capsys.readouterr().err
+
+
+def test_eval_on_a_subset_of_images_says_what_it_scores(tiny_bop, tmp_path, capsys):
+    """Estimates of some images only: without --im-ids the others' targets count as failures and the
+    note says how many; with --im-ids only those images are scored; an estimate of an image the
+    scene does not hold is reported, not silently dropped."""
+    models_dir, scene_dir, sc = tiny_bop
+    right = [PoseEstimate(3, i, 1, 1.0, sc.gt_poses[i][:3, :3], sc.gt_poses[i][:3, 3], 0.1) for i in (1, 2)]
+    stray = PoseEstimate(3, 77, 1, 1.0, sc.gt_poses[0][:3, :3], sc.gt_poses[0][:3, 3], 0.1)
+    res = write_results(tmp_path / "some.csv", right + [stray])
+    base = ["eval", "--models", str(models_dir), "--scene", str(scene_dir), "--results", str(res), "--visib-gt-min", "0"]
+    assert main(base) == 0
+    out = capsys.readouterr().out
+    assert "4 of 6 target(s) have no estimate and count as failures" in out and "--im-ids" in out
+    assert "not scored: im 77" in out
+    assert "33.3" in out                                       # 2 of 6 right
+    assert main(base + ["--im-ids", "1", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "scene 3: 2 targets" in out and "100.0" in out and "have no estimate" not in out
+    assert main(base + ["--im-ids", "1", "99"]) == 2
+    assert "--im-ids [99]: not in" in capsys.readouterr().err

@@ -96,3 +96,31 @@ def test_render_object_behind_camera(tmp_path, capsys):
     assert "not visible" in capsys.readouterr().out
     data = np.load(tmp_path / "r.npz")
     assert data["mask"].sum() == 0 and np.isfinite(data["nocs"]).all()
+
+
+def test_render_accepts_a_rotation_copied_from_the_dataset(lmo_dir, tmp_path, capsys):
+    """LM-O's stored rotations are up to 2e-3 from orthonormal (image 110's ape: 2.2e-4): render takes
+    them as the BOP reader does, projected onto the nearest rotation, and says so."""
+    import json
+
+    rec = next(r for r in json.loads((lmo_dir / "test" / "000002" / "scene_gt.json").read_text())["110"]
+               if r["obj_id"] == 1)
+    R = np.array(rec["cam_R_m2c"]).reshape(3, 3)
+    assert np.abs(R.T @ R - np.eye(3)).max() > 1e-4                       # refused before
+    out = tmp_path / "ape.npz"
+    assert main(["render", str(lmo_dir / "models" / "obj_000001.ply"), "--K", K, "--size", "640x480",
+                 "--R", " ".join(map(str, rec["cam_R_m2c"])), "--t", " ".join(map(str, rec["cam_t_m2c"])),
+                 "--faces", "500", "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "note: --R is" in text and "nearest rotation" in text
+    with np.load(out) as d:
+        assert d["mask"].sum() > 500
+
+
+def test_render_refuses_an_image_too_large_before_any_work(tmp_path, capsys):
+    args = render_args(tmp_path / "r.npz")
+    args[args.index("--size") + 1] = "100000x100000"
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "--size 100000x100000" in err and "too large to render" in err and "Traceback" not in err
+    assert not (tmp_path / "r.npz").exists()

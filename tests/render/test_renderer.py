@@ -249,3 +249,14 @@ def test_no_mitsuba_warning_dump_for_a_decimated_non_manifold_mesh(lmo_dir, capf
     assert out.mask.sum() > 100 and torch.isfinite(T.grad).all()
     captured = capfd.readouterr()
     assert "non-manifold" not in captured.out + captured.err
+
+
+def test_views_too_large_for_one_render_are_refused(default_model):
+    from mirefine.render.renderer import MAX_PIXELS, check_image_size
+
+    check_image_size(8192, 8192)
+    with pytest.raises(InputError, match="too large to render"):
+        check_image_size(20000, 10)
+    with pytest.raises(InputError, match=r"4 view\(s\) of 8192x8192 pixels"):
+        check_image_size(8192, 8192, views=4)
+    assert MAX_PIXELS == 8192 * 8192
