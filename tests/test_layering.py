@@ -39,6 +39,8 @@ _MODULES = _modules()
 
 
 def _stage(module: str) -> str | None:
+    if module == "mirefine.__main__":              # ``python -m mirefine``: the command itself
+        return "cli"
     parts = module.split(".")
     return parts[1] if len(parts) > 1 else None
 

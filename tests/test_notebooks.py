@@ -1,7 +1,8 @@
 """The notebooks: each ``notebooks/NN_name.py`` (jupytext percent format) is the source of the
 ``.ipynb`` beside it, which must be current; every code cell of every notebook runs (in order, one
-namespace per notebook)."""
+namespace per notebook); each is a valid nbformat 4 file that Jupyter opens without warnings."""
 import json
+import warnings
 from pathlib import Path
 
 import pytest
@@ -25,6 +26,18 @@ def test_notebook_is_current_with_its_source(source):
         [(c["cell_type"], "".join(c["source"])) for c in written["cells"]], \
         f"{source.with_suffix('.ipynb').name} is out of date with {source.name}: run `make notebooks`"
     assert written["metadata"].get("mirefine") == expected.metadata.get("mirefine")
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
+def test_notebook_is_valid_and_opens_without_warnings(path):
+    nbformat = pytest.importorskip("nbformat")
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                  # e.g. MissingIDFieldWarning: cells without ids
+        notebook = nbformat.read(path, as_version=4)
+        nbformat.validate(notebook)
+    assert notebook.nbformat == 4 and notebook.nbformat_minor >= 5
+    assert all(c.get("outputs", []) == [] for c in notebook.cells)     # committed without outputs
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])

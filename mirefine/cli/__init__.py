@@ -12,16 +12,18 @@ import sys
 
 from mirefine.cli import evaluate, nets, refine, scenes
 from mirefine.cli.options import positive_int
-from mirefine.core.errors import MirefineError
+from mirefine.core.errors import Interrupted, MirefineError, OutputExists
 
 #: The commands, in the order ``--help`` lists them.
 COMMANDS = (scenes.add_render, refine.add_demo, refine.add_refine, evaluate.add_eval, scenes.add_render_gt,
             scenes.add_cameras_from_gt, nets.add_synth, nets.add_backgrounds, nets.add_train, nets.add_autolabel,
-            nets.add_predict, refine.add_pipeline, evaluate.add_overlay)
+            nets.add_predict, refine.add_pipeline, evaluate.add_overlay, scenes.add_models_info)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="mirefine", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="mirefine", description="multi-view 6-DoF object pose refinement with a differentiable renderer; "
+        "`mirefine COMMAND --help` describes a command and its options (docs/cli.md lists them all)")
     parser.add_argument("--threads", type=positive_int, default=None,
                         help="torch threads (default 1 beside Dr.Jit's rendering; every core for `train`)")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -44,6 +46,15 @@ def main(argv=None) -> int:
     try:
         with torch_threads(threads):
             return args.func(args)
+    except Interrupted as exc:      # Ctrl-C in a command that keeps its finished work: what it kept
+        print(f"mirefine {args.command}: {exc}", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print(f"mirefine {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except OutputExists as exc:
+        print(f"mirefine {args.command}: error: {exc.for_command_line()}", file=sys.stderr)
+        return 2
     except MirefineError as exc:
         print(f"mirefine {args.command}: error: {exc}", file=sys.stderr)
         return 2

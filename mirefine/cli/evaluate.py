@@ -4,8 +4,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from mirefine.cli.options import MODELS_HELP, add_overwrite
 from mirefine.core.errors import MirefineError
 from mirefine.eval.scores import VISIB_GT_MIN
+from mirefine.eval.tables import object_label, object_names
 
 
 def _error_paths(args) -> dict:
@@ -67,22 +69,23 @@ def _evaluate_file(path, args, models, scene, targets, error_path):
     return summarize(rows, models, has_vsd=scene.has_depth())
 
 
-def _print_table(evaluations: dict, names: list, scene) -> None:
+def _print_table(evaluations: dict, names: list, scene, object_names: dict) -> None:
     objs = sorted({o for ev in evaluations.values() for o in ev.per_object})
     results = list(evaluations)
     any_ev = evaluations[results[0]]
     print(f"scene {scene.scene_id}: {len(any_ev.rows)} targets; success = ADD (ADD-S for symmetric objects) "
           "< 10% of the diameter, in %")
     col = max(12, max(len(n) for n in names) + 1)
-    print(f"{'object':<10}" + "".join(f"{n:>{col}}" for n in names))
+    first = max([10, *(len(object_label(o, object_names)) + 8 for o in objs)])
+    print(f"{'object':<{first}}" + "".join(f"{n:>{col}}" for n in names))
     for o in objs:
         metric = any_ev.per_object.get(o, {}).get("metric", "ADD")
-        print(f"{o:>3} {metric:<6}" + "".join(
+        print(f"{object_label(o, object_names):<{first - 7}} {metric:<6}" + "".join(
             f"{evaluations[p].per_object[o]['add_pct']:>{col}.1f}" if o in evaluations[p].per_object else f"{'-':>{col}}"
             for p in results))
-    print(f"{'mean':<10}" + "".join(f"{evaluations[p].mean['add_pct']:>{col}.1f}" for p in results))
+    print(f"{'mean':<{first}}" + "".join(f"{evaluations[p].mean['add_pct']:>{col}.1f}" for p in results))
     for key, label in (("ar_mssd", "AR_MSSD"), ("ar_mspd", "AR_MSPD"), ("ar_vsd", "AR_VSD"), ("ar", "AR")):
-        print(f"{label:<10}" + "".join(f"{evaluations[p].mean[key]:>{col}.3f}" if evaluations[p].mean.get(key) is not None
+        print(f"{label:<{first}}" + "".join(f"{evaluations[p].mean[key]:>{col}.3f}" if evaluations[p].mean.get(key) is not None
                                        else f"{'n/a':>{col}}" for p in results))
     if not any_ev.has_vsd:
         print(f"note: {scene.path} has no depth images, so VSD and AR (= mean of VSD, MSSD, MSPD recalls) cannot be "
@@ -110,7 +113,8 @@ def cmd_eval(args) -> int:
     names = [Path(p).stem for p in args.results]
     if len(set(names)) < len(names):                # same file names in different folders: tell the columns apart
         names = [str(p) for p in args.results]
-    _print_table(evaluations, names, scene)
+    known = object_names(args.models)
+    _print_table(evaluations, names, scene, known)
     if args.output:
         doc = {"scene": str(args.scene), "models": str(args.models),
                "results": {str(p): {"per_object": {str(k): v for k, v in ev.per_object.items()}, "mean": ev.mean,
@@ -121,7 +125,7 @@ def cmd_eval(args) -> int:
     if args.plot:
         from mirefine.viz.plots import plot_bars
 
-        plot_bars(args.plot, {n: {str(o): ev.per_object[o]["add_pct"] for o in ev.per_object}
+        plot_bars(args.plot, {n: {object_label(o, known): ev.per_object[o]["add_pct"] for o in sorted(ev.per_object)}
                               for n, ev in zip(names, evaluations.values())},
                   "ADD(-S) success (%)", f"scene {scene.scene_id}")
         print(f"wrote {args.plot}")
@@ -142,7 +146,7 @@ def cmd_overlay(args) -> int:
 def add_eval(sub) -> None:
     p = sub.add_parser("eval", help="score results CSV(s) against a BOP scene: ADD(-S), MSSD, MSPD, VSD, AR")
     p.add_argument("--models", required=True, type=Path, help="models folder whose vertices the errors use")
-    p.add_argument("--scene", required=True, type=Path)
+    p.add_argument("--scene", required=True, type=Path, help="BOP scene folder with scene_gt.json (and scene_gt_info.json)")
     p.add_argument("--results", required=True, type=Path, nargs="+", help="one or more BOP results CSVs")
     p.add_argument("--targets", type=Path, default=None, help="BOP targets JSON (default: all annotated instances)")
     p.add_argument("--im-ids", type=int, nargs="+", default=None,
@@ -152,16 +156,16 @@ def add_eval(sub) -> None:
                    help="leave out targets less visible than this (scene_gt_info's visib_fract; BOP 2019: 0.1; 0 keeps all)")
     p.add_argument("-o", "--output", type=Path, default=None, help="summary JSON")
     p.add_argument("--plot", type=Path, default=None, help="bar plot PNG of ADD(-S) per object")
-    p.add_argument("--overwrite", action="store_true")
+    add_overwrite(p, "the summary, errors and plot files")
     p.set_defaults(func=cmd_eval)
 
 
 def add_overlay(sub) -> None:
     p = sub.add_parser("overlay", help="draw model outlines of results (blue) and ground truth (green) on RGB")
-    p.add_argument("--models", required=True, type=Path)
-    p.add_argument("--scene", required=True, type=Path)
-    p.add_argument("--results", required=True, type=Path)
-    p.add_argument("--obj-id", type=int, nargs="*", default=None)
-    p.add_argument("-o", "--output", required=True, type=Path)
-    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--models", required=True, type=Path, help=MODELS_HELP)
+    p.add_argument("--scene", required=True, type=Path, help="BOP scene folder with rgb/ and scene_gt.json")
+    p.add_argument("--results", required=True, type=Path, help="BOP results CSV to draw")
+    p.add_argument("--obj-id", type=int, nargs="*", default=None, help="only these objects (default: all)")
+    p.add_argument("-o", "--output", required=True, type=Path, help="folder for one PNG per image")
+    add_overwrite(p, "the output folder")
     p.set_defaults(func=cmd_overlay)

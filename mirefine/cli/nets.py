@@ -5,13 +5,19 @@ import os
 from pathlib import Path
 
 from mirefine.cli.options import (
+    MODELS_HELP,
+    OBJ_ID_HELP,
+    SCENE_HELP,
+    SEED_HELP,
     CheckpointPaths,
     ConfigFlags,
+    add_overwrite,
+    add_quiet,
     default_of,
     non_negative,
     positive_int,
 )
-from mirefine.core.errors import MirefineError
+from mirefine.core.errors import Interrupted, MirefineError
 
 
 def cmd_synth(args) -> int:
@@ -19,8 +25,13 @@ def cmd_synth(args) -> int:
     from mirefine.synth.training_crops import synthesize
 
     config = args.synth_flags.build(args)
-    synthesize(BopModels(args.models), args.obj_id, args.count, args.output, config, seed=args.seed,
-               progress=not args.quiet, backgrounds=args.backgrounds)
+    try:
+        synthesize(BopModels(args.models), args.obj_id, args.count, args.output, config, seed=args.seed,
+                   progress=not args.quiet, backgrounds=args.backgrounds)
+    except KeyboardInterrupt:
+        shards = len(list(Path(args.output).glob("shard_*.npz")))
+        raise Interrupted(f"interrupted: {shards} finished shard(s) are in {args.output}; run the same command "
+                          "again to make the rest") from None
     return 0
 
 
@@ -42,8 +53,14 @@ def cmd_train(args) -> int:
     from mirefine.nets.train import train
 
     config = args.train_flags.build(args)
-    train(args.data, args.output, config, resume=not args.no_resume, progress=not args.quiet,
-          init_checkpoint=args.init, folder_weights=args.weights, models_dir=args.models)
+    try:
+        train(args.data, args.output, config, resume=not args.no_resume, progress=not args.quiet,
+              init_checkpoint=args.init, folder_weights=args.weights, models_dir=args.models)
+    except KeyboardInterrupt:
+        ckpt = Path(args.output) / "checkpoint.pt"
+        kept = (f"{ckpt} holds the last checkpoint (one every --checkpoint-every steps); run the same command again "
+                "to continue from it") if ckpt.is_file() else "no checkpoint was written yet"
+        raise Interrupted(f"interrupted: {kept}") from None
     return 0
 
 
@@ -81,12 +98,19 @@ def cmd_predict(args) -> int:
     scene = BopScene(args.scene)
     if args.output is not None:
         check_output_dir(args.output, inputs=[*scene.input_paths(), models.path], what="-o/--output")
-    records = predict_scene(scene, args.obj_id, args.checkpoint, args.output, cfg=args.predict_flags.build(args),
-                            overwrite=args.overwrite, progress=not args.quiet, model=models.load(args.obj_id),
-                            im_ids=args.im_ids)
+    out = args.output or scene.path / "pred"
+    try:
+        records = predict_scene(scene, args.obj_id, args.checkpoint, out, cfg=args.predict_flags.build(args),
+                                overwrite=args.overwrite, progress=not args.quiet, model=models.load(args.obj_id),
+                                im_ids=args.im_ids)
+    except KeyboardInterrupt:
+        done = len(list(Path(out).glob(f"*_{args.obj_id:06d}.npz")))
+        raise Interrupted(f"interrupted: {done} prediction file(s) of obj_id {args.obj_id} are in {out}; run the same "
+                          "command again to predict the rest") from None
     found = sum(r["box"] is not None for r in records)
-    print(f"predicted obj {args.obj_id} in {len(records)} images ({found} detected) -> "
-          f"{args.output or scene.path / 'pred'}")
+    kept = sum(bool(r.get("kept")) for r in records)
+    print(f"predicted obj {args.obj_id} in {len(records)} image{'s' * (len(records) != 1)} ({found} detected"
+          + (f"; {kept} kept from an earlier run" if kept else "") + f") -> {out}")
     return 0
 
 
@@ -117,8 +141,8 @@ def add_synth(sub) -> None:
     p = sub.add_parser("synth", help="path-traced synthetic training crops with ground truth (resumable shards)")
     flags = ConfigFlags(SynthConfig)
     p.set_defaults(synth_flags=flags)
-    p.add_argument("--models", required=True, type=Path)
-    p.add_argument("--obj-id", required=True, type=int)
+    p.add_argument("--models", required=True, type=Path, help=MODELS_HELP)
+    p.add_argument("--obj-id", required=True, type=int, help=OBJ_ID_HELP)
     p.add_argument("--count", required=True, type=positive_int, help="number of crops (whole shards)")
     p.add_argument("-o", "--output", required=True, type=Path, help="output folder (shard_XXXXX.npz, synth.json)")
     for name in ("size", "spp", "shard_size"):
@@ -131,8 +155,8 @@ def add_synth(sub) -> None:
     flags.add(p, "auto_exposure", FLAGS["auto_exposure"], type=float, nargs=2, metavar=("LOW", "HIGH"))
     for name in ("table_uv_scale", "marker_board", "clutter_spread", "on_top"):
         flags.add(p, name, FLAGS[name], type=float)
-    p.add_argument("--seed", type=int, default=default_of(synthesize, "seed"))
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--seed", type=int, default=default_of(synthesize, "seed"), help=SEED_HELP)
+    add_quiet(p)
     p.set_defaults(func=cmd_synth)
 
 
@@ -145,8 +169,8 @@ def add_backgrounds(sub) -> None:
     p.add_argument("--size", type=positive_int, default=default_of(build_bank, "size"), help="patch side in pixels")
     p.add_argument("--per-image", type=positive_int, default=default_of(build_bank, "per_image"),
                    help="random patches cut from each image")
-    p.add_argument("--seed", type=int, default=default_of(build_bank, "seed"))
-    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--seed", type=int, default=default_of(build_bank, "seed"), help=SEED_HELP)
+    add_overwrite(p, "the output .npz")
     p.add_argument("--verbose", action="store_true", help="name every skipped image")
     p.set_defaults(func=cmd_backgrounds)
 
@@ -177,7 +201,7 @@ def add_train(sub) -> None:
     p.add_argument("--weights", type=non_negative, nargs="+", default=None,
                    help="sampling weight per --data folder (default: every crop equally likely)")
     p.add_argument("--no-resume", action="store_true", help="ignore an existing checkpoint")
-    p.add_argument("--quiet", action="store_true")
+    add_quiet(p)
     p.set_defaults(func=cmd_train)
 
 
@@ -189,7 +213,7 @@ def add_autolabel(sub) -> None:
     p = sub.add_parser("autolabel", help="label real frames by predict + multi-view refinement; fine-tune the network")
     flags, run = ConfigFlags(AutolabelConfig), ConfigFlags(SceneRunConfig)
     p.set_defaults(autolabel_flags=flags, run_flags=run)
-    p.add_argument("--models", required=True, type=Path)
+    p.add_argument("--models", required=True, type=Path, help=MODELS_HELP)
     p.add_argument("--scene", required=True, type=Path, help="BOP scene folder with rgb/ and scene_camera.json")
     p.add_argument("--checkpoint", type=Path, default=None, help="model.pt to start from (default: bundled)")
     p.add_argument("-o", "--output", required=True, type=Path, help="new folder (labels/, crops/, train/model.pt)")
@@ -206,20 +230,20 @@ def add_autolabel(sub) -> None:
     flags.add(p, "crops_per_instance", FLAGS["crops_per_instance"], type=int)
     run.add(p, "relative_poses", "--relative-poses", choices=RELATIVE_POSE_SOURCES)
     flags.add(p, "seed", FLAGS["seed"], type=int)
-    p.add_argument("--quiet", action="store_true")
+    add_quiet(p)
     p.set_defaults(func=cmd_autolabel)
 
 
 def add_predict(sub) -> None:
     p = sub.add_parser("predict", help="detect and predict NOCS + mask in a scene's RGB images (no ground truth)")
-    p.add_argument("--models", required=True, type=Path)
-    p.add_argument("--scene", required=True, type=Path)
-    p.add_argument("--obj-id", required=True, type=int)
+    p.add_argument("--models", required=True, type=Path, help=MODELS_HELP)
+    p.add_argument("--scene", required=True, type=Path, help=SCENE_HELP)
+    p.add_argument("--obj-id", required=True, type=int, help=OBJ_ID_HELP)
     p.add_argument("--checkpoint", type=Path, nargs="+", action=CheckpointPaths, default=None,
                    help="model.pt of `mirefine train` (default: bundled; several: their ensemble)")
     p.add_argument("--im-ids", type=int, nargs="+", default=None, help="only these images (default: all)")
-    p.add_argument("--overwrite", action="store_true")
-    p.add_argument("--quiet", action="store_true")
+    add_overwrite(p, "prediction files of an earlier run (default: kept and reused)")
+    add_quiet(p)
     p.add_argument("-o", "--output", type=Path, default=None, help="prediction folder (default SCENE/pred)")
     add_predict_options(p)
     p.set_defaults(func=cmd_predict)

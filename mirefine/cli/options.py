@@ -75,6 +75,23 @@ class CheckpointPaths(argparse.Action):
         setattr(namespace, self.dest, values[0] if len(values) == 1 else list(values))
 
 
+# ------------------------------------------------------------------------------ common flags
+MODELS_HELP = "BOP models folder (obj_XXXXXX.ply, models_info.json)"
+SCENE_HELP = "BOP scene folder (rgb/, scene_camera.json; scene_gt.json where ground truth is used)"
+OBJ_ID_HELP = "the object's BOP id: its mesh is MODELS/obj_XXXXXX.ply"
+SEED_HELP = "random seed: the same seed gives the same result"
+
+
+def add_overwrite(p, what: str) -> None:
+    """``--overwrite``: without it an existing output is refused and left as it is."""
+    p.add_argument("--overwrite", action="store_true",
+                   help=f"replace {what} if it exists (without this flag an existing output is refused, untouched)")
+
+
+def add_quiet(p) -> None:
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 # ------------------------------------------------------------------ defaults and help from one source
 _SENTENCE_END = re.compile(r"(?<!e\.g)(?<!i\.e)(?<!etc)\.(\s|$)")
 

@@ -16,7 +16,11 @@ HEADER = """# Command line reference
 Generated from the parser by `python -m mirefine.cli.reference docs/cli.md` (`make docs`); a test
 checks that it is current. Every command takes `--threads N` (torch threads; default 1 beside
 Dr.Jit's rendering, every core for `train`) before or after its name. Errors print one line
-naming the flag, file or field and exit with status 2.
+naming the flag, file or field and exit with status 2. An existing output is replaced only with
+`--overwrite`. Ctrl-C exits with status 130, and the long commands keep their finished work:
+`refine` and `pipeline` their finished groups (`RESULTS.parts/`), `predict` its prediction files,
+`synth` its shards, `train` its checkpoint; the same command resumes, other settings are refused
+naming the flag. `pipeline` predicts into `pred/` beside its `-o` unless `--pred` says otherwise.
 """
 
 

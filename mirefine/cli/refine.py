@@ -15,7 +15,17 @@ from pathlib import Path
 import numpy as np
 
 from mirefine.cli.nets import add_predict_options
-from mirefine.cli.options import CheckpointPaths, ConfigFlags, default_of, positive_int
+from mirefine.cli.options import (
+    MODELS_HELP,
+    OBJ_ID_HELP,
+    SEED_HELP,
+    CheckpointPaths,
+    ConfigFlags,
+    add_overwrite,
+    add_quiet,
+    default_of,
+    positive_int,
+)
 from mirefine.core.errors import MirefineError
 from mirefine.pipelines.refine_scene import RELATIVE_POSE_SOURCES, SceneRunConfig
 from mirefine.refine.config import RefineConfig
@@ -45,32 +55,58 @@ def add_refine_options(p) -> None:
     refine.add(p, "lr_rotation", "--lr-rot", type=float)
     refine.add(p, "lr_translation", "--lr-trans", type=float)
     refine.add(p, "render_size", "--crop-size", type=int)
-    p.add_argument("--overwrite", action="store_true")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_overwrite(p, "the results (and drop an interrupted run's finished groups; default: resume)")
+    add_quiet(p)
 
 
-def _refine_outputs(args, scene) -> tuple[Path, Path]:
+def _pred_dir(args, scene) -> Path:
+    """The prediction folder: ``--pred``, else ``SCENE/pred`` for ``refine`` and ``pred/`` beside the
+    results for ``pipeline`` (which never writes into the dataset unless told to)."""
+    if args.pred is not None:
+        return Path(args.pred)
+    return Path(args.output).parent / "pred" if args.command == "pipeline" else scene.path / "pred"
+
+
+def _refine_outputs(args, scene, pred_dir) -> tuple[Path, Path]:
     """``refine``'s results CSV and the report beside it, checked before any work: neither may
     replace an input (the scene's files and images, the predictions, ``--init``)."""
     from mirefine.core.io import check_output_path
 
-    inputs = [*scene.input_paths(), args.pred if args.pred is not None else scene.path / "pred",
-              None if args.init == "pnp" else args.init, args.models]
+    if Path(args.output).suffix != ".csv":
+        raise MirefineError(f"--output {args.output}: expected a .csv file name (BOP results format)")
+    inputs = [*scene.input_paths(), pred_dir, None if args.init == "pnp" else args.init, args.models]
     out = check_output_path(args.output, args.overwrite, inputs=inputs, what="--output")
-    if out.suffix != ".csv":
-        raise MirefineError(f"--output {out}: expected a .csv file name (BOP results format)")
     return out, check_output_path(out.with_suffix(".json"), args.overwrite, inputs=inputs, what="report")
 
 
+def _settings(args, pred_dir) -> dict:
+    """What a run was started with, under the flags that set it: a rerun resumes only with the same."""
+    def path(p):
+        return None if p is None else str(Path(p).resolve())
+
+    out = {"--models": path(args.models), "--scene": path(args.scene), "--obj-id": args.obj_id,
+           "--pred": path(pred_dir), "--init": args.init if args.init == "pnp" else path(args.init),
+           "--im-ids": sorted(set(args.im_ids)) if args.im_ids else None, "--group-detect": bool(args.group_detect),
+           "--checkpoint": None if args.checkpoint is None else [path(c) for c in
+                                                                  (args.checkpoint if isinstance(args.checkpoint, list)
+                                                                   else [args.checkpoint])]}
+    for flags in (args.run_flags, args.refine_flags):
+        out.update({flag: value for flag, value in zip((f for f, _, _ in flags.flags.values()), flags.values(args).values())})
+    return out
+
+
 def cmd_refine(args) -> int:
+    from mirefine.core.errors import Interrupted
     from mirefine.core.io import atomic_path
     from mirefine.data.bop import BopModels, BopScene
+    from mirefine.data.group_shards import GroupShards
     from mirefine.data.results import write_results
     from mirefine.pipelines.refine_scene import refine_scene, starting_poses
 
     models = BopModels(args.models)
     scene = BopScene(args.scene)
-    out, report_path = _refine_outputs(args, scene)
+    pred_dir = _pred_dir(args, scene)
+    out, report_path = _refine_outputs(args, scene, pred_dir)
     init = None if args.init == "pnp" else starting_poses(args.init, models, scene, args.obj_id, what="--init")
     if args.command == "refine" and args.checkpoint is not None and not args.group_detect:
         raise MirefineError("--checkpoint is used only by --group-detect (the multi-view detection); add "
@@ -86,13 +122,22 @@ def cmd_refine(args) -> int:
         net = load_network(args.checkpoint or BUNDLED_CHECKPOINT, obj_id=args.obj_id)
         predict = args.predict_flags.build(args) if hasattr(args, "predict_flags") else None
         detector = GroupDetector(net, args.obj_id, diameter, scene.load_rgb, predict_config=predict)
+    shards = GroupShards(out.with_suffix(".parts"), inputs=[*scene.input_paths(), pred_dir, args.models])
+    done = shards.open(_settings(args, pred_dir), overwrite=args.overwrite)
+    if done:
+        print(f"resuming: {len(done)} finished group(s) kept in {shards.folder}", file=sys.stderr)
     t0 = time.perf_counter()
-    estimates, reports = refine_scene(models, scene, args.obj_id, run, config=config, pred_dir=args.pred,
-                                      init_poses=init, group_detector=detector, im_ids=args.im_ids,
-                                      progress=not args.quiet, log=lambda m: print(m, file=sys.stderr))
+    try:
+        estimates, reports = refine_scene(models, scene, args.obj_id, run, config=config, pred_dir=pred_dir,
+                                          init_poses=init, group_detector=detector, im_ids=args.im_ids,
+                                          progress=not args.quiet, shards=shards, done=done,
+                                          log=lambda m: print(m, file=sys.stderr))
+    except KeyboardInterrupt:
+        raise Interrupted(f"interrupted: {shards.count()} finished group(s) are kept in {shards.folder}; run the same "
+                          "command again to resume") from None
     write_results(out, estimates, overwrite=args.overwrite)
-    doc = {"models": str(args.models), "scene": str(args.scene), "obj_id": args.obj_id, "views": run.views,
-           "strategy": run.strategy, "seed": run.seed, "backend": config.backend, "init": args.init,
+    doc = {"models": str(args.models), "scene": str(args.scene), "obj_id": args.obj_id, "pred": str(pred_dir),
+           "views": run.views, "strategy": run.strategy, "seed": run.seed, "backend": config.backend, "init": args.init,
            "rel_noise_rot_deg": run.rel_noise_rot, "rel_noise_trans_frac": run.rel_noise_trans,
            "config": {"backend": config.backend, "iterations": config.iterations, "lr_rotation": config.lr_rotation,
                       "lr_translation": config.lr_translation, "render_size": config.render_size,
@@ -100,9 +145,11 @@ def cmd_refine(args) -> int:
            "groups": [r.to_json() for r in reports]}
     with atomic_path(report_path) as tmp:
         tmp.write_text(json.dumps(doc, indent=1) + "\n")
+    shards.remove()
     times = [r.time_s for r in reports]
-    print(f"wrote {out} ({len(estimates)} estimates, {len(reports)} groups) and {report_path}; "
-          f"refinement {np.median(times):.2f} s per group (median), total {time.perf_counter() - t0:.1f} s")
+    print(f"wrote {out} ({len(estimates)} estimate{'s' * (len(estimates) != 1)}, {len(reports)} "
+          f"group{'s' * (len(reports) != 1)}) and {report_path}; refinement {np.median(times):.2f} s per group "
+          f"(median), total {time.perf_counter() - t0:.1f} s")
     return 0
 
 
@@ -112,24 +159,24 @@ def cmd_pipeline(args) -> int:
     from mirefine.data.predictions import prediction_path
 
     scene = BopScene(args.scene)
-    _refine_outputs(args, scene)                     # refuse a bad -o before predicting for minutes
-    pred_dir = args.pred if args.pred is not None else scene.path / "pred"
+    pred_dir = _pred_dir(args, scene)
+    _refine_outputs(args, scene, pred_dir)            # refuse a bad -o before predicting for minutes
     ids = args.im_ids if args.im_ids else scene.im_ids
     existing = [i for i in ids if prediction_path(pred_dir, i, args.obj_id).exists()]
-    if existing and not args.overwrite:
-        same = ["--models", str(args.models), "--scene", str(args.scene), "--obj-id", str(args.obj_id)]
-        if args.pred is not None:
-            same += ["--pred", str(args.pred)]
+    recorded = (pred_dir / f"predict_{args.obj_id:06d}.json").is_file()
+    if existing and not recorded and not args.overwrite:
+        same = ["--models", str(args.models), "--scene", str(args.scene), "--obj-id", str(args.obj_id),
+                "--pred", str(pred_dir)]
         if not args.no_group_detect:                  # the pipeline's default: the multi-view detection
             ckpts = args.checkpoint if isinstance(args.checkpoint, (list, tuple)) else [args.checkpoint]
             same += ["--group-detect"] + (["--checkpoint", *map(str, ckpts)] if args.checkpoint else [])
         if args.im_ids:
             same += ["--im-ids", *map(str, args.im_ids)]
-        raise MirefineError(f"{pred_dir} already holds predictions of obj_id {args.obj_id} ({len(existing)} images, "
-                            f"e.g. {prediction_path(pred_dir, existing[0], args.obj_id).name}). To refine them again: "
-                            f"mirefine refine {' '.join(same)} -o OUT.csv (and your --views/--strategy/--seed); "
-                            "to predict anew, pass --overwrite or another --pred folder")
-    cmd_predict(argparse.Namespace(**{**vars(args), "output": args.pred}))
+        raise MirefineError(f"{pred_dir} already holds predictions of obj_id {args.obj_id} that no pipeline or predict "
+                            f"run recorded ({len(existing)} images, e.g. {prediction_path(pred_dir, existing[0], args.obj_id).name})."
+                            f" To refine them: mirefine refine {' '.join(same)} -o OUT.csv (and your --views/--strategy/"
+                            "--seed); to predict anew, pass --overwrite or another --pred folder")
+    cmd_predict(argparse.Namespace(**{**vars(args), "output": pred_dir}))
     args.group_detect = not args.no_group_detect
     return cmd_refine(args)
 
@@ -147,8 +194,8 @@ def add_demo(sub) -> None:
 
     p = sub.add_parser("demo", help="refine the bundled object from 4 synthetic noisy views; pictures and a table")
     p.add_argument("-o", "--output", type=Path, default=Path("mirefine-demo"), help="output folder")
-    p.add_argument("--views", type=positive_int, default=default_of(run_demo, "views"))
-    p.add_argument("--seed", type=int, default=default_of(run_demo, "seed"))
+    p.add_argument("--views", type=positive_int, default=default_of(run_demo, "views"), help="synthetic views of the object")
+    p.add_argument("--seed", type=int, default=default_of(run_demo, "seed"), help=SEED_HELP)
     flags = ConfigFlags(RefineConfig)
     flags.add(p, "iterations", "--iters", type=int)
     p.set_defaults(refine_flags=flags)
@@ -158,10 +205,11 @@ def add_demo(sub) -> None:
 
 def _scene_arguments(p, scene_help: str) -> None:
     """``--models``, ``--scene``, ``--obj-id`` and ``--pred``: what a run through a scene reads."""
-    p.add_argument("--models", required=True, type=Path, help="BOP models folder (obj_XXXXXX.ply, models_info.json)")
+    p.add_argument("--models", required=True, type=Path, help=MODELS_HELP)
     p.add_argument("--scene", required=True, type=Path, help=scene_help)
-    p.add_argument("--obj-id", required=True, type=int)
-    p.add_argument("--pred", type=Path, default=None, help="prediction folder (default SCENE/pred)")
+    p.add_argument("--obj-id", required=True, type=int, help=OBJ_ID_HELP)
+    p.add_argument("--pred", type=Path, default=None,
+                   help="prediction folder (default: SCENE/pred for refine, pred/ beside -o for pipeline)")
 
 
 def add_refine(sub) -> None:

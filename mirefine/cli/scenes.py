@@ -6,7 +6,14 @@ from pathlib import Path
 
 import numpy as np
 
-from mirefine.cli.options import image_size, numbers, positive_int
+from mirefine.cli.options import (
+    MODELS_HELP,
+    add_overwrite,
+    add_quiet,
+    image_size,
+    numbers,
+    positive_int,
+)
 from mirefine.core.errors import MirefineError
 
 
@@ -45,6 +52,12 @@ def cmd_render(args) -> int:
     out = check_output_path(args.output, args.overwrite, inputs=inputs, what="--output")
     if out.suffix != ".npz":
         raise MirefineError(f"--output {out}: expected a file name ending in .npz")
+    if args.png is not None:
+        if args.png.suffix.lower() != ".png":
+            raise MirefineError(f"--png {args.png}: expected a file name ending in .png")
+        if args.png.resolve() == out.resolve():
+            raise MirefineError(f"--png {args.png} is the --output file; give them different names")
+        check_output_path(args.png, args.overwrite, inputs=inputs, what="--png")
     width, height = args.size
     try:
         check_image_size(width, height)
@@ -62,11 +75,17 @@ def cmd_render(args) -> int:
     result = renderer.render(pose, Cameras.single(intr))
     elapsed = time.perf_counter() - t0
     mask = result.mask[0].numpy() > 0.5
-    save_npz(out, nocs=result.nocs[0].numpy().astype(np.float32), mask=mask,
-             depth=result.depth[0].numpy().astype(np.float32))
+    nocs, depth = result.nocs[0].numpy().astype(np.float32), result.depth[0].numpy().astype(np.float32)
+    save_npz(out, nocs=nocs, mask=mask, depth=depth)
     visible = int(mask.sum())
     print(f"wrote {out}: {width}x{height}, {visible} object pixels, model {model.name} "
           f"({len(model.faces)} faces, {model.units}), {1e3 * elapsed:.0f} ms")
+    if args.png is not None:
+        from mirefine.core.io import save_png
+        from mirefine.viz.renders import render_sheet
+
+        save_png(args.png, render_sheet(nocs, mask, depth))
+        print(f"wrote {args.png}: NOCS | depth")
     if visible == 0:
         print("note: the object is not visible in this view (behind the camera or outside the image)")
     return 0
@@ -109,6 +128,25 @@ def cmd_cameras_from_gt(args) -> int:
     return 0
 
 
+def cmd_models_info(args) -> int:
+    from mirefine.data.models_info import write_models_info
+
+    path, info = write_models_info(args.models, overwrite=args.overwrite)
+    print(f"{'obj_id':>6} {'diameter':>10} {'size x':>9} {'size y':>9} {'size z':>9}   (coordinates of the files; BOP: mm)")
+    for obj_id, rec in info.items():
+        print(f"{obj_id:>6} {rec['diameter']:>10.2f} {rec['size_x']:>9.2f} {rec['size_y']:>9.2f} {rec['size_z']:>9.2f}")
+    print(f"wrote {path} ({len(info)} object{'s' if len(info) != 1 else ''}); no symmetries are written: add "
+          "symmetries_discrete / symmetries_continuous by hand for a symmetric object (docs/evaluation.md)")
+    return 0
+
+
+def add_models_info(sub) -> None:
+    p = sub.add_parser("models-info", help="write models_info.json (diameter, box) for a folder of obj_XXXXXX.ply meshes")
+    p.add_argument("models", type=Path, help="folder of BOP-named meshes obj_XXXXXX.ply (mm)")
+    add_overwrite(p, "an existing models_info.json")
+    p.set_defaults(func=cmd_models_info)
+
+
 def add_render(sub) -> None:
     p = sub.add_parser("render", help="render NOCS, mask and depth of a mesh at a pose to .npz")
     p.add_argument("model", type=Path, help="mesh file (PLY, OBJ, ...)")
@@ -121,6 +159,7 @@ def add_render(sub) -> None:
                    help='model-to-camera translation "tx ty tz" in --units (BOP cam_t_m2c)')
     p.add_argument("--faces", type=positive_int, default=None, help="decimate the mesh to about N faces first")
     p.add_argument("-o", "--output", required=True, type=Path, help="output .npz (nocs, mask, depth)")
+    p.add_argument("--png", type=Path, default=None, help="also a picture: the NOCS image beside the depth image")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output")
     p.add_argument("--variant", default=None, help="Mitsuba variant (default llvm_ad_rgb)")
     p.set_defaults(func=cmd_render)
@@ -128,19 +167,19 @@ def add_render(sub) -> None:
 
 def add_render_gt(sub) -> None:
     p = sub.add_parser("render-gt", help="render NOCS, visible mask and depth of every annotated object")
-    p.add_argument("--models", required=True, type=Path)
-    p.add_argument("--scene", required=True, type=Path)
+    p.add_argument("--models", required=True, type=Path, help=MODELS_HELP)
+    p.add_argument("--scene", required=True, type=Path, help="BOP scene folder with scene_camera.json and scene_gt.json")
     p.add_argument("-o", "--output", required=True, type=Path, help="folder for {im_id:06d}_{obj_id:06d}.npz")
     p.add_argument("--faces", type=positive_int, default=None, help="decimate meshes to about N faces")
-    p.add_argument("--overwrite", action="store_true")
-    p.add_argument("--quiet", action="store_true")
+    add_overwrite(p, "the output folder")
+    add_quiet(p)
     p.set_defaults(func=cmd_render_gt)
 
 
 def add_cameras_from_gt(sub) -> None:
     p = sub.add_parser("cameras-from-gt", help="new scene folder whose cameras follow one object's ground truth")
-    p.add_argument("--scene", required=True, type=Path)
-    p.add_argument("--obj-id", required=True, type=int)
-    p.add_argument("-o", "--output", required=True, type=Path)
-    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--scene", required=True, type=Path, help="BOP scene folder with scene_camera.json and scene_gt.json")
+    p.add_argument("--obj-id", required=True, type=int, help="the object whose ground truth gives the cameras")
+    p.add_argument("-o", "--output", required=True, type=Path, help="new scene folder")
+    add_overwrite(p, "the new scene folder")
     p.set_defaults(func=cmd_cameras_from_gt)

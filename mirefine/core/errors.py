@@ -17,6 +17,21 @@ class InputError(MirefineError, ValueError):
     """
 
 
+class OutputExists(InputError):
+    """An output (or an earlier run's kept work) is in the way and is only replaced on request.
+
+    The message says how to ask in the caller's own terms: ``overwrite=True`` from Python, and
+    ``--overwrite`` from the command line (:meth:`for_command_line`, which the CLI prints).
+    """
+
+    def __init__(self, problem: str, remedy: str = "to replace it"):
+        self.problem, self.remedy = problem, remedy
+        super().__init__(f"{problem}; pass overwrite=True {remedy}")
+
+    def for_command_line(self) -> str:
+        return f"{self.problem}; add --overwrite {self.remedy}"
+
+
 class BackendUnavailableError(MirefineError, RuntimeError):
     """The rendering backend (Mitsuba variant, libLLVM, CUDA) cannot be used on this machine."""
 
@@ -33,3 +48,8 @@ class ConfigError(InputError):
     def __init__(self, config: str, field: str, problem: str, flag: str | None = None):
         self.config, self.field, self.problem = config, field, problem
         super().__init__(f"{config}.{field}{f' ({flag})' if flag else ''} {problem}")
+
+
+class Interrupted(MirefineError):
+    """The run was interrupted (Ctrl-C); the message says what was kept and how to resume.
+    The command line exits with status 130 for it."""

@@ -9,7 +9,7 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
-from mirefine.core.errors import InputError
+from mirefine.core.errors import InputError, OutputExists
 
 
 def read_json(path, what: str = "JSON file"):
@@ -79,7 +79,7 @@ def check_output_path(path, overwrite: bool = False, inputs: Iterable = (), what
     if path.is_dir():
         raise InputError(f"{what} {path} is a directory; expected a file path")
     if path.exists() and not overwrite:
-        raise InputError(f"{what} {path} already exists; pass --overwrite (overwrite=True) to replace it")
+        raise OutputExists(f"{what} {path} already exists")
     _check_ancestors(path, what)
     return path
 

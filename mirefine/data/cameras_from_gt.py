@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mirefine.core.errors import InputError
+from mirefine.core.errors import InputError, OutputExists
 from mirefine.core.geometry import invert_rigid
 from mirefine.core.io import atomic_path, make_dir, read_json
 from mirefine.core.rotations import rotation_angle
@@ -31,7 +31,7 @@ def cameras_from_gt(scene: BopScene, obj_id: int, out_dir, overwrite: bool = Fal
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"output {out_dir} is a file; expected a folder")
     if out_dir.exists() and any(out_dir.iterdir()) and not overwrite:
-        raise InputError(f"output folder {out_dir} exists and is not empty; pass --overwrite")
+        raise OutputExists(f"output folder {out_dir} exists and is not empty")
     gt = scene.gt_of(obj_id)
     if not gt:
         raise InputError(f"{scene.path / 'scene_gt.json'}: no ground truth of obj_id {obj_id}")

@@ -8,7 +8,9 @@
   PnP may pick one of them where it agrees with the other views better than ``mask`` does;
 * optionally ``detect_prob``: ``(h, w)`` float16 in [0, 1], the detector's mask probability over
   the whole image at any resolution (pixel centres map as ``u' = (u + 0.5) * w / W - 0.5``), for
-  the multi-view detection vote (:mod:`mirefine.nets.group_detect`).
+  the multi-view detection vote (:mod:`mirefine.nets.group_detect`);
+* optionally ``box``: ``(4,)`` the detected box ``x0, y0, x1, y1`` in image pixels (pixel edges), or
+  ``(0,)`` when nothing was detected.
 """
 from __future__ import annotations
 
@@ -24,13 +26,15 @@ from mirefine.core.io import load_npz, save_npz
 @dataclass(frozen=True)
 class Prediction:
     """One image's prediction: image-sized ``nocs`` and ``mask``, ``candidate_crops``, the
-    other detection candidates as ``(Crop, mask (S, S), nocs (S, S, 3))``, and ``detect_prob``,
-    the whole-image detection heatmap (float32) or None."""
+    other detection candidates as ``(Crop, mask (S, S), nocs (S, S, 3))``, ``detect_prob``,
+    the whole-image detection heatmap (float32) or None, and ``box``, the detected box
+    ``(x0, y0, x1, y1)``, None when nothing was detected or the file does not say."""
 
     nocs: np.ndarray
     mask: np.ndarray
     candidate_crops: tuple = ()
     detect_prob: np.ndarray | None = None
+    box: tuple | None = None
 
     def candidates(self) -> list:
         """The other candidates as image-sized ``(nocs, mask)``, as :attr:`nocs` and :attr:`mask`."""
@@ -51,9 +55,10 @@ def prediction_path(folder, im_id: int, obj_id: int) -> Path:
     return Path(folder) / f"{im_id:06d}_{obj_id:06d}.npz"
 
 
-def write_prediction(path, nocs, mask, candidates=(), detect_prob=None) -> Path:
+def write_prediction(path, nocs, mask, candidates=(), detect_prob=None, box=None) -> Path:
     """Write one prediction file (atomically); ``candidates``: ``(Crop, mask, nocs)`` crops of the
-    other detection candidates, all of one crop size; ``detect_prob``: the detection heatmap."""
+    other detection candidates, all of one crop size; ``detect_prob``: the detection heatmap;
+    ``box``: the detected box (an empty array records that nothing was detected)."""
     nocs = np.asarray(nocs, dtype=np.float32)
     mask = np.asarray(mask, dtype=bool)
     _check(nocs, mask, str(path), None)
@@ -66,6 +71,10 @@ def write_prediction(path, nocs, mask, candidates=(), detect_prob=None) -> Path:
     if detect_prob is not None:
         arrays["detect_prob"] = np.asarray(detect_prob, np.float32).astype(np.float16)
         _check_heatmap(arrays["detect_prob"], str(path))
+    if box is not None:
+        arrays["box"] = np.asarray(box, np.float64).reshape(-1)
+        if arrays["box"].shape not in ((0,), (4,)):
+            raise InputError(f"{path}: box must hold x0, y0, x1, y1 (or nothing), got {arrays['box'].shape}")
     return save_npz(path, **arrays)
 
 
@@ -76,6 +85,8 @@ def read_prediction(path, image_size: tuple[int, int] | None = None) -> Predicti
     nocs, mask = data["nocs"], data["mask"]
     cand = {k: data[k] for k in ("cand_crop", "cand_mask", "cand_nocs") if k in data}
     heat = data.get("detect_prob")
+    box = data.get("box")
+    box = None if box is None or box.shape != (4,) else tuple(float(b) for b in box)
     _check(nocs, mask, str(path), image_size)
     crops = ()
     if cand:
@@ -88,7 +99,7 @@ def read_prediction(path, image_size: tuple[int, int] | None = None) -> Predicti
     if heat is not None:
         _check_heatmap(heat, str(path))
         heat = heat.astype(np.float32)
-    return Prediction(np.asarray(nocs, dtype=np.float32), np.asarray(mask, dtype=bool), crops, heat)
+    return Prediction(np.asarray(nocs, dtype=np.float32), np.asarray(mask, dtype=bool), crops, heat, box)
 
 
 def _check_heatmap(heat: np.ndarray, where: str) -> None:

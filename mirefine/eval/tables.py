@@ -7,8 +7,26 @@ import numpy as np
 
 from mirefine.core.errors import InputError
 
+#: Linemod's objects (LM-O uses the same ids).
+LINEMOD_NAMES = {1: "ape", 2: "benchvise", 3: "bowl", 4: "camera", 5: "can", 6: "cat", 7: "cup", 8: "driller",
+                 9: "duck", 10: "eggbox", 11: "glue", 12: "holepuncher", 13: "iron", 14: "lamp", 15: "phone"}
 #: LM-O's objects.
-LMO_NAMES = {1: "ape", 5: "can", 6: "cat", 8: "driller", 9: "duck", 10: "eggbox", 11: "glue", 12: "holepuncher"}
+LMO_NAMES = {k: LINEMOD_NAMES[k] for k in (1, 5, 6, 8, 9, 10, 11, 12)}
+#: Object names of the BOP datasets whose names are known, by dataset folder name.
+DATASET_NAMES = {"lm": LINEMOD_NAMES, "lmo": LINEMOD_NAMES}
+
+
+def object_names(models_dir) -> dict[int, str]:
+    """``{obj_id: name}`` for a BOP models folder of a dataset whose names are known (its folder
+    ``DATASET/models*``: lm, lmo); ``{}`` otherwise (BOP's files carry ids, not names)."""
+    from pathlib import Path
+
+    return dict(DATASET_NAMES.get(Path(models_dir).resolve().parent.name.lower(), {}))
+
+
+def object_label(obj_id: int, names: dict) -> str:
+    """``"1 ape"`` where the name is known, else ``"1"``."""
+    return f"{obj_id} {names[obj_id]}" if obj_id in names else str(obj_id)
 
 #: The paper's Occlusion table (LM-O, synthetic training, correctly detected objects): mean ADD
 #: success of its pipeline without refinement ("PnP"), DR1, and random / closest / furthest groups.

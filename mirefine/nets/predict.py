@@ -98,15 +98,41 @@ def _weak_crops(net, rgb, obj_id: int, cfg: PredictConfig, prob, boxes) -> list:
     return out
 
 
+def prediction_settings(checkpoint, cfg: PredictConfig) -> dict:
+    """What a folder of predictions records (``predict_OBJ.json``) to be resumed: the checkpoint(s)
+    by absolute path and size, and the predict settings."""
+    from dataclasses import asdict
+
+    from mirefine.nets.checkpoint import checkpoint_label
+
+    several = isinstance(checkpoint, (list, tuple))
+    files = [Path(c) for c in checkpoint] if several else [Path(checkpoint)]
+    return {"checkpoint": checkpoint_label([f.resolve() for f in files] if several else files[0].resolve()),
+            "checkpoint_bytes": [f.stat().st_size for f in files] if several else files[0].stat().st_size,
+            "predict_config": asdict(cfg)}
+
+
 def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: PredictConfig = PredictConfig(),
                   overwrite: bool = False, progress: bool = False, im_ids=None, net=None, model=None) -> list[dict]:
     """Write the prediction file of ``obj_id`` for every image of ``scene`` (or of ``im_ids``;
     reads ``rgb/`` and ``scene_camera.json`` only). ``net``: an already loaded network instead of
     ``checkpoint``; ``model``: the object's ``ObjectModel``, to verify the detection candidates by
     PnP (see :func:`predict_image`); ``checkpoint`` may be a list of checkpoints, whose ensemble
-    predicts (:mod:`mirefine.nets.ensemble`). Returns per image the detected box (or None)."""
-    from mirefine.core.io import check_output_path
-    from mirefine.data.predictions import prediction_path, write_prediction
+    predicts (:mod:`mirefine.nets.ensemble`). Returns per image the detected box (or None).
+
+    Each file is written as its image is done. With a checkpoint (not ``net``) the folder records
+    the run's settings (:func:`prediction_settings`, ``predict_OBJ.json``), and a rerun with the
+    same settings keeps the files already written and predicts the rest (an interrupted run
+    resumes); other settings are refused, naming the first that differs, unless ``overwrite``."""
+    import json
+
+    from mirefine.core.io import atomic_path, check_output_path, read_json
+    from mirefine.data.group_shards import check_same_settings, json_form
+    from mirefine.data.predictions import (
+        prediction_path,
+        read_prediction,
+        write_prediction,
+    )
     from mirefine.nets.checkpoint import load_network
 
     if isinstance(checkpoint, (list, tuple)):           # several checkpoints: their ensemble
@@ -116,8 +142,10 @@ def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: Predic
     if net is None and checkpoint == BUNDLED_CHECKPOINT and not checkpoint.is_file():
         raise InputError(f"the bundled checkpoint {checkpoint} is missing from this copy of mirefine: restore it "
                          "(git checkout checkpoints/lmo.pt), rebuild it with scripts/train_lmo.sh, or pass --checkpoint")
+    settings = None
     if net is None:
         net = load_network(checkpoint, obj_id=obj_id)
+        settings = json_form(prediction_settings(checkpoint, cfg))
     elif int(obj_id) not in net.config.obj_ids:
         raise InputError(f"the network serves objects {list(net.config.obj_ids)}, not obj_id {obj_id}")
     out_dir = Path(out_dir) if out_dir is not None else scene.path / "pred"
@@ -127,24 +155,37 @@ def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: Predic
     unknown = sorted(set(ids) - set(scene.im_ids))
     if unknown:
         raise InputError(f"im_ids {unknown[:10]} are not in {scene.path / 'scene_camera.json'}")
+    record = out_dir / f"predict_{obj_id:06d}.json"
+    resume = False
+    if settings is not None and record.is_file() and not overwrite:
+        check_same_settings(record, read_json(record, "predictions record").get("settings", {}), settings)
+        resume = True
+    kept = {im_id for im_id in ids if resume and prediction_path(out_dir, im_id, obj_id).is_file()}
     paths = {im_id: check_output_path(prediction_path(out_dir, im_id, obj_id), overwrite, scene.input_paths(),
-                                      what="prediction file") for im_id in ids}    # all before the first is written
+                                      what="prediction file") for im_id in ids if im_id not in kept}   # all first
     for im_id in ids:
         scene.image_path(im_id, "rgb")                  # a missing image stops the run before any output
+    if settings is not None and paths:
+        with atomic_path(record) as tmp:
+            tmp.write_text(json.dumps({"obj_id": int(obj_id), "settings": settings}, indent=1) + "\n")
     iterator = ids
     if progress:
         from tqdm import tqdm
 
-        iterator = tqdm(ids, desc=f"predict obj {obj_id}", unit="image")
+        iterator = tqdm(ids, desc=f"predict obj {obj_id}", unit="image", initial=0)
     records = []
     for im_id in iterator:
-        path = paths[im_id]
+        if im_id in kept:
+            pred = read_prediction(prediction_path(out_dir, im_id, obj_id))
+            records.append({"im_id": im_id, "box": None if pred.box is None else list(pred.box),
+                            "pixels": int(pred.mask.sum()), "kept": True})
+            continue
         rgb = scene.load_rgb(im_id)
         prob = detection_heatmap(net, rgb, obj_id, cfg)
         nocs, mask, box, others = predict_image(net, rgb, obj_id, cfg, model=model, prob=prob,
                                                 intrinsics=scene.cameras[im_id].intrinsics, return_candidates=True)
-        write_prediction(path, nocs, mask, others if cfg.keep_candidates else (),
-                         stored_heatmap(prob) if cfg.keep_heatmap else None)
+        write_prediction(paths[im_id], nocs, mask, others if cfg.keep_candidates else (),
+                         stored_heatmap(prob) if cfg.keep_heatmap else None, box=() if box is None else box)
         records.append({"im_id": im_id, "box": None if box is None else [float(b) for b in box],
                         "pixels": int(mask.sum())})
     return records

@@ -25,7 +25,7 @@ from mirefine.refine.config import RefineConfig
 from mirefine.refine.refiner import MultiViewRefiner
 from mirefine.refine.types import views_from_arrays
 from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
-from mirefine.viz.outlines import BLUE, GREEN, draw_outlines, full_masks, zoom
+from mirefine.viz.outlines import BLUE, GREEN, draw_outlines, full_masks, labelled, zoom
 from mirefine.viz.plots import plot_lines
 
 #: The demo's predictions: 8 mm per-pixel NOCS noise, the benchmarks' other errors.
@@ -48,14 +48,6 @@ def _start_text(rc) -> str:
     if np.isfinite(rc.agreement_joint):
         text += f", agreement {rc.agreement_joint:.2f} joint vs {rc.agreement_view:.2f} view"
     return text
-
-
-def _labelled(image, text):
-    import cv2
-
-    out = image.copy()
-    cv2.putText(out, text, (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255), 1, cv2.LINE_AA)
-    return out
 
 
 def run_demo(out_dir, views: int = 4, seed: int = 6, overwrite: bool = False, config: RefineConfig = RefineConfig(),
@@ -103,7 +95,7 @@ def run_demo(out_dir, views: int = 4, seed: int = 6, overwrite: bool = False, co
         for s, label in zip(STAGES, ("PnP", "start", "refined")):
             layers = [(scenario.gt_mask[i], GREEN)] + ([] if poses[s][i] is None else [(masks[s][i], BLUE)])
             text = f"{label}: ADD {rows[i][2][s][2]:.1f}%" if poses[s][i] is not None else f"{label}: none"
-            panels.append(_labelled(zoom(draw_outlines(background, layers, 1), both), text))
+            panels.append(labelled(zoom(draw_outlines(background, layers, 1), both), text))
         save_png(paths[f"view{i}_overlay.png"], np.concatenate(panels, 1))
     tiles = [np.concatenate([nocs_to_rgb8(scenario.pred_nocs[i], scenario.pred_mask[i]),
                              nocs_to_rgb8(scenario.gt_nocs[i], scenario.gt_mask[i])], 0) for i in range(views)]

@@ -16,9 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from mirefine.core.errors import ConfigError, InputError
+from mirefine.core.errors import ConfigError, InputError, OutputExists
 from mirefine.core.geometry import project_points, transform_points
 from mirefine.data.bop import BopModels, BopScene
+from mirefine.data.group_shards import GroupShards, estimate_of
 from mirefine.data.predictions import crop_to_image, prediction_path, read_prediction
 from mirefine.data.results import PoseEstimate, read_results
 from mirefine.models.symmetry import symmetries_for
@@ -111,6 +112,17 @@ class GroupReport:
                    start_rank=choice.joint_rank if choice is not None and choice.source == "joint" else None,
                    kept_start=bool(res.kept_initial), agreement_start=res.agreement_init,
                    agreement_refined=res.agreement_final)
+
+    @classmethod
+    def from_json(cls, doc: dict) -> "GroupReport":
+        """The report :meth:`to_json` wrote (a finished group kept by an interrupted run)."""
+        nan = float("nan")
+        return cls(im_ids=list(doc["im_ids"]), ref_im_id=doc["ref_im_id"], ref_scores=dict(doc["ref_scores"]),
+                   loss_init=nan if doc["loss_init"] is None else doc["loss_init"],
+                   loss_final=nan if doc["loss_final"] is None else doc["loss_final"], iterations=doc["iterations"],
+                   time_s=doc["time_s"], init_time_s=doc["init_time_s"], views=list(doc["views"]), start=doc["start"],
+                   group_detect=doc["group_detect"], start_rank=doc["start_rank"], kept_start=doc["kept_start"],
+                   agreement_start=doc["agreement_start"], agreement_refined=doc["agreement_refined"])
 
     def to_json(self) -> dict:
         return {"im_ids": self.im_ids, "ref_im_id": self.ref_im_id, "ref_scores": self.ref_scores,
@@ -292,7 +304,8 @@ def refine_group(refiner: MultiViewRefiner, scene: BopScene, plan: ScenePlan, id
 
 def refine_scene(models: BopModels, scene: BopScene, obj_id: int, run: SceneRunConfig = SceneRunConfig(),
                  config: RefineConfig = RefineConfig(), pred_dir=None, init_poses: dict | None = None, im_ids=None,
-                 refiner: MultiViewRefiner | None = None, group_detector=None, progress: bool = False, log=print):
+                 refiner: MultiViewRefiner | None = None, group_detector=None, progress: bool = False,
+                 shards: GroupShards | None = None, done: dict | None = None, log=print):
     """Refine ``obj_id`` in every image of ``scene`` in the groups of ``run`` (:class:`SceneRunConfig`).
 
     Args:
@@ -305,6 +318,10 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, run: SceneRunC
             each view's crop around it is offered to the joint PnP as one more candidate; the
             views also get the detector's re-crop at the joint pose (``RefineConfig.recrop``).
             Neither for a group whose views span less than its ``min_spread_deg`` (default 0).
+        shards: keep each finished group there as it finishes (:class:`GroupShards`); ``done``: the
+            groups an interrupted run kept (``GroupShards.open``), taken as they are instead of refined
+            again. The relative-pose noise of every group is drawn in order either way, so a resumed
+            run gives the rows of an uninterrupted one.
 
     Returns ``(estimates, reports)``: a :class:`PoseEstimate` per image of every group that got
     a pose, and a :class:`GroupReport` per group.
@@ -326,10 +343,21 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, run: SceneRunC
     if progress:
         from tqdm import tqdm
 
-        groups = tqdm(groups, desc=f"obj {obj_id}: groups of {run.views}", unit="group")
-    for ids in groups:
-        group_estimates, report = refine_group(refiner, scene, plan, ids, group_cameras(plan, ids, run, model, rng),
-                                               model, init_poses, group_detector, warn_once)
+        groups = tqdm(groups, desc=f"obj {obj_id}: groups of {run.views}", unit="group", initial=0)
+    done = done or {}
+    for k, ids in enumerate(groups):
+        cameras = group_cameras(plan, ids, run, model, rng)       # every group: the noise stream stays the same
+        if k in done:
+            if list(done[k]["im_ids"]) != list(ids):
+                raise OutputExists(f"finished group {k} holds images {done[k]['im_ids']} but the plan's group {k} is "
+                                   f"{ids} (the predictions changed since the run started)", "to start afresh")
+            group_estimates = [estimate_of(row) for row in done[k]["estimates"]]
+            report = GroupReport.from_json(done[k]["report"])
+        else:
+            group_estimates, report = refine_group(refiner, scene, plan, ids, cameras, model, init_poses,
+                                                   group_detector, warn_once)
+            if shards is not None:
+                shards.write(k, scene.scene_id, obj_id, ids, group_estimates, report.to_json())
         reports.append(report)
         if not group_estimates:
             log(f"group {ids}: no view had an initial pose; no estimate written")

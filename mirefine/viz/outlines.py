@@ -41,6 +41,25 @@ def draw_outlines(image_rgb: np.ndarray, masks_and_colors, thickness: int = 2) -
     return out
 
 
+def labelled(image_rgb: np.ndarray, lines, color=(255, 255, 255)) -> np.ndarray:
+    """A copy of ``image_rgb`` with ``lines`` of text (a string or a list) in its top-left corner,
+    on a dark band so that they stay readable over any image. ``color``: one RGB for every line
+    or one per line."""
+    import cv2
+
+    lines = [lines] if isinstance(lines, str) else list(lines)
+    colors = [color] * len(lines) if np.ndim(color) == 1 else list(color)
+    out = np.ascontiguousarray(image_rgb.copy())
+    font, scale, step = cv2.FONT_HERSHEY_SIMPLEX, 0.55, 20
+    if lines:
+        width = max(cv2.getTextSize(t, font, scale, 1)[0][0] for t in lines) + 12
+        band = out[:step * len(lines) + 8, :width]
+        band[:] = (0.45 * band).astype(np.uint8)                    # darken, keep the image visible
+    for k, (text, c) in enumerate(zip(lines, colors)):
+        cv2.putText(out, text, (6, 20 + step * k), font, scale, tuple(int(v) for v in c), 1, cv2.LINE_AA)
+    return out
+
+
 def full_masks(model, model_to_camera: np.ndarray, intrinsics, renderer=None) -> np.ndarray:
     """``(V, H, W)`` full-image masks of ``model`` at each view's model-to-camera pose
     (``renderer``: a full-size :class:`MitsubaRenderer` of ``model`` to reuse)."""

@@ -35,7 +35,7 @@ def plot_bars(path, groups: dict, ylabel: str, title: str):
     from mirefine.core.io import atomic_path
 
     labels = list(groups)
-    cats = sorted({c for g in groups.values() for c in g}, key=str)
+    cats = list(dict.fromkeys(c for g in groups.values() for c in g))       # in the order given
     fig = Figure(figsize=(max(6, 0.6 * len(cats) * max(1, len(labels)) / 2), 3.8), dpi=120)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
@@ -49,8 +49,8 @@ def plot_bars(path, groups: dict, ylabel: str, title: str):
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(axis="y", alpha=0.3)
-    ax.legend()
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)   # beside, never over a bar
     fig.tight_layout()
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
+        fig.savefig(tmp, format="png", bbox_inches="tight")
     return path

@@ -123,13 +123,21 @@ def test_pipeline_cli_end_to_end_and_errors(tiny_scene, tmp_path, capsys, monkey
     assert all("group_detect" in g for g in report["groups"])
     heat = read_prediction(prediction_path(tmp_path / "p", 0, 1)).detect_prob       # kept for the vote
     assert heat is not None and heat.shape == (240, 320) and 0 <= heat.min() and heat.max() <= 1
-    # run again: the predictions are there; say how to refine them again instead of a bare "exists"
+    # run again into another results file: the recorded predictions are taken as they are
     again = ["pipeline", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--checkpoint",
              str(ckpt), "--pred", str(tmp_path / "p"), "--views", "2", "-o", str(tmp_path / "res2.csv"), "--quiet"]
+    capsys.readouterr()
+    assert main(again) == 0
+    assert "4 kept from an earlier run" in capsys.readouterr().out
+    # predictions no run recorded (an older mirefine, or made by hand): say how to refine them instead of a bare "exists"
+    (tmp_path / "p" / "predict_000001.json").unlink()
+    again[-2] = str(tmp_path / "res3.csv")
     assert main(again) == 2
     err = capsys.readouterr().err
-    assert "already holds predictions of obj_id 1 (4 images" in err and f"--pred {tmp_path / 'p'} --group-detect --checkpoint {ckpt}" in err
-    assert not (tmp_path / "res2.csv").exists()
+    assert "already holds predictions of obj_id 1" in err and "(4 images" in err
+    assert f"--pred {tmp_path / 'p'} --group-detect --checkpoint {ckpt}" in err
+    assert not (tmp_path / "res3.csv").exists()
+    again[-2] = str(tmp_path / "res2.csv")
     assert main(again + ["--im-ids", "0", "1", "--overwrite"]) == 0            # anew, for two images only
     assert sorted(json.loads((tmp_path / "res2.json").read_text())["groups"][0]["im_ids"]) == [0, 1]
     # the bundled checkpoint is the default; where it is missing (e.g. a copy without it), a clear message

@@ -39,11 +39,26 @@ def test_render_writes_full_size_npz(tmp_path):
     assert abs(rows.mean() - (573.57 * -5 / 400 + 242.05)) < 15
 
 
+def test_render_draws_a_picture_on_request(tmp_path, capsys):
+    import cv2
+
+    out, png = tmp_path / "r.npz", tmp_path / "r.png"
+    assert main(render_args(out, "--png", str(png))) == 0
+    assert f"wrote {png}: NOCS | depth" in capsys.readouterr().out
+    picture = cv2.imread(str(png))[..., ::-1]
+    mask = np.load(out)["mask"]
+    assert picture.shape == (480, 2 * 640 + 4, 3)
+    np.testing.assert_array_equal(picture[:, :640].any(-1), mask)          # NOCS: the object, black around it
+    np.testing.assert_array_equal(picture[:, 644:].any(-1), mask)          # depth likewise
+    assert main(render_args(tmp_path / "s.npz", "--png", str(tmp_path / "s.jpg"))) == 2
+    assert "--png" in capsys.readouterr().err and not (tmp_path / "s.npz").exists()
+
+
 def test_render_refuses_to_overwrite(tmp_path, capsys):
     out = tmp_path / "r.npz"
     out.write_bytes(b"keep me")
     assert main(render_args(out)) == 2
-    assert "already exists; pass --overwrite" in capsys.readouterr().err
+    assert "already exists; add --overwrite to replace it" in capsys.readouterr().err
     assert out.read_bytes() == b"keep me"
     assert main(render_args(out, "--overwrite")) == 0
     assert "nocs" in np.load(out)

@@ -6,6 +6,7 @@ from mirefine.core.errors import (
     ConfigError,
     InputError,
     MirefineError,
+    OutputExists,
 )
 
 
@@ -23,3 +24,10 @@ def test_a_config_error_names_the_class_and_the_field_and_keeps_them():
     assert str(with_flag) == "SynthConfig.on_top (--on-top) must be a share in [0, 1], got 2"
     with pytest.raises(ValueError, match="render_size"):
         raise exc
+
+
+def test_an_output_in_the_way_says_how_to_replace_it_in_the_callers_terms():
+    exc = OutputExists("output out.csv already exists")
+    assert isinstance(exc, InputError)
+    assert str(exc) == "output out.csv already exists; pass overwrite=True to replace it"          # Python
+    assert exc.for_command_line() == "output out.csv already exists; add --overwrite to replace it"  # the CLI

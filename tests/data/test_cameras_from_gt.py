@@ -25,7 +25,7 @@ def test_cameras_from_gt_on_lmo(lmo_dir, tmp_path, capsys):
 
         cameras_from_gt(BopScene(lmo_dir / "test" / "000002"), 1, lmo_dir / "test" / "000002")
     assert main(["cameras-from-gt", "--scene", str(lmo_dir / "test" / "000002"), "--obj-id", "1", "-o", str(out)]) == 2
-    assert "not empty; pass --overwrite" in capsys.readouterr().err
+    assert "not empty; add --overwrite to replace it" in capsys.readouterr().err
 
 
 def test_cameras_from_gt_does_not_link_the_predictions(tiny_bop, tmp_path, capsys):

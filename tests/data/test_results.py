@@ -42,7 +42,7 @@ def test_round_trip_in_bop_format(tmp_path):
 
 def test_refuses_to_overwrite(tmp_path):
     path = write_results(tmp_path / "r.csv", estimates())
-    with pytest.raises(InputError, match="already exists; pass --overwrite"):
+    with pytest.raises(InputError, match="already exists; pass overwrite=True to replace it"):
         write_results(path, estimates())
     write_results(path, estimates(1), overwrite=True)
     assert len(read_results(path)) == 1

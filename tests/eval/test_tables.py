@@ -1,5 +1,5 @@
 """mirefine.eval.tables: two autolabel folds combine by instances (detected-only rates by detected
-instances), and the folds must be the two halves of one experiment."""
+instances), the folds must be the two halves of one experiment, and known datasets name their objects."""
 from __future__ import annotations
 
 import pytest
@@ -40,3 +40,14 @@ def test_the_folds_must_label_opposite_complementary_halves():
         check_folds(a, {**b, "seeds": [0]})
     with pytest.raises(InputError, match=r"b\.json: not an autolabel_lmo\.py result with a --label-split"):
         check_folds(a, {"before": {}}, names=("a.json", "b.json"))
+
+
+def test_objects_are_named_where_the_dataset_is_known(tmp_path):
+    from mirefine.eval.tables import object_label, object_names
+
+    (tmp_path / "lmo" / "models").mkdir(parents=True)
+    (tmp_path / "mine" / "models").mkdir(parents=True)
+    names = object_names(tmp_path / "lmo" / "models")
+    assert names[1] == "ape" and names[12] == "holepuncher" and len(names) == 15
+    assert object_label(1, names) == "1 ape" and object_label(99, names) == "99"
+    assert object_names(tmp_path / "mine" / "models") == {}          # BOP files carry ids, not names

@@ -77,6 +77,11 @@ def test_predict_scene_writes_image_sized_files(tiny_scene, tmp_path):
         p = read_prediction(prediction_path(out, i, 1), (640, 480))
         assert p.nocs.shape == (480, 640, 3) and p.mask.dtype == bool
     assert 0.0 <= detection_recall(BopScene(scene_dir), 1, records) <= 1.0
+    stamps = [prediction_path(out, i, 1).stat().st_mtime_ns for i in range(4)]
+    again = predict_scene(BopScene(scene_dir), 1, ckpt, out)           # the same settings: the files are kept
+    assert [r["im_id"] for r in again] == [0, 1, 2, 3] and [r["box"] for r in again] == [r["box"] for r in records]
+    assert [prediction_path(out, i, 1).stat().st_mtime_ns for i in range(4)] == stamps
+    (out / "predict_000001.json").unlink()                              # files no run recorded: refused
     with pytest.raises(InputError, match="already exists"):
         predict_scene(BopScene(scene_dir), 1, ckpt, out)
     with pytest.raises(InputError, match=r"serves objects \[1\], not obj_id 5"):

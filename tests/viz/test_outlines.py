@@ -1,7 +1,7 @@
-"""mirefine.viz.outlines: outlines of rendered masks drawn in their colours, and zoomed views."""
+"""mirefine.viz.outlines: outlines of rendered masks drawn in their colours, zoomed views, and captions."""
 import numpy as np
 
-from mirefine.viz.outlines import BLUE, GREEN, draw_outlines, full_masks, outline, zoom
+from mirefine.viz.outlines import BLUE, GREEN, draw_outlines, full_masks, labelled, outline, zoom
 
 
 def test_the_outline_of_a_square_is_its_border_in_its_colour():
@@ -34,3 +34,15 @@ def test_full_masks_render_each_views_pose(default_model):
     masks = full_masks(small, np.stack([near, far]), [K, K])
     assert masks.shape == (2, 64, 64) and masks.dtype == bool
     assert masks[0].sum() > 8 * masks[1].sum() > 0              # four times as near: about 16 times the area
+
+
+def test_a_caption_darkens_its_band_and_writes_each_line_in_its_colour():
+    image = np.full((120, 200, 3), 200, np.uint8)
+    out = labelled(image, ["image 3", "1 ape: ADD 2.0%"], [(255, 255, 255), (90, 230, 90)])
+    assert (image == 200).all() and out.shape == image.shape                 # a copy
+    first, second = out[4:26, :120], out[26:46, :120]
+    assert first.min() < 100 and (first.max(axis=(0, 1)) == 255).all()       # dark band, white text
+    green = second.reshape(-1, 3)[second.reshape(-1, 3)[:, 1] > 150]
+    assert len(green) and (green[:, 1] > green[:, 0]).all()                  # the second line in green
+    assert (out[100:, 150:] == 200).all()                                     # the rest untouched
+    assert (labelled(image, "one line")[:4, :60] < 200).all()
