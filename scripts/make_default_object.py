@@ -8,8 +8,8 @@ from pathlib import Path
 
 import trimesh
 
-from mirefine.models.object_model import DEFAULT_OBJECT_DIR
 from mirefine.models import load_model
+from mirefine.models.object_model import DEFAULT_OBJECT_DIR
 
 NAMES = {1: "ape", 5: "can", 6: "cat", 8: "driller", 9: "duck", 10: "eggbox", 11: "glue", 12: "holepuncher"}
 
@@ -30,7 +30,8 @@ def main() -> None:
     out = DEFAULT_OBJECT_DIR
     out.mkdir(parents=True, exist_ok=True)
     mesh_name = f"obj_{args.obj_id:06d}_{len(small.faces)}f.ply"
-    trimesh.Trimesh(small.vertices, small.faces, process=False).export(out / mesh_name)
+    colors = None if small.colors is None else (small.colors * 255).round().astype("uint8")   # the scan's colours
+    trimesh.Trimesh(small.vertices, small.faces, vertex_colors=colors, process=False).export(out / mesh_name)
     manifest = {
         "name": f"{NAMES.get(args.obj_id, 'obj')} (LM-O obj {args.obj_id}, {len(small.faces)} faces)",
         "dataset": "LM-O (BOP format), see ../shared/data/lmo/README.md for its licence",

@@ -59,6 +59,9 @@ class ObjectModel:
         diameter: largest vertex-to-vertex distance of the full model, in ``units``.
         name: a label for messages (the file name by default).
         source: the file the model was read from, if any.
+        colors: ``(N, 3)`` float64 per-vertex RGB in [0, 1] (a scanned model's colours, e.g. the
+            ``red green blue`` of BOP's PLY files), or None; the image terms of the refinement
+            render them.
     """
 
     vertices: np.ndarray
@@ -69,6 +72,7 @@ class ObjectModel:
     diameter: float
     name: str = "model"
     source: Path | None = field(default=None)
+    colors: np.ndarray | None = field(default=None)
 
     def __post_init__(self) -> None:
         v = np.ascontiguousarray(self.vertices, dtype=np.float64)
@@ -92,6 +96,13 @@ class ObjectModel:
                              f"(NOCS divide by it), got {bsize.tolist()}")
         if not (np.isfinite(self.diameter) and self.diameter > 0):
             raise InputError(f"{self.name}: diameter must be > 0, got {self.diameter}")
+        if self.colors is not None:
+            c = np.ascontiguousarray(self.colors, dtype=np.float64)
+            if c.shape != v.shape or not np.all(np.isfinite(c)) or c.min() < 0 or c.max() > 1:
+                raise InputError(f"{self.name}: colors must be (N, 3) = {v.shape} values in [0, 1], got shape "
+                                 f"{c.shape}" + (f", range [{c.min():.3g}, {c.max():.3g}]" if c.size else ""))
+            c.setflags(write=False)
+            object.__setattr__(self, "colors", c)
         v.setflags(write=False)
         f.setflags(write=False)
         bmin.setflags(write=False)
@@ -143,8 +154,21 @@ class ObjectModel:
         # for LM-O's ape at 1000 faces); clamping them back keeps NOCS in [0, 1] and the
         # NOCS <-> point relation exact, at a cost far below the decimation error itself.
         vertices = np.clip(np.asarray(simple.vertices), self.bbox_min, self.bbox_min + self.bbox_size)
-        return replace(self, vertices=vertices, faces=np.asarray(simple.faces),
+        return replace(self, vertices=vertices, faces=np.asarray(simple.faces), colors=self.colors_at(vertices),
                        name=f"{self.name}@{len(simple.faces)}f")
+
+    def colors_at(self, points) -> np.ndarray | None:
+        """The colours at model ``points`` ``(M, 3)``: each the mean of its 4 nearest vertices'
+        colours, weighted by inverse distance (a decimated mesh keeps the scan's colours where
+        its vertices are); None for a model without colours."""
+        if self.colors is None:
+            return None
+        from scipy.spatial import cKDTree
+
+        dist, idx = cKDTree(self.vertices).query(np.asarray(points, dtype=np.float64), k=min(4, len(self.vertices)))
+        dist, idx = dist.reshape(len(idx), -1), idx.reshape(len(idx), -1)
+        w = 1.0 / np.maximum(dist, 1e-9 * self.diameter)
+        return np.clip((self.colors[idx] * w[..., None]).sum(1) / w.sum(1, keepdims=True), 0.0, 1.0)
 
     def in_units(self, units: str) -> "ObjectModel":
         """A copy with every length converted to ``units``."""
@@ -158,7 +182,8 @@ class ObjectModel:
 
 
 def model_from_arrays(vertices, faces, units: str = "mm", name: str = "model", bbox_min=None,
-                      bbox_size=None, diameter: float | None = None, source: Path | None = None) -> ObjectModel:
+                      bbox_size=None, diameter: float | None = None, source: Path | None = None,
+                      colors=None) -> ObjectModel:
     """Build an :class:`ObjectModel`; box and diameter default to those of ``vertices``."""
     v = np.asarray(vertices, dtype=np.float64)
     if v.ndim != 2 or v.shape[-1] != 3 or len(v) == 0:
@@ -170,7 +195,7 @@ def model_from_arrays(vertices, faces, units: str = "mm", name: str = "model", b
         raise InputError(f"{name}: the model is flat along axis {axes} (bounding box size "
                          f"{size.tolist()}); NOCS need a box of non-zero size on every axis")
     d = mesh_diameter(v) if diameter is None else float(diameter)
-    return ObjectModel(v, np.asarray(faces), units, lo, size, d, name, source)
+    return ObjectModel(v, np.asarray(faces), units, lo, size, d, name, source, colors)
 
 
 def load_model(path, units: str = "mm", bbox_min=None, bbox_size=None, diameter: float | None = None,
@@ -202,8 +227,21 @@ def load_model(path, units: str = "mm", bbox_min=None, bbox_size=None, diameter:
     faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))))
     if faces.ndim != 2 or len(faces) == 0:
         raise InputError(f"{path}: the mesh has no triangle faces; a point cloud cannot be rendered")
-    model = model_from_arrays(mesh.vertices, faces, units, path.name, bbox_min, bbox_size, diameter, path)
+    model = model_from_arrays(mesh.vertices, faces, units, path.name, bbox_min, bbox_size, diameter, path,
+                              _vertex_colors(mesh))
     return model.decimated(face_count) if face_count is not None else model
+
+
+def _vertex_colors(mesh) -> np.ndarray | None:
+    """The mesh file's per-vertex RGB in [0, 1], or None when it has none (trimesh then reports
+    a texture or its default colour, which is not the object's)."""
+    visual = getattr(mesh, "visual", None)
+    if visual is None or getattr(visual, "kind", None) != "vertex":
+        return None
+    colors = np.asarray(visual.vertex_colors)
+    if colors.ndim != 2 or len(colors) != len(mesh.vertices) or colors.shape[1] < 3:
+        return None
+    return colors[:, :3].astype(np.float64) / 255.0
 
 
 #: Folder of the bundled default object (a small derived fixture of LM-O, see its model.json).

@@ -6,7 +6,9 @@ Per pixel it returns
   per-vertex ``vertex_color`` attribute (which :mod:`mirefine.render.scene` fills with NOCS), 0 on
   background;
 * channel 3 (``A``): the hit mask (1 object, 0 background);
-* channel 4 (AOV ``depth``): the camera-frame z of the visible point in model units, 0 on background.
+* channel 4 (AOV ``depth``): the camera-frame z of the visible point in model units, 0 on background;
+* channels 5-7 (AOVs ``color.R, color.G, color.B``), for a model with vertex colours: the colour of
+  the visible point, interpolated from the model's per-vertex colours, 0 on background.
 
 Rays. Mitsuba's perspective sensor has one field of view, so it cannot express ``fx != fy``.
 This integrator therefore generates its own pinhole rays from each view's intrinsics and
@@ -29,8 +31,9 @@ import numpy as np
 
 #: Name under which the integrator is registered with Mitsuba.
 INTEGRATOR_NAME = "mirefine_nocs"
-#: Channel layout of the developed film (``H x (V*W) x 5``).
+#: Channel layout of a render (``H x (V*W) x 5``; 8 with the colour channels).
 CHANNELS = ("nocs_x", "nocs_y", "nocs_z", "mask", "depth")
+COLOR_CHANNELS = ("color_r", "color_g", "color_b")
 
 _CLASSES: dict[str, type] = {}
 
@@ -48,9 +51,10 @@ def _define_class():
             self._views = 0
             self._tile_width = 0
             self._vertices = None
+            self._colors = None
 
         def aov_names(self):
-            return ["depth"]
+            return ["depth"] + (["color.R", "color.G", "color.B"] if self._colors is not None else [])
 
         def to_string(self):
             return f"NocsIntegrator[views={self._views}, tile_width={self._tile_width}]"
@@ -106,10 +110,13 @@ def _define_class():
             weight = mi.Spectrum(1.0)
             return ray, weight, mi.Vector2f(pos)
 
-        def set_object(self, faces, nocs) -> None:
-            """Set the object's triangles ``(F, 3)`` and per-vertex NOCS ``(N, 3)``."""
+        def set_object(self, faces, nocs, colors=None) -> None:
+            """Set the object's triangles ``(F, 3)``, per-vertex NOCS ``(N, 3)`` and, to render
+            them, per-vertex colours ``(N, 3)`` (None: no colour channels)."""
             self._faces = mi.UInt32(np.ascontiguousarray(faces, dtype=np.uint32).reshape(-1))
             self._nocs = mi.Float(np.ascontiguousarray(nocs, dtype=np.float32).reshape(-1))
+            self._colors = None if colors is None else \
+                mi.Float(np.ascontiguousarray(colors, dtype=np.float32).reshape(-1))
             self._vertex_count = len(nocs)
 
         def sample(self, mode, scene, sampler, ray, depth=None, δL=None, δaovs=None, state_in=None,
@@ -156,7 +163,14 @@ def _define_class():
             nocs = dr.fma(n1 - n0, b1, dr.fma(n2 - n0, b2, n0))
             nocs = dr.select(valid, nocs, 0.0)
             t = dr.select(valid, t, 0.0)
-            return mi.Spectrum(nocs), valid, [t], None
+            aovs = [t]
+            if self._colors is not None:
+                c0 = dr.gather(mi.Vector3f, self._colors, i0, valid)
+                c1 = dr.gather(mi.Vector3f, self._colors, i1, valid)
+                c2 = dr.gather(mi.Vector3f, self._colors, i2, valid)
+                color = dr.select(valid, dr.fma(c1 - c0, b1, dr.fma(c2 - c0, b2, c0)), 0.0)
+                aovs += [color.x, color.y, color.z]
+            return mi.Spectrum(nocs), valid, aovs, None
 
         def render_views(self, scene, vertices=None, sensor=None):
             """Render every pixel of every view, recording derivatives w.r.t. ``vertices``.
@@ -165,8 +179,9 @@ def _define_class():
                 vertices: flat ``mi.Float`` (3N) of world-space vertex positions; the mesh's
                     buffer when None. Pass the same array that was written to the mesh.
 
-            Returns the 5 channels of ``CHANNELS`` as flat ``mi.Float`` arrays in row-major order
-            over the ``H x (V*W)`` batch film. Unlike ``mi.render``, whose custom op re-renders
+            Returns the 5 channels of ``CHANNELS`` (then the 3 of ``COLOR_CHANNELS`` for an object
+            with colours) as flat ``mi.Float`` arrays in row-major order over the ``H x (V*W)``
+            batch film. Unlike ``mi.render``, whose custom op re-renders
             the scene as it is at backward time, the AD graph is recorded here, so several
             renders may be taken before one ``backward``.
             """
@@ -177,7 +192,7 @@ def _define_class():
                 nocs, valid, aovs, _ = self.sample(dr.ADMode.Primal, scene, None, ray)
             finally:
                 self._vertices = None
-            return nocs.x, nocs.y, nocs.z, dr.select(valid, mi.Float(1.0), mi.Float(0.0)), aovs[0]
+            return (nocs.x, nocs.y, nocs.z, dr.select(valid, mi.Float(1.0), mi.Float(0.0)), *aovs)
 
     return NocsIntegrator
 

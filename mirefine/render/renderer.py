@@ -51,11 +51,14 @@ class RenderOutput:
             on interior pixels.
         mask: ``(V, H, W)`` 1 where the object is visible, 0 elsewhere (no gradient).
         depth: ``(V, H, W)`` camera-frame z in model units, 0 on background; differentiable.
+        color: ``(V, H, W, 3)`` the model's vertex colours in [0, 1] (0 on background), from a
+            renderer made with ``colors=True``; None otherwise.
     """
 
     nocs: "torch.Tensor"  # noqa: F821
     mask: "torch.Tensor"  # noqa: F821
     depth: "torch.Tensor"  # noqa: F821
+    color: "torch.Tensor | None" = None  # noqa: F821
 
     def points(self, model: ObjectModel):
         """``(V, H, W, 3)`` model-space points of the visible surface (de-normalized NOCS), 0 on
@@ -75,17 +78,23 @@ class MitsubaRenderer:
             ``model.decimated(1000)``: NOCS keep the full model's box).
         width, height: image size of every view in pixels (128x128 default, as the paper).
         variant: Mitsuba variant, see :func:`mirefine.render.variant.use_variant`.
+        colors: also render the model's vertex colours (``RenderOutput.color``; the model must
+            have them, e.g. a BOP PLY with ``red green blue``).
 
     One Mitsuba scene is built per number of views and kept; cameras, intrinsics and poses
     change without recompiling kernels.
     """
 
     def __init__(self, model: ObjectModel, width: int = DEFAULT_SIZE, height: int = DEFAULT_SIZE,
-                 variant: str | None = None):
+                 variant: str | None = None, colors: bool = False):
         from mirefine.render.variant import use_variant
 
         if not isinstance(model, ObjectModel):
             raise InputError(f"model must be an ObjectModel, got {type(model).__name__}")
+        if colors and model.colors is None:
+            raise InputError(f"{model.name}: colors=True needs a model with vertex colours (a PLY with red, green "
+                             "and blue per vertex); this one has none")
+        self.colors = bool(colors)
         check_image_size(width, height)
         self.mi = use_variant(variant)
         self.model = model
@@ -98,7 +107,7 @@ class MitsubaRenderer:
     def _scene(self, views: int):
         if views not in self._scenes:
             mi = self.mi
-            scene = build_scene(self.model, views, self.width, self.height)
+            scene = build_scene(self.model, views, self.width, self.height, self.colors)
             params = mi.traverse(scene)
             integrator = scene.integrator()
             self._scenes[views] = (scene, params, integrator, self._make_render_fn(scene, params, integrator))
@@ -171,7 +180,8 @@ class MitsubaRenderer:
         integrator.set_views(cameras.intrinsics_array(), cameras.world_to_camera, self.width)
         image = fn(self.posed_vertices(model_to_world))       # (H, V*W, 5)
         image = image.reshape(self.height, views, self.width, image.shape[-1]).permute(1, 0, 2, 3)
-        return RenderOutput(nocs=image[..., 0:3], mask=image[..., 3], depth=image[..., 4])
+        return RenderOutput(nocs=image[..., 0:3], mask=image[..., 3], depth=image[..., 4],
+                            color=image[..., 5:8] if self.colors else None)
 
 
 # Autograd nodes of renders whose backward has not run yet. Each holds Dr.Jit arrays with a

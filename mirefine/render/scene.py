@@ -84,10 +84,11 @@ def scene_dict(mesh, views: int, width: int, height: int) -> dict:
     return scene
 
 
-def build_scene(model: ObjectModel, views: int, width: int, height: int):
-    """Load the scene for ``model`` and ``views`` tiles of ``width x height``."""
+def build_scene(model: ObjectModel, views: int, width: int, height: int, colors: bool = False):
+    """Load the scene for ``model`` and ``views`` tiles of ``width x height`` (with its vertex
+    colours as channels when ``colors``)."""
     import mitsuba as mi
 
     scene = mi.load_dict(scene_dict(build_mesh(model), views, width, height))
-    scene.integrator().set_object(model.faces, model.nocs)
+    scene.integrator().set_object(model.faces, model.nocs, model.colors if colors else None)
     return scene

@@ -106,3 +106,29 @@ def test_manifest_errors_name_the_field(tmp_path):
     path.write_text("{not json")
     with pytest.raises(InputError, match="model.json: invalid JSON"):
         load_model_manifest(path)
+
+
+def test_a_scans_colours_are_read_and_kept_by_decimation(lmo_dir):
+    full = load_model(lmo_dir / "models" / "obj_000001.ply")
+    assert full.colors.shape == full.vertices.shape and 0 <= full.colors.min() and full.colors.max() <= 1
+    raw = trimesh.load(lmo_dir / "models" / "obj_000001.ply", process=False)
+    np.testing.assert_allclose(full.colors, raw.visual.vertex_colors[:, :3] / 255.0)
+    small = full.decimated(500)
+    assert small.colors.shape == small.vertices.shape
+    # each decimated vertex keeps the colour of the scan around it (the ape is red-brown: R > G, B)
+    nearest = full.colors[np.argmin(((small.vertices[:, None] - full.vertices[None]) ** 2).sum(-1), axis=1)]
+    assert np.median(np.abs(small.colors - nearest)) < 0.05
+    assert np.allclose(small.colors.mean(0), full.colors.mean(0), atol=0.02)
+
+
+def test_colours_are_checked_and_absent_without_vertex_colours(tmp_path, default_model):
+    from dataclasses import replace
+
+    assert default_model.colors is not None                          # the bundled ape carries its scan's colours
+    plain = tmp_path / "plain.ply"
+    trimesh.Trimesh(default_model.vertices, default_model.faces, process=False).export(plain)
+    assert load_model(plain).colors is None
+    with pytest.raises(InputError, match=r"colors must be \(N, 3\) = \(502, 3\) values in \[0, 1\], got shape \(3,\)"):
+        replace(default_model, colors=np.ones(3))
+    with pytest.raises(InputError, match=r"range \[0, 2\]"):
+        replace(default_model, colors=np.full(default_model.vertices.shape, 2.0) * (np.arange(502) > 0)[:, None])

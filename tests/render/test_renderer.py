@@ -260,3 +260,26 @@ def test_views_too_large_for_one_render_are_refused(default_model):
     with pytest.raises(InputError, match=r"4 view\(s\) of 8192x8192 pixels"):
         check_image_size(8192, 8192, views=4)
     assert MAX_PIXELS == 8192 * 8192
+
+
+def test_colours_render_as_interpolated_vertex_attributes_and_cost_nothing_when_off(default_model):
+    from dataclasses import replace
+
+    painted = replace(default_model, colors=default_model.nocs)          # colours = NOCS: the two must agree
+    intr = Intrinsics(231.0, 219.0, 61.3, 49.8, 128, 96)
+    cams = ring_cameras(intr, 2, seed=3)
+    pose = torch.as_tensor(centred_pose(default_model), dtype=torch.float64).requires_grad_(True)
+    out = MitsubaRenderer(painted, 128, 96, colors=True).render(pose, cams)
+    assert out.color.shape == (2, 96, 128, 3)
+    torch.testing.assert_close(out.color, out.nocs, rtol=0, atol=1e-6)
+    (out.color * torch.linspace(0, 1, 128)[None, None, :, None]).sum().backward()     # differentiable like NOCS
+    assert torch.isfinite(pose.grad).all() and pose.grad.abs().sum() > 0
+    assert MitsubaRenderer(default_model, 96, 72).render(centred_pose(default_model), ring_cameras(
+        Intrinsics(151.0, 171.5, 30.7, 44.1, 96, 72), 1)).color is None
+
+
+def test_colours_need_a_model_that_has_them(default_model):
+    from dataclasses import replace
+
+    with pytest.raises(InputError, match="colors=True needs a model with vertex colours"):
+        MitsubaRenderer(replace(default_model, colors=None), 64, 64, colors=True)
