@@ -209,6 +209,24 @@ def invert_rigid(T) -> np.ndarray:
     return out
 
 
+def mean_pose(poses, weights=None, centre=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """The mean of rigid transforms ``(N, 4, 4)`` of one object (all in one frame): the rotation
+    nearest to the weighted sum of the rotations (the chordal L2 mean), placed so that the
+    model-frame point ``centre`` (e.g. the object's box centre) lands on the weighted mean of its
+    positions."""
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+    w = np.ones(len(poses)) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
+    if len(poses) == 0 or len(w) != len(poses) or not np.all(w >= 0) or w.sum() <= 0:
+        raise InputError(f"mean_pose needs N >= 1 poses and N weights >= 0 with a positive sum, got {len(poses)} "
+                         f"poses and weights {w.tolist()}")
+    out = np.eye(4)
+    c = np.asarray(centre, dtype=np.float64)
+    out[:3, :3] = nearest_rotation(np.einsum("n,nij->ij", w, poses[:, :3, :3]))
+    positions = np.einsum("nij,j->ni", poses[:, :3, :3], c) + poses[:, :3, 3]
+    out[:3, 3] = np.einsum("n,ni->i", w, positions) / w.sum() - out[:3, :3] @ c
+    return out
+
+
 def pose_change(T_a, T_b, radius: float, centre=(0.0, 0.0, 0.0)) -> float:
     """How far two poses ``(4, 4)`` of one object are apart: the shift of the model-frame point
     ``centre`` plus the rotation angle times ``radius`` (a bound on the displacement of the points

@@ -164,3 +164,26 @@ def test_pose_change_is_the_centre_shift_plus_the_angle_at_the_radius():
     shift[:3, 3] = [3.0, 4.0, 0.0]
     assert pose_change(shift, np.eye(4), 50.0, c) == pytest.approx(5.0)
     assert pose_change(shift @ turn, shift @ turn, 50.0, c) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_the_mean_pose_averages_about_the_centre_and_undoes_symmetric_errors():
+    from mirefine.core.geometry import mean_pose
+    from mirefine.core.rotations import axis_angle_to_matrix, rotation_angle
+
+    centre = np.array([10.0, -5.0, 30.0])
+    truth = rigid(axis_angle_to_matrix([0.3, -0.2, 0.5]), [20.0, 40.0, 600.0])
+    poses = []
+    for sign in (1.0, -1.0):                                  # errors in +/- pairs about the centre
+        for axis in np.eye(3):
+            E = np.eye(4)
+            E[:3, :3] = axis_angle_to_matrix(sign * 0.1 * axis)
+            c = truth[:3, :3] @ centre + truth[:3, 3]
+            E[:3, 3] = c - E[:3, :3] @ c + sign * 7.0 * axis
+            poses.append(E @ truth)
+    mean = mean_pose(poses, centre=centre)
+    assert rotation_angle(mean[:3, :3], truth[:3, :3]) < 1e-9
+    np.testing.assert_allclose(mean[:3, :3] @ centre + mean[:3, 3], truth[:3, :3] @ centre + truth[:3, 3], atol=1e-9)
+    np.testing.assert_allclose(mean_pose([truth]), truth, atol=1e-12)
+    np.testing.assert_allclose(mean_pose(poses[:2], weights=[1.0, 0.0]), poses[0], atol=1e-12)
+    with pytest.raises(InputError, match="mean_pose needs N >= 1 poses and N weights >= 0"):
+        mean_pose(poses[:2], weights=[0.0, 0.0])
