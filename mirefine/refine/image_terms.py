@@ -1,0 +1,187 @@
+"""The image terms: how well the object's silhouette at a pose fits the photographs.
+
+At a render (pose ``T0``) the rendered silhouette's rim (:mod:`mirefine.refine.contour`) is read
+out; then, for any pose ``T`` near ``T0``, its points are projected and two costs compare them with
+the photographs (:mod:`mirefine.refine.photo`):
+
+* **edge**: each rim point's distance to the nearest photograph edge that runs along it (the
+  edge map of its normal's orientation bin, sampled bilinearly at its projection), through the
+  robust ``rho(d, s)`` of the paper's loss at a scale ``s`` in pixels that shrinks during the
+  descent (coarse to fine);
+* **region**: along each rim point's normal, the colour model's (or the given mask's)
+  probability of object and background puts a distribution on where the contour lies (object
+  inside, background outside: the likelihood of a contour between two samples is the product of
+  the object probabilities before it and the background probabilities after it, as in SRT3D's
+  correspondence lines); the cost is the squared distance, along the normal, of the projected rim
+  point from that distribution's mean, divided by its variance, so that lines with ambiguous
+  colours count little. The targets are fixed at the render and refreshed with it.
+
+Each view's cost is the mean over its rim points (so that a large and a small view count alike;
+a view where the object has no rim at all costs the most, ``edge_weight + region_weight``) and the
+views are summed with their weights.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mirefine.refine.contour import Rim, project_rim, rim_points
+from mirefine.refine.loss import rho
+from mirefine.refine.photo import PhotoCrops, color_posterior, normal_bins
+
+
+@dataclass(frozen=True, eq=False)
+class Linearization:
+    """What a render fixes until the next one: the rim, each point's edge-map bin, its region
+    target (offset along the normal, px) and that target's weight (1 / variance)."""
+
+    rim: Rim
+    bins: np.ndarray
+    target: np.ndarray
+    target_weight: np.ndarray
+    posterior: np.ndarray
+
+
+@dataclass
+class ImageCost:
+    """One evaluation: ``total`` (torch scalar, differentiable), ``per_view`` ``(V,)`` the mean
+    cost per rim point, the per-view median edge distance ``edge_px`` and region residual
+    ``region_px`` (detached, px), and ``near`` the fraction of each view's rim points within
+    ``near_px`` of an edge of their orientation."""
+
+    total: "torch.Tensor"  # noqa: F821
+    per_view: np.ndarray
+    edge_px: np.ndarray
+    region_px: np.ndarray
+    near: np.ndarray
+
+
+def sample_bilinear(maps, view, channel, uv):
+    """Bilinear samples ``(M,)`` of ``maps`` (torch ``(V, C, H, W)``) at ``uv`` (torch ``(M, 2)``
+    pixel centres, may require grad) in map ``[view[m], channel[m]]``; the border repeats."""
+    import torch
+
+    V, C, H, W = maps.shape
+    u = uv[:, 0].clamp(0, W - 1)
+    v = uv[:, 1].clamp(0, H - 1)
+    u0 = torch.floor(u.detach()).clamp(0, W - 2).long()
+    v0 = torch.floor(v.detach()).clamp(0, H - 2).long()
+    fu, fv = (u - u0).to(maps.dtype), (v - v0).to(maps.dtype)
+    flat = maps.reshape(V * C, H * W)
+    row = torch.as_tensor(view, dtype=torch.long) * C + torch.as_tensor(channel, dtype=torch.long)
+
+    def at(dv, du):
+        return flat[row, (v0 + dv) * W + (u0 + du)]
+
+    return (at(0, 0) * (1 - fu) * (1 - fv) + at(0, 1) * fu * (1 - fv) + at(1, 0) * (1 - fu) * fv + at(1, 1) * fu * fv)
+
+
+def line_targets(posterior: np.ndarray, rim: Rim, half_length: int, min_std: float = 0.5):
+    """Per rim point the contour's expected offset along its normal (px, + outward) and the
+    inverse of its variance, from the object probabilities ``posterior`` ``(V, H, W)`` sampled
+    every pixel from ``-half_length`` to ``+half_length`` along the normal."""
+    import cv2
+
+    s = np.arange(-half_length, half_length + 1, dtype=np.float64)          # sample offsets
+    mids = 0.5 * (s[:-1] + s[1:])                                            # contour hypotheses
+    target = np.zeros(len(rim))
+    weight = np.zeros(len(rim))
+    for k in range(len(posterior)):
+        idx = np.flatnonzero(rim.view == k)
+        if len(idx) == 0:
+            continue
+        pos = rim.pixels[idx, None, :] + s[None, :, None] * rim.normals[idx, None, :]     # (m, L, 2)
+        maps = cv2.remap(np.ascontiguousarray(posterior[k], np.float32), pos[..., 0].astype(np.float32),
+                         pos[..., 1].astype(np.float32), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        p = np.clip(maps.astype(np.float64), 1e-3, 1 - 1e-3)
+        inside = np.cumsum(np.log(p), axis=1)[:, :-1]                        # object up to sample j
+        outside = np.cumsum(np.log1p(-p)[:, ::-1], axis=1)[:, ::-1][:, 1:]  # background after it
+        loglik = inside + outside
+        loglik -= loglik.max(axis=1, keepdims=True)
+        prob = np.exp(loglik)
+        prob /= prob.sum(axis=1, keepdims=True)
+        mean = prob @ mids
+        var = prob @ (mids ** 2) - mean ** 2
+        target[idx] = mean
+        weight[idx] = 1.0 / (np.maximum(var, 0.0) + min_std ** 2)
+    return target, weight
+
+
+class ImageTerms:
+    """The image terms of one group (module docstring) for the photographs ``photos``
+    (:class:`PhotoCrops`), rendered with ``renderer`` (of ``render_model``) at the crops' size.
+
+    Settings (fractions are of the crop's side): ``rim_points`` per view, ``edge_weight`` and
+    ``region_weight``, ``line_length`` (half-length of the correspondence lines), ``band`` (the
+    background band of the colour model)."""
+
+    def __init__(self, renderer, render_model, photos: PhotoCrops, rim_per_view: int = 200,
+                 edge_weight: float = 1.0, region_weight: float = 1.0, line_length: float = 0.08,
+                 band: float = 0.15):
+        self.renderer, self.render_model, self.photos = renderer, render_model, photos
+        self.rim_per_view, self.edge_weight, self.region_weight = int(rim_per_view), edge_weight, region_weight
+        size = photos.rgb.shape[1]
+        self.half_length = max(3, int(round(line_length * size)))
+        self.band = max(2, int(round(band * size)))
+        import torch
+
+        self._edges = torch.as_tensor(photos.edges)
+
+    def linearize(self, model_to_world, cameras) -> Linearization:
+        """Render at ``model_to_world`` (no gradient) and fix the rim and the region targets."""
+        import cv2
+        import torch
+
+        with torch.no_grad():
+            out = self.renderer.render(torch.as_tensor(model_to_world), cameras)
+        masks = out.mask.numpy() > 0.5
+        rim = rim_points(masks, out.points(self.render_model), self.rim_per_view)
+        posterior = np.empty(masks.shape, np.float32)
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * self.band + 1, 2 * self.band + 1))
+        for k in range(len(masks)):
+            if self.photos.masks is not None:
+                posterior[k] = np.clip(self.photos.masks[k], 0.05, 0.95)
+                continue
+            m = masks[k].astype(np.uint8)
+            inside = cv2.erode(m, np.ones((3, 3), np.uint8)) > 0
+            band = (cv2.dilate(m, kernel) > 0) & ~(m > 0)
+            if inside.sum() < 10 or band.sum() < 10:
+                posterior[k] = 0.5
+                continue
+            posterior[k] = color_posterior(self.photos.rgb[k], inside, band)
+        target, weight = line_targets(posterior, rim, self.half_length)
+        return Linearization(rim, normal_bins(rim.normals), target, weight, posterior)
+
+    def evaluate(self, model_to_world, cameras, lin: Linearization, edge_scale: float, weights=None,
+                 near_px: float = 2.0) -> ImageCost:
+        """The cost at ``model_to_world`` (torch, may require grad) of the rim fixed in ``lin``;
+        ``edge_scale``: the edge term's robust scale in pixels; ``weights`` ``(V,)`` per view."""
+        import torch
+
+        V = len(cameras)
+        w = np.ones(V) if weights is None else np.asarray(weights, dtype=np.float64)
+        rim = lin.rim
+        if len(rim) == 0:
+            zero = torch.as_tensor(model_to_world).sum() * 0
+            return ImageCost(zero, np.zeros(V), np.full(V, np.nan), np.full(V, np.nan), np.zeros(V))
+        uv, _ = project_rim(rim, model_to_world, cameras)
+        d = sample_bilinear(self._edges.to(uv.dtype), rim.view, lin.bins, uv)
+        edge = rho(d, float(edge_scale))
+        normals = torch.as_tensor(rim.normals, dtype=uv.dtype)
+        moved = ((uv - torch.as_tensor(rim.pixels, dtype=uv.dtype)) * normals).sum(1)
+        r = moved - torch.as_tensor(lin.target, dtype=uv.dtype)
+        region = rho(r * torch.as_tensor(np.sqrt(lin.target_weight), dtype=uv.dtype), 3.0)
+        per_point = self.edge_weight * edge + self.region_weight * region
+        view = torch.as_tensor(rim.view)
+        counts = torch.as_tensor(np.maximum(rim.counts, 1), dtype=uv.dtype)
+        per_view = torch.zeros(V, dtype=uv.dtype).index_add(0, view, per_point) / counts
+        unseen = torch.as_tensor(rim.counts == 0, dtype=uv.dtype)           # no rim in the view: the worst cost
+        per_view = per_view + unseen * (self.edge_weight + self.region_weight)
+        total = (per_view * torch.as_tensor(w, dtype=uv.dtype)).sum()
+        dn, rn = d.detach().numpy(), r.detach().numpy()
+        edge_px = np.array([np.median(dn[rim.view == k]) if (rim.view == k).any() else np.nan for k in range(V)])
+        region_px = np.array([np.median(np.abs(rn[rim.view == k])) if (rim.view == k).any() else np.nan
+                              for k in range(V)])
+        near = np.array([np.mean(dn[rim.view == k] <= near_px) if (rim.view == k).any() else 0.0 for k in range(V)])
+        return ImageCost(total, per_view.detach().numpy(), edge_px, region_px, near)
