@@ -7,6 +7,7 @@ option's default and help come from the settings dataclasses (:class:`SceneRunCo
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -28,7 +29,7 @@ from mirefine.cli.options import (
 )
 from mirefine.core.errors import MirefineError
 from mirefine.pipelines.refine_scene import RELATIVE_POSE_SOURCES, SceneRunConfig
-from mirefine.refine.config import RefineConfig
+from mirefine.refine.config import LOSSES, ImageTermsConfig, RefineConfig
 from mirefine.refine.grouping import STRATEGIES
 from mirefine.render.backends import BACKEND_NAMES, BACKENDS
 
@@ -36,13 +37,15 @@ from mirefine.render.backends import BACKEND_NAMES, BACKENDS
 def add_refine_options(p) -> None:
     """The options of a refinement run through a scene (``refine``, ``pipeline``); the command
     builds its settings with ``args.run_flags.build(args)`` and ``args.refine_flags.build(args)``."""
-    run, refine = ConfigFlags(SceneRunConfig), ConfigFlags(RefineConfig)
-    p.set_defaults(run_flags=run, refine_flags=refine)
+    run, refine, image = ConfigFlags(SceneRunConfig), ConfigFlags(RefineConfig), ConfigFlags(ImageTermsConfig)
+    p.set_defaults(run_flags=run, refine_flags=refine, image_flags=image)
     p.add_argument("--im-ids", type=int, nargs="+", default=None, help="only these images (default: all)")
     run.add(p, "views", "--views", type=int)
     run.add(p, "strategy", "--strategy", choices=STRATEGIES)
     run.add(p, "seed", "--seed", type=int)
-    p.add_argument("--init", default="pnp", help="'pnp' (default) or a BOP results CSV with initial poses")
+    p.add_argument("--init", default="pnp",
+                   help="'pnp' (default) or a BOP results CSV with initial poses (any estimator's; per image the "
+                        "highest-scored row of the object)")
     run.add(p, "relative_poses", "--relative-poses", choices=RELATIVE_POSE_SOURCES,
             help="camera motion: scene extrinsics, or the object's ground truth (paper protocol)")
     run.add(p, "rel_noise_rot", "--rel-noise-rot", type=float, metavar="DEG")
@@ -55,6 +58,15 @@ def add_refine_options(p) -> None:
     refine.add(p, "lr_rotation", "--lr-rot", type=float)
     refine.add(p, "lr_translation", "--lr-trans", type=float)
     refine.add(p, "render_size", "--crop-size", type=int)
+    refine.add(p, "loss", "--loss", choices=LOSSES,
+               help="what the refinement minimizes: 'nocs', the paper's loss on the network's predictions; 'image', "
+                    "silhouette edges and colour regions against the photographs (no network: needs --init START.csv)")
+    p.add_argument("--masks", type=Path, default=None, metavar="DIR",
+                   help="object masks from elsewhere for --loss image, DIR/{im_id:06d}_{obj_id:06d}.png (nonzero = "
+                        "object); they replace the image terms' colour model in the views that have one")
+    image.add(p, "edge_weight", "--image-edge-weight", type=float)
+    image.add(p, "region_weight", "--image-region-weight", type=float)
+    image.add(p, "crop_margin", "--image-crop-margin", type=float)
     add_overwrite(p, "the results (and drop an interrupted run's finished groups; default: resume)")
     add_quiet(p)
 
@@ -74,7 +86,7 @@ def _refine_outputs(args, scene, pred_dir) -> tuple[Path, Path]:
 
     if Path(args.output).suffix != ".csv":
         raise MirefineError(f"--output {args.output}: expected a .csv file name (BOP results format)")
-    inputs = [*scene.input_paths(), pred_dir, None if args.init == "pnp" else args.init, args.models]
+    inputs = [*scene.input_paths(), pred_dir, None if args.init == "pnp" else args.init, args.models, args.masks]
     out = check_output_path(args.output, args.overwrite, inputs=inputs, what="--output")
     return out, check_output_path(out.with_suffix(".json"), args.overwrite, inputs=inputs, what="report")
 
@@ -87,12 +99,18 @@ def _settings(args, pred_dir) -> dict:
     out = {"--models": path(args.models), "--scene": path(args.scene), "--obj-id": args.obj_id,
            "--pred": path(pred_dir), "--init": args.init if args.init == "pnp" else path(args.init),
            "--im-ids": sorted(set(args.im_ids)) if args.im_ids else None, "--group-detect": bool(args.group_detect),
+           "--masks": path(args.masks),
            "--checkpoint": None if args.checkpoint is None else [path(c) for c in
                                                                   (args.checkpoint if isinstance(args.checkpoint, list)
                                                                    else [args.checkpoint])]}
-    for flags in (args.run_flags, args.refine_flags):
+    for flags in (args.run_flags, args.refine_flags, args.image_flags):
         out.update({flag: value for flag, value in zip((f for f, _, _ in flags.flags.values()), flags.values(args).values())})
     return out
+
+
+def refine_config(args) -> RefineConfig:
+    """The refiner's settings from ``refine``'s or ``pipeline``'s flags (the image terms' included)."""
+    return args.refine_flags.build(args, image=args.image_flags.build(args))
 
 
 def cmd_refine(args) -> int:
@@ -101,17 +119,31 @@ def cmd_refine(args) -> int:
     from mirefine.data.bop import BopModels, BopScene
     from mirefine.data.group_shards import GroupShards
     from mirefine.data.results import write_results
-    from mirefine.pipelines.refine_scene import refine_scene, starting_poses
+    from mirefine.data.starts import starting_poses
+    from mirefine.pipelines.refine_scene import refine_scene
 
     models = BopModels(args.models)
     scene = BopScene(args.scene)
     pred_dir = _pred_dir(args, scene)
     out, report_path = _refine_outputs(args, scene, pred_dir)
-    init = None if args.init == "pnp" else starting_poses(args.init, models, scene, args.obj_id, what="--init")
+    config = refine_config(args)
+    if config.loss == "image" and args.init == "pnp":
+        raise MirefineError("--loss image needs starting poses: pass --init START.csv, a BOP results CSV of any "
+                            "estimator (the image loss refines them from the photographs; it has no network to run "
+                            "PnP on)")
+    if config.loss != "image" and args.masks is not None:
+        raise MirefineError(f"--masks is used only by --loss image; this run's loss is '{config.loss}'")
+    if args.masks is not None and not Path(args.masks).is_dir():
+        raise MirefineError(f"--masks {args.masks}: no such folder (expected DIR/{{im_id:06d}}_{{obj_id:06d}}.png)")
+    log = (lambda m: print(m, file=sys.stderr))
+    init = None if args.init == "pnp" else starting_poses(args.init, models, scene, args.obj_id, what="--init", log=log)
     if args.command == "refine" and args.checkpoint is not None and not args.group_detect:
         raise MirefineError("--checkpoint is used only by --group-detect (the multi-view detection); add "
                             "--group-detect or leave --checkpoint out")
-    config = args.refine_flags.build(args)
+    if config.loss == "image" and args.group_detect:
+        raise MirefineError("--group-detect votes on the network's predictions; --loss image has none: leave one out")
+    if not args.quiet:
+        print(f"loss: {config.loss}", file=sys.stderr)
     run = args.run_flags.build(args)
     detector = None
     if args.group_detect:
@@ -130,8 +162,8 @@ def cmd_refine(args) -> int:
     try:
         estimates, reports = refine_scene(models, scene, args.obj_id, run, config=config, pred_dir=pred_dir,
                                           init_poses=init, group_detector=detector, im_ids=args.im_ids,
-                                          progress=not args.quiet, shards=shards, done=done,
-                                          log=lambda m: print(m, file=sys.stderr))
+                                          progress=not args.quiet, shards=shards, done=done, log=log,
+                                          masks_dir=args.masks)
     except KeyboardInterrupt:
         raise Interrupted(f"interrupted: {shards.count()} finished group(s) are kept in {shards.folder}; run the same "
                           "command again to resume") from None
@@ -139,9 +171,12 @@ def cmd_refine(args) -> int:
     doc = {"models": str(args.models), "scene": str(args.scene), "obj_id": args.obj_id, "pred": str(pred_dir),
            "views": run.views, "strategy": run.strategy, "seed": run.seed, "backend": config.backend, "init": args.init,
            "rel_noise_rot_deg": run.rel_noise_rot, "rel_noise_trans_frac": run.rel_noise_trans,
-           "config": {"backend": config.backend, "iterations": config.iterations, "lr_rotation": config.lr_rotation,
+           "loss": config.loss, "masks": None if args.masks is None else str(args.masks),
+           "config": {"backend": config.backend, "loss": config.loss, "iterations": config.iterations,
+                      "lr_rotation": config.lr_rotation,
                       "lr_translation": config.lr_translation, "render_size": config.render_size,
-                      "joint_init": config.joint_init, "group_detect": bool(args.group_detect)},
+                      "joint_init": config.joint_init, "group_detect": bool(args.group_detect),
+                      **({"image": dataclasses.asdict(config.image)} if config.loss == "image" else {})},
            "groups": [r.to_json() for r in reports]}
     with atomic_path(report_path) as tmp:
         tmp.write_text(json.dumps(doc, indent=1) + "\n")
@@ -158,6 +193,9 @@ def cmd_pipeline(args) -> int:
     from mirefine.data.bop import BopScene
     from mirefine.data.predictions import prediction_path
 
+    if refine_config(args).loss == "image":
+        raise MirefineError("pipeline --loss image: the image loss runs no network; refine another estimator's poses "
+                            "with `mirefine refine --loss image --init START.csv`")
     scene = BopScene(args.scene)
     pred_dir = _pred_dir(args, scene)
     _refine_outputs(args, scene, pred_dir)            # refuse a bad -o before predicting for minutes

@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 
 from mirefine.core.errors import ConfigError, InputError, OutputExists
-from mirefine.core.geometry import project_points, transform_points
 from mirefine.data.bop import BopModels, BopScene
 from mirefine.data.group_shards import GroupShards, estimate_of
 from mirefine.data.predictions import crop_to_image, prediction_path, read_prediction
-from mirefine.data.results import PoseEstimate, read_results
+from mirefine.data.results import PoseEstimate
+from mirefine.data.starts import read_object_mask, starting_poses  # noqa: F401  (starting_poses: part of this API)
 from mirefine.models.symmetry import symmetries_for
 from mirefine.refine.config import RefineConfig
 from mirefine.refine.grouping import STRATEGIES, group_views
@@ -90,6 +90,8 @@ class GroupReport:
     kept_start: bool = False          # the refined pose agreed less with the predictions than the start did,
     agreement_start: float | None = None    # so the start was returned (RefineConfig.keep_better);
     agreement_refined: float | None = None  # the agreements (Scorer.agreement) of both
+    loss: str = "nocs"                # the loss minimized (RefineConfig.loss)
+    contest: dict | None = None       # the image loss's start contest: candidates, costs, winner
 
     @classmethod
     def of(cls, ids: list, res: RefineResult, detect_info: dict | None = None) -> "GroupReport":
@@ -111,7 +113,7 @@ class GroupReport:
                    start=None if choice is None else choice.source, group_detect=detect_info,
                    start_rank=choice.joint_rank if choice is not None and choice.source == "joint" else None,
                    kept_start=bool(res.kept_initial), agreement_start=res.agreement_init,
-                   agreement_refined=res.agreement_final)
+                   agreement_refined=res.agreement_final, loss=res.loss, contest=res.contest)
 
     @classmethod
     def from_json(cls, doc: dict) -> "GroupReport":
@@ -122,7 +124,8 @@ class GroupReport:
                    loss_final=nan if doc["loss_final"] is None else doc["loss_final"], iterations=doc["iterations"],
                    time_s=doc["time_s"], init_time_s=doc["init_time_s"], views=list(doc["views"]), start=doc["start"],
                    group_detect=doc["group_detect"], start_rank=doc["start_rank"], kept_start=doc["kept_start"],
-                   agreement_start=doc["agreement_start"], agreement_refined=doc["agreement_refined"])
+                   agreement_start=doc["agreement_start"], agreement_refined=doc["agreement_refined"],
+                   loss=doc.get("loss", "nocs"), contest=doc.get("contest"))
 
     def to_json(self) -> dict:
         return {"im_ids": self.im_ids, "ref_im_id": self.ref_im_id, "ref_scores": self.ref_scores,
@@ -130,39 +133,11 @@ class GroupReport:
                 "time_s": self.time_s, "init_time_s": self.init_time_s, "start": self.start,
                 "start_rank": self.start_rank, "kept_start": self.kept_start,
                 "agreement_start": _num(self.agreement_start), "agreement_refined": _num(self.agreement_refined),
-                "group_detect": self.group_detect, "views": self.views}
+                "group_detect": self.group_detect, "loss": self.loss, "contest": self.contest, "views": self.views}
 
 
 def _num(x):
     return None if x is None or not np.isfinite(x) else float(x)
-
-
-def starting_poses(path, models: BopModels, scene: BopScene, obj_id: int, what: str = "starting poses") -> dict:
-    """``{im_id: (4, 4)}`` model-to-camera poses of ``obj_id`` in ``scene`` from a BOP results CSV
-    (another method's estimates), after refusing poses that put the object's box centre behind
-    the camera, nearer than its diameter or far outside the image (a pose in another dataset's
-    units, or a placeholder row). Errors start with ``what`` and the path."""
-    if not Path(path).is_file():
-        raise InputError(f"{what} {path}: expected 'pnp' or an existing BOP results CSV; no such file")
-    init = {e.im_id: e.model_to_camera for e in read_results(path) if e.obj_id == obj_id
-            and e.scene_id == scene.scene_id}
-    if not init:
-        raise InputError(f"{what} {path}: no pose of obj_id {obj_id} in scene {scene.scene_id}")
-    info = models.info_of(obj_id)
-    centre = (info.bbox_min + info.bbox_size / 2)[None]
-    for im_id, T in sorted(init.items()):
-        if im_id not in scene.cameras:
-            continue
-        k = scene.cameras[im_id].intrinsics
-        c = transform_points(T, centre)[0]
-        u, v = project_points(centre, T, k)[0]             # NaN behind the camera
-        inside = -k.width <= u <= 2 * k.width and -k.height <= v <= 2 * k.height
-        if not (c[2] >= info.diameter and inside):
-            raise InputError(f"{what} {path}: the pose of obj_id {obj_id} in image {im_id} puts the object's centre "
-                             f"at {np.round(c, 1).tolist()} mm in the camera frame; expected it at least one diameter "
-                             f"({info.diameter:.0f} mm) in front of the camera and projecting near the image "
-                             "(translations in mm, as BOP results are)")
-    return init
 
 
 @dataclass
@@ -188,10 +163,12 @@ class ScenePlan:
     groups: list
 
 
-def plan_scene(scene: BopScene, obj_id: int, run: SceneRunConfig, pred_dir=None, im_ids=None, log=print) -> ScenePlan:
-    """The frames of ``obj_id`` that have predictions, their cameras and their groups (``run``)."""
+def plan_scene(scene: BopScene, obj_id: int, run: SceneRunConfig, pred_dir=None, im_ids=None, log=print,
+               starts: dict | None = None) -> ScenePlan:
+    """The frames of ``obj_id`` that have predictions (or, given ``starts`` for the image loss,
+    a starting pose: ``{im_id: (4, 4)}``), their cameras and their groups (``run``)."""
     pred_dir = Path(pred_dir) if pred_dir is not None else scene.path / "pred"
-    if not pred_dir.is_dir():
+    if starts is None and not pred_dir.is_dir():
         raise InputError(f"prediction folder not found: {pred_dir} (run `mirefine predict` or pass --pred)")
     source = run.relative_poses
     if source == "auto":
@@ -205,14 +182,18 @@ def plan_scene(scene: BopScene, obj_id: int, run: SceneRunConfig, pred_dir=None,
     for im_id in wanted:
         if im_id not in scene.cameras:
             raise InputError(f"im_id {im_id} is not in {scene.path / 'scene_camera.json'}")
-        if not prediction_path(pred_dir, im_id, obj_id).is_file() or (source == "gt" and im_id not in gt):
+        has_input = im_id in starts if starts is not None else prediction_path(pred_dir, im_id, obj_id).is_file()
+        if not has_input or (source == "gt" and im_id not in gt):
             skipped.append(im_id)
             continue
         frames.append(im_id)
     if skipped:
-        why = "no prediction file" + (" or no ground truth of the object" if source == "gt" else "")
+        why = ("no starting pose" if starts is not None else "no prediction file") + \
+            (" or no ground truth of the object" if source == "gt" else "")
         log(f"note: {len(skipped)} image(s) skipped ({why}): {skipped[:10]}{' ...' if len(skipped) > 10 else ''}")
     if not frames:
+        if starts is not None:
+            raise InputError(f"no image of {scene.path} has a starting pose for obj_id {obj_id}")
         raise InputError(f"no image of {scene.path} has a prediction for obj_id {obj_id} in {pred_dir}")
     if source == "gt":
         log(f"relative camera transforms from the ground truth of obj {obj_id} (the paper's protocol)")
@@ -249,6 +230,18 @@ def group_cameras(plan: ScenePlan, ids: list, run: SceneRunConfig, model, rng) -
         g = plan.gt[ids[0]].model_to_camera
         centre = (np.linalg.inv(T[0]) @ np.r_[g[:3, :3] @ model.center + g[:3, 3], 1.0])[:3]
     return perturb_extrinsics(T, run.rel_noise_rot, run.rel_noise_trans, model.diameter, centre, rng, keep=(0,))
+
+
+def photo_views_of(scene: BopScene, plan: ScenePlan, ids: list, cameras: np.ndarray, init_poses: dict,
+                   masks_dir=None) -> list:
+    """The image loss's views of the group ``ids``: photographs, starts and, from ``masks_dir``,
+    object masks (no predictions)."""
+    views = []
+    for k, im_id in enumerate(ids):
+        mask = None if masks_dir is None else read_object_mask(masks_dir, im_id, plan.obj_id, scene.image_size)
+        views.append(View(None, None, scene.cameras[im_id].intrinsics, cameras[k], init_poses.get(im_id), name=im_id,
+                          rgb=scene.load_rgb(im_id), object_mask=mask))
+    return views
 
 
 def group_views_of(scene: BopScene, plan: ScenePlan, ids: list, cameras: np.ndarray, model, init_poses=None,
@@ -293,10 +286,14 @@ def estimates_of(scene: BopScene, obj_id: int, ids: list, res: RefineResult, rep
 
 
 def refine_group(refiner: MultiViewRefiner, scene: BopScene, plan: ScenePlan, ids: list, cameras: np.ndarray, model,
-                 init_poses: dict | None = None, group_detector=None, log=print) -> tuple[list, GroupReport]:
+                 init_poses: dict | None = None, group_detector=None, log=print,
+                 masks_dir=None) -> tuple[list, GroupReport]:
     """Refine the group ``ids`` of ``plan`` seen by ``cameras`` (:func:`group_cameras`): its
     :class:`PoseEstimate` per image (empty when no view had an initial pose) and its report."""
-    views, detect_info = group_views_of(scene, plan, ids, cameras, model, init_poses, group_detector, log)
+    if refiner.config.loss == "image":
+        views, detect_info = photo_views_of(scene, plan, ids, cameras, init_poses or {}, masks_dir), None
+    else:
+        views, detect_info = group_views_of(scene, plan, ids, cameras, model, init_poses, group_detector, log)
     res = refiner.refine(views)
     report = GroupReport.of(ids, res, detect_info)
     return (estimates_of(scene, plan.obj_id, ids, res, report) if res.ok else []), report
@@ -305,7 +302,7 @@ def refine_group(refiner: MultiViewRefiner, scene: BopScene, plan: ScenePlan, id
 def refine_scene(models: BopModels, scene: BopScene, obj_id: int, run: SceneRunConfig = SceneRunConfig(),
                  config: RefineConfig = RefineConfig(), pred_dir=None, init_poses: dict | None = None, im_ids=None,
                  refiner: MultiViewRefiner | None = None, group_detector=None, progress: bool = False,
-                 shards: GroupShards | None = None, done: dict | None = None, log=print):
+                 shards: GroupShards | None = None, done: dict | None = None, log=print, masks_dir=None):
     """Refine ``obj_id`` in every image of ``scene`` in the groups of ``run`` (:class:`SceneRunConfig`).
 
     Args:
@@ -322,14 +319,25 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, run: SceneRunC
             groups an interrupted run kept (``GroupShards.open``), taken as they are instead of refined
             again. The relative-pose noise of every group is drawn in order either way, so a resumed
             run gives the rows of an uninterrupted one.
+        masks_dir: object masks from elsewhere for the image loss (:func:`object_mask_path`).
+
+    With ``config.loss == "image"`` (the refiner's) the groups are made of the images with a
+    starting pose in ``init_poses`` (needed) and refined from their photographs; no prediction is read.
 
     Returns ``(estimates, reports)``: a :class:`PoseEstimate` per image of every group that got
     a pose, and a :class:`GroupReport` per group.
     """
     info = models.info_of(obj_id)
     model = models.load(obj_id)
-    plan = plan_scene(scene, obj_id, run, pred_dir, im_ids, log)
     refiner = refiner or MultiViewRefiner(model, config, symmetries=symmetries_for(info, config.symmetry_steps))
+    image_loss = refiner.config.loss == "image"
+    if image_loss and not init_poses:
+        raise InputError("the image loss needs starting poses (init_poses; on the command line --init START.csv, a BOP "
+                         "results CSV of any estimator): it refines them from the photographs, without predictions")
+    if image_loss and group_detector is not None:
+        raise InputError("the multi-view detection (--group-detect) works on the network's predictions; the image loss "
+                         "has none")
+    plan = plan_scene(scene, obj_id, run, pred_dir, im_ids, log, starts=init_poses if image_loss else None)
     rng = np.random.default_rng(run.seed)
     estimates, reports = [], []
     warned = [False]
@@ -355,7 +363,7 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, run: SceneRunC
             report = GroupReport.from_json(done[k]["report"])
         else:
             group_estimates, report = refine_group(refiner, scene, plan, ids, cameras, model, init_poses,
-                                                   group_detector, warn_once)
+                                                   group_detector, warn_once, masks_dir)
             if shards is not None:
                 shards.write(k, scene.scene_id, obj_id, ids, group_estimates, report.to_json())
         reports.append(report)

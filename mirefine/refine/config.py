@@ -13,6 +13,68 @@ from mirefine.models import DEFAULT_FACE_COUNT
 from mirefine.render.backends import BACKEND_NAMES
 from mirefine.render.softras import SoftRasConfig
 
+#: The losses the refiner minimizes: ``nocs`` the paper's (rendered vs predicted NOCS), ``image``
+#: the image terms alone (silhouette edges and colour regions against the photographs, no network).
+LOSSES = ("nocs", "image")
+
+
+@dataclass(frozen=True)
+class ImageTermsConfig:
+    """Settings of the image terms (:mod:`mirefine.refine.image_terms`) and of the image-only
+    refinement (:mod:`mirefine.refine.image_refine`). Sizes are fractions of the crop's side unless
+    they say pixels.
+
+    Attributes:
+        crop_margin: the photograph's crop frames the model's projection at the start with this
+            margin (the start may be off by a fifth of the object's size and more).
+        rim_points: rim points per view and render.
+        edge_weight, region_weight: weights of the edge and the colour-region term.
+        line_length: half-length of the correspondence lines along the rim normals.
+        band: width of the background band of the colour model.
+        relinearize_every: steps between renders (the rim and the region targets are fixed in
+            between; only their projection moves).
+        edge_scale_start, edge_scale_end: the edge term's robust scale in crop pixels, shrinking
+            linearly over the descent (coarse to fine).
+        contest_scale: the edge scale at which the starting candidates are compared.
+        wrong_view_cost: a view whose mean cost per rim point (0 to edge_weight + region_weight)
+            exceeds this and ``wrong_view_ratio`` times the group's median at a wrong-view check
+            gets weight 0 (occluded or wrongly calibrated), and is re-admitted when it fits again.
+        wrong_view_ratio: see ``wrong_view_cost``.
+        near_px: a view's reported score is the fraction of its rim points within this many crop
+            pixels of an edge of their orientation at the refined pose.
+    """
+
+    crop_margin: float = 0.5
+    rim_points: int = 200
+    edge_weight: float = 1.0
+    region_weight: float = 1.0
+    line_length: float = 0.08
+    band: float = 0.15
+    relinearize_every: int = 3
+    edge_scale_start: float = 8.0
+    edge_scale_end: float = 1.5
+    contest_scale: float = 4.0
+    wrong_view_cost: float = 0.8
+    wrong_view_ratio: float = 2.0
+    near_px: float = 2.0
+
+    def __post_init__(self):
+        for name in ("crop_margin", "line_length", "band", "edge_scale_start", "edge_scale_end", "contest_scale",
+                     "wrong_view_ratio", "near_px"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ConfigError("ImageTermsConfig", name, f"must be > 0, got {v!r}")
+        for name in ("edge_weight", "region_weight", "wrong_view_cost"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ConfigError("ImageTermsConfig", name, f"must be >= 0, got {v!r}")
+        if self.edge_weight + self.region_weight <= 0:
+            raise ConfigError("ImageTermsConfig", "edge_weight", "edge_weight + region_weight must be > 0")
+        for name in ("rim_points", "relinearize_every"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or int(v) != v or v < 1:
+                raise ConfigError("ImageTermsConfig", name, f"must be an integer >= 1, got {v!r}")
+
 
 @dataclass(frozen=True)
 class RefineConfig:
@@ -74,6 +136,10 @@ class RefineConfig:
             ``S~ S(T)`` (only the soft rasterizer's mask has any). Off by default: through it the
             loss falls by shrinking the overlap where residuals are large (the paper's degenerate
             solution).
+        loss: what the descent minimizes, one of :data:`LOSSES`: ``nocs`` (the paper's loss on the
+            network's predictions) or ``image`` (the image terms on the photographs: the views need
+            ``rgb`` and a starting pose, no prediction; :mod:`mirefine.refine.image_refine`).
+        image: settings of the image terms.
     """
 
     iterations: int = 50
@@ -103,6 +169,8 @@ class RefineConfig:
     backend: str = "mitsuba"
     softras: SoftRasConfig = SoftRasConfig()
     mask_gradient: bool = False
+    loss: str = "nocs"
+    image: ImageTermsConfig = ImageTermsConfig()
 
     def __post_init__(self):
         if int(self.iterations) != self.iterations or self.iterations < 0:
@@ -113,5 +181,7 @@ class RefineConfig:
                 raise ConfigError("RefineConfig", name, f"must be > 0, got {v!r}")
         if int(self.render_size) != self.render_size or self.render_size < 8:
             raise ConfigError("RefineConfig", "render_size", f"must be an integer >= 8, got {self.render_size!r}")
+        if self.loss not in LOSSES:
+            raise ConfigError("RefineConfig", "loss", f"must be one of {LOSSES}, got {self.loss!r}")
         if self.backend not in BACKEND_NAMES:
             raise ConfigError("RefineConfig", "backend", f"must be one of {BACKEND_NAMES}, got {self.backend!r}")

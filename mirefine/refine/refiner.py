@@ -16,6 +16,9 @@ Per group of views of one static object, each step in its own module:
 4. **The descent** (:mod:`mirefine.refine.descent`): Adam on the pose update with the paper's
    robust loss (:mod:`mirefine.refine.loss`), wrong views dropped and re-admitted, the safeguard.
 
+With ``RefineConfig.loss == "image"`` the views need photographs and starting poses instead of
+predictions, and :mod:`mirefine.refine.image_refine` takes steps 2-4 with the image terms.
+
 Frames: the descent's world frame is the reference camera. ``Xi_ref->f`` maps reference camera
 coordinates to view f's: ``Xi = world_to_camera_f @ inv(world_to_camera_ref)``.
 """
@@ -33,6 +36,7 @@ from mirefine.models import ObjectModel
 from mirefine.refine.config import RefineConfig
 from mirefine.refine.crops import crop_views
 from mirefine.refine.descent import descend
+from mirefine.refine.image_refine import refine_with_images
 from mirefine.refine.initialization import (
     Initialization,
     hypotheses_of,
@@ -105,6 +109,13 @@ class MultiViewRefiner:
             raise InputError("refine: at least one view is needed")
         for i, v in enumerate(views):
             v.check(i)
+        if self.config.loss == "image":
+            return refine_with_images(views, self.model, self.render_model, self.renderer, self.config,
+                                      self.symmetries)
+        missing = [v.name if v.name is not None else i for i, v in enumerate(views) if not v.has_prediction]
+        if missing:
+            raise InputError(f"refine: views {missing} have no prediction (nocs and mask), which the '{self.config.loss}' "
+                             "loss needs; give their predictions, or use loss='image' with photographs and starts")
         init = self.initialize(views)
         t_init = time.perf_counter()
         reports = [ViewReport(i, v.name, status, r)

@@ -17,8 +17,9 @@ class View:
     """One image of the group.
 
     Attributes:
-        nocs: ``(H, W, 3)`` predicted NOCS in [0, 1] (full image).
-        mask: ``(H, W)`` predicted mask.
+        nocs: ``(H, W, 3)`` predicted NOCS in [0, 1] (full image); None without a network (the
+            image-only refinement, ``RefineConfig.loss == "image"``).
+        mask: ``(H, W)`` predicted mask; None with ``nocs``.
         intrinsics: the full image's intrinsics.
         world_to_camera: ``(4, 4)`` camera extrinsics in any common world frame (model units).
         init_pose: ``(4, 4)`` model-to-camera initial pose, or None for PnP.
@@ -28,6 +29,10 @@ class View:
         recrop: None, or a callable ``model_to_camera (4, 4) -> (nocs, mask) or None``: a new
             image-sized prediction of the view on the crop that frames the object at that pose
             (see ``RefineConfig.recrop``); it becomes the view's last candidate.
+        rgb: ``(H, W, 3)`` the photograph (uint8, or float in [0, 1]) for the image terms; None
+            without.
+        object_mask: ``(H, W)`` an object mask from elsewhere (e.g. a segmentation method; nonzero
+            = object) that the image terms use instead of their colour model; None without.
     """
 
     nocs: np.ndarray
@@ -38,17 +43,33 @@ class View:
     name: object = None
     candidates: tuple = ()
     recrop: object = None
+    rgb: np.ndarray | None = None
+    object_mask: np.ndarray | None = None
+
+    @property
+    def has_prediction(self) -> bool:
+        return self.nocs is not None
 
     def check(self, index: int) -> None:
         """Raise :class:`InputError` naming the view when its maps, intrinsics or camera do not fit."""
         label = self.name if self.name is not None else index
-        mask = np.asarray(self.mask)
-        if mask.ndim != 2 or np.asarray(self.nocs).shape != mask.shape + (3,):
-            raise InputError(f"view {label}: nocs must be (H, W, 3) and mask (H, W), got {np.asarray(self.nocs).shape} "
-                             f"and {mask.shape}")
-        if (mask.shape[1], mask.shape[0]) != self.intrinsics.size:
-            raise InputError(f"view {label}: maps are {mask.shape[1]}x{mask.shape[0]} but its intrinsics are for "
-                             f"{self.intrinsics.width}x{self.intrinsics.height}")
+        w, h = self.intrinsics.size
+        if (self.nocs is None) != (self.mask is None):
+            raise InputError(f"view {label}: give both nocs and mask (a prediction) or neither (image terms only)")
+        if self.nocs is not None:
+            mask = np.asarray(self.mask)
+            if mask.ndim != 2 or np.asarray(self.nocs).shape != mask.shape + (3,):
+                raise InputError(f"view {label}: nocs must be (H, W, 3) and mask (H, W), got "
+                                 f"{np.asarray(self.nocs).shape} and {mask.shape}")
+            if (mask.shape[1], mask.shape[0]) != (w, h):
+                raise InputError(f"view {label}: maps are {mask.shape[1]}x{mask.shape[0]} but its intrinsics are for "
+                                 f"{w}x{h}")
+        if self.rgb is not None and np.shape(self.rgb) != (h, w, 3):
+            raise InputError(f"view {label}: rgb must be ({h}, {w}, 3) for its {w}x{h} intrinsics, got "
+                             f"{np.shape(self.rgb)}")
+        if self.object_mask is not None and np.shape(self.object_mask) != (h, w):
+            raise InputError(f"view {label}: object_mask must be ({h}, {w}) for its {w}x{h} intrinsics, got "
+                             f"{np.shape(self.object_mask)}")
         as_rigid(self.world_to_camera, f"view {label} world_to_camera")
 
 
@@ -156,6 +177,9 @@ class RefineResult:
             descent), ``total``.
         agreement_init, agreement_final: :meth:`mirefine.refine.scoring.Scorer.agreement` of the
             start and of the refined pose; ``kept_initial``: the start was returned.
+        contest: the image loss's start contest (:mod:`mirefine.refine.image_refine`):
+            ``candidates`` (labels), their image ``costs`` and the ``winner``; None for ``nocs``.
+        loss: the loss the descent minimized (``RefineConfig.loss``).
     """
 
     ok: bool
@@ -179,3 +203,5 @@ class RefineResult:
     agreement_init: float = float("nan")
     agreement_final: float = float("nan")
     kept_initial: bool = False
+    contest: dict | None = None
+    loss: str = "nocs"

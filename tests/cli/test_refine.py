@@ -1,6 +1,7 @@
 """``mirefine demo``, ``refine`` and ``pipeline`` (mirefine.cli.refine) on generated BOP scenes:
 outputs, results.json, refusals and messages."""
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -159,3 +160,46 @@ def test_pipeline_cli_end_to_end_and_errors(tiny_scene, tmp_path, capsys, monkey
     assert main(["predict", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "7", "--checkpoint",
                  str(ckpt), "--quiet"]) == 2
     assert "unknown obj_id 7" in capsys.readouterr().err
+
+
+def test_refine_with_the_image_loss_from_another_estimators_poses(tiny_scene, tmp_path, default_model, capsys):
+    """``refine --loss image --init START.csv``: no prediction files, the photographs refine the
+    starts (each view's ground truth 5 degrees and 6 mm off) to within 3% of the diameter; the loss
+    is printed and recorded in results.json with the start contest."""
+    from mirefine.data.results import PoseEstimate, read_results, write_results
+    from mirefine.eval.metrics import add
+    from tests.helpers import perturbed
+
+    models_dir, scene_dir, _, sc = tiny_scene
+    shutil.rmtree(scene_dir / "pred")                     # no predictions at all
+    rng = np.random.default_rng(0)
+    starts = [perturbed(sc.gt_poses[i], default_model, rng, angle=5.0, shift=6.0) for i in range(4)]
+    init = write_results(tmp_path / "starts.csv", [PoseEstimate(1, i, 1, 0.5, T[:3, :3], T[:3, 3])
+                                                   for i, T in enumerate(starts)])
+    out = tmp_path / "res.csv"
+    base = ["refine", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--quiet"]
+    assert main([*base, "--loss", "image", "--init", str(init), "-o", str(out)]) == 0
+    rows = {r.im_id: r for r in read_results(out)}
+    d = default_model.diameter
+    for i in range(4):
+        gt = sc.gt_poses[i]
+        assert add(rows[i].R, rows[i].t, gt[:3, :3], gt[:3, 3], default_model.vertices) < 0.03 * d
+    doc = json.loads(out.with_suffix(".json").read_text())
+    assert doc["loss"] == "image" and doc["config"]["image"]["edge_weight"] == 1.0
+    assert doc["groups"][0]["loss"] == "image" and doc["groups"][0]["contest"]["winner"]
+
+    capsys.readouterr()
+    assert main([*base, "--loss", "image", "-o", str(tmp_path / "x.csv")]) == 2
+    assert "--loss image needs starting poses: pass --init START.csv" in capsys.readouterr().err
+    (tmp_path / "masks").mkdir()
+    assert main([*base, "--masks", str(tmp_path / "masks"), "-o", str(tmp_path / "y.csv")]) == 2
+    assert "--masks is used only by --loss image" in capsys.readouterr().err
+    assert main([*base, "--loss", "image", "--init", str(init), "--masks", str(tmp_path / "none"),
+                 "-o", str(tmp_path / "z.csv")]) == 2
+    assert "--masks" in capsys.readouterr().err
+    assert main(["pipeline", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--loss",
+                 "image", "-o", str(tmp_path / "p.csv")]) == 2
+    assert "the image loss runs no network" in capsys.readouterr().err
+    assert main([*base, "--loss", "image", "--init", str(init), "--image-edge-weight", "-1",
+                 "-o", str(tmp_path / "w.csv")]) == 2
+    assert "--image-edge-weight must be >= 0, got -1.0" in capsys.readouterr().err

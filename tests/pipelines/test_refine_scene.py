@@ -1,6 +1,5 @@
-"""mirefine.pipelines.refine_scene: scene settings, the plan of groups, starting poses from a results
-CSV, and the multi-view detection's notes."""
-import numpy as np
+"""mirefine.pipelines.refine_scene: scene settings, the plan of groups (from predictions or from starting
+poses), and the multi-view detection's notes."""
 import pytest
 
 from mirefine.core.errors import InputError
@@ -64,25 +63,3 @@ def test_the_plan_groups_the_frames_with_predictions(tiny_bop):
     assert any("paper's protocol" in n for n in notes)
     with pytest.raises(InputError, match="prediction folder not found"):
         plan_scene(scene, 1, SceneRunConfig(), pred_dir=scene_dir / "nope", log=notes.append)
-
-
-def test_starting_poses_come_from_a_results_csv_and_bad_ones_are_refused(tiny_bop, tmp_path):
-    from mirefine.data.bop import BopModels, BopScene
-    from mirefine.data.results import PoseEstimate, write_results
-    from mirefine.pipelines.refine_scene import starting_poses
-
-    models_dir, scene_dir, sc = tiny_bop
-    models, scene = BopModels(models_dir), BopScene(scene_dir)
-    good = write_results(tmp_path / "good.csv", [PoseEstimate(3, i, 1, 1.0, sc.gt_poses[i][:3, :3], sc.gt_poses[i][:3, 3])
-                                                 for i in range(6)])
-    poses = starting_poses(good, models, scene, 1)
-    assert sorted(poses) == list(range(6)) and np.allclose(poses[2], sc.gt_poses[2])
-    behind = sc.gt_poses[0].copy()
-    behind[2, 3] = -behind[2, 3]
-    bad = write_results(tmp_path / "bad.csv", [PoseEstimate(3, 0, 1, 1.0, behind[:3, :3], behind[:3, 3])])
-    with pytest.raises(InputError, match=r"--init .*bad.csv: the pose of obj_id 1 in image 0 puts the object's centre"):
-        starting_poses(bad, models, scene, 1, what="--init")
-    with pytest.raises(InputError, match="no pose of obj_id 2 in scene 3"):
-        starting_poses(good, models, scene, 2)
-    with pytest.raises(InputError, match="expected 'pnp' or an existing BOP results CSV; no such file"):
-        starting_poses(tmp_path / "nope.csv", models, scene, 1)

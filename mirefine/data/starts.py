@@ -1,0 +1,77 @@
+"""Inputs of a refinement from other sources than mirefine's own predictions: starting poses from
+any estimator's BOP results CSV (:func:`starting_poses`) and object masks from elsewhere
+(:func:`read_object_mask`, ``{im_id:06d}_{obj_id:06d}.png``)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from mirefine.core.errors import InputError
+from mirefine.core.geometry import project_points, transform_points
+from mirefine.data.bop import BopModels, BopScene
+from mirefine.data.results import read_results
+
+
+def starting_poses(path, models: BopModels, scene: BopScene, obj_id: int, what: str = "starting poses",
+                   log=print) -> dict:
+    """``{im_id: (4, 4)}`` model-to-camera poses of ``obj_id`` in ``scene`` from a BOP results CSV
+    (another method's estimates; where it holds several rows for one image, the highest score
+    wins and ``log`` says so), after refusing poses that put the object's box centre behind the
+    camera, nearer than its diameter or far outside the image (a pose in another dataset's units,
+    or a placeholder row). Errors start with ``what`` and the path."""
+    if not Path(path).is_file():
+        raise InputError(f"{what} {path}: expected 'pnp' or an existing BOP results CSV; no such file")
+    init, best, several = {}, {}, 0
+    for e in read_results(path):
+        if e.obj_id != obj_id or e.scene_id != scene.scene_id:
+            continue
+        if e.im_id in best:
+            several += 1
+            if e.score <= best[e.im_id]:
+                continue
+        init[e.im_id], best[e.im_id] = e.model_to_camera, e.score
+    if several:
+        log(f"note: {what} {path} holds {several} more row(s) of obj_id {obj_id} for an image already given; per image "
+            "the row with the highest score is used")
+    if not init:
+        raise InputError(f"{what} {path}: no pose of obj_id {obj_id} in scene {scene.scene_id}")
+    info = models.info_of(obj_id)
+    centre = (info.bbox_min + info.bbox_size / 2)[None]
+    for im_id, T in sorted(init.items()):
+        if im_id not in scene.cameras:
+            continue
+        k = scene.cameras[im_id].intrinsics
+        c = transform_points(T, centre)[0]
+        u, v = project_points(centre, T, k)[0]             # NaN behind the camera
+        inside = -k.width <= u <= 2 * k.width and -k.height <= v <= 2 * k.height
+        if not (c[2] >= info.diameter and inside):
+            raise InputError(f"{what} {path}: the pose of obj_id {obj_id} in image {im_id} puts the object's centre "
+                             f"at {np.round(c, 1).tolist()} mm in the camera frame; expected it at least one diameter "
+                             f"({info.diameter:.0f} mm) in front of the camera and projecting near the image "
+                             "(translations in mm, as BOP results are)")
+    return init
+
+
+def object_mask_path(masks_dir, im_id: int, obj_id: int) -> Path:
+    """Where ``--masks`` keeps an object mask from elsewhere: ``{im_id:06d}_{obj_id:06d}.png``."""
+    return Path(masks_dir) / f"{im_id:06d}_{obj_id:06d}.png"
+
+
+def read_object_mask(masks_dir, im_id: int, obj_id: int, image_size) -> np.ndarray | None:
+    """The object mask of ``im_id`` in ``masks_dir`` (nonzero = object), None where there is none;
+    a mask of another size than the scene's images is refused, naming the file."""
+    import cv2
+
+    path = object_mask_path(masks_dir, im_id, obj_id)
+    if not path.is_file():
+        return None
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise InputError(f"{path}: not a readable image (expected a PNG object mask, nonzero = object)")
+    if img.ndim == 3:
+        img = img.max(axis=2)
+    if (img.shape[1], img.shape[0]) != tuple(image_size):
+        raise InputError(f"{path}: mask is {img.shape[1]}x{img.shape[0]} but the scene's images are "
+                         f"{image_size[0]}x{image_size[1]}")
+    return img > 0

@@ -1,0 +1,221 @@
+"""Refinement from the photographs alone (``RefineConfig.loss == "image"``): no network, the starts
+from any estimator.
+
+Per group of views, each with a photograph and (most of them) a starting pose from elsewhere:
+
+1. **Candidates** (:func:`start_candidates`): the consensus of the views' starts (their mean pose
+   in the common frame, after bringing symmetric objects' starts to one symmetric frame), the
+   consensus of the starts that agree with it, and each view's own start, carried into every view.
+2. **The contest**: each candidate is rendered once and its image cost (the image terms at a fixed
+   edge scale, :mod:`mirefine.refine.image_terms`) compared over all views; the lowest starts.
+3. **The descent**: Adam on the same pose update as the NOCS descent
+   (:func:`mirefine.refine.descent.compose_update`), re-rendering every few steps, the edge
+   term's scale shrinking from coarse to fine; at the wrong-view checks a view whose cost stays far
+   above the group's (occluded, or a wrong camera) gets weight 0 until it fits again.
+
+The world frame of the descent is the first view's camera, as in the NOCS refiner.
+"""
+from __future__ import annotations
+
+import time
+from typing import Sequence
+
+import numpy as np
+
+from mirefine.core.errors import InputError
+from mirefine.core.geometry import Cameras, invert_rigid, mean_pose, pose_change
+from mirefine.core.rotations import rotation_angle
+from mirefine.refine.config import RefineConfig
+from mirefine.refine.descent import compose_update
+from mirefine.refine.image_terms import ImageTerms
+from mirefine.refine.photo import crop_photos
+from mirefine.refine.types import ReferenceChoice, RefineResult, ViewReport
+
+#: A start agrees with the consensus when it is within this fraction of the diameter of it
+#: (:func:`mirefine.core.geometry.pose_change` at the object's radius).
+AGREEMENT = 0.25
+
+
+def to_symmetric_frame(pose, reference, symmetries) -> np.ndarray:
+    """``pose @ S`` for the model symmetry ``S`` (``(S, 4, 4)``, or None) that brings its rotation
+    nearest to ``reference``'s: the same physical pose, comparable with ``reference``."""
+    if symmetries is None or len(symmetries) <= 1:
+        return np.asarray(pose, dtype=np.float64)
+    options = np.asarray(pose, dtype=np.float64)[None] @ np.asarray(symmetries)
+    angles = [rotation_angle(o[:3, :3], reference[:3, :3]) for o in options]
+    return options[int(np.argmin(angles))]
+
+
+def start_candidates(world_starts: dict, centre, diameter: float, symmetries=None) -> list:
+    """The starting candidates ``[(label, (4, 4) model-to-world)]`` from the views' own starts
+    ``{view index: model-to-world}``: ``consensus`` (the mean of all), ``consensus_agreeing``
+    (the mean of the starts within :data:`AGREEMENT` of the start that most others are that near,
+    where those are a strict subset of at least two: a wrong start left out) and ``view k`` for
+    each view's own start."""
+    keys = sorted(world_starts)
+    first = world_starts[keys[0]]
+    aligned = {k: to_symmetric_frame(world_starts[k], first, symmetries) for k in keys}
+    consensus = mean_pose([aligned[k] for k in keys], centre=centre)
+    out = [("consensus", consensus)]
+    radius = 0.5 * diameter
+    apart = np.array([[pose_change(aligned[a], aligned[b], radius, centre) for b in keys] for a in keys])
+    support = (apart <= AGREEMENT * diameter).sum(1)
+    medoid = int(np.lexsort((apart.sum(1), -support))[0])       # the start most others agree with
+    near = [k for k, d in zip(keys, apart[medoid]) if d <= AGREEMENT * diameter]
+    if 2 <= len(near) < len(keys):
+        out.append(("consensus_agreeing", mean_pose([aligned[k] for k in near], centre=centre)))
+    if len(keys) > 1:
+        out += [(f"view {k}", world_starts[k]) for k in keys]
+    return out
+
+
+def refine_with_images(views: Sequence, model, render_model, renderer, config: RefineConfig,
+                       symmetries=None) -> RefineResult:
+    """Refine the pose of ``model`` from ``views`` (:class:`mirefine.refine.types.View` with
+    ``rgb``; ``init_pose`` where the view has a start) with the image terms (module docstring);
+    ``renderer`` renders ``render_model`` at ``config.render_size``."""
+    import torch
+
+    t_start = time.perf_counter()
+    cfg, icfg = config, config.image
+    views = list(views)
+    for i, v in enumerate(views):
+        if v.rgb is None:
+            raise InputError(f"view {v.name if v.name is not None else i}: the image loss needs its photograph "
+                             "(View.rgb)")
+    n = len(views)
+    w2c = np.stack([np.asarray(v.world_to_camera, dtype=np.float64) for v in views])
+    world_starts = {k: invert_rigid(w2c[k]) @ np.asarray(v.init_pose, dtype=np.float64)
+                    for k, v in enumerate(views) if v.init_pose is not None}
+    reports = [ViewReport(k, v.name, "used") for k, v in enumerate(views)]   # a view without a start still sees
+    result = RefineResult(ok=False, initial_poses=[None if v.init_pose is None else np.asarray(v.init_pose, float)
+                                                   for v in views], views=reports)
+    if not world_starts:
+        result.timings = {"init": 0.0, "reference": 0.0, "refine": 0.0, "total": time.perf_counter() - t_start}
+        for r in reports:
+            r.status = "no_prediction"
+        return result
+    ref = 0
+    rel = np.stack([w2c[f] @ invert_rigid(w2c[ref]) for f in range(n)])          # reference camera -> view f
+    candidates = [(label, w2c[ref] @ T) for label, T in
+                  start_candidates(world_starts, model.center, model.diameter, symmetries)]
+    t_init = time.perf_counter()
+
+    # The contest, on crops framing the consensus.
+    masks = [v.object_mask for v in views] if any(v.object_mask is not None for v in views) else None
+    photos = crop_photos(views, [rel[f] @ candidates[0][1] for f in range(n)], render_model, cfg.render_size,
+                         icfg.crop_margin, masks=masks)
+    cams = Cameras(photos.intrinsics, rel)
+    terms = _terms(renderer, render_model, photos, icfg)
+    costs, per_view = [], []
+    with torch.no_grad():
+        for _, T in candidates:
+            Tt = torch.as_tensor(T)
+            c = terms.evaluate(Tt, cams, terms.linearize(Tt, cams), icfg.contest_scale)
+            costs.append(float(c.total) / n)
+            per_view.append(c.per_view)
+    best = int(np.argmin(costs))
+    label, T_start = candidates[best]
+    if best != 0:                         # crop again around the winner
+        photos = crop_photos(views, [rel[f] @ T_start for f in range(n)], render_model, cfg.render_size,
+                             icfg.crop_margin, masks=masks)
+        cams = Cameras(photos.intrinsics, rel)
+        terms = _terms(renderer, render_model, photos, icfg)
+    t_ref = time.perf_counter()
+
+    weights, history = _descend(terms, T_start, cams, model, cfg, reports)
+    T_final = history["pose"]
+    with torch.no_grad():
+        Tt = torch.as_tensor(T_final)
+        lin = terms.linearize(Tt, cams)
+        final = terms.evaluate(Tt, cams, lin, icfg.edge_scale_end, weights=weights, near_px=icfg.near_px)
+    t_opt = time.perf_counter()
+    for k, rep in enumerate(reports):
+        rep.score = float(final.near[k])
+        rep.mean_rho = float(final.per_view[k])
+        if weights[k] == 0:
+            rep.status = "dropped_wrong"
+    result.ok = True
+    result.loss = "image"
+    result.reference = ref
+    result.pose_reference = T_final
+    result.poses = np.stack([rel[f] @ T_final for f in range(n)])
+    result.start_poses = np.stack([rel[f] @ T_start for f in range(n)])
+    scores = np.full(n, np.nan)
+    for j, (lab, _) in enumerate(candidates):
+        if lab.startswith("view "):
+            scores[int(lab.split()[1])] = costs[j]
+    result.reference_choice = ReferenceChoice(
+        index=ref, scores=scores, losses=np.full((n, n), np.nan), ious=np.full((n, n), np.nan),
+        source="view" if label.startswith("view ") else label)
+    for name in ("loss_history", "pose_history", "iterations", "converged"):
+        setattr(result, name, history[name])
+    result.scale_history = history["scale_history"]
+    result.residual_history = history["residual_history"]
+    result.loss_init = history["loss_history"][0] if history["loss_history"] else float(final.total)
+    result.loss_final = float(final.total)
+    result.contest = {"candidates": [lab for lab, _ in candidates], "costs": costs, "winner": label}
+    result.timings = {"init": t_init - t_start, "reference": t_ref - t_init, "refine": t_opt - t_ref,
+                      "total": time.perf_counter() - t_start}
+    return result
+
+
+def _terms(renderer, render_model, photos, icfg) -> ImageTerms:
+    return ImageTerms(renderer, render_model, photos, rim_per_view=icfg.rim_points, edge_weight=icfg.edge_weight,
+                      region_weight=icfg.region_weight, line_length=icfg.line_length, band=icfg.band)
+
+
+def _descend(terms: ImageTerms, T_start, cams, model, cfg: RefineConfig, reports) -> tuple:
+    """Adam on the pose update from ``T_start`` (module docstring): the final view weights and the
+    histories."""
+    import torch
+
+    icfg = cfg.image
+    diameter = model.diameter
+    centre = T_start[:3, :3] @ model.center + T_start[:3, 3]
+    d6 = torch.tensor([1.0, 0, 0, 0, 1.0, 0], dtype=torch.float64, requires_grad=True)
+    tau = torch.zeros(3, dtype=torch.float64, requires_grad=True)
+    opt = torch.optim.Adam([{"params": [d6], "lr": cfg.lr_rotation}, {"params": [tau], "lr": cfg.lr_translation}])
+    n_it = int(cfg.iterations)
+    weights = np.ones(len(cams))
+    hist = {"loss_history": [], "scale_history": [], "residual_history": [], "pose_history": [],
+            "iterations": 0, "converged": False}
+    lin = None
+    for it in range(n_it):
+        T = compose_update(d6, tau, T_start, centre, diameter)
+        if lin is None or it % icfg.relinearize_every == 0:
+            lin = terms.linearize(T.detach(), cams)
+        frac = it / max(n_it - 1, 1)
+        scale = icfg.edge_scale_start * (1 - frac) + icfg.edge_scale_end * frac
+        if it in cfg.wrong_view_checks and len(cams) > 1:
+            weights = _check_views(terms, T.detach(), cams, lin, scale, icfg, reports, it)
+        cost = terms.evaluate(T, cams, lin, scale, weights=weights)
+        hist["pose_history"].append(T.detach().numpy().copy())
+        hist["loss_history"].append(float(cost.total.detach()))
+        hist["scale_history"].append(scale)
+        hist["residual_history"].append(float(np.nanmedian(cost.edge_px[weights > 0]))
+                                        if np.any(np.isfinite(cost.edge_px[weights > 0])) else float("nan"))
+        opt.zero_grad()
+        cost.total.backward()
+        if not all(torch.isfinite(p.grad).all() for p in (d6, tau) if p.grad is not None):
+            raise FloatingPointError(f"image refinement: non-finite gradient at iteration {it}")
+        opt.step()
+        hist["iterations"] = it + 1
+    hist["pose"] = compose_update(d6, tau, T_start, centre, diameter).detach().numpy()
+    return weights, hist
+
+
+def _check_views(terms, T, cams, lin, scale, icfg, reports, iteration) -> np.ndarray:
+    """New view weights: 0 where a view's cost per rim point is above ``wrong_view_cost`` and
+    ``wrong_view_ratio`` times the group's median (flagged in its report), 1 elsewhere."""
+    import torch
+
+    with torch.no_grad():
+        per_view = terms.evaluate(T, cams, lin, scale).per_view
+    median = float(np.median(per_view))
+    wrong = (per_view > icfg.wrong_view_cost) & (per_view > icfg.wrong_view_ratio * median)
+    if wrong.all():
+        wrong[:] = False
+    for k in np.flatnonzero(wrong):
+        reports[k].flagged_at.append(iteration)
+    return np.where(wrong, 0.0, 1.0)

@@ -1,0 +1,113 @@
+"""mirefine.refine.image_refine: the start candidates, the image-only refinement recovering a known
+pose from rendered photographs, and its input errors."""
+import numpy as np
+import pytest
+import torch
+
+from mirefine.core.errors import InputError
+from mirefine.core.geometry import Intrinsics, invert_rigid, pose_change
+from mirefine.refine import MultiViewRefiner, RefineConfig
+from mirefine.refine.image_refine import start_candidates, to_symmetric_frame
+from mirefine.refine.types import View
+from mirefine.render import MitsubaRenderer
+from tests.helpers import centred_pose, perturbed, ring_cameras
+
+
+def test_candidates_are_the_consensus_the_agreeing_consensus_and_each_view(default_model):
+    rng = np.random.default_rng(0)
+    gt = centred_pose(default_model)
+    starts = {k: perturbed(gt, default_model, rng, angle=2.0, shift=2.0) for k in range(3)}
+    starts[3] = perturbed(gt, default_model, rng, angle=60.0, shift=80.0)            # a wrong start
+    cands = dict(start_candidates(starts, default_model.center, default_model.diameter))
+    assert list(cands) == ["consensus", "consensus_agreeing", "view 0", "view 1", "view 2", "view 3"]
+    d = default_model.diameter
+    assert pose_change(cands["consensus_agreeing"], gt, d / 2, default_model.center) < 0.05 * d
+    assert pose_change(cands["consensus"], gt, d / 2, default_model.center) > 0.1 * d
+    same = {k: gt for k in range(2)}
+    assert np.allclose(start_candidates(same, default_model.center, d)[0][1], gt)
+
+
+def test_symmetric_starts_are_averaged_in_one_symmetric_frame(default_model):
+    """Two starts of a rotationally symmetric object that differ by a symmetry (180 degrees about
+    z) are the same physical pose: their consensus is that pose, not a half-way rotation."""
+    flip = np.diag([-1.0, -1.0, 1.0, 1.0])
+    symmetries = np.stack([np.eye(4), flip])
+    gt = centred_pose(default_model)
+    other = gt @ flip
+    assert np.allclose(to_symmetric_frame(other, gt, symmetries), gt)
+    (_, consensus), *_ = start_candidates({0: gt, 1: other}, np.zeros(3), 100.0, symmetries)
+    assert np.allclose(consensus, gt, atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def photographed(default_model):
+    """Three views whose photographs are the default object's coloured render at the truth on a
+    textured background."""
+    K = Intrinsics(520.0, 500.0, 160.0, 120.0, 320, 240)
+    cams = ring_cameras(K, 3, distance=420.0, seed=5)
+    T_gt = centred_pose(default_model)
+    with torch.no_grad():
+        out = MitsubaRenderer(default_model, 320, 240, colors=True).render(torch.as_tensor(T_gt), cams)
+    rng = np.random.default_rng(3)
+    back = rng.uniform(0.2, 0.7, (3, 240, 320, 3)) * np.array([0.4, 0.7, 1.0])
+    rgb = (255 * np.where(out.mask.numpy()[..., None] > 0.5, out.color.numpy(), back)).astype(np.uint8)
+    return K, cams, T_gt, rgb
+
+
+def test_image_refinement_recovers_the_pose_from_perturbed_starts(default_model, photographed):
+    """Starts 6 degrees and 8 mm off per view (about 10% of the diameter): after refinement every
+    view's pose is within 2% of the diameter of the truth; the result records the loss and the
+    contest."""
+    K, cams, T_gt, rgb = photographed
+    rng = np.random.default_rng(7)
+    views = [View(None, None, K, cams.world_to_camera[k],
+                  perturbed(cams.world_to_camera[k] @ T_gt, default_model, rng, angle=6.0, shift=8.0), name=k,
+                  rgb=rgb[k]) for k in range(3)]
+    res = MultiViewRefiner(default_model, RefineConfig(loss="image")).refine(views)
+    assert res.ok and res.loss == "image" and res.contest["winner"] in res.contest["candidates"]
+    d = default_model.diameter
+    for k in range(3):
+        truth = cams.world_to_camera[k] @ T_gt
+        assert pose_change(views[k].init_pose, truth, d / 2, default_model.center) > 0.08 * d
+        assert pose_change(res.poses[k], truth, d / 2, default_model.center) < 0.02 * d
+    assert all(0.8 <= v.score <= 1.0 for v in res.views)
+    assert res.residual_history[-1] < res.residual_history[0]      # the median edge distance, px
+    world = [invert_rigid(cams.world_to_camera[k]) @ res.poses[k] for k in range(3)]
+    assert np.allclose(world[0], world[2])                   # one pose, carried into every view
+
+
+def test_image_loss_needs_photographs_and_nocs_needs_predictions(default_model, photographed):
+    K, cams, T_gt, rgb = photographed
+    start = cams.world_to_camera[0] @ T_gt
+    with pytest.raises(InputError, match=r"view 7: the image loss needs its photograph \(View.rgb\)"):
+        MultiViewRefiner(default_model, RefineConfig(loss="image")).refine(
+            [View(None, None, K, cams.world_to_camera[0], start, name=7)])
+    with pytest.raises(InputError, match=r"views \[0\] have no prediction .* loss='image'"):
+        MultiViewRefiner(default_model).refine([View(None, None, K, cams.world_to_camera[0], start, name=0,
+                                                     rgb=rgb[0])])
+    with pytest.raises(InputError, match=r"view 0: rgb must be \(240, 320, 3\)"):
+        MultiViewRefiner(default_model, RefineConfig(loss="image")).refine(
+            [View(None, None, K, cams.world_to_camera[0], start, name=0, rgb=rgb[0][:100])])
+
+
+def test_a_group_without_any_start_returns_no_pose(default_model, photographed):
+    K, cams, _, rgb = photographed
+    res = MultiViewRefiner(default_model, RefineConfig(loss="image")).refine(
+        [View(None, None, K, cams.world_to_camera[k], None, name=k, rgb=rgb[k]) for k in range(2)])
+    assert not res.ok and [v.status for v in res.views] == ["no_prediction"] * 2
+
+
+def test_object_masks_from_elsewhere_replace_the_colour_model(default_model, photographed):
+    """With the true masks given (``View.object_mask``) the region term's object probability is the
+    mask itself, and the refinement recovers the pose as well."""
+    K, cams, T_gt, rgb = photographed
+    with torch.no_grad():
+        masks = MitsubaRenderer(default_model, 320, 240).render(torch.as_tensor(T_gt), cams).mask.numpy() > 0.5
+    rng = np.random.default_rng(8)
+    views = [View(None, None, K, cams.world_to_camera[k],
+                  perturbed(cams.world_to_camera[k] @ T_gt, default_model, rng, angle=6.0, shift=8.0), name=k,
+                  rgb=rgb[k], object_mask=masks[k]) for k in range(3)]
+    res = MultiViewRefiner(default_model, RefineConfig(loss="image")).refine(views)
+    d = default_model.diameter
+    for k in range(3):
+        assert pose_change(res.poses[k], cams.world_to_camera[k] @ T_gt, d / 2, default_model.center) < 0.02 * d
