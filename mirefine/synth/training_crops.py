@@ -233,6 +233,13 @@ class SynthGenerator:
         nocs = np.where(mask[..., None], nocs, 0.0).astype(np.float32)
         return rgb, nocs, mask, pose, K.matrix
 
+    def render_group(self, rng, views: int) -> list:
+        """One layout (new clutter places and textures) seen from ``views`` cameras, each with its own
+        lighting: a list of :meth:`render_one` outputs (the scene's world frame is the table's, the
+        target's pose in it ``table_from_model``)."""
+        self._relayout(rng)
+        return [self.render_one(rng) for _ in range(views)]
+
     def write_shard(self, path: Path, index: int) -> int:
         cfg = self.config
         rng = np.random.default_rng([self.seed, self.obj_id, index])
