@@ -2,6 +2,7 @@
 NOCS error, and ADD(-S) success of PnP only and DR1 / DR2 / DR4 (the paper's Occlusion table).
 
     python -m benchmarks.real_lmo --checkpoint checkpoints/lmo.pt [--objects ...] [--seeds 0 1 2] [--pred-cache DIR]
+        [--loss nocs|nocs+image|auto] [--image-weight W]
 
 Predictions come from the network alone (``mirefine predict``: no ground truth read); the ground
 truth scores them and, as in the paper, gives the relative camera transforms of the groups
@@ -53,6 +54,9 @@ def main() -> None:
     ap.add_argument("--no-group-detect", action="store_true",
                     help="no multi-view detection vote (each view keeps only its own detector's candidates)")
     group_flags = add_group_detect_options(ap)
+    ap.add_argument("--loss", default="nocs", choices=("nocs", "nocs+image", "auto"),
+                    help="the refinement's loss (RefineConfig.loss; the frames' photographs feed the image terms)")
+    ap.add_argument("--image-weight", type=float, default=1.0, help="RefineConfig.image_weight for nocs+image")
     ap.add_argument("--out", type=Path, default=RESULTS / "real_lmo.json")
     args = ap.parse_args()
 
@@ -68,7 +72,7 @@ def main() -> None:
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")
     t0 = time.perf_counter()
-    refine_config = RefineConfig(joint_init=not args.no_joint_init)
+    refine_config = RefineConfig(joint_init=not args.no_joint_init, loss=args.loss, image_weight=args.image_weight)
     table = evaluate_real_frames(models, scene, args.checkpoint, args.objects, args.seeds, predict_config=predict_config,
                                  refine_config=refine_config, pred_cache=args.pred_cache,
                                  group_detect=not args.no_group_detect, runs=args.runs, group_config=group_config)
@@ -76,6 +80,7 @@ def main() -> None:
     doc = {"benchmark": "real_lmo", "checkpoint": checkpoint_label(args.checkpoint), "objects": table, "mean": mean_row(table),
            "paper": PAPER_LMO, "paper_objects": PAPER_LMO_OBJECTS, "seeds": args.seeds,
            "predict_config": asdict(predict_config), "joint_init": refine_config.joint_init,
+           "loss": refine_config.loss, "image_weight": refine_config.image_weight,
            "joint_pnp_config": asdict(refine_config.joint_pnp),
            "group_detect": not args.no_group_detect, "group_detect_config": asdict(group_config),
            "runs": args.runs or list(RUNS), "seconds": time.perf_counter() - t0, "environment": environment()}

@@ -60,10 +60,12 @@ def add_refine_options(p) -> None:
     refine.add(p, "render_size", "--crop-size", type=int)
     refine.add(p, "loss", "--loss", choices=LOSSES,
                help="what the refinement minimizes: 'nocs', the paper's loss on the network's predictions; 'image', "
-                    "silhouette edges and colour regions against the photographs (no network: needs --init START.csv)")
+                    "silhouette edges and colour regions against the photographs (no network: needs --init START.csv); "
+                    "'nocs+image', both; 'auto', nocs+image where every view's photograph is readable, else nocs")
+    refine.add(p, "image_weight", "--image-weight", type=float, metavar="W")
     p.add_argument("--masks", type=Path, default=None, metavar="DIR",
-                   help="object masks from elsewhere for --loss image, DIR/{im_id:06d}_{obj_id:06d}.png (nonzero = "
-                        "object); they replace the image terms' colour model in the views that have one")
+                   help="object masks from elsewhere for the image terms, DIR/{im_id:06d}_{obj_id:06d}.png (nonzero "
+                        "= object); they replace the image terms' colour model in the views that have one")
     image.add(p, "edge_weight", "--image-edge-weight", type=float)
     image.add(p, "region_weight", "--image-region-weight", type=float)
     image.add(p, "crop_margin", "--image-crop-margin", type=float)
@@ -131,8 +133,9 @@ def cmd_refine(args) -> int:
         raise MirefineError("--loss image needs starting poses: pass --init START.csv, a BOP results CSV of any "
                             "estimator (the image loss refines them from the photographs; it has no network to run "
                             "PnP on)")
-    if config.loss != "image" and args.masks is not None:
-        raise MirefineError(f"--masks is used only by --loss image; this run's loss is '{config.loss}'")
+    if config.loss == "nocs" and args.masks is not None:
+        raise MirefineError("--masks is used only by the image terms (--loss image, nocs+image or auto); this run's "
+                            "loss is 'nocs'")
     if args.masks is not None and not Path(args.masks).is_dir():
         raise MirefineError(f"--masks {args.masks}: no such folder (expected DIR/{{im_id:06d}}_{{obj_id:06d}}.png)")
     log = (lambda m: print(m, file=sys.stderr))
@@ -172,15 +175,21 @@ def cmd_refine(args) -> int:
            "views": run.views, "strategy": run.strategy, "seed": run.seed, "backend": config.backend, "init": args.init,
            "rel_noise_rot_deg": run.rel_noise_rot, "rel_noise_trans_frac": run.rel_noise_trans,
            "loss": config.loss, "masks": None if args.masks is None else str(args.masks),
-           "config": {"backend": config.backend, "loss": config.loss, "iterations": config.iterations,
+           "loss_per_group": {loss: sum(r.loss == loss for r in reports) for loss in sorted({r.loss for r in reports})},
+           "config": {"backend": config.backend, "loss": config.loss, "image_weight": config.image_weight,
+                      "iterations": config.iterations,
                       "lr_rotation": config.lr_rotation,
                       "lr_translation": config.lr_translation, "render_size": config.render_size,
                       "joint_init": config.joint_init, "group_detect": bool(args.group_detect),
-                      **({"image": dataclasses.asdict(config.image)} if config.loss == "image" else {})},
+                      **({"image": dataclasses.asdict(config.image)} if config.loss != "nocs" else {})},
            "groups": [r.to_json() for r in reports]}
     with atomic_path(report_path) as tmp:
         tmp.write_text(json.dumps(doc, indent=1) + "\n")
     shards.remove()
+    if config.loss == "auto":
+        used = doc["loss_per_group"]
+        print("loss auto: " + ", ".join(f"{loss} in {n} group{'s' * (n != 1)}" for loss, n in used.items()),
+              file=sys.stderr)
     times = [r.time_s for r in reports]
     print(f"wrote {out} ({len(estimates)} estimate{'s' * (len(estimates) != 1)}, {len(reports)} "
           f"group{'s' * (len(reports) != 1)}) and {report_path}; refinement {np.median(times):.2f} s per group "

@@ -244,8 +244,23 @@ def photo_views_of(scene: BopScene, plan: ScenePlan, ids: list, cameras: np.ndar
     return views
 
 
+def photograph(scene: BopScene, im_id: int, loss: str, log=print):
+    """The photograph of ``im_id`` for the image terms: read for ``nocs+image`` (an unreadable one
+    is an error naming the file), for ``auto`` where readable (None and a note otherwise), None
+    for ``nocs``."""
+    if loss == "nocs":
+        return None
+    if loss == "auto":
+        try:
+            return scene.load_rgb(im_id)
+        except InputError as exc:
+            log(f"note: {exc}: --loss auto refines this group with the nocs loss")
+            return None
+    return scene.load_rgb(im_id)
+
+
 def group_views_of(scene: BopScene, plan: ScenePlan, ids: list, cameras: np.ndarray, model, init_poses=None,
-                   group_detector=None, log=print):
+                   group_detector=None, log=print, loss: str = "nocs", masks_dir=None):
     """The refiner's views of the group ``ids`` (their predictions, detection candidates and, with
     ``group_detector``, the multi-view detection's crops and re-crops) and the vote's record."""
     preds = [read_prediction(prediction_path(plan.pred_dir, im_id, plan.obj_id), scene.image_size) for im_id in ids]
@@ -272,7 +287,9 @@ def group_views_of(scene: BopScene, plan: ScenePlan, ids: list, cameras: np.ndar
         views.append(View(preds[k].nocs, preds[k].mask, intr, cameras[k], init, name=im_id,
                           candidates=tuple(preds[k].candidates()) + tuple(extra[k]),
                           recrop=_recrop(group_detector, im_id, intr, model.center, scene.image_size)
-                          if recrop_ok else None))
+                          if recrop_ok else None, rgb=photograph(scene, im_id, loss, log),
+                          object_mask=None if masks_dir is None or loss == "nocs" else
+                          read_object_mask(masks_dir, im_id, plan.obj_id, scene.image_size)))
     return views, detect_info
 
 
@@ -293,7 +310,8 @@ def refine_group(refiner: MultiViewRefiner, scene: BopScene, plan: ScenePlan, id
     if refiner.config.loss == "image":
         views, detect_info = photo_views_of(scene, plan, ids, cameras, init_poses or {}, masks_dir), None
     else:
-        views, detect_info = group_views_of(scene, plan, ids, cameras, model, init_poses, group_detector, log)
+        views, detect_info = group_views_of(scene, plan, ids, cameras, model, init_poses, group_detector, log,
+                                            refiner.config.loss, masks_dir)
     res = refiner.refine(views)
     report = GroupReport.of(ids, res, detect_info)
     return (estimates_of(scene, plan.obj_id, ids, res, report) if res.ok else []), report

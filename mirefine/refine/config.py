@@ -14,8 +14,9 @@ from mirefine.render.backends import BACKEND_NAMES
 from mirefine.render.softras import SoftRasConfig
 
 #: The losses the refiner minimizes: ``nocs`` the paper's (rendered vs predicted NOCS), ``image``
-#: the image terms alone (silhouette edges and colour regions against the photographs, no network).
-LOSSES = ("nocs", "image")
+#: the image terms alone (silhouette edges and colour regions against the photographs, no network),
+#: ``nocs+image`` both, ``auto`` nocs+image where every view has its photograph, else nocs.
+LOSSES = ("nocs", "image", "nocs+image", "auto")
 
 
 @dataclass(frozen=True)
@@ -137,8 +138,12 @@ class RefineConfig:
             loss falls by shrinking the overlap where residuals are large (the paper's degenerate
             solution).
         loss: what the descent minimizes, one of :data:`LOSSES`: ``nocs`` (the paper's loss on the
-            network's predictions) or ``image`` (the image terms on the photographs: the views need
-            ``rgb`` and a starting pose, no prediction; :mod:`mirefine.refine.image_refine`).
+            network's predictions), ``image`` (the image terms on the photographs: the views need
+            ``rgb`` and a starting pose, no prediction; :mod:`mirefine.refine.image_refine`),
+            ``nocs+image`` (both: the NOCS loss, normalized by its value at the start, plus
+            ``image_weight`` times the image cost per view) or ``auto`` (nocs+image when every
+            view carries its photograph, nocs otherwise).
+        image_weight: the image terms' weight in ``nocs+image``.
         image: settings of the image terms.
     """
 
@@ -170,11 +175,14 @@ class RefineConfig:
     softras: SoftRasConfig = SoftRasConfig()
     mask_gradient: bool = False
     loss: str = "nocs"
+    image_weight: float = 1.0
     image: ImageTermsConfig = ImageTermsConfig()
 
     def __post_init__(self):
         if int(self.iterations) != self.iterations or self.iterations < 0:
             raise ConfigError("RefineConfig", "iterations", f"must be an integer >= 0, got {self.iterations!r}")
+        if not (np.isfinite(self.image_weight) and self.image_weight >= 0):
+            raise ConfigError("RefineConfig", "image_weight", f"must be >= 0, got {self.image_weight!r}")
         for name in ("lr_rotation", "lr_translation", "scale_factor", "reference_scale"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):

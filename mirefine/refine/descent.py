@@ -68,6 +68,24 @@ class Descent:
     kept_initial: bool = False
 
 
+@dataclass
+class ImageLoss:
+    """The image terms in a ``nocs+image`` descent: ``terms`` (:class:`ImageTerms` of the views'
+    photograph crops), their ``cameras`` in the reference camera's frame, the ``weight`` and the
+    settings (:class:`mirefine.refine.config.ImageTermsConfig`). The rim is re-read every
+    ``relinearize_every`` steps; the edge scale shrinks as in the image-only descent."""
+
+    terms: object
+    cameras: Cameras
+    weight: float
+    config: object
+    history: list = field(default_factory=list)
+
+    def scale(self, it: int, iterations: int) -> float:
+        frac = it / max(iterations - 1, 1)
+        return self.config.edge_scale_start * (1 - frac) + self.config.edge_scale_end * frac
+
+
 def check_views(scorer: Scorer, T, cameras: Cameras, cropped: CroppedViews, reference: int, reports: Sequence,
                 iteration: int) -> np.ndarray:
     """New view weights at pose ``T``: 0 for the views whose residual is far above the reference
@@ -94,11 +112,13 @@ def check_views(scorer: Scorer, T, cameras: Cameras, cropped: CroppedViews, refe
 
 
 def descend(scorer: Scorer, T_pr: np.ndarray, cameras: Cameras, cropped: CroppedViews, reference: int,
-            reports: Sequence, centre_model) -> Descent:
+            reports: Sequence, centre_model, image: ImageLoss | None = None) -> Descent:
     """Adam on ``T_delta`` from the start ``T_pr`` (model to the reference camera); ``cameras``
     carry the reference camera into each view (``CroppedViews.relative_cameras``), ``reports`` are
     the active views' :class:`ViewReport` (wrong views are flagged there) and ``centre_model`` the
-    model-frame point the rotation turns about (the box centre)."""
+    model-frame point the rotation turns about (the box centre). With ``image`` the loss is the
+    NOCS loss divided by its value at the start plus ``image.weight`` times the image cost per
+    view (the view weights apply to both)."""
     import torch
 
     cfg = scorer.config
@@ -123,13 +143,22 @@ def descend(scorer: Scorer, T_pr: np.ndarray, cameras: Cameras, cropped: Cropped
         if it == n_it:
             break
         terms, _ = scorer.evaluate(T, cameras, points, mask, weights=out.weights)
+        total = terms.total
+        if image is not None:
+            if it % image.config.relinearize_every == 0:
+                lin = image.terms.linearize(T.detach(), image.cameras)
+            cost = image.terms.evaluate(T, image.cameras, lin, image.scale(it, n_it), weights=out.weights)
+            if it == 0:
+                norm = max(float(terms.total.detach()), 1e-9)
+            total = terms.total / norm + image.weight * cost.total / len(image.cameras)
+            image.history.append(float(cost.total.detach()))
         out.pose_history.append(T.detach().numpy().copy())
         out.loss_history.append(float(terms.total.detach()))
         out.scale_history.append(terms.scale)
         inside = terms.residuals[(terms.residuals > 0) & (torch.as_tensor(out.weights)[:, None, None] > 0)]
         out.residual_history.append(float(inside.median()) if inside.numel() else float("nan"))
         opt.zero_grad()
-        terms.total.backward()
+        total.backward()
         if not all(torch.isfinite(p.grad).all() for p in (d6, tau) if p.grad is not None):
             raise FloatingPointError(f"non-finite gradient at iteration {it}")
         opt.step()

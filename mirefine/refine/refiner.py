@@ -17,7 +17,9 @@ Per group of views of one static object, each step in its own module:
    robust loss (:mod:`mirefine.refine.loss`), wrong views dropped and re-admitted, the safeguard.
 
 With ``RefineConfig.loss == "image"`` the views need photographs and starting poses instead of
-predictions, and :mod:`mirefine.refine.image_refine` takes steps 2-4 with the image terms.
+predictions, and :mod:`mirefine.refine.image_refine` takes steps 2-4 with the image terms; with
+``nocs+image`` (or ``auto`` where every view has its photograph) the descent adds the image terms
+to the paper's loss.
 
 Frames: the descent's world frame is the reference camera. ``Xi_ref->f`` maps reference camera
 coordinates to view f's: ``Xi = world_to_camera_f @ inv(world_to_camera_ref)``.
@@ -35,8 +37,9 @@ from mirefine.core.geometry import invert_rigid
 from mirefine.models import ObjectModel
 from mirefine.refine.config import RefineConfig
 from mirefine.refine.crops import crop_views
-from mirefine.refine.descent import descend
+from mirefine.refine.descent import ImageLoss, descend
 from mirefine.refine.image_refine import refine_with_images
+from mirefine.refine.image_terms import ImageTerms
 from mirefine.refine.initialization import (
     Initialization,
     hypotheses_of,
@@ -44,6 +47,7 @@ from mirefine.refine.initialization import (
     joint_pose,
     with_recrops,
 )
+from mirefine.refine.photo import crop_photos
 from mirefine.refine.scoring import Scorer
 from mirefine.refine.start import Start, choose_start, recrop_missed
 from mirefine.refine.types import RefineResult, ViewReport
@@ -109,7 +113,8 @@ class MultiViewRefiner:
             raise InputError("refine: at least one view is needed")
         for i, v in enumerate(views):
             v.check(i)
-        if self.config.loss == "image":
+        loss = self.loss_for(views)
+        if loss == "image":
             return refine_with_images(views, self.model, self.render_model, self.renderer, self.config,
                                       self.symmetries)
         missing = [v.name if v.name is not None else i for i, v in enumerate(views) if not v.has_prediction]
@@ -133,8 +138,10 @@ class MultiViewRefiner:
             start = recrop_missed(scorer, start, self.crop, reports)
         t_ref = time.perf_counter()
         cameras = start.cropped.relative_cameras(start.reference)
+        image = self.image_loss(start, cameras) if loss == "nocs+image" else None
         descent = descend(scorer, start.pose, cameras, start.cropped, start.reference,
-                          [reports[i] for i in start.active], self.model.center)
+                          [reports[i] for i in start.active], self.model.center, image=image)
+        result.loss = loss
         for name in ("loss_history", "scale_history", "residual_history", "pose_history", "iterations", "converged",
                      "agreement_init", "agreement_final", "kept_initial"):
             setattr(result, name, getattr(descent, name))
@@ -143,6 +150,34 @@ class MultiViewRefiner:
         result.timings = {"init": t_init - t_start, "reference": t_ref - t_init, "refine": t_opt - t_ref,
                           "total": time.perf_counter() - t_start}
         return result
+
+    def loss_for(self, views: Sequence) -> str:
+        """The loss this group is refined with: ``RefineConfig.loss``, ``auto`` resolved (nocs+image
+        when every view carries its photograph, nocs otherwise)."""
+        loss = self.config.loss
+        if loss == "auto":
+            return "nocs+image" if all(v.rgb is not None for v in views) else "nocs"
+        if loss == "nocs+image":
+            missing = [v.name if v.name is not None else i for i, v in enumerate(views) if v.rgb is None]
+            if missing:
+                raise InputError(f"refine: views {missing} have no photograph (View.rgb), which loss='nocs+image' "
+                                 "needs; give them, or use loss='auto' (nocs where a photograph is missing)")
+        return loss
+
+    def image_loss(self, start: Start, cameras) -> ImageLoss:
+        """The image terms of ``nocs+image`` for the active views of ``start``: their photographs
+        cropped around the start (``ImageTermsConfig.crop_margin``), in the frame of ``cameras``."""
+        from mirefine.core.geometry import Cameras
+
+        cfg = self.config
+        views = [start.views[i] for i in start.active]
+        masks = [v.object_mask for v in views] if any(v.object_mask is not None for v in views) else None
+        photos = crop_photos(views, [cameras.world_to_camera[f] @ start.pose for f in range(len(views))],
+                             self.render_model, cfg.render_size, cfg.image.crop_margin, masks=masks)
+        terms = ImageTerms(self.renderer, self.render_model, photos, rim_per_view=cfg.image.rim_points,
+                           edge_weight=cfg.image.edge_weight, region_weight=cfg.image.region_weight,
+                           line_length=cfg.image.line_length, band=cfg.image.band)
+        return ImageLoss(terms, Cameras(photos.intrinsics, cameras.world_to_camera), cfg.image_weight, cfg.image)
 
     def _finish(self, result: RefineResult, scorer: Scorer, start: Start, cameras, descent, reports) -> None:
         """The per-view statistics at the refined pose, the pose carried into every view of the

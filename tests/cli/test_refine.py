@@ -193,7 +193,7 @@ def test_refine_with_the_image_loss_from_another_estimators_poses(tiny_scene, tm
     assert "--loss image needs starting poses: pass --init START.csv" in capsys.readouterr().err
     (tmp_path / "masks").mkdir()
     assert main([*base, "--masks", str(tmp_path / "masks"), "-o", str(tmp_path / "y.csv")]) == 2
-    assert "--masks is used only by --loss image" in capsys.readouterr().err
+    assert "--masks is used only by the image terms" in capsys.readouterr().err
     assert main([*base, "--loss", "image", "--init", str(init), "--masks", str(tmp_path / "none"),
                  "-o", str(tmp_path / "z.csv")]) == 2
     assert "--masks" in capsys.readouterr().err
@@ -203,3 +203,15 @@ def test_refine_with_the_image_loss_from_another_estimators_poses(tiny_scene, tm
     assert main([*base, "--loss", "image", "--init", str(init), "--image-edge-weight", "-1",
                  "-o", str(tmp_path / "w.csv")]) == 2
     assert "--image-edge-weight must be >= 0, got -1.0" in capsys.readouterr().err
+
+
+def test_refine_with_loss_auto_uses_the_photographs_and_says_so(tiny_scene, tmp_path, capsys):
+    models_dir, scene_dir, _, _ = tiny_scene
+    out = tmp_path / "auto.csv"
+    assert main(["refine", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--loss", "auto",
+                 "--image-weight", "0.5", "--iters", "10", "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "loss: auto" in err and "loss auto: nocs+image in 1 group" in err
+    doc = json.loads(out.with_suffix(".json").read_text())
+    assert doc["loss"] == "auto" and doc["loss_per_group"] == {"nocs+image": 1}
+    assert doc["config"]["image_weight"] == 0.5 and doc["groups"][0]["loss"] == "nocs+image"

@@ -63,3 +63,18 @@ def test_the_plan_groups_the_frames_with_predictions(tiny_bop):
     assert any("paper's protocol" in n for n in notes)
     with pytest.raises(InputError, match="prediction folder not found"):
         plan_scene(scene, 1, SceneRunConfig(), pred_dir=scene_dir / "nope", log=notes.append)
+
+
+def test_photographs_are_read_for_the_image_terms_and_auto_falls_back_without(tiny_scene):
+    from mirefine.pipelines.refine_scene import photograph
+
+    _, scene_dir, _, _ = tiny_scene
+    scene = BopScene(scene_dir)
+    assert photograph(scene, 0, "nocs") is None
+    assert photograph(scene, 0, "nocs+image").shape == (scene.image_size[1], scene.image_size[0], 3)
+    (scene_dir / "rgb" / "000001.png").unlink()
+    notes = []
+    assert photograph(scene, 1, "auto", log=notes.append) is None
+    assert "no rgb image for im_id 1" in notes[0] and "000001.png" in notes[0] and "nocs loss" in notes[0]
+    with pytest.raises(InputError, match=r"no rgb image for im_id 1 \(looked for rgb/000001.png"):
+        photograph(scene, 1, "nocs+image")

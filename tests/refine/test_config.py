@@ -28,3 +28,19 @@ def test_bad_settings_name_the_field(change, field, message):
 
 def test_zero_iterations_is_a_start_only_run():
     assert RefineConfig(iterations=0).iterations == 0
+
+
+def test_loss_and_image_settings_are_checked():
+    from mirefine.refine.config import LOSSES, ImageTermsConfig
+
+    assert LOSSES == ("nocs", "image", "nocs+image", "auto") and RefineConfig().loss == "nocs"
+    with pytest.raises(ConfigError, match=r"RefineConfig.loss must be one of .*'auto'.*got 'pixels'"):
+        RefineConfig(loss="pixels")
+    with pytest.raises(ConfigError, match=r"RefineConfig.image_weight must be >= 0, got -1"):
+        RefineConfig(image_weight=-1)
+    with pytest.raises(ConfigError, match=r"ImageTermsConfig.rim_points must be an integer >= 1, got 0"):
+        ImageTermsConfig(rim_points=0)
+    with pytest.raises(ConfigError, match=r"ImageTermsConfig.edge_weight edge_weight \+ region_weight must be > 0"):
+        ImageTermsConfig(edge_weight=0, region_weight=0)
+    with pytest.raises(ConfigError, match=r"ImageTermsConfig.crop_margin must be > 0, got nan"):
+        ImageTermsConfig(crop_margin=float("nan"))

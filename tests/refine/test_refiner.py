@@ -126,3 +126,50 @@ def test_softras_backend_refines_through_the_same_loop(default_model):
     for i in range(2):
         gt, est = sc.gt_poses[i], res.poses[i]
         assert add(est[:3, :3], est[:3, 3], gt[:3, :3], gt[:3, 3], default_model.vertices) < 0.03 * default_model.diameter
+
+
+def _photographed_scenario(default_model, seed):
+    """A 3-view scenario with mildly corrupted predictions whose photographs are the object's
+    coloured render at the truth on a textured background."""
+    import dataclasses
+
+    import torch
+
+    from mirefine.render import MitsubaRenderer
+
+    sc = make_scenario(default_model, CameraRig(views=3), MILD, seed=seed)
+    k = sc.cameras.intrinsics[0]
+    with torch.no_grad():
+        out = MitsubaRenderer(default_model, k.width, k.height, colors=True).render(torch.eye(4, dtype=torch.float64),
+                                                                                 sc.cameras)
+    rng = np.random.default_rng(seed)
+    back = rng.uniform(0.2, 0.7, (3, k.height, k.width, 3)) * np.array([0.4, 0.7, 1.0])
+    rgb = (255 * np.where(out.mask.numpy()[..., None] > 0.5, out.color.numpy(), back)).astype(np.uint8)
+    views = views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras)
+    return sc, views, [dataclasses.replace(v, rgb=rgb[i]) for i, v in enumerate(views)]
+
+
+def test_auto_is_nocs_without_photographs_and_nocs_plus_image_with_them(default_model, refiner):
+    """``auto`` refines views without photographs exactly as ``nocs`` does; with every view's
+    photograph it adds the image terms (recorded in the result) and still recovers the pose."""
+    sc, plain, photographed = _photographed_scenario(default_model, 5)
+    nocs = refiner.refine(plain)
+    auto = MultiViewRefiner(default_model, RefineConfig(loss="auto"))
+    same = auto.refine(plain)
+    assert nocs.loss == same.loss == "nocs"
+    assert np.allclose(same.poses, nocs.poses, atol=1e-3)
+    both = auto.refine(photographed)
+    assert both.loss == "nocs+image"
+    for i in range(3):
+        gt = sc.gt_poses[i]
+        assert rotation_error_deg(both.poses[i][:3, :3], gt[:3, :3]) < 1.0
+        assert translation_error(both.poses[i][:3, 3], gt[:3, 3]) < 1.5
+
+
+def test_nocs_plus_image_needs_every_photograph(default_model):
+    import dataclasses
+
+    sc, plain, photographed = _photographed_scenario(default_model, 6)
+    views = [photographed[0], dataclasses.replace(photographed[1], rgb=None), photographed[2]]
+    with pytest.raises(InputError, match=r"views \[1\] have no photograph \(View.rgb\).*loss='auto'"):
+        MultiViewRefiner(default_model, RefineConfig(loss="nocs+image")).refine(views)

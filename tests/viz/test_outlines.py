@@ -1,7 +1,15 @@
 """mirefine.viz.outlines: outlines of rendered masks drawn in their colours, zoomed views, and captions."""
 import numpy as np
 
-from mirefine.viz.outlines import BLUE, GREEN, draw_outlines, full_masks, labelled, outline, zoom
+from mirefine.viz.outlines import (
+    BLUE,
+    GREEN,
+    draw_outlines,
+    full_masks,
+    labelled,
+    outline,
+    zoom,
+)
 
 
 def test_the_outline_of_a_square_is_its_border_in_its_colour():
