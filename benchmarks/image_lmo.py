@@ -2,18 +2,20 @@
 estimator's starting poses, per object, beside the starts and their multi-view consensus.
 
     python -m benchmarks.image_lmo [--objects 1 5 6 8 9 10 11 12] [--seeds 0 1 2] [--views 1 2 4]
-        [--scales 0.5 1 2] [--noise] [--time-nocs] [--out benchmarks/results/image_lmo.json]
+        [--scales 0.5 1 2] [--noise] [--time-nocs] [--truth-check] [--out benchmarks/results/image_lmo.json]
 
 The starts are the frames' ground truth with the errors of :class:`mirefine.synth.estimator_errors.
-EstimatorErrors` (its docstring has the model and its calibration), drawn per object and seed with
-``default_rng(1000 * seed + obj_id)`` and written as a BOP results CSV, so the refinement runs the
-same path as ``mirefine refine --loss image --init START.csv`` (:func:`refine_scene`). Random groups
-of the seed; relative cameras from the object's ground truth (the paper's protocol), with
+EstimatorErrors` (its docstring has the model), drawn per object and seed with
+``default_rng(100 * seed + obj_id)`` (the draws its defaults were calibrated on) and written as a
+BOP results CSV, so the refinement runs the same path as ``mirefine refine --loss image --init
+START.csv`` (:func:`refine_scene`). Random groups of the seed; relative cameras from the object's ground truth (the paper's protocol), with
 ``--noise`` also perturbed by 2 degrees and 2% of the diameter. Columns: ``start`` the starts'
 own success, ``consensus`` the group's consensus of its starts carried into every view (4 views),
 ``DR1`` / ``DR2`` / ``DR4`` the refined success with 1, 2, 4 views; the median ADD(-S) of DR4 in %
 of the diameter; seconds per 4-view group. ``--time-nocs`` also times ``--loss nocs`` per 4-view
-group on corrupted ground-truth predictions (``benchmarks.refine_lmo``'s), in the same run.
+group on corrupted ground-truth predictions (``benchmarks.refine_lmo``'s), in the same run;
+``--truth-check`` counts the 4-view groups whose image cost is higher at the ground truth than at
+the refined pose (:func:`truth_costs_higher`).
 """
 from __future__ import annotations
 
@@ -52,6 +54,43 @@ def consensus_poses(starts: dict, groups: list, world_to_camera: dict, model, sy
     return out
 
 
+def truth_costs_higher(refiner, scene, groups: list, poses: dict, gts: dict, world_to_camera: dict) -> list:
+    """Per group whether the image cost (the final edge scale, linearized at each pose) is higher at
+    the ground truth than at the refined pose, both on the crops framing the refined pose: where it
+    is, the photographs' edges and colours do not pin the true pose, and no descent would find it."""
+    import torch
+
+    from mirefine.core.geometry import Cameras, invert_rigid
+    from mirefine.refine.image_terms import ImageTerms
+    from mirefine.refine.photo import crop_photos
+
+    cfg = refiner.config.image
+    out = []
+    for ids in groups:
+        if not all(i in poses for i in ids):
+            continue
+        rel = np.stack([world_to_camera[i] @ invert_rigid(world_to_camera[ids[0]]) for i in ids])
+        views = [_Photo(scene.load_rgb(i), scene.cameras[i].intrinsics, world_to_camera[i]) for i in ids]
+        photos = crop_photos(views, [poses[i] for i in ids], refiner.render_model, refiner.config.render_size,
+                             cfg.crop_margin)
+        cams = Cameras(photos.intrinsics, rel)
+        terms = ImageTerms(refiner.renderer, refiner.render_model, photos, rim_per_view=cfg.rim_points,
+                           edge_weight=cfg.edge_weight, region_weight=cfg.region_weight, line_length=cfg.line_length,
+                           band=cfg.band)
+        cost = []
+        with torch.no_grad():
+            for T in (gts[ids[0]].model_to_camera, poses[ids[0]]):
+                Tt = torch.as_tensor(T)
+                cost.append(float(terms.evaluate(Tt, cams, terms.linearize(Tt, cams), cfg.edge_scale_end).total))
+        out.append(bool(cost[0] > cost[1]))
+    return out
+
+
+class _Photo:
+    def __init__(self, rgb, intrinsics, world_to_camera):
+        self.rgb, self.intrinsics, self.world_to_camera = rgb, intrinsics, world_to_camera
+
+
 def success(errors: dict, gts: dict) -> float:
     return 100.0 * float(np.mean([errors.get(i, np.inf) < 0.1 for i in gts]))
 
@@ -66,6 +105,9 @@ def main() -> None:
                     help="error magnitudes (x EstimatorErrors' defaults); DR1/DR2 only at 1")
     ap.add_argument("--noise", action="store_true", help="also 4 views with relative-pose noise (2 deg, 2%%)")
     ap.add_argument("--time-nocs", action="store_true", help="also time --loss nocs per 4-view group")
+    ap.add_argument("--truth-check", action="store_true",
+                    help="also count the 4-view groups whose image cost is higher at the ground truth than at the "
+                         "refined pose")
     ap.add_argument("--out", type=Path, default=RESULTS / "image_lmo.json")
     args = ap.parse_args()
 
@@ -91,11 +133,11 @@ def main() -> None:
             info, model = models.info[obj_id], models.load(obj_id)
             symmetries = symmetries_for(info, config.symmetry_steps)
             gts = scene.gt_of(obj_id)
-            truth = {i: g.model_to_camera for i, g in gts.items()}
+            truth = {i: gts[i].model_to_camera for i in sorted(gts)}
             refiner = MultiViewRefiner(model, config, symmetries=symmetries)
             for scale in args.scales:
                 for seed in args.seeds:
-                    rng = np.random.default_rng(1000 * seed + obj_id)
+                    rng = np.random.default_rng(100 * seed + obj_id)         # the calibration's draws
                     est = EstimatorErrors(scale=scale).estimates(truth, model.center, model.diameter, rng)
                     csv = Path(tmp) / f"starts_{obj_id}_{seed}_{scale:g}.csv"
                     write_results(csv, [PoseEstimate(scene.scene_id, i, obj_id, 1.0, P[:3, :3], P[:3, 3], -1)
@@ -121,6 +163,11 @@ def main() -> None:
                             row["median_add_pct"] = 100.0 * float(np.median([err.get(i, np.inf) for i in gts]))
                             row["s_per_group"] = float(np.median([r.time_s + r.init_time_s for r in reports]))
                             row["winners"] = [r.contest["winner"] if r.contest else None for r in reports]
+                            if args.truth_check:
+                                higher = truth_costs_higher(refiner, scene, plan.groups,
+                                                            {e.im_id: e.model_to_camera for e in est_v}, gts,
+                                                            plan.world_to_camera)
+                                row["truth_cost_higher"] = [int(np.sum(higher)), len(higher)]
                             row["wall_s"] = time.perf_counter() - t
                     rows.append(row)
                     print(f"obj {obj_id:>2} {NAMES[obj_id]:<12} x{scale:g} seed {seed}: " +

@@ -18,10 +18,11 @@ own units (fractions of its diameter), so one setting fits every object:
 The estimate of a view is ``E_view @ T_gt @ B`` (``E_view`` about the object's centre in the
 camera). ``scale`` multiplies every magnitude (the benchmark's 0.5x / 1x / 2x sweep).
 
-The defaults were calibrated on the 50 shared LM-O frames (one bias per object and seed, seeds 0-2,
-random 4-view groups): the starts' mean ADD(-S) success over the 8 objects is 0.27 (0.24-0.31 by
-seed) and that of the consensus of a group's starts (:func:`mirefine.core.geometry.mean_pose` in
-the common frame, carried into every view) 0.45 (0.41-0.49).
+The defaults are calibrated so that on the 50 shared LM-O frames (one bias per object and seed,
+random 4-view groups) the starts' mean ADD(-S) success over the 8 objects lies between 0.25 and
+0.35 and that of the consensus of a group's starts (:func:`mirefine.core.geometry.mean_pose` in the
+common frame, carried into every view) between 0.35 and 0.50, what a multi-view user of such an
+estimator has for free; docs/benchmarks.md (image_lmo) has the measured values.
 """
 from __future__ import annotations
 
