@@ -38,7 +38,8 @@ def parse_settings(pairs) -> tuple[dict, dict]:
     for pair in pairs or []:
         name, _, value = pair.partition("=")
         if name in fields_image:
-            image[name] = type(getattr(ImageTermsConfig(), name))(value)
+            kind = type(getattr(ImageTermsConfig(), name))
+            image[name] = value.lower() in ("1", "true", "yes") if kind is bool else kind(value)
         elif name in fields_top:
             top[name] = type(getattr(RefineConfig(), name))(value)
         else:

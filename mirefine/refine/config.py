@@ -37,6 +37,10 @@ class ImageTermsConfig:
         edge_scale_start, edge_scale_end: the edge term's robust scale in crop pixels, shrinking
             linearly over the descent (coarse to fine).
         contest_scale: the edge scale at which the starting candidates are compared.
+        contest_views: each view's own start also enters the contest (off: only the consensus and
+            the agreeing consensus compete). Off: the image cost ranks one view's start, right in
+            its own view and carrying its bias and depth error into the others, too often above
+            the consensus (docs/benchmarks.md, image_synth).
         wrong_view_cost: a view whose mean cost per rim point (0 to edge_weight + region_weight)
             exceeds this and ``wrong_view_ratio`` times the group's median at a wrong-view check
             gets weight 0 (occluded or wrongly calibrated), and is re-admitted when it fits again.
@@ -55,6 +59,7 @@ class ImageTermsConfig:
     edge_scale_start: float = 8.0
     edge_scale_end: float = 1.5
     contest_scale: float = 4.0
+    contest_views: bool = False
     wrong_view_cost: float = 0.8
     wrong_view_ratio: float = 2.0
     near_px: float = 2.0

@@ -46,12 +46,12 @@ def to_symmetric_frame(pose, reference, symmetries) -> np.ndarray:
     return options[int(np.argmin(angles))]
 
 
-def start_candidates(world_starts: dict, centre, diameter: float, symmetries=None) -> list:
+def start_candidates(world_starts: dict, centre, diameter: float, symmetries=None, views: bool = True) -> list:
     """The starting candidates ``[(label, (4, 4) model-to-world)]`` from the views' own starts
     ``{view index: model-to-world}``: ``consensus`` (the mean of all), ``consensus_agreeing``
     (the mean of the starts within :data:`AGREEMENT` of the start that most others are that near,
     where those are a strict subset of at least two: a wrong start left out) and ``view k`` for
-    each view's own start."""
+    each view's own start (with ``views``)."""
     keys = sorted(world_starts)
     first = world_starts[keys[0]]
     aligned = {k: to_symmetric_frame(world_starts[k], first, symmetries) for k in keys}
@@ -64,7 +64,7 @@ def start_candidates(world_starts: dict, centre, diameter: float, symmetries=Non
     near = [k for k, d in zip(keys, apart[medoid]) if d <= AGREEMENT * diameter]
     if 2 <= len(near) < len(keys):
         out.append(("consensus_agreeing", mean_pose([aligned[k] for k in near], centre=centre)))
-    if len(keys) > 1:
+    if len(keys) > 1 and views:
         out += [(f"view {k}", world_starts[k]) for k in keys]
     return out
 
@@ -98,7 +98,7 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
     ref = 0
     rel = np.stack([w2c[f] @ invert_rigid(w2c[ref]) for f in range(n)])          # reference camera -> view f
     candidates = [(label, w2c[ref] @ T) for label, T in
-                  start_candidates(world_starts, model.center, model.diameter, symmetries)]
+                  start_candidates(world_starts, model.center, model.diameter, symmetries, icfg.contest_views)]
     t_init = time.perf_counter()
 
     # The contest, on crops framing the consensus.
