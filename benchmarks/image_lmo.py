@@ -74,9 +74,7 @@ def truth_costs_higher(refiner, scene, groups: list, poses: dict, gts: dict, wor
         photos = crop_photos(views, [poses[i] for i in ids], refiner.render_model, refiner.config.render_size,
                              cfg.crop_margin)
         cams = Cameras(photos.intrinsics, rel)
-        terms = ImageTerms(refiner.renderer, refiner.render_model, photos, rim_per_view=cfg.rim_points,
-                           edge_weight=cfg.edge_weight, region_weight=cfg.region_weight, line_length=cfg.line_length,
-                           band=cfg.band)
+        terms = ImageTerms.from_config(refiner.renderer, refiner.render_model, photos, cfg)
         cost = []
         with torch.no_grad():
             for T in (gts[ids[0]].model_to_camera, poses[ids[0]]):

@@ -106,7 +106,7 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
     photos = crop_photos(views, [rel[f] @ candidates[0][1] for f in range(n)], render_model, cfg.render_size,
                          icfg.crop_margin, masks=masks)
     cams = Cameras(photos.intrinsics, rel)
-    terms = _terms(renderer, render_model, photos, icfg)
+    terms = ImageTerms.from_config(renderer, render_model, photos, icfg)
     costs, per_view = [], []
     with torch.no_grad():
         for _, T in candidates:
@@ -120,7 +120,7 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
         photos = crop_photos(views, [rel[f] @ T_start for f in range(n)], render_model, cfg.render_size,
                              icfg.crop_margin, masks=masks)
         cams = Cameras(photos.intrinsics, rel)
-        terms = _terms(renderer, render_model, photos, icfg)
+        terms = ImageTerms.from_config(renderer, render_model, photos, icfg)
     t_ref = time.perf_counter()
 
     weights, history = _descend(terms, T_start, cams, model, cfg, reports)
@@ -158,11 +158,6 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
     result.timings = {"init": t_init - t_start, "reference": t_ref - t_init, "refine": t_opt - t_ref,
                       "total": time.perf_counter() - t_start}
     return result
-
-
-def _terms(renderer, render_model, photos, icfg) -> ImageTerms:
-    return ImageTerms(renderer, render_model, photos, rim_per_view=icfg.rim_points, edge_weight=icfg.edge_weight,
-                      region_weight=icfg.region_weight, line_length=icfg.line_length, band=icfg.band)
 
 
 def _descend(terms: ImageTerms, T_start, cams, model, cfg: RefineConfig, reports) -> tuple:

@@ -128,6 +128,12 @@ class ImageTerms:
 
         self._edges = torch.as_tensor(photos.edges)
 
+    @classmethod
+    def from_config(cls, renderer, render_model, photos: PhotoCrops, config) -> "ImageTerms":
+        """The terms with the settings of ``config`` (:class:`mirefine.refine.config.ImageTermsConfig`)."""
+        return cls(renderer, render_model, photos, rim_per_view=config.rim_points, edge_weight=config.edge_weight,
+                   region_weight=config.region_weight, line_length=config.line_length, band=config.band)
+
     def linearize(self, model_to_world, cameras) -> Linearization:
         """Render at ``model_to_world`` (no gradient) and fix the rim and the region targets."""
         import cv2

@@ -174,9 +174,7 @@ class MultiViewRefiner:
         masks = [v.object_mask for v in views] if any(v.object_mask is not None for v in views) else None
         photos = crop_photos(views, [cameras.world_to_camera[f] @ start.pose for f in range(len(views))],
                              self.render_model, cfg.render_size, cfg.image.crop_margin, masks=masks)
-        terms = ImageTerms(self.renderer, self.render_model, photos, rim_per_view=cfg.image.rim_points,
-                           edge_weight=cfg.image.edge_weight, region_weight=cfg.image.region_weight,
-                           line_length=cfg.image.line_length, band=cfg.image.band)
+        terms = ImageTerms.from_config(self.renderer, self.render_model, photos, cfg.image)
         return ImageLoss(terms, Cameras(photos.intrinsics, cameras.world_to_camera), cfg.image_weight, cfg.image)
 
     def _finish(self, result: RefineResult, scorer: Scorer, start: Start, cameras, descent, reports) -> None:
