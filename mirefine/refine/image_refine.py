@@ -4,8 +4,9 @@ from any estimator.
 Per group of views, each with a photograph and (most of them) a starting pose from elsewhere:
 
 1. **Candidates** (:func:`start_candidates`): the consensus of the views' starts (their mean pose
-   in the common frame, after bringing symmetric objects' starts to one symmetric frame), the
-   consensus of the starts that agree with it, and each view's own start, carried into every view.
+   in the common frame, after bringing symmetric objects' starts to one symmetric frame) and the
+   consensus of the starts that agree with each other, carried into every view; with
+   ``ImageTermsConfig.contest_views`` also each view's own start.
 2. **The contest**: each candidate is rendered once and its image cost (the image terms at a fixed
    edge scale, :mod:`mirefine.refine.image_terms`) compared over all views; the lowest starts.
 3. **The descent**: Adam on the same pose update as the NOCS descent
@@ -107,13 +108,11 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
                          icfg.crop_margin, masks=masks)
     cams = Cameras(photos.intrinsics, rel)
     terms = ImageTerms.from_config(renderer, render_model, photos, icfg)
-    costs, per_view = [], []
+    costs = []
     with torch.no_grad():
         for _, T in candidates:
             Tt = torch.as_tensor(T)
-            c = terms.evaluate(Tt, cams, terms.linearize(Tt, cams), icfg.contest_scale)
-            costs.append(float(c.total) / n)
-            per_view.append(c.per_view)
+            costs.append(float(terms.evaluate(Tt, cams, terms.linearize(Tt, cams), icfg.contest_scale).total) / n)
     best = int(np.argmin(costs))
     label, T_start = candidates[best]
     if best != 0:                         # crop again around the winner
