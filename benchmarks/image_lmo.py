@@ -62,7 +62,7 @@ def truth_costs_higher(refiner, scene, groups: list, poses: dict, gts: dict, wor
 
     from mirefine.core.geometry import Cameras, invert_rigid
     from mirefine.refine.image_terms import ImageTerms
-    from mirefine.refine.photo import crop_photos
+    from mirefine.refine.types import View
 
     cfg = refiner.config.image
     out = []
@@ -70,11 +70,11 @@ def truth_costs_higher(refiner, scene, groups: list, poses: dict, gts: dict, wor
         if not all(i in poses for i in ids):
             continue
         rel = np.stack([world_to_camera[i] @ invert_rigid(world_to_camera[ids[0]]) for i in ids])
-        views = [_Photo(scene.load_rgb(i), scene.cameras[i].intrinsics, world_to_camera[i]) for i in ids]
-        photos = crop_photos(views, [poses[i] for i in ids], refiner.render_model, refiner.config.render_size,
-                             cfg.crop_margin)
-        cams = Cameras(photos.intrinsics, rel)
-        terms = ImageTerms.from_config(refiner.renderer, refiner.render_model, photos, cfg)
+        views = [View(None, None, scene.cameras[i].intrinsics, world_to_camera[i], name=i, rgb=scene.load_rgb(i))
+                 for i in ids]
+        terms = ImageTerms.for_views(views, [poses[i] for i in ids], refiner.renderer, refiner.render_model,
+                                     refiner.config.render_size, cfg)
+        cams = Cameras(terms.photos.intrinsics, rel)
         cost = []
         with torch.no_grad():
             for T in (gts[ids[0]].model_to_camera, poses[ids[0]]):
@@ -82,11 +82,6 @@ def truth_costs_higher(refiner, scene, groups: list, poses: dict, gts: dict, wor
                 cost.append(float(terms.evaluate(Tt, cams, terms.linearize(Tt, cams), cfg.edge_scale_end).total))
         out.append(bool(cost[0] > cost[1]))
     return out
-
-
-class _Photo:
-    def __init__(self, rgb, intrinsics, world_to_camera):
-        self.rgb, self.intrinsics, self.world_to_camera = rgb, intrinsics, world_to_camera
 
 
 def success(errors: dict, gts: dict) -> float:

@@ -64,6 +64,12 @@ class ImageTermsConfig:
     wrong_view_ratio: float = 2.0
     near_px: float = 2.0
 
+    def edge_scale(self, iteration: int, iterations: int) -> float:
+        """The edge term's robust scale at ``iteration`` of ``iterations``: linear from
+        ``edge_scale_start`` to ``edge_scale_end``."""
+        frac = iteration / max(iterations - 1, 1)
+        return self.edge_scale_start * (1 - frac) + self.edge_scale_end * frac
+
     def __post_init__(self):
         for name in ("crop_margin", "line_length", "band", "edge_scale_start", "edge_scale_end", "contest_scale",
                      "wrong_view_ratio", "near_px"):

@@ -81,10 +81,6 @@ class ImageLoss:
     config: object
     history: list = field(default_factory=list)
 
-    def scale(self, it: int, iterations: int) -> float:
-        frac = it / max(iterations - 1, 1)
-        return self.config.edge_scale_start * (1 - frac) + self.config.edge_scale_end * frac
-
 
 def check_views(scorer: Scorer, T, cameras: Cameras, cropped: CroppedViews, reference: int, reports: Sequence,
                 iteration: int) -> np.ndarray:
@@ -147,7 +143,7 @@ def descend(scorer: Scorer, T_pr: np.ndarray, cameras: Cameras, cropped: Cropped
         if image is not None:
             if it % image.config.relinearize_every == 0:
                 lin = image.terms.linearize(T.detach(), image.cameras)
-            cost = image.terms.evaluate(T, image.cameras, lin, image.scale(it, n_it), weights=out.weights)
+            cost = image.terms.evaluate(T, image.cameras, lin, image.config.edge_scale(it, n_it), weights=out.weights)
             if it == 0:
                 norm = max(float(terms.total.detach()), 1e-9)
             total = terms.total / norm + image.weight * cost.total / len(image.cameras)

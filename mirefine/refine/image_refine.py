@@ -29,7 +29,6 @@ from mirefine.core.rotations import rotation_angle
 from mirefine.refine.config import RefineConfig
 from mirefine.refine.descent import compose_update
 from mirefine.refine.image_terms import ImageTerms
-from mirefine.refine.photo import crop_photos
 from mirefine.refine.types import ReferenceChoice, RefineResult, ViewReport
 
 #: A start agrees with the consensus when it is within this fraction of the diameter of it
@@ -103,11 +102,9 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
     t_init = time.perf_counter()
 
     # The contest, on crops framing the consensus.
-    masks = [v.object_mask for v in views] if any(v.object_mask is not None for v in views) else None
-    photos = crop_photos(views, [rel[f] @ candidates[0][1] for f in range(n)], render_model, cfg.render_size,
-                         icfg.crop_margin, masks=masks)
-    cams = Cameras(photos.intrinsics, rel)
-    terms = ImageTerms.from_config(renderer, render_model, photos, icfg)
+    terms = ImageTerms.for_views(views, [rel[f] @ candidates[0][1] for f in range(n)], renderer, render_model,
+                                 cfg.render_size, icfg)
+    cams = Cameras(terms.photos.intrinsics, rel)
     costs = []
     with torch.no_grad():
         for _, T in candidates:
@@ -116,10 +113,9 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
     best = int(np.argmin(costs))
     label, T_start = candidates[best]
     if best != 0:                         # crop again around the winner
-        photos = crop_photos(views, [rel[f] @ T_start for f in range(n)], render_model, cfg.render_size,
-                             icfg.crop_margin, masks=masks)
-        cams = Cameras(photos.intrinsics, rel)
-        terms = ImageTerms.from_config(renderer, render_model, photos, icfg)
+        terms = ImageTerms.for_views(views, [rel[f] @ T_start for f in range(n)], renderer, render_model,
+                                     cfg.render_size, icfg)
+        cams = Cameras(terms.photos.intrinsics, rel)
     t_ref = time.perf_counter()
 
     weights, history = _descend(terms, T_start, cams, model, cfg, reports)
@@ -179,8 +175,7 @@ def _descend(terms: ImageTerms, T_start, cams, model, cfg: RefineConfig, reports
         T = compose_update(d6, tau, T_start, centre, diameter)
         if lin is None or it % icfg.relinearize_every == 0:
             lin = terms.linearize(T.detach(), cams)
-        frac = it / max(n_it - 1, 1)
-        scale = icfg.edge_scale_start * (1 - frac) + icfg.edge_scale_end * frac
+        scale = icfg.edge_scale(it, n_it)
         if it in cfg.wrong_view_checks and len(cams) > 1:
             weights = _check_views(terms, T.detach(), cams, lin, scale, icfg, reports, it)
         cost = terms.evaluate(T, cams, lin, scale, weights=weights)

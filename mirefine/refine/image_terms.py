@@ -28,7 +28,7 @@ import numpy as np
 
 from mirefine.refine.contour import Rim, project_rim, rim_points
 from mirefine.refine.loss import rho
-from mirefine.refine.photo import PhotoCrops, color_posterior, normal_bins
+from mirefine.refine.photo import PhotoCrops, color_posterior, crop_photos, normal_bins
 
 
 @dataclass(frozen=True, eq=False)
@@ -133,6 +133,16 @@ class ImageTerms:
         """The terms with the settings of ``config`` (:class:`mirefine.refine.config.ImageTermsConfig`)."""
         return cls(renderer, render_model, photos, rim_per_view=config.rim_points, edge_weight=config.edge_weight,
                    region_weight=config.region_weight, line_length=config.line_length, band=config.band)
+
+    @classmethod
+    def for_views(cls, views, poses, renderer, render_model, size: int, config) -> "ImageTerms":
+        """The terms of ``views`` (with ``rgb`` and, where they have one, ``object_mask``) cropped
+        around ``render_model`` at ``poses`` (per view model-to-camera), ``size`` px crops, with the
+        settings of ``config`` (:class:`mirefine.refine.config.ImageTermsConfig`)."""
+        masks = [getattr(v, "object_mask", None) for v in views]
+        photos = crop_photos(views, poses, render_model, size, config.crop_margin,
+                             masks=masks if any(m is not None for m in masks) else None)
+        return cls.from_config(renderer, render_model, photos, config)
 
     def linearize(self, model_to_world, cameras) -> Linearization:
         """Render at ``model_to_world`` (no gradient) and fix the rim and the region targets."""

@@ -47,7 +47,6 @@ from mirefine.refine.initialization import (
     joint_pose,
     with_recrops,
 )
-from mirefine.refine.photo import crop_photos
 from mirefine.refine.scoring import Scorer
 from mirefine.refine.start import Start, choose_start, recrop_missed
 from mirefine.refine.types import RefineResult, ViewReport
@@ -171,11 +170,9 @@ class MultiViewRefiner:
 
         cfg = self.config
         views = [start.views[i] for i in start.active]
-        masks = [v.object_mask for v in views] if any(v.object_mask is not None for v in views) else None
-        photos = crop_photos(views, [cameras.world_to_camera[f] @ start.pose for f in range(len(views))],
-                             self.render_model, cfg.render_size, cfg.image.crop_margin, masks=masks)
-        terms = ImageTerms.from_config(self.renderer, self.render_model, photos, cfg.image)
-        return ImageLoss(terms, Cameras(photos.intrinsics, cameras.world_to_camera), cfg.image_weight, cfg.image)
+        terms = ImageTerms.for_views(views, [cameras.world_to_camera[f] @ start.pose for f in range(len(views))],
+                                     self.renderer, self.render_model, cfg.render_size, cfg.image)
+        return ImageLoss(terms, Cameras(terms.photos.intrinsics, cameras.world_to_camera), cfg.image_weight, cfg.image)
 
     def _finish(self, result: RefineResult, scorer: Scorer, start: Start, cameras, descent, reports) -> None:
         """The per-view statistics at the refined pose, the pose carried into every view of the
