@@ -91,7 +91,7 @@ class GroupReport:
     agreement_start: float | None = None    # so the start was returned (RefineConfig.keep_better);
     agreement_refined: float | None = None  # the agreements (Scorer.agreement) of both
     loss: str = "nocs"                # the loss minimized (RefineConfig.loss)
-    contest: dict | None = None       # the image loss's start contest: candidates, costs, winner
+    contest: dict | None = None       # the start contest's image costs: candidates, costs, winner
 
     @classmethod
     def of(cls, ids: list, res: RefineResult, detect_info: dict | None = None) -> "GroupReport":

@@ -47,6 +47,11 @@ class ImageTermsConfig:
         wrong_view_ratio: see ``wrong_view_cost``.
         near_px: a view's reported score is the fraction of its rim points within this many crop
             pixels of an edge of their orientation at the refined pose.
+        start_agreement: with ``loss="nocs+image"``, the NOCS start contest's candidates (each
+            view's own pose, the joint PnP's winner and runners-up) are ranked by their image cost
+            among those whose agreement with the predictions is at least this fraction of the best
+            candidate's; 1 keeps the agreement's pick (the image cost only breaks its ties), 0
+            lets the image cost alone choose.
     """
 
     crop_margin: float = 0.5
@@ -63,6 +68,7 @@ class ImageTermsConfig:
     wrong_view_cost: float = 0.8
     wrong_view_ratio: float = 2.0
     near_px: float = 2.0
+    start_agreement: float = 0.5
 
     def edge_scale(self, iteration: int, iterations: int) -> float:
         """The edge term's robust scale at ``iteration`` of ``iterations``: linear from
@@ -80,6 +86,8 @@ class ImageTermsConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ConfigError("ImageTermsConfig", name, f"must be >= 0, got {v!r}")
+        if not (0.0 <= self.start_agreement <= 1.0):
+            raise ConfigError("ImageTermsConfig", "start_agreement", f"must be in [0, 1], got {self.start_agreement!r}")
         if self.edge_weight + self.region_weight <= 0:
             raise ConfigError("ImageTermsConfig", "edge_weight", "edge_weight + region_weight must be > 0")
         for name in ("rim_points", "relinearize_every"):

@@ -29,6 +29,7 @@ from mirefine.core.rotations import rotation_angle
 from mirefine.refine.config import RefineConfig
 from mirefine.refine.descent import compose_update
 from mirefine.refine.image_terms import ImageTerms
+from mirefine.refine.photo import frames
 from mirefine.refine.types import ReferenceChoice, RefineResult, ViewReport
 
 #: A start agrees with the consensus when it is within this fraction of the diameter of it
@@ -67,6 +68,50 @@ def start_candidates(world_starts: dict, centre, diameter: float, symmetries=Non
     if len(keys) > 1 and views:
         out += [(f"view {k}", world_starts[k]) for k in keys]
     return out
+
+
+def candidate_costs(views: Sequence, world_to_camera, poses: Sequence, renderer, render_model, size: int,
+                    icfg) -> np.ndarray:
+    """The image cost (per view, at the contest's edge scale) of each pose in ``poses`` (model to
+    world, in the frame of ``world_to_camera`` ``(V, 4, 4)``) in ``views`` (with ``rgb``), each on
+    crops of the photographs that frame it: candidates from different detections lie apart. A
+    candidate that some view cannot frame (behind its camera, or off its image:
+    :func:`mirefine.refine.photo.frames`) costs ``inf``."""
+    import torch
+
+    w2c = np.asarray(world_to_camera, dtype=np.float64)
+    costs = []
+    for T in poses:
+        T = np.asarray(T, dtype=np.float64)
+        if not all(frames(render_model, w2c[f] @ T, v.intrinsics) for f, v in enumerate(views)):
+            costs.append(float("inf"))
+            continue
+        terms = ImageTerms.for_views(views, [w2c[f] @ T for f in range(len(views))], renderer, render_model, size, icfg)
+        cams = Cameras(terms.photos.intrinsics, w2c)
+        with torch.no_grad():
+            Tt = torch.as_tensor(T)
+            costs.append(float(terms.evaluate(Tt, cams, terms.linearize(Tt, cams), icfg.contest_scale).total)
+                         / len(views))
+    return np.array(costs)
+
+
+def image_pick(views: Sequence, world_to_camera, renderer, render_model, size: int, icfg, record: dict):
+    """A ``pick`` for :func:`mirefine.refine.start.choose_start`: among the candidates whose
+    agreement with the predictions is at least ``icfg.start_agreement`` of the best one's, the one
+    of lowest image cost (:func:`candidate_costs`; ties go to the agreement's pick). ``record``
+    receives the candidates' labels, agreements and costs, the winner and the agreement's pick."""
+    def pick(candidates: list, default: int) -> int:
+        costs = candidate_costs(views, world_to_camera, [c.pose for c in candidates], renderer, render_model, size,
+                                icfg)
+        agreements = np.array([c.agreement for c in candidates], dtype=np.float64)
+        floor = icfg.start_agreement * np.nanmax(agreements) if np.isfinite(agreements).any() else -np.inf
+        eligible = [k for k in range(len(candidates)) if not agreements[k] < floor and np.isfinite(costs[k])]
+        winner = min(eligible, key=lambda k: (costs[k], k != default)) if eligible else default
+        record.update(candidates=[c.label for c in candidates], agreements=agreements.tolist(),
+                      costs=costs.tolist(), winner=candidates[winner].label,
+                      agreement_winner=candidates[default].label)
+        return winner
+    return pick
 
 
 def refine_with_images(views: Sequence, model, render_model, renderer, config: RefineConfig,

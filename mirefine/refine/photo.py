@@ -59,6 +59,22 @@ def framing_crop(model, model_to_camera, intrinsics, size: int, margin: float) -
     return Crop(cx - 0.5 * side, cy - 0.5 * side, side, int(size))
 
 
+def frames(model, model_to_camera, intrinsics) -> bool:
+    """Whether a crop can frame ``model`` at ``model_to_camera``: every vertex in front of the
+    camera and the projection's box overlapping the image, at most 4 images wide."""
+    T = np.asarray(model_to_camera, dtype=np.float64)
+    if not np.isfinite(T).all():
+        return False
+    z = model.vertices @ T[2, :3] + T[2, 3]
+    if not (z > 1e-6 * max(model.diameter, 1e-9)).all():
+        return False
+    uv = project_points(model.vertices, T, intrinsics)
+    lo, hi = uv.min(0), uv.max(0)
+    w, h = intrinsics.width, intrinsics.height
+    return bool(np.isfinite(uv).all() and (hi - lo).max() <= 4 * max(w, h)
+                and hi[0] > 0 and hi[1] > 0 and lo[0] < w and lo[1] < h)
+
+
 def edge_distance_maps(rgb: np.ndarray, bins: int = EDGE_BINS, low: float = 0.08, high: float = 0.2) -> np.ndarray:
     """``(bins, H, W)`` float32: per orientation bin the distance (px) of every pixel to the
     nearest Canny edge whose gradient direction lies in that bin or a neighbouring one.

@@ -38,7 +38,7 @@ from mirefine.models import ObjectModel
 from mirefine.refine.config import RefineConfig
 from mirefine.refine.crops import crop_views
 from mirefine.refine.descent import ImageLoss, descend
-from mirefine.refine.image_refine import refine_with_images
+from mirefine.refine.image_refine import image_pick, refine_with_images
 from mirefine.refine.image_terms import ImageTerms
 from mirefine.refine.initialization import (
     Initialization,
@@ -132,15 +132,25 @@ class MultiViewRefiner:
                               "total": time.perf_counter() - t_start}
             return result
         scorer = self.scorer()
-        start = choose_start(scorer, init, active, reports, self.crop)
+        contest, pick = {}, None
+        if loss == "nocs+image":
+            views_on = [init.views[i] for i in active]
+            pick = image_pick(views_on, np.stack([v.world_to_camera for v in views_on]), self.renderer,
+                              self.render_model, self.config.render_size, self.config.image, contest)
+        start = choose_start(scorer, init, active, reports, self.crop, pick=pick)
         if self.config.recrop_missed:
             start = recrop_missed(scorer, start, self.crop, reports)
         t_ref = time.perf_counter()
         cameras = start.cropped.relative_cameras(start.reference)
-        image = self.image_loss(start, cameras) if loss == "nocs+image" else None
+        image = None
+        if loss == "nocs+image" and self._frames(start, cameras):
+            image = self.image_loss(start, cameras)
+        elif loss == "nocs+image":
+            loss = "nocs"             # a start that some view cannot frame: no photograph crops, the paper's loss
         descent = descend(scorer, start.pose, cameras, start.cropped, start.reference,
                           [reports[i] for i in start.active], self.model.center, image=image)
         result.loss = loss
+        result.contest = contest or None
         for name in ("loss_history", "scale_history", "residual_history", "pose_history", "iterations", "converged",
                      "agreement_init", "agreement_final", "kept_initial"):
             setattr(result, name, getattr(descent, name))
@@ -173,6 +183,14 @@ class MultiViewRefiner:
         terms = ImageTerms.for_views(views, [cameras.world_to_camera[f] @ start.pose for f in range(len(views))],
                                      self.renderer, self.render_model, cfg.render_size, cfg.image)
         return ImageLoss(terms, Cameras(terms.photos.intrinsics, cameras.world_to_camera), cfg.image_weight, cfg.image)
+
+    def _frames(self, start: Start, cameras) -> bool:
+        """Whether every active view's photograph can be cropped around the start."""
+        from mirefine.refine.photo import frames
+
+        views = [start.views[i] for i in start.active]
+        return all(frames(self.render_model, cameras.world_to_camera[f] @ start.pose, v.intrinsics)
+                   for f, v in enumerate(views))
 
     def _finish(self, result: RefineResult, scorer: Scorer, start: Start, cameras, descent, reports) -> None:
         """The per-view statistics at the refined pose, the pose carried into every view of the

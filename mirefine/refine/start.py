@@ -11,6 +11,9 @@ then to the better ranked runner-up. The paper's score alone cannot make this ch
 out the frames a candidate does not overlap, so a pose that explains its own view and misses the
 others scores well.
 
+A caller may rank the candidates by other evidence (``pick``: with ``loss="nocs+image"`` the
+refiner ranks them by their image cost, :func:`mirefine.refine.image_refine.image_pick`).
+
 Before the descent, a view whose prediction the start misses (IoU below ``wrong_view_min_iou``)
 and that carries a re-crop predicts again where the start puts the object
 (:func:`recrop_missed`, ``RefineConfig.recrop_missed``).
@@ -51,6 +54,21 @@ class Start:
     choice: ReferenceChoice
 
 
+@dataclass(frozen=True)
+class StartCandidate:
+    """One candidate of the contest, for a caller's ``pick``.
+
+    Attributes:
+        label: ``"joint"``, ``"joint runner-up K"`` or ``"view I"`` (I the group's view index).
+        pose: ``(4, 4)`` model to world (the views' ``world_to_camera`` frame).
+        agreement: the share of the views' predicted pixels its renders explain.
+    """
+
+    label: str
+    pose: np.ndarray
+    agreement: float
+
+
 @dataclass
 class _PaperPick:
     """The paper's pick among the views' own poses, scored with the views' main predictions."""
@@ -82,11 +100,14 @@ def _paper_pick(scorer: Scorer, init: Initialization, active: list, swapped: boo
     return _PaperPick(paper_active, cropped, own, poses, pick)
 
 
-def choose_start(scorer: Scorer, init: Initialization, active: list, reports: list, crop: Callable) -> Start:
+def choose_start(scorer: Scorer, init: Initialization, active: list, reports: list, crop: Callable,
+                 pick: Callable | None = None) -> Start:
     """The contest (module docstring) among the views ``active`` (indices into the group, each of
     which has a prediction). ``crop(views)`` gives a list of views' :class:`CroppedViews`. Sets each
     active view's ``candidate`` in ``reports`` (and ``no_prediction`` on the views a view's pose
-    leaves out)."""
+    leaves out). ``pick(candidates, default)``: the index of the starting candidate among a list of
+    :class:`StartCandidate` (every view's own pose rendered), ``default`` the agreement's pick;
+    None: the agreement's pick."""
     cfg = scorer.config
     hyps = init.hypotheses
     ref_scale = cfg.reference_scale * scorer.diameter
@@ -96,31 +117,45 @@ def choose_start(scorer: Scorer, init: Initialization, active: list, reports: li
     paper = _paper_pick(scorer, init, active, swapped, crop, ref_scale, scores, losses, ious)
 
     # the joint poses, each rendered against the predictions it chose (crops made once per choice)
-    agree_hyps, rank, cropped = [], -1, paper.cropped
+    agree_hyps, rank, hyp_crops = [], -1, []
     by_choice = {(0,) * n: paper.cropped} if paper.active == active else {}
     for k, h in enumerate(hyps):
         key = tuple(max(h.choice[i], 0) for i in active)
         if key not in by_choice:
             by_choice[key] = crop([init.with_choice(h.choice)[i] for i in active])
         c = by_choice[key]
+        hyp_crops.append(c)
         agree_hyps.append(float(scorer.view_agreement(h.pose, c.cameras(), c.points, c.mask).mean()))
         if rank < 0 or agree_hyps[-1] > agree_hyps[rank]:
-            rank, cropped = k, c
+            rank = k
     # the views' own poses: the paper's pick (or every view's, with every_view_start)
     agree_views, agree_view, start_view = np.full(n, np.nan), float("nan"), paper.pick
     if paper.pick is not None and hyps:
         p = paper.cropped
         slot = {k: active.index(paper.active[k]) for k in paper.own}
-        rendered = paper.own if cfg.every_view_start else [paper.pick]
+        rendered = paper.own if cfg.every_view_start or pick is not None else [paper.pick]
         for k in rendered:
             agree_views[slot[k]] = float(scorer.view_agreement(paper.poses[k], p.cameras(), p.points, p.mask).sum() / n)
-        start_view = max(rendered, key=lambda k: (agree_views[slot[k]], k == paper.pick))   # ties: the paper's pick
+        chosen = paper.own if cfg.every_view_start else [paper.pick]
+        start_view = max(chosen, key=lambda k: (agree_views[slot[k]], k == paper.pick))   # ties: the paper's pick
         agree_view = float(agree_views[slot[start_view]])
     joint_starts = bool(hyps) and (paper.pick is None or agree_hyps[rank] >= agree_view)
+    if pick is not None and hyps:                # hyps and the views' own poses rendered above
+        own = [k for k in paper.own if np.isfinite(agree_views[slot[k]])] if paper.pick is not None else []
+        cands = [StartCandidate("joint" if k == 0 else f"joint runner-up {k}", h.pose, agree_hyps[k])
+                 for k, h in enumerate(hyps)]
+        cands += [StartCandidate(f"view {paper.active[k]}", paper.poses[k], float(agree_views[slot[k]])) for k in own]
+        chosen = int(pick(cands, rank if joint_starts else len(hyps) + own.index(start_view)))
+        joint_starts = chosen < len(hyps)
+        if joint_starts:
+            rank = chosen
+        else:
+            start_view = own[chosen - len(hyps)]
+            agree_view = float(agree_views[slot[start_view]])
 
     joint_score = float("nan")
     if joint_starts:
-        h = hyps[rank]
+        h, cropped = hyps[rank], hyp_crops[rank]
         views = init.with_choice(h.choice)
         for i in active:
             reports[i].candidate = max(h.choice[i], 0)

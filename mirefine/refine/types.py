@@ -177,8 +177,10 @@ class RefineResult:
             descent), ``total``.
         agreement_init, agreement_final: :meth:`mirefine.refine.scoring.Scorer.agreement` of the
             start and of the refined pose; ``kept_initial``: the start was returned.
-        contest: the image loss's start contest (:mod:`mirefine.refine.image_refine`):
-            ``candidates`` (labels), their image ``costs`` and the ``winner``; None for ``nocs``.
+        contest: the start contest's image costs (:mod:`mirefine.refine.image_refine`):
+            ``candidates`` (labels), their image ``costs`` and the ``winner``; with ``nocs+image``
+            also their ``agreements`` and the ``agreement_winner`` (the pick without the image
+            terms); None for ``nocs``.
         loss: the loss the descent minimized (``RefineConfig.loss``).
     """
 

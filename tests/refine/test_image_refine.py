@@ -111,3 +111,30 @@ def test_object_masks_from_elsewhere_replace_the_colour_model(default_model, pho
     d = default_model.diameter
     for k in range(3):
         assert pose_change(res.poses[k], cams.world_to_camera[k] @ T_gt, d / 2, default_model.center) < 0.02 * d
+
+
+def test_image_pick_ranks_the_candidates_by_image_cost_above_the_agreement_floor(default_model, photographed):
+    """The nocs+image contest: a candidate at the truth with less agreement than a wrong one wins
+    where its agreement clears ``start_agreement`` of the best, and not where it does not; at 1
+    the agreement's pick stands. The record names the candidates, costs and both winners."""
+    from mirefine.refine.config import ImageTermsConfig
+    from mirefine.refine.image_refine import image_pick
+    from mirefine.refine.start import StartCandidate
+
+    K, cams, T_gt, rgb = photographed
+    views = [View(None, None, K, cams.world_to_camera[k], name=k, rgb=rgb[k]) for k in range(3)]
+    wrong = T_gt.copy()
+    wrong[:3, 3] += 0.3 * default_model.diameter * np.array([1.0, 0.0, 0.0])
+    cands = [StartCandidate("joint", wrong, 1.0), StartCandidate("view 0", T_gt, 0.6),
+             StartCandidate("view 1", wrong, 0.9)]
+    renderer = MitsubaRenderer(default_model, 128, 128, colors=True)
+    picks = {}
+    for a in (0.0, 0.5, 0.7, 1.0):
+        record = {}
+        pick = image_pick(views, cams.world_to_camera, renderer, default_model, 128, ImageTermsConfig(start_agreement=a),
+                          record)
+        picks[a] = pick(cands, 0)
+        assert record["candidates"] == ["joint", "view 0", "view 1"] and record["agreement_winner"] == "joint"
+        assert record["winner"] == cands[picks[a]].label
+        assert record["costs"][1] < min(record["costs"][0], record["costs"][2])
+    assert picks == {0.0: 1, 0.5: 1, 0.7: 0, 1.0: 0}

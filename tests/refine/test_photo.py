@@ -7,6 +7,7 @@ from mirefine.refine.photo import (
     color_posterior,
     crop_photos,
     edge_distance_maps,
+    frames,
     framing_crop,
     normal_bins,
 )
@@ -83,3 +84,16 @@ def test_crops_frame_the_model_at_the_start_with_the_margin(default_model):
     assert np.isclose(ck.fx / ck.fy, 600.0 / 580.0) and ck.width == 64
     assert photos.masks.shape == (2, 64, 64) and set(np.unique(photos.masks[1])) == {0.5}
     assert photos.masks[0].max() == 1.0
+
+
+def test_frames_refuses_poses_behind_the_camera_or_off_the_image(default_model):
+    K = Intrinsics(600.0, 580.0, 320.0, 240.0, 640, 480)
+    T = np.eye(4)
+    T[:3, 3] = [20.0, -10.0, 600.0]
+    assert frames(default_model, T, K)
+    behind, off, near, bad = T.copy(), T.copy(), T.copy(), T.copy()
+    behind[2, 3] = -600.0
+    off[0, 3] = 2000.0                          # 2000 mm to the side at 600 mm: far off the image
+    near[2, 3] = 1.0                            # the camera inside the object
+    bad[0, 0] = np.nan
+    assert not any(frames(default_model, P, K) for P in (behind, off, near, bad))

@@ -159,7 +159,10 @@ def test_auto_is_nocs_without_photographs_and_nocs_plus_image_with_them(default_
     assert nocs.loss == same.loss == "nocs"
     assert np.allclose(same.poses, nocs.poses, atol=1e-3)
     both = auto.refine(photographed)
-    assert both.loss == "nocs+image"
+    assert both.loss == "nocs+image" and nocs.contest is None
+    assert both.contest["winner"] in both.contest["candidates"]
+    assert both.contest["agreement_winner"] in both.contest["candidates"]
+    assert len(both.contest["costs"]) == len(both.contest["agreements"]) == len(both.contest["candidates"])
     for i in range(3):
         gt = sc.gt_poses[i]
         assert rotation_error_deg(both.poses[i][:3, :3], gt[:3, :3]) < 1.0
