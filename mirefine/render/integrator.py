@@ -8,7 +8,10 @@ Per pixel it returns
 * channel 3 (``A``): the hit mask (1 object, 0 background);
 * channel 4 (AOV ``depth``): the camera-frame z of the visible point in model units, 0 on background;
 * channels 5-7 (AOVs ``color.R, color.G, color.B``), for a model with vertex colours: the colour of
-  the visible point, interpolated from the model's per-vertex colours, 0 on background.
+  the visible point, interpolated from the model's per-vertex colours, 0 on background;
+* the last channel (AOV ``prim``): the index of the hit triangle, -1 on background (exact in
+  float32 up to 2^24 faces). The Gauss-Newton solver intersects the pixel rays with these
+  triangles again in torch to get each pixel's Jacobian in closed form.
 
 Rays. Mitsuba's perspective sensor has one field of view, so it cannot express ``fx != fy``.
 This integrator therefore generates its own pinhole rays from each view's intrinsics and
@@ -31,9 +34,10 @@ import numpy as np
 
 #: Name under which the integrator is registered with Mitsuba.
 INTEGRATOR_NAME = "mirefine_nocs"
-#: Channel layout of a render (``H x (V*W) x 5``; 8 with the colour channels).
+#: Channel layout of a render (``H x (V*W) x 6``; 9 with the colour channels before ``prim``).
 CHANNELS = ("nocs_x", "nocs_y", "nocs_z", "mask", "depth")
 COLOR_CHANNELS = ("color_r", "color_g", "color_b")
+PRIM_CHANNEL = "prim"
 
 _CLASSES: dict[str, type] = {}
 
@@ -54,7 +58,7 @@ def _define_class():
             self._colors = None
 
         def aov_names(self):
-            return ["depth"] + (["color.R", "color.G", "color.B"] if self._colors is not None else [])
+            return ["depth"] + (["color.R", "color.G", "color.B"] if self._colors is not None else []) + ["prim"]
 
         def to_string(self):
             return f"NocsIntegrator[views={self._views}, tile_width={self._tile_width}]"
@@ -170,6 +174,7 @@ def _define_class():
                 c2 = dr.gather(mi.Vector3f, self._colors, i2, valid)
                 color = dr.select(valid, dr.fma(c1 - c0, b1, dr.fma(c2 - c0, b2, c0)), 0.0)
                 aovs += [color.x, color.y, color.z]
+            aovs.append(dr.select(valid, mi.Float(prim), -1.0))
             return mi.Spectrum(nocs), valid, aovs, None
 
         def render_views(self, scene, vertices=None, sensor=None):
@@ -180,7 +185,7 @@ def _define_class():
                     buffer when None. Pass the same array that was written to the mesh.
 
             Returns the 5 channels of ``CHANNELS`` (then the 3 of ``COLOR_CHANNELS`` for an object
-            with colours) as flat ``mi.Float`` arrays in row-major order over the ``H x (V*W)``
+            with colours, then ``PRIM_CHANNEL``) as flat ``mi.Float`` arrays in row-major order over the ``H x (V*W)``
             batch film. Unlike ``mi.render``, whose custom op re-renders
             the scene as it is at backward time, the AD graph is recorded here, so several
             renders may be taken before one ``backward``.

@@ -53,12 +53,15 @@ class RenderOutput:
         depth: ``(V, H, W)`` camera-frame z in model units, 0 on background; differentiable.
         color: ``(V, H, W, 3)`` the model's vertex colours in [0, 1] (0 on background), from a
             renderer made with ``colors=True``; None otherwise.
+        prim: ``(V, H, W)`` int64 index of the hit triangle of the rendered model, -1 on
+            background (no gradient); None from a backend that does not trace rays.
     """
 
     nocs: "torch.Tensor"  # noqa: F821
     mask: "torch.Tensor"  # noqa: F821
     depth: "torch.Tensor"  # noqa: F821
     color: "torch.Tensor | None" = None  # noqa: F821
+    prim: "torch.Tensor | None" = None  # noqa: F821
 
     def points(self, model: ObjectModel):
         """``(V, H, W, 3)`` model-space points of the visible surface (de-normalized NOCS), 0 on
@@ -178,10 +181,11 @@ class MitsubaRenderer:
         check_image_size(self.width, self.height, views)
         scene, params, integrator, fn = self._scene(views)
         integrator.set_views(cameras.intrinsics_array(), cameras.world_to_camera, self.width)
-        image = fn(self.posed_vertices(model_to_world))       # (H, V*W, 5)
+        image = fn(self.posed_vertices(model_to_world))       # (H, V*W, 6 or 9)
         image = image.reshape(self.height, views, self.width, image.shape[-1]).permute(1, 0, 2, 3)
         return RenderOutput(nocs=image[..., 0:3], mask=image[..., 3], depth=image[..., 4],
-                            color=image[..., 5:8] if self.colors else None)
+                            color=image[..., 5:8] if self.colors else None,
+                            prim=image[..., -1].detach().round().long())
 
 
 # Autograd nodes of renders whose backward has not run yet. Each holds Dr.Jit arrays with a

@@ -283,3 +283,16 @@ def test_colours_need_a_model_that_has_them(default_model):
 
     with pytest.raises(InputError, match="colors=True needs a model with vertex colours"):
         MitsubaRenderer(replace(default_model, colors=None), 64, 64, colors=True)
+
+
+def test_hit_triangles_are_reported_per_pixel(default_model, renderer_small):
+    """``RenderOutput.prim``: -1 exactly off the mask, a valid face index on it, and the face's
+    NOCS span holds the pixel's NOCS (the point lies on that triangle)."""
+    cams = ring_cameras(Intrinsics(150.0, 140.0, 47.5, 35.5, 96, 72), 2, distance=350.0, seed=2)
+    out = renderer_small.render(centred_pose(default_model), cams)
+    prim, mask = out.prim.numpy(), out.mask.numpy() > 0.5
+    assert out.prim.dtype == torch.int64 and prim.shape == mask.shape
+    assert np.all(prim[~mask] == -1) and np.all((prim[mask] >= 0) & (prim[mask] < len(default_model.faces)))
+    tri = default_model.to_nocs(default_model.vertices)[default_model.faces[prim[mask]]]     # (N, 3, 3)
+    p = out.nocs.numpy()[mask]
+    assert np.all(p >= tri.min(1) - 1e-3) and np.all(p <= tri.max(1) + 1e-3)
