@@ -1,7 +1,8 @@
 """Refinement benchmark on the 8 LM-O meshes: success rate of PnP only and after refinement with
 N = 1, 2, 4 views, median errors, time per refinement (a table like the paper's LineMOD table).
 
-    python -m benchmarks.refine [--trials 10] [--objects 1 5 6 8 9 10 11 12] [--out benchmarks/results/refine.json]
+    python -m benchmarks.refine [--trials 10] [--objects 1 5 6 8 9 10 11 12] [--solver adam|gauss_newton]
+        [--out benchmarks/results/refine.json]
 
 Each trial is a seeded synthetic group of 4 views of one object (cameras 600-1000 mm away, LM-O's
 intrinsics, truth rendered with the full mesh, predictions corrupted like a network's: noise,
@@ -34,6 +35,7 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=10)
     ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--solver", default="adam", choices=("adam", "gauss_newton"), help="RefineConfig.solver")
     ap.add_argument("--out", type=Path, default=RESULTS / "refine.json")
     args = ap.parse_args()
 
@@ -52,7 +54,7 @@ def main() -> None:
 
     models = BopModels(args.lmo / "models")
     rig = CameraRig(views=4, distance=(600.0, 1000.0))
-    config = RefineConfig()
+    config = RefineConfig(solver=args.solver)
     per_object = {}
     t_all = time.perf_counter()
     for obj_id in args.objects:
@@ -99,12 +101,15 @@ def main() -> None:
         row = {k: {"success": v["ok"] / max(v["n"], 1), "n": v["n"],
                    "median_rot_deg": float(np.median(v["re"])) if v["re"] else None,
                    "median_trans_mm": float(np.median(v["te"])) if v["te"] else None,
-                   "median_add_frac": float(np.median(v["add"]))} for k, v in stats.items()}
+                   "median_add_frac": float(np.median(v["add"])),
+                   **{f"success_{p}pct": float(np.mean(np.array(v["add"]) < p / 100)) for p in (2, 5)}}
+               for k, v in stats.items()}
         row["time_s_median"] = {str(n): float(np.median(t)) if t else None for n, t in times.items()}
         per_object[obj_id] = row
         print(f"obj {obj_id:>2} {NAMES[obj_id]:<12} PnP {100 * row['pnp']['success']:5.1f}  DR1 {100 * row['dr1']['success']:5.1f}  "
-              f"DR2 {100 * row['dr2']['success']:5.1f}  DR4 {100 * row['dr4']['success']:5.1f}   "
-              f"4-view {row['time_s_median']['4']:.2f} s", flush=True)
+              f"DR2 {100 * row['dr2']['success']:5.1f}  DR4 {100 * row['dr4']['success']:5.1f}  "
+              f"DR4@5% {100 * row['dr4']['success_5pct']:5.1f}  DR4@2% {100 * row['dr4']['success_2pct']:5.1f}  "
+              f"median ADD {100 * row['dr4']['median_add_frac']:.2f}%  4-view {row['time_s_median']['4']:.2f} s", flush=True)
 
     keys = ("pnp", "dr1", "dr2", "dr4")
     mean = {k: float(np.mean([per_object[o][k]["success"] for o in per_object])) for k in keys}
@@ -120,6 +125,9 @@ def main() -> None:
               f"{r['pnp']['median_rot_deg']:>7.2f} / {r['dr4']['median_rot_deg']:>5.2f} deg | "
               f"{r['pnp']['median_trans_mm']:>7.1f} / {r['dr4']['median_trans_mm']:>5.1f} mm | {r['time_s_median']['4']:>8.2f}")
     print(f"{'mean':<16}|{100 * mean['pnp']:>7.1f} |{100 * mean['dr1']:>7.1f} |{100 * mean['dr2']:>7.1f} |{100 * mean['dr4']:>7.1f} |")
+    med_add = {k: float(np.mean([per_object[o][k]["median_add_frac"] for o in per_object])) for k in keys}
+    print(f"solver {config.solver}: mean over objects of the median ADD(-S), % of the diameter: "
+          + ", ".join(f"{k} {100 * v:.2f}" for k, v in med_add.items()))
     checks = {
         "refinement beats PnP for every N": all(mean[f"dr{n}"] > mean["pnp"] for n in (1, 2, 4)),
         "DR4 >= DR2 >= DR1 and DR4 > DR1": mean["dr4"] >= mean["dr2"] >= mean["dr1"] and mean["dr4"] > mean["dr1"],
@@ -130,8 +138,9 @@ def main() -> None:
     print(f"median 4-view refinement time {np.median(t4):.2f} s (max over objects {np.max(t4):.2f} s); "
           f"peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB; total {time.perf_counter() - t_all:.0f} s")
     doc = {"benchmark": "refine", "trials": args.trials, "objects": per_object, "mean_success": mean, "targets": checks,
-           "config": {k: getattr(config, k) for k in ("iterations", "lr_rotation", "lr_translation", "render_size",
-                                                       "faces", "reference_scale")},
+           "mean_median_add_frac": med_add,
+           "config": {k: getattr(config, k) for k in ("solver", "iterations", "lr_rotation", "lr_translation",
+                                                       "render_size", "faces", "reference_scale")},
            "rig": {"distance_mm": rig.distance, "spread_deg": rig.spread_deg}, "environment": environment()}
     print(f"wrote {write_json(args.out, doc)}")
 

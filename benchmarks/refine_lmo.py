@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.common import NAMES, RESULTS, default_lmo, write_json
-from mirefine.eval.metrics import success_rate
+from mirefine.eval.metrics import add, adi, success_rate
 from mirefine.pipelines.real_frames import pnp_poses
 
 RUNS = [("DR1", 1, "random"), ("DR2", 2, "random"), ("DR4", 4, "random"), ("DR4c", 4, "closest"), ("DR4f", 4, "furthest")]
@@ -34,6 +34,7 @@ def main() -> None:
     ap.add_argument("--lmo", type=Path, default=default_lmo())
     ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--solver", default="adam", choices=("adam", "gauss_newton"), help="RefineConfig.solver")
     ap.add_argument("--out", type=Path, default=RESULTS / "refine_lmo.json")
     args = ap.parse_args()
 
@@ -51,7 +52,7 @@ def main() -> None:
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")
     corruption = Corruption(occlusion=0.0)
-    config = RefineConfig()
+    config = RefineConfig(solver=args.solver)
     table = {}
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
@@ -66,6 +67,12 @@ def main() -> None:
             def success(poses: dict) -> float:
                 return success_rate(poses, gts, model, info.is_symmetric)
 
+            def median_add(poses: dict) -> float:
+                f = adi if info.is_symmetric else add
+                errs = [f(poses[i][:3, :3], poses[i][:3, 3], g.model_to_camera[:3, :3], g.model_to_camera[:3, 3],
+                          model.vertices) / model.diameter if i in poses else np.inf for i, g in gts.items()]
+                return 100.0 * float(np.median(errs))
+
             pnp = pnp_poses(scene, pred_dir, obj_id, gts, model, config.pnp)
             row = {"frames": len(gts), "PnP": success(pnp)}
             times = {}
@@ -74,6 +81,7 @@ def main() -> None:
                                             config=config, pred_dir=pred_dir, refiner=refiner,
                                             log=lambda m: None)
                 row[name] = success({e.im_id: e.model_to_camera for e in est})
+                row[f"{name}_median_add_pct"] = median_add({e.im_id: e.model_to_camera for e in est})
                 times[name] = float(np.median([r.time_s for r in reports]))
             row["time_s_median"] = times
             table[obj_id] = row
@@ -87,8 +95,12 @@ def main() -> None:
     for o, r in table.items():
         print(f"{o:>2} {NAMES[o]:<13}" + "".join(f"{r[k]:>7.1f}" for k in keys))
     print(f"{'mean':<16}" + "".join(f"{mean[k]:>7.1f}" for k in keys))
+    med = {r[0]: float(np.mean([table[o][f"{r[0]}_median_add_pct"] for o in table])) for r in RUNS}
+    print(f"solver {config.solver}: mean over objects of the median ADD(-S), % of the diameter: "
+          + ", ".join(f"{k} {v:.2f}" for k, v in med.items()))
     print(f"total {time.perf_counter() - t0:.0f} s")
-    doc = {"benchmark": "refine_lmo", "objects": table, "mean": mean, "seed": args.seed,
+    doc = {"benchmark": "refine_lmo", "objects": table, "mean": mean, "mean_median_add_pct": med, "seed": args.seed,
+           "solver": config.solver,
            "runs": [{"name": a, "views": b, "strategy": c} for a, b, c in RUNS]}
     print(f"wrote {write_json(args.out, doc)}")
 

@@ -29,7 +29,7 @@ from mirefine.cli.options import (
 )
 from mirefine.core.errors import MirefineError
 from mirefine.pipelines.refine_scene import RELATIVE_POSE_SOURCES, SceneRunConfig
-from mirefine.refine.config import LOSSES, ImageTermsConfig, RefineConfig
+from mirefine.refine.config import LOSSES, SOLVERS, ImageTermsConfig, RefineConfig
 from mirefine.refine.grouping import STRATEGIES
 from mirefine.render.backends import BACKEND_NAMES, BACKENDS
 
@@ -52,11 +52,17 @@ def add_refine_options(p) -> None:
     run.add(p, "rel_noise_trans", "--rel-noise-trans", type=float, metavar="FRAC")
     refine.add(p, "backend", "--backend", choices=BACKEND_NAMES,
                help="renderer: " + "; ".join(f"{b.name}, {b.description}" for b in BACKENDS.values()))
-    refine.add(p, "iterations", "--iters", type=int)
+    refine.add(p, "iterations", "--iters", type=int,
+               help="Adam's steps (the paper: 50); with --solver gauss_newton the iteration cap")
+    refine.add(p, "solver", "--solver", choices=SOLVERS,
+               help="the NOCS descent's solver: 'adam', the paper's 50 first-order steps; 'gauss_newton', "
+                    "Levenberg-Marquardt with reweighted least squares (a few iterations; the image losses use Adam)")
     refine.add(p, "joint_init", "--no-joint-init", invert=True,
                help="start only from the views' own PnP poses (the paper), not also from the joint multi-view PnP")
-    refine.add(p, "lr_rotation", "--lr-rot", type=float)
-    refine.add(p, "lr_translation", "--lr-trans", type=float)
+    refine.add(p, "lr_rotation", "--lr-rot", type=float,
+               help="Adam's step size of the 6D rotation (about radians per step; --solver adam only)")
+    refine.add(p, "lr_translation", "--lr-trans", type=float,
+               help="Adam's step size of the translation, in diameters per step (--solver adam only)")
     refine.add(p, "render_size", "--crop-size", type=int)
     refine.add(p, "loss", "--loss", choices=LOSSES,
                help="what the refinement minimizes: 'nocs', the paper's loss on the network's predictions; 'image', "
@@ -111,8 +117,15 @@ def _settings(args, pred_dir) -> dict:
 
 
 def refine_config(args) -> RefineConfig:
-    """The refiner's settings from ``refine``'s or ``pipeline``'s flags (the image terms' included)."""
-    return args.refine_flags.build(args, image=args.image_flags.build(args))
+    """The refiner's settings from ``refine``'s or ``pipeline``'s flags (the image terms' included);
+    warns when Adam's step sizes are given to the other solver."""
+    config = args.refine_flags.build(args, image=args.image_flags.build(args))
+    default = RefineConfig()
+    if config.solver != "adam" and (config.lr_rotation, config.lr_translation) != (default.lr_rotation,
+                                                                                 default.lr_translation):
+        print(f"warning: --lr-rot / --lr-trans set Adam's step sizes; --solver {config.solver} does not use them",
+              file=sys.stderr)
+    return config
 
 
 def cmd_refine(args) -> int:
@@ -177,7 +190,7 @@ def cmd_refine(args) -> int:
            "loss": config.loss, "masks": None if args.masks is None else str(args.masks),
            "loss_per_group": {loss: sum(r.loss == loss for r in reports) for loss in sorted({r.loss for r in reports})},
            "config": {"backend": config.backend, "loss": config.loss, "image_weight": config.image_weight,
-                      "iterations": config.iterations,
+                      "iterations": config.iterations, "solver": config.solver,
                       "lr_rotation": config.lr_rotation,
                       "lr_translation": config.lr_translation, "render_size": config.render_size,
                       "joint_init": config.joint_init, "group_detect": bool(args.group_detect),

@@ -17,6 +17,8 @@ from mirefine.render.softras import SoftRasConfig
 #: the image terms alone (silhouette edges and colour regions against the photographs, no network),
 #: ``nocs+image`` both, ``auto`` nocs+image where every view has its photograph, else nocs.
 LOSSES = ("nocs", "image", "nocs+image", "auto")
+#: The descent's solvers: the paper's Adam, or Levenberg-Marquardt (:mod:`mirefine.refine.gauss_newton`).
+SOLVERS = ("adam", "gauss_newton")
 
 
 @dataclass(frozen=True)
@@ -164,6 +166,16 @@ class RefineConfig:
             view carries its photograph, nocs otherwise).
         image_weight: the image terms' weight in ``nocs+image``.
         image: settings of the image terms.
+        solver: the descent's solver, one of :data:`SOLVERS`: ``adam`` (the paper's: ``iterations``
+            steps at ``lr_rotation`` / ``lr_translation``) or ``gauss_newton`` (Levenberg-Marquardt
+            with IRLS on the NOCS loss, :mod:`mirefine.refine.gauss_newton`; ``iterations`` is its
+            cap, the learning rates do not apply). The image losses always descend with Adam.
+        lm_damping: Levenberg-Marquardt's initial ``lambda`` (relative to the normal matrix's
+            diagonal).
+        lm_max_rejects: rejected steps in a row (each raising ``lambda`` tenfold) before it stops.
+        gn_tolerance: Gauss-Newton stops when an accepted step moved the pose less than this
+            fraction of the diameter (at the object's surface).
+        gn_wrong_view_checks: the iterations of the wrong-view checks with ``gauss_newton``.
     """
 
     iterations: int = 50
@@ -196,6 +208,11 @@ class RefineConfig:
     loss: str = "nocs"
     image_weight: float = 1.0
     image: ImageTermsConfig = ImageTermsConfig()
+    solver: str = "adam"
+    lm_damping: float = 1e-3
+    lm_max_rejects: int = 4
+    gn_tolerance: float = 1e-4
+    gn_wrong_view_checks: tuple = (2, 5)
 
     def __post_init__(self):
         if int(self.iterations) != self.iterations or self.iterations < 0:
@@ -208,6 +225,15 @@ class RefineConfig:
                 raise ConfigError("RefineConfig", name, f"must be > 0, got {v!r}")
         if int(self.render_size) != self.render_size or self.render_size < 8:
             raise ConfigError("RefineConfig", "render_size", f"must be an integer >= 8, got {self.render_size!r}")
+        if self.solver not in SOLVERS:
+            raise ConfigError("RefineConfig", "solver", f"must be one of {SOLVERS}, got {self.solver!r}")
+        for name in ("lm_damping", "gn_tolerance"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ConfigError("RefineConfig", name, f"must be > 0, got {v!r}")
+        if isinstance(self.lm_max_rejects, bool) or int(self.lm_max_rejects) != self.lm_max_rejects \
+                or self.lm_max_rejects < 0:
+            raise ConfigError("RefineConfig", "lm_max_rejects", f"must be an integer >= 0, got {self.lm_max_rejects!r}")
         if self.loss not in LOSSES:
             raise ConfigError("RefineConfig", "loss", f"must be one of {LOSSES}, got {self.loss!r}")
         if self.backend not in BACKEND_NAMES:

@@ -37,6 +37,7 @@ from mirefine.core.geometry import invert_rigid
 from mirefine.models import ObjectModel
 from mirefine.refine.config import RefineConfig
 from mirefine.refine.crops import crop_views
+from mirefine.refine.gauss_newton import solve as solve_gauss_newton
 from mirefine.refine.descent import ImageLoss, descend
 from mirefine.refine.image_refine import image_pick, refine_with_images
 from mirefine.refine.image_terms import ImageTerms
@@ -147,8 +148,12 @@ class MultiViewRefiner:
             image = self.image_loss(start, cameras)
         elif loss == "nocs+image":
             loss = "nocs"             # a start that some view cannot frame: no photograph crops, the paper's loss
-        descent = descend(scorer, start.pose, cameras, start.cropped, start.reference,
-                          [reports[i] for i in start.active], self.model.center, image=image)
+        if self.config.solver == "gauss_newton" and image is None:
+            descent = solve_gauss_newton(scorer, start.pose, cameras, start.cropped, start.reference,
+                                         [reports[i] for i in start.active], self.model.center)
+        else:
+            descent = descend(scorer, start.pose, cameras, start.cropped, start.reference,
+                              [reports[i] for i in start.active], self.model.center, image=image)
         result.loss = loss
         result.contest = contest or None
         for name in ("loss_history", "scale_history", "residual_history", "pose_history", "iterations", "converged",
