@@ -156,7 +156,7 @@ def solve(scorer: Scorer, T_pr: np.ndarray, cameras: Cameras, cropped: CroppedVi
     rays = pixel_rays(cameras)
     w2c = torch.as_tensor(np.array(cameras.world_to_camera, dtype=np.float64))
     vertices = torch.as_tensor(np.array(scorer.render_model.vertices, dtype=np.float64))
-    faces = torch.as_tensor(np.asarray(scorer.render_model.faces), dtype=torch.long)
+    faces = torch.as_tensor(np.array(scorer.render_model.faces, dtype=np.int64))
     pred_pixels = mask.sum((1, 2)).double().numpy()
     out = Descent(np.asarray(T_pr, dtype=np.float64).copy(), np.ones(V))
     radius = 0.5 * diameter

@@ -105,6 +105,7 @@ class MitsubaRenderer:
         self._scenes: dict[int, tuple] = {}
         self._vertices64 = np.array(model.vertices, dtype=np.float64)  # writable copy for torch
         self._vertices_torch: dict = {}                                 # per dtype, made once
+        self._static: set = set()      # view counts whose scene's mesh holds the model-frame vertices
 
     # ---------------------------------------------------------------- scene per view count
     def _scene(self, views: int):
@@ -149,6 +150,34 @@ class MitsubaRenderer:
 
         return render
 
+    def _render_static(self, model_to_world: np.ndarray, cameras: Cameras):
+        """A render without gradient: the mesh stays in the model frame and the cameras move
+        (``world_to_camera_f @ T``), so Mitsuba need not rebuild its acceleration structure for
+        every pose, and no AD graph is recorded. The same rays meet the same triangles: NOCS,
+        mask, depth and colours equal the posed render's to float32 rounding."""
+        import drjit as dr
+        import torch
+
+        views = len(cameras)
+        scene, params, integrator, _ = self._scene(views)
+        if views not in self._static:
+            params[f"{OBJECT_KEY}.vertex_positions"] = self.mi.Float(
+                np.ascontiguousarray(self._vertices64, dtype=np.float32).reshape(-1))
+            level = self.mi.log_level()
+            self.mi.set_log_level(self.mi.LogLevel.Error)
+            try:
+                params.update()
+            finally:
+                self.mi.set_log_level(level)
+            self._static.add(views)
+        w2c = np.asarray(cameras.world_to_camera, dtype=np.float64) @ model_to_world
+        integrator.set_views(cameras.intrinsics_array(), w2c, self.width)
+        with dr.suspend_grad():
+            channels = integrator.render_views(scene, None)
+            dr.eval(*channels)
+        data = np.stack([np.asarray(c) for c in channels], -1)
+        return torch.from_numpy(data).reshape(self.height, -1, len(channels))
+
     # ------------------------------------------------------------------------- rendering
     def check_cameras(self, cameras: Cameras) -> None:
         if not isinstance(cameras, Cameras):
@@ -176,12 +205,19 @@ class MitsubaRenderer:
                 grad) or numpy array; its translation in model units.
             cameras: the views (``Cameras``), intrinsics of size ``width x height``.
         """
+        import torch
+
         self.check_cameras(cameras)
         views = len(cameras)
         check_image_size(self.width, self.height, views)
-        scene, params, integrator, fn = self._scene(views)
-        integrator.set_views(cameras.intrinsics_array(), cameras.world_to_camera, self.width)
-        image = fn(self.posed_vertices(model_to_world))       # (H, V*W, 6 or 9)
+        T = _check_pose_tensor(model_to_world)
+        if T.requires_grad and torch.is_grad_enabled():
+            scene, params, integrator, fn = self._scene(views)
+            self._static.discard(views)
+            integrator.set_views(cameras.intrinsics_array(), cameras.world_to_camera, self.width)
+            image = fn(self.posed_vertices(T))                 # (H, V*W, 6 or 9)
+        else:
+            image = self._render_static(T.detach().double().cpu().numpy(), cameras)
         image = image.reshape(self.height, views, self.width, image.shape[-1]).permute(1, 0, 2, 3)
         return RenderOutput(nocs=image[..., 0:3], mask=image[..., 3], depth=image[..., 4],
                             color=image[..., 5:8] if self.colors else None,

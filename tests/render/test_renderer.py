@@ -296,3 +296,41 @@ def test_hit_triangles_are_reported_per_pixel(default_model, renderer_small):
     tri = default_model.to_nocs(default_model.vertices)[default_model.faces[prim[mask]]]     # (N, 3, 3)
     p = out.nocs.numpy()[mask]
     assert np.all(p >= tri.min(1) - 1e-3) and np.all(p <= tri.max(1) + 1e-3)
+
+
+def test_renders_without_gradient_move_the_cameras_and_equal_the_posed_render(default_model):
+    """A pose that needs no gradient is rendered with the mesh left in the model frame and the
+    cameras moved: the same mask and hit triangles (but for rays that graze an edge), NOCS and
+    depth to float32 rounding; switching between the two kinds re-uses every kernel."""
+    import drjit as dr
+
+    renderer = MitsubaRenderer(default_model, 128, 128, colors=True)
+    cams = ring_cameras(Intrinsics(231.0, 219.0, 63.5, 60.5, 128, 128), 4, distance=380.0, seed=1)
+    rng = np.random.default_rng(5)
+
+    def both():
+        T = torch.tensor(centred_pose(default_model, random_rotation(rng)), requires_grad=True)
+        posed = renderer.render(T, cams)
+        with torch.no_grad():
+            static = renderer.render(T, cams)
+        return posed, static, renderer.render(T.detach().numpy(), cams)
+
+    both()
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        dr.kernel_history()
+        for _ in range(2):
+            posed, static, from_numpy = both()
+            on = (posed.mask.detach() > 0) & (static.mask > 0)
+            assert torch.equal(static.mask, from_numpy.mask)
+            assert (posed.mask.detach() != static.mask).float().mean() < 1e-4
+            assert (posed.prim != static.prim).float().mean() < 1e-3
+            assert (posed.nocs.detach() - static.nocs)[on].abs().max() < 1e-3
+            assert (posed.color.detach() - static.color)[on].abs().max() < 1e-2
+            assert (posed.depth.detach() - static.depth)[on].abs().max() < 1e-4 * 380.0 * 4
+            assert not static.nocs.requires_grad
+        history = dr.kernel_history()
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
+    compiled = [k["hash"] for k in history if k["type"] == dr.KernelType.JIT and not k["cache_hit"]]
+    assert compiled == []

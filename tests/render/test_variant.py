@@ -33,7 +33,7 @@ def test_default_variant_is_llvm(mi):
     assert mi.variant() == "llvm_ad_rgb"
     integrator = mi.load_dict({"type": "mirefine_nocs"})      # registered under its name
     assert type(integrator).__name__ == "NocsIntegrator"
-    assert integrator.aov_names() == ["depth"]
+    assert integrator.aov_names() == ["depth", "prim"]
 
 
 def test_unknown_variant_is_named():
