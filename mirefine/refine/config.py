@@ -19,6 +19,8 @@ from mirefine.render.softras import SoftRasConfig
 LOSSES = ("nocs", "image", "nocs+image", "auto")
 #: The descent's solvers: the paper's Adam, or Levenberg-Marquardt (:mod:`mirefine.refine.gauss_newton`).
 SOLVERS = ("adam", "gauss_newton")
+#: What a Levenberg-Marquardt step must not raise (:mod:`mirefine.refine.gauss_newton`).
+GN_ACCEPT = ("loss", "coverage")
 
 
 @dataclass(frozen=True)
@@ -176,6 +178,9 @@ class RefineConfig:
         gn_tolerance: Gauss-Newton stops when an accepted step moved the pose less than this
             fraction of the diameter (at the object's surface).
         gn_wrong_view_checks: the iterations of the wrong-view checks with ``gauss_newton``.
+        gn_accept: what a Levenberg-Marquardt step must not raise to be accepted, one of
+            :data:`GN_ACCEPT`: ``loss`` (the paper's loss at the iteration's scale) or
+            ``coverage`` (the same with every predicted pixel the render misses costing 1).
     """
 
     iterations: int = 50
@@ -213,6 +218,7 @@ class RefineConfig:
     lm_max_rejects: int = 4
     gn_tolerance: float = 1e-4
     gn_wrong_view_checks: tuple = (2, 5)
+    gn_accept: str = "loss"
 
     def __post_init__(self):
         if int(self.iterations) != self.iterations or self.iterations < 0:
@@ -227,6 +233,8 @@ class RefineConfig:
             raise ConfigError("RefineConfig", "render_size", f"must be an integer >= 8, got {self.render_size!r}")
         if self.solver not in SOLVERS:
             raise ConfigError("RefineConfig", "solver", f"must be one of {SOLVERS}, got {self.solver!r}")
+        if self.gn_accept not in GN_ACCEPT:
+            raise ConfigError("RefineConfig", "gn_accept", f"must be one of {GN_ACCEPT}, got {self.gn_accept!r}")
         for name in ("lm_damping", "gn_tolerance"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):

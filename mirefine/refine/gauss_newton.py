@@ -15,11 +15,14 @@ the predicted and the rendered masks overlap (:mod:`mirefine.refine.loss`). Per 
    (rho'(e) / e, up to the constant), the step solves ``(J^T W J + lambda diag(J^T W J)) delta =
    J^T W r``. The update is :func:`mirefine.refine.descent.compose_update`'s (rotation about the
    box centre, translation in diameters), here with an axis-angle rotation.
-4. **Step acceptance** on the *coverage loss* at the iteration's ``c``: every predicted pixel of a
-   used view costs 1 unless the render overlaps it, then ``rho`` (the paper's loss alone falls as
-   the overlap shrinks, so a step could gain by sliding off the prediction). A rejected step raises
-   ``lambda`` tenfold and is tried again (``RefineConfig.lm_max_rejects``); an accepted one lowers
-   it and its render serves the next iteration.
+4. **Step acceptance** (``RefineConfig.gn_accept``): a step is accepted when the paper's loss at
+   the iteration's ``c`` does not rise (``loss``), or the *coverage loss* (``coverage``: every
+   predicted pixel of a used view costs 1 unless the render overlaps it, then ``rho``; it cannot
+   gain by sliding off the prediction, but rejected more good steps: on the synthetic groups of
+   the cat and the can, median ADD 0.42% of the diameter against 0.36% with ``loss`` and 0.34%
+   with Adam, docs/benchmarks.md). A rejected step raises ``lambda`` tenfold and is tried again
+   (``RefineConfig.lm_max_rejects``); an accepted one lowers it and its render serves the next
+   iteration.
 
 Stopping: the pose moved less than ``RefineConfig.gn_tolerance`` diameters, or
 ``RefineConfig.iterations`` iterations (the cap). The wrong-view checks run at
@@ -205,14 +208,15 @@ def solve(scorer: Scorer, T_pr: np.ndarray, cameras: Cameras, cropped: CroppedVi
         w = torch.exp(-0.5 * e2 / c ** 2) / c ** 2 * torch.as_tensor(out.weights)[view]
         H = torch.einsum("n,nij,nik->jk", w, J, J)
         g = torch.einsum("n,nij,ni->j", w, J, r)
-        base = coverage(terms)
+        mode = cfg.gn_accept
+        base = coverage(terms) if mode == "coverage" else float(terms.total)
         accepted = False
         for _ in range(int(cfg.lm_max_rejects) + 1):
             A = H + lam * torch.diag(torch.diagonal(H)) + 1e-12 * torch.eye(6, dtype=torch.float64)
             delta = torch.linalg.solve(A, g)
             T_new = pose_update(delta, T, centre, diameter).numpy()
             trial = evaluate(T_new, scale=c)
-            if coverage(trial[0]) <= base:
+            if (coverage(trial[0]) if mode == "coverage" else float(trial[0].total)) <= base:
                 accepted = True
                 lam = max(lam / 10.0, 1e-9)
                 break

@@ -121,6 +121,7 @@ def test_gauss_newton_is_as_accurate_as_adam_on_corrupted_predictions(default_mo
     ("lm_damping", 0.0, "lm_damping must be > 0"),
     ("gn_tolerance", float("nan"), "gn_tolerance must be > 0"),
     ("lm_max_rejects", -1, "lm_max_rejects must be an integer >= 0"),
+    ("gn_accept", "always", r"gn_accept must be one of \('loss', 'coverage'\)"),
 ])
 def test_bad_solver_settings_are_named(field, value, message):
     with pytest.raises(ConfigError, match=message):
