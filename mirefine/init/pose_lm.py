@@ -59,23 +59,41 @@ def moved(pose: np.ndarray, x: np.ndarray, c: np.ndarray) -> np.ndarray:
 
 def residuals_and_jacobian(g: CorrespondenceGroup, pose: np.ndarray, centre_model, weight: np.ndarray):
     """Weighted reprojection residuals ``(2P,)`` (u then v) of model-to-world ``pose`` and their
-    Jacobian ``(2P, 6)`` with respect to the update ``(w, t)`` of :func:`moved` at zero."""
+    Jacobian ``(2P, 6)`` with respect to the update ``(w, t)`` of :func:`moved` at zero.
+
+    Per sub-view the points share one camera, so the products are matrix products over its
+    points. The world point moves by ``w x (Xw - c) + t``; in the camera frame that is
+    ``r_k x (R (Xw - c))`` for ``w = e_k`` (``r_k`` the camera rotation's k-th column) and ``R``
+    for ``t``; then through the projection."""
     c = pose[:3, :3] @ centre_model + pose[:3, 3]
-    Xw = g.xyz @ pose[:3, :3].T + pose[:3, 3]                   # (P, 3) world points
-    R = g.w2c[g.view, :3, :3]                                  # (P, 3, 3)
-    cam = np.einsum("pij,pj->pi", R, Xw) + g.w2c[g.view, :3, 3]
+    P = len(g.xyz)
+    cam = np.empty((P, 3))
+    dC = np.empty((P, 6, 3))
+    grouped = bool(np.all(g.view[1:] >= g.view[:-1]))                # stacked per sub-view (the usual)
+    order = np.arange(P) if grouped else np.argsort(g.view, kind="stable")
+    view, xyz = g.view[order], g.xyz[order]
+    bounds = np.searchsorted(view, np.arange(len(g.K) + 1))
+    for k in range(len(g.K)):
+        a, b = bounds[k], bounds[k + 1]
+        if a == b:
+            continue
+        R = g.w2c[k, :3, :3]
+        world = xyz[a:b] @ pose[:3, :3].T + pose[:3, 3]
+        cam[a:b] = world @ R.T + g.w2c[k, :3, 3]
+        arm = (world - c) @ R.T                                             # R (Xw - c)
+        for j in range(3):                                                  # r_j x arm
+            dC[a:b, j] = np.cross(R[:, j], arm)
+        dC[a:b, 3:] = R.T
     z = np.maximum(cam[:, 2], 1e-6)
-    K = g.K[g.view]
+    K = g.K[view]
     fx, fy = K[:, 0, 0], K[:, 1, 1]
-    ru = (fx * cam[:, 0] / z + K[:, 0, 2] - g.uv[:, 0]) * weight
-    rv = (fy * cam[:, 1] / z + K[:, 1, 2] - g.uv[:, 1]) * weight
-    # d(world point)/d(w, t) = [-[Xw - c]x, I]; then through the camera rotation and projection
-    d = Xw - c
-    skew = np.zeros((len(d), 3, 3))
-    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -d[:, 2], d[:, 1], -d[:, 0]
-    skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = d[:, 2], -d[:, 1], d[:, 0]
-    dW = np.concatenate([-skew, np.broadcast_to(np.eye(3), skew.shape)], axis=2)   # (P, 3, 6)
-    dC = R @ dW                                                                     # (P, 3, 6)
-    Ju = (fx / z)[:, None] * dC[:, 0] - (fx * cam[:, 0] / z ** 2)[:, None] * dC[:, 2]
-    Jv = (fy / z)[:, None] * dC[:, 1] - (fy * cam[:, 1] / z ** 2)[:, None] * dC[:, 2]
-    return np.concatenate([ru, rv]), np.concatenate([Ju * weight[:, None], Jv * weight[:, None]])
+    w = weight[order]
+    ru = (fx * cam[:, 0] / z + K[:, 0, 2] - g.uv[order, 0]) * w
+    rv = (fy * cam[:, 1] / z + K[:, 1, 2] - g.uv[order, 1]) * w
+    Ju = ((fx / z)[:, None] * dC[:, :, 0] - (fx * cam[:, 0] / z ** 2)[:, None] * dC[:, :, 2]) * w[:, None]
+    Jv = ((fy / z)[:, None] * dC[:, :, 1] - (fy * cam[:, 1] / z ** 2)[:, None] * dC[:, :, 2]) * w[:, None]
+    if not grouped:                                                      # back to the points' order
+        back = np.empty(P, dtype=int)
+        back[order] = np.arange(P)
+        ru, rv, Ju, Jv = ru[back], rv[back], Ju[back], Jv[back]
+    return np.concatenate([ru, rv]), np.concatenate([Ju, Jv])

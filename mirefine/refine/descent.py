@@ -53,6 +53,8 @@ class Descent:
         iterations: steps taken; ``converged``: stopped early by the tolerance.
         agreement_init, agreement_final: the agreement of the start and of the refined pose (nan
             without the safeguard); ``kept_initial``: the start was returned.
+        render: the :class:`RenderOutput` at ``pose`` (no gradient) where the solver took it
+            last, else None.
     """
 
     pose: np.ndarray
@@ -66,6 +68,7 @@ class Descent:
     agreement_init: float = float("nan")
     agreement_final: float = float("nan")
     kept_initial: bool = False
+    render: object = None
 
 
 @dataclass

@@ -174,6 +174,7 @@ def solve(scorer: Scorer, T_pr: np.ndarray, cameras: Cameras, cropped: CroppedVi
 
     T = out.pose
     current = evaluate(T)
+    first = current[0]
     for it in range(int(cfg.iterations) + 1):
         if it in cfg.gn_wrong_view_checks and V > 1:
             new = check_views(scorer, torch.as_tensor(T), cameras, cropped, reference, reports, it)
@@ -232,10 +233,12 @@ def solve(scorer: Scorer, T_pr: np.ndarray, cameras: Cameras, cropped: CroppedVi
             out.converged = True
             break
     out.pose = T
-    if cfg.keep_better:
-        out.agreement_init, out.agreement_final = (scorer.agreement(P, cameras, points, mask, out.weights)
-                                                   for P in (T_pr, out.pose))
+    out.render = current[1]
+    if cfg.keep_better:                 # both poses' residuals are at hand: no render
+        out.agreement_init, out.agreement_final = (scorer.agreement(P, cameras, points, mask, out.weights, terms=t)
+                                                   for P, t in ((T_pr, first), (out.pose, current[0])))
         if out.agreement_init > out.agreement_final:
             out.pose = np.asarray(T_pr, dtype=np.float64).copy()
             out.kept_initial = True
+            out.render = None
     return out

@@ -79,6 +79,7 @@ class MultiViewRefiner:
         self.renderer = make_renderer(config.backend, self.render_model, config.render_size, config.render_size,
                                       variant=variant, softras=config.softras)
         self.symmetries = None if symmetries is None or len(symmetries) <= 1 else np.asarray(symmetries, dtype=np.float64)
+        self._init_times: dict = {}                  # the last initialize()'s stage timings
 
     def initial_poses(self, views: Sequence) -> list:
         """Per view its own PnP (or its given pose), None without prediction."""
@@ -91,11 +92,14 @@ class MultiViewRefiner:
     def initialize(self, views: Sequence) -> Initialization:
         """Each view's own PnP and the joint PnP, again with the views' re-crops at the joint pose
         (``RefineConfig.recrop``) where the views carry them."""
+        t0 = time.perf_counter()
         inits = self.initial_poses(views)
+        t1 = time.perf_counter()
         joint = self.joint_initial_pose(views, inits)
         if self.config.recrop and joint is not None and joint.ok and any(v.recrop is not None for v in views):
             views = with_recrops(views, joint.pose)
             joint = self.joint_initial_pose(views, inits, [joint.pose])
+        self._init_times = {"pnp": t1 - t0, "joint_pnp": time.perf_counter() - t1}
         return Initialization(list(views), inits, joint, hypotheses_of(joint))
 
     def crop(self, views: Sequence):
@@ -162,7 +166,7 @@ class MultiViewRefiner:
         t_opt = time.perf_counter()
         self._finish(result, scorer, start, cameras, descent, reports)
         result.timings = {"init": t_init - t_start, "reference": t_ref - t_init, "refine": t_opt - t_ref,
-                          "total": time.perf_counter() - t_start}
+                          "total": time.perf_counter() - t_start, **self._init_times}
         return result
 
     def loss_for(self, views: Sequence) -> str:
@@ -204,10 +208,11 @@ class MultiViewRefiner:
 
         cfg = self.config
         c, T_final, weights = start.cropped, descent.pose, descent.weights
-        with torch.no_grad():
-            terms, out = scorer.evaluate(torch.as_tensor(T_final), cameras, c.points, c.mask, weights=weights)
+        with torch.no_grad():                       # one render for both scales (the solver's, if it has it)
+            terms, out = scorer.evaluate(torch.as_tensor(T_final), cameras, c.points, c.mask, weights=weights,
+                                         out=descent.render)
             fixed, _ = scorer.evaluate(torch.as_tensor(T_final), cameras, c.points, c.mask,
-                                       scale=cfg.reference_scale * self.model.diameter)
+                                       scale=cfg.reference_scale * self.model.diameter, out=out)
         result.loss_final = float(terms.total)
         result.loss_init = result.loss_history[0] if result.loss_history else result.loss_final
         for k, i in enumerate(start.active):

@@ -16,11 +16,13 @@ class Scorer:
     def __init__(self, renderer, render_model, config, diameter: float):
         self.renderer, self.render_model, self.config, self.diameter = renderer, render_model, config, float(diameter)
 
-    def evaluate(self, model_to_world, cameras, points, mask, scale=None, weights=None):
+    def evaluate(self, model_to_world, cameras, points, mask, scale=None, weights=None, out=None):
         """Render at ``model_to_world`` (torch, may require grad) in ``cameras`` and evaluate the
         loss against ``points`` and ``mask`` (:class:`mirefine.refine.crops.CroppedViews`' fields):
-        ``(LossTerms, RenderOutput)``."""
-        out = self.renderer.render(model_to_world, cameras)
+        ``(LossTerms, RenderOutput)``. ``out``: that render when already taken (not rendered
+        again)."""
+        if out is None:
+            out = self.renderer.render(model_to_world, cameras)
         rendered_mask = out.mask if self.config.mask_gradient else out.mask.detach()
         return multiview_nocs_loss(out.points(self.render_model), rendered_mask, points, mask, scale=scale,
                                    scale_factor=self.config.scale_factor, view_weights=weights), out
@@ -29,13 +31,16 @@ class Scorer:
         """Per pixel 1 where the render overlaps with a residual below ``score_scale`` diameters."""
         return ((terms.residuals > 0) & (terms.residuals < self.config.score_scale * self.diameter)).float()
 
-    def agreement(self, model_to_world, cameras, points, mask, weights) -> float:
+    def agreement(self, model_to_world, cameras, points, mask, weights, terms=None) -> float:
         """Fraction of the used views' predicted pixels that the render overlaps with a residual
-        below ``score_scale`` x diameter (higher is better; comparable across poses)."""
+        below ``score_scale`` x diameter (higher is better; comparable across poses). ``terms``:
+        the pose's :class:`LossTerms` when already evaluated (their residuals do not depend on
+        the scale or the view weights)."""
         import torch
 
-        with torch.no_grad():
-            terms, _ = self.evaluate(torch.as_tensor(model_to_world), cameras, points, mask, weights=weights)
+        if terms is None:
+            with torch.no_grad():
+                terms, _ = self.evaluate(torch.as_tensor(model_to_world), cameras, points, mask, weights=weights)
         w = torch.as_tensor(weights, dtype=torch.float32)[:, None, None]
         seen = (mask * w).sum()
         return float((self._explained(terms) * w).sum() / seen) if seen > 0 else 0.0

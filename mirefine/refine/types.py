@@ -173,8 +173,8 @@ class RefineResult:
         loss_init, loss_final: loss before the first and after the last step.
         iterations: steps taken; ``converged``: stopped early by the tolerance.
         views: per-view :class:`ViewReport`.
-        timings: seconds: ``init`` (PnP), ``reference`` (the start contest), ``refine`` (the
-            descent), ``total``.
+        timings: seconds: ``init`` (PnP; of which ``pnp``, the views' own, and ``joint_pnp``),
+            ``reference`` (the start contest), ``refine`` (the descent), ``total``.
         agreement_init, agreement_final: :meth:`mirefine.refine.scoring.Scorer.agreement` of the
             start and of the refined pose; ``kept_initial``: the start was returned.
         contest: the start contest's image costs (:mod:`mirefine.refine.image_refine`):
