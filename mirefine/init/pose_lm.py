@@ -38,7 +38,7 @@ def local_optimization(g: CorrespondenceGroup, pose: np.ndarray, thr: float, rou
             r_t, J_t = residuals_and_jacobian(sub, trial, centre_model, weight)
             cost_t = float(r_t @ r_t)
             if np.isfinite(cost_t) and cost_t < cost:
-                pose, r, J, done = trial, r_t, J_t, cost - cost_t < 1e-10 * cost
+                pose, r, J, done = trial, r_t, J_t, cost - cost_t < 1e-6 * cost
                 cost = cost_t
                 damping = max(damping / 3, 1e-9)
                 if done:
@@ -81,8 +81,12 @@ def residuals_and_jacobian(g: CorrespondenceGroup, pose: np.ndarray, centre_mode
         world = xyz[a:b] @ pose[:3, :3].T + pose[:3, 3]
         cam[a:b] = world @ R.T + g.w2c[k, :3, 3]
         arm = (world - c) @ R.T                                             # R (Xw - c)
-        for j in range(3):                                                  # r_j x arm
-            dC[a:b, j] = np.cross(R[:, j], arm)
+        a0, a1, a2 = arm[:, 0], arm[:, 1], arm[:, 2]
+        for j in range(3):                                                  # r_j x arm (np.cross is slow here)
+            r = R[:, j]
+            dC[a:b, j, 0] = r[1] * a2 - r[2] * a1
+            dC[a:b, j, 1] = r[2] * a0 - r[0] * a2
+            dC[a:b, j, 2] = r[0] * a1 - r[1] * a0
         dC[a:b, 3:] = R.T
     z = np.maximum(cam[:, 2], 1e-6)
     K = g.K[view]
