@@ -84,6 +84,27 @@ def test_results_json_says_when_the_safeguard_wrote_the_start(tiny_bop, tmp_path
         np.testing.assert_allclose(r.t, sc.gt_poses[r.im_id][:3, 3], atol=1e-6)
 
 
+def test_refine_with_the_gauss_newton_solver_matches_adam_and_says_so(tiny_bop, tmp_path, capsys):
+    """``--solver gauss_newton`` refines the same groups to the same accuracy as Adam, records the
+    solver in results.json and warns that Adam's step sizes do not apply to it."""
+    from mirefine.data.results import read_results
+
+    models_dir, scene_dir, sc = tiny_bop
+    base = ["refine", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--views", "3",
+            "--quiet"]
+    poses = {}
+    for solver in ("adam", "gauss_newton"):
+        out = tmp_path / f"{solver}.csv"
+        assert main(base + ["--solver", solver, "-o", str(out)]) == 0
+        assert json.loads(out.with_suffix(".json").read_text())["config"]["solver"] == solver
+        poses[solver] = {r.im_id: r.t for r in read_results(out)}
+    for i, t in poses["adam"].items():
+        assert np.linalg.norm(poses["gauss_newton"][i] - t) < 0.02 * sc.model.diameter
+    capsys.readouterr()
+    assert main(base + ["--solver", "gauss_newton", "--lr-rot", "0.05", "-o", str(tmp_path / "w.csv")]) == 0
+    assert "--solver gauss_newton does not use them" in capsys.readouterr().err
+
+
 def test_refine_cli_init_from_csv_and_noise(tiny_bop, tmp_path):
     from mirefine.data.results import PoseEstimate, read_results, write_results
 
