@@ -215,6 +215,8 @@ def solve(scorer: Scorer, T_pr: np.ndarray, cameras: Cameras, cropped: CroppedVi
         for _ in range(int(cfg.lm_max_rejects) + 1):
             A = H + lam * torch.diag(torch.diagonal(H)) + 1e-12 * torch.eye(6, dtype=torch.float64)
             delta = torch.linalg.solve(A, g)
+            if not torch.isfinite(delta).all():
+                raise FloatingPointError(f"gauss_newton: non-finite step at iteration {it}")
             T_new = pose_update(delta, T, centre, diameter).numpy()
             trial = evaluate(T_new, scale=c)
             if (coverage(trial[0]) if mode == "coverage" else float(trial[0].total)) <= base:
