@@ -2,7 +2,7 @@
 validation set on which ``nocs+image``'s start contest is chosen (the real frames only report).
 
     python -m benchmarks.nocs_image_synth --checkpoint checkpoints/lmo.pt [--objects ...] [--scenes 10]
-        [--views 4] [--agreements 1 0.5 0] [--input-noise 0] [--cache DIR] [--pred-cache DIR]
+        [--views 4] [--agreements 1 0.5 0] [--input-noise 0] [--start-scales 0.5 1 2] [--cache DIR] [--pred-cache DIR]
 
 Scenes: :func:`mirefine.synth.multiview_scenes.multiview_scenes` (path-traced, clutter, each view
 under its own lighting; kept in ``--cache`` as in :mod:`benchmarks.image_synth`). Each view is
@@ -14,6 +14,11 @@ Runs: ``nocs`` (the paper's loss and today's start contest) and ``nocs+image`` f
 only in the descent; lower: the image cost ranks the candidates). Columns per object and run: the
 start's ADD(-S) success (how often the contest picks a right start), the refined success (< 10%
 of the diameter), the median ADD(-S) in % of the diameter, seconds per group.
+
+``--start-scales``: the convergence basin instead. Each view starts from its ground truth with
+:class:`mirefine.synth.estimator_errors.EstimatorErrors` at each scale (as
+:mod:`benchmarks.image_synth`'s starts) in place of its PnP pose; the contest is then the paper's
+pick among those starts, and ``nocs`` and ``nocs+image`` refine from it.
 """
 from __future__ import annotations
 
@@ -64,6 +69,8 @@ def main() -> None:
     ap.add_argument("--no-nocs", action="store_true", help="leave out the nocs run")
     ap.add_argument("--detect-width", type=int, default=320, help="PredictConfig.detect_width (the scenes' width)")
     ap.add_argument("--input-noise", type=float, default=0.0, help="PredictConfig.input_noise (harder predictions)")
+    ap.add_argument("--start-scales", type=float, nargs="*", default=None,
+                    help="start every view from its truth with the estimator error model at these scales (no PnP)")
     ap.add_argument("--cache", type=Path, default=None, help="keep and reuse the rendered scenes here")
     ap.add_argument("--pred-cache", type=Path, default=None, help="keep and reuse the predictions here")
     ap.add_argument("--out", type=Path, default=RESULTS / "nocs_image_synth.json")
@@ -83,6 +90,7 @@ def main() -> None:
     from mirefine.refine import MultiViewRefiner, RefineConfig
     from mirefine.refine.config import ImageTermsConfig
     from mirefine.refine.types import View
+    from mirefine.synth.estimator_errors import EstimatorErrors
 
     pcfg = PredictConfig(detect_width=args.detect_width, input_noise=args.input_noise)
     tmp = None
@@ -104,12 +112,18 @@ def main() -> None:
         def error(P, T):
             return f(P[:3, :3], P[:3, 3], T[:3, :3], T[:3, 3], model.vertices) / model.diameter
 
-        for label, config in runs:
+        for (label, config), scale in [(r, s) for s in (args.start_scales or [None]) for r in runs]:
             symmetries = symmetries_for(info, config.symmetry_steps)
             refiner = MultiViewRefiner(model, config, symmetries=symmetries)
             start, refined, times, changed = [], [], [], 0
-            for g, p in zip(scenes, preds):
-                views = [View(p[v].nocs, p[v].mask, g.intrinsics[v], g.world_to_camera[v], name=v,
+            for k, (g, p) in enumerate(zip(scenes, preds)):
+                inits = [None] * len(g.rgb)
+                if scale is not None:
+                    truth = {v: g.model_to_camera(v) for v in range(len(g.rgb))}
+                    est = EstimatorErrors(scale=scale).estimates(truth, model.center, model.diameter,
+                                                                 np.random.default_rng([0, obj_id, k]))
+                    inits = [est[v] for v in range(len(g.rgb))]
+                views = [View(p[v].nocs, p[v].mask, g.intrinsics[v], g.world_to_camera[v], inits[v], name=v,
                               candidates=tuple(p[v].candidates()), rgb=g.rgb[v]) for v in range(len(g.rgb))]
                 res = refiner.refine(views)
                 for v in range(len(g.rgb)):
@@ -120,24 +134,27 @@ def main() -> None:
                 times.append(res.timings["total"])
                 if res.contest and res.contest.get("winner") != res.contest.get("agreement_winner"):
                     changed += 1
-            row = {"obj_id": obj_id, "name": NAMES.get(obj_id, str(obj_id)), "run": label,
+            label_run = label if scale is None else f"{label} x{scale:g}"
+            row = {"obj_id": obj_id, "name": NAMES.get(obj_id, str(obj_id)), "run": label_run, "start_scale": scale,
                    "start": 100 * float(np.mean(np.array(start) < 0.1)),
                    "refined": 100 * float(np.mean(np.array(refined) < 0.1)),
                    "median_add_pct": 100 * float(np.median(refined)), "s_per_group": float(np.median(times)),
                    "contest_changed": changed}
             rows.append(row)
-            print(f"obj {obj_id:>2} {row['name']:<12} {label:<18} start {row['start']:5.1f}  refined "
+            print(f"obj {obj_id:>2} {row['name']:<12} {label_run:<22} start {row['start']:5.1f}  refined "
                   f"{row['refined']:5.1f}  median ADD {row['median_add_pct']:6.2f}%  {row['s_per_group']:.2f} s/group"
                   f"  image changed the start in {changed}/{len(scenes)}", flush=True)
+    labels = list(dict.fromkeys(r["run"] for r in rows))
     summary = {label: {k: float(np.mean([r[k] for r in rows if r["run"] == label]))
-                       for k in ("start", "refined", "median_add_pct", "s_per_group")} for label, _ in runs}
+                       for k in ("start", "refined", "median_add_pct", "s_per_group")} for label in labels}
     print(f"\nmean over {len(args.objects)} objects, {args.scenes} scenes of {args.views} views:")
-    print(f"{'run':<20}{'start':>8}{'refined':>9}{'median ADD %':>14}{'s/group':>9}")
+    print(f"{'run':<24}{'start':>8}{'refined':>9}{'median ADD %':>14}{'s/group':>9}")
     for label, s in summary.items():
-        print(f"{label:<20}{s['start']:>8.1f}{s['refined']:>9.1f}{s['median_add_pct']:>14.2f}{s['s_per_group']:>9.2f}")
+        print(f"{label:<24}{s['start']:>8.1f}{s['refined']:>9.1f}{s['median_add_pct']:>14.2f}{s['s_per_group']:>9.2f}")
     write_json(args.out, {"benchmark": "nocs_image_synth", "checkpoint": checkpoint_label(args.checkpoint),
                           "objects": args.objects, "scenes": args.scenes, "views": args.views,
                           "predict_config": {"detect_width": pcfg.detect_width, "input_noise": pcfg.input_noise},
+                          "start_scales": args.start_scales,
                           "summary": summary, "rows": rows, "wall_s": time.perf_counter() - t0,
                           "environment": environment()})
     print(f"wrote {args.out}")
