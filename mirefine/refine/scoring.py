@@ -13,8 +13,35 @@ class Scorer:
     with the settings of ``config`` (:class:`mirefine.refine.config.RefineConfig`) for an object of
     ``diameter`` (model units)."""
 
+    #: Renders without gradient kept per (pose, cameras): the contest renders some candidates in the
+    #: same crops twice (the paper's score and the agreement).
+    CACHED_RENDERS = 8
+
     def __init__(self, renderer, render_model, config, diameter: float):
+        from collections import OrderedDict
+
         self.renderer, self.render_model, self.config, self.diameter = renderer, render_model, config, float(diameter)
+        self._renders: OrderedDict = OrderedDict()
+
+    def render(self, model_to_world, cameras):
+        """``renderer.render``, remembered for poses without gradient (a render is a function of
+        the pose and the cameras)."""
+        import torch
+
+        if isinstance(model_to_world, torch.Tensor) and model_to_world.requires_grad and torch.is_grad_enabled():
+            return self.renderer.render(model_to_world, cameras)
+        T = np.asarray(model_to_world.detach().cpu() if isinstance(model_to_world, torch.Tensor) else model_to_world,
+                       dtype=np.float64)
+        key = (T.tobytes(), np.asarray(cameras.intrinsics_array(), np.float64).tobytes(),
+               np.asarray(cameras.world_to_camera, np.float64).tobytes())
+        if key in self._renders:
+            self._renders.move_to_end(key)
+            return self._renders[key]
+        out = self.renderer.render(model_to_world, cameras)
+        self._renders[key] = out
+        if len(self._renders) > self.CACHED_RENDERS:
+            self._renders.popitem(last=False)
+        return out
 
     def evaluate(self, model_to_world, cameras, points, mask, scale=None, weights=None, out=None):
         """Render at ``model_to_world`` (torch, may require grad) in ``cameras`` and evaluate the
@@ -22,7 +49,7 @@ class Scorer:
         ``(LossTerms, RenderOutput)``. ``out``: that render when already taken (not rendered
         again)."""
         if out is None:
-            out = self.renderer.render(model_to_world, cameras)
+            out = self.render(model_to_world, cameras)
         rendered_mask = out.mask if self.config.mask_gradient else out.mask.detach()
         return multiview_nocs_loss(out.points(self.render_model), rendered_mask, points, mask, scale=scale,
                                    scale_factor=self.config.scale_factor, view_weights=weights), out
