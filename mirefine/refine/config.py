@@ -215,7 +215,7 @@ class RefineConfig:
     image: ImageTermsConfig = ImageTermsConfig()
     solver: str = "adam"
     lm_damping: float = 1e-3
-    lm_max_rejects: int = 4
+    lm_max_rejects: int = 1
     gn_tolerance: float = 1e-4
     gn_wrong_view_checks: tuple = (2, 5)
     gn_accept: str = "loss"
