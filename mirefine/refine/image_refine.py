@@ -70,29 +70,50 @@ def start_candidates(world_starts: dict, centre, diameter: float, symmetries=Non
     return out
 
 
+#: Candidates whose framing crops differ by less than this fraction of the crop's side (centre and
+#: side, in every view) share one set of photograph crops in :func:`candidate_costs`.
+SHARED_CROP = 0.1
+
+
 def candidate_costs(views: Sequence, world_to_camera, poses: Sequence, renderer, render_model, size: int,
                     icfg) -> np.ndarray:
     """The image cost (per view, at the contest's edge scale) of each pose in ``poses`` (model to
     world, in the frame of ``world_to_camera`` ``(V, 4, 4)``) in ``views`` (with ``rgb``), each on
-    crops of the photographs that frame it: candidates from different detections lie apart. A
+    crops of the photographs that frame it: candidates from different detections lie apart; those
+    that nearly agree share their crops (:data:`SHARED_CROP`: the edge maps are the costly part). A
     candidate that some view cannot frame (behind its camera, or off its image:
     :func:`mirefine.refine.photo.frames`) costs ``inf``."""
     import torch
 
+    from mirefine.refine.photo import framing_crop
+
     w2c = np.asarray(world_to_camera, dtype=np.float64)
-    costs = []
+    costs, made = [], []                                   # made: (per-view crops, ImageTerms)
     for T in poses:
         T = np.asarray(T, dtype=np.float64)
-        if not all(frames(render_model, w2c[f] @ T, v.intrinsics) for f, v in enumerate(views)):
+        cams_T = [w2c[f] @ T for f in range(len(views))]
+        if not all(frames(render_model, M, v.intrinsics) for M, v in zip(cams_T, views)):
             costs.append(float("inf"))
             continue
-        terms = ImageTerms.for_views(views, [w2c[f] @ T for f in range(len(views))], renderer, render_model, size, icfg)
+        crops = [framing_crop(render_model, M, v.intrinsics, size, icfg.crop_margin) for M, v in zip(cams_T, views)]
+        terms = next((t for c, t in made if all(_close(a, b) for a, b in zip(c, crops))), None)
+        if terms is None:
+            terms = ImageTerms.for_views(views, cams_T, renderer, render_model, size, icfg)
+            made.append((crops, terms))
         cams = Cameras(terms.photos.intrinsics, w2c)
         with torch.no_grad():
             Tt = torch.as_tensor(T)
             costs.append(float(terms.evaluate(Tt, cams, terms.linearize(Tt, cams), icfg.contest_scale).total)
                          / len(views))
     return np.array(costs)
+
+
+def _close(a, b) -> bool:
+    """Two crops differ by less than :data:`SHARED_CROP` of their side in centre and side."""
+    side = max(a.side, b.side)
+    ca = np.array([a.x0 + a.side / 2, a.y0 + a.side / 2])
+    cb = np.array([b.x0 + b.side / 2, b.y0 + b.side / 2])
+    return bool(np.abs(ca - cb).max() < SHARED_CROP * side and abs(a.side - b.side) < SHARED_CROP * side)
 
 
 def image_pick(views: Sequence, world_to_camera, renderer, render_model, size: int, icfg, record: dict):
