@@ -233,6 +233,9 @@ class RefineConfig:
             raise ConfigError("RefineConfig", "render_size", f"must be an integer >= 8, got {self.render_size!r}")
         if self.solver not in SOLVERS:
             raise ConfigError("RefineConfig", "solver", f"must be one of {SOLVERS}, got {self.solver!r}")
+        if self.solver == "gauss_newton" and self.backend != "mitsuba":
+            raise ConfigError("RefineConfig", "solver", f"'gauss_newton' needs the mitsuba backend (it re-intersects "
+                              f"the rays with the hit triangles the ray tracer reports), got backend {self.backend!r}")
         if self.gn_accept not in GN_ACCEPT:
             raise ConfigError("RefineConfig", "gn_accept", f"must be one of {GN_ACCEPT}, got {self.gn_accept!r}")
         for name in ("lm_damping", "gn_tolerance"):

@@ -126,3 +126,8 @@ def test_gauss_newton_is_as_accurate_as_adam_on_corrupted_predictions(default_mo
 def test_bad_solver_settings_are_named(field, value, message):
     with pytest.raises(ConfigError, match=message):
         RefineConfig(**{field: value})
+
+
+def test_gauss_newton_needs_the_ray_tracer():
+    with pytest.raises(ConfigError, match="'gauss_newton' needs the mitsuba backend .* got backend 'softras'"):
+        RefineConfig(solver="gauss_newton", backend="softras")
