@@ -43,8 +43,10 @@ def main(argv=None) -> int:
     threads = args.threads
     if threads is None:
         threads = (os.cpu_count() or 1) if args.command == "train" else 1
+    from mirefine.core.interrupts import catch_interrupts
+
     try:
-        with torch_threads(threads):
+        with torch_threads(threads), catch_interrupts():
             return args.func(args)
     except Interrupted as exc:      # Ctrl-C in a command that keeps its finished work: what it kept
         print(f"mirefine {args.command}: {exc}", file=sys.stderr)

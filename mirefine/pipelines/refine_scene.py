@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from mirefine.core.errors import ConfigError, InputError, OutputExists
+from mirefine.core.interrupts import check_interrupt
 from mirefine.data.bop import BopModels, BopScene
 from mirefine.data.group_shards import GroupShards, estimate_of
 from mirefine.data.predictions import crop_to_image, prediction_path, read_prediction
@@ -372,6 +373,7 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, run: SceneRunC
         groups = tqdm(groups, desc=f"obj {obj_id}: groups of {run.views}", unit="group", initial=0)
     done = done or {}
     for k, ids in enumerate(groups):
+        check_interrupt()                                         # a Ctrl-C that native code swallowed
         cameras = group_cameras(plan, ids, run, model, rng)       # every group: the noise stream stays the same
         if k in done:
             if list(done[k]["im_ids"]) != list(ids):

@@ -99,7 +99,7 @@ def test_diagnostics_and_timings(default_model, refiner):
     sc = make_scenario(default_model, CameraRig(views=2), MILD, seed=5)
     res = refiner.refine(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras))
     assert len(res.loss_history) == res.iterations and all(np.isfinite(res.loss_history))
-    assert set(res.timings) == {"init", "reference", "refine", "total"}
+    assert set(res.timings) == {"init", "pnp", "joint_pnp", "reference", "refine", "total"}
     assert all(v.residual_median < 5.0 for v in res.views)
     assert res.loss_final <= res.loss_init * 1.5
 
