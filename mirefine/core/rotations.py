@@ -27,6 +27,22 @@ def rotation_6d_to_matrix(d6):
     return torch.stack([b1, b2, b3], dim=-1)
 
 
+def axis_angle_to_matrix_torch(w):
+    """Rodrigues' rotation of the torch 3-vector ``w`` (differentiable, also at 0): the
+    Gauss-Newton solver's rotation update, whose derivative at 0 is the skew matrix."""
+    import torch
+
+    theta2 = (w * w).sum()
+    theta = torch.sqrt(theta2 + 1e-30)
+    zero = torch.zeros((), dtype=w.dtype)
+    K = torch.stack([torch.stack([zero, -w[2], w[1]]), torch.stack([w[2], zero, -w[0]]),
+                     torch.stack([-w[1], w[0], zero])])
+    small = theta2 < 1e-12
+    a = torch.where(small, 1 - theta2 / 6, torch.sin(theta) / theta)
+    b = torch.where(small, 0.5 - theta2 / 24, (1 - torch.cos(theta)) / (theta2 + 1e-30))
+    return torch.eye(3, dtype=w.dtype) + a * K + b * (K @ K)
+
+
 def matrix_to_rotation_6d(R):
     """``(..., 3, 3)`` -> ``(..., 6)``: the first two columns (inverse of :func:`rotation_6d_to_matrix`)."""
     import torch

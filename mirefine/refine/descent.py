@@ -27,17 +27,21 @@ from mirefine.refine.crops import CroppedViews
 from mirefine.refine.scoring import Scorer
 
 
-def compose_update(d6, tau, T_pr, centre, diameter: float):
-    """``[R_d, (I - R_d) c + diameter * tau] @ T_pr`` as a (4, 4) float64 torch tensor."""
+def update_about_centre(R, tau, T_pr, centre, diameter: float):
+    """``[R, (I - R) c + diameter * tau] @ T_pr`` as a (4, 4) float64 torch tensor: ``R`` turns
+    the object about ``c``, ``tau`` moves it in diameters (both solvers' pose update)."""
     import torch
 
-    R = rotation_6d_to_matrix(d6)
     c = torch.as_tensor(centre, dtype=torch.float64)
     upd = torch.eye(4, dtype=torch.float64)
-    upd = upd.clone()
     upd[:3, :3] = R
     upd[:3, 3] = c - R @ c + diameter * tau
     return upd @ torch.as_tensor(T_pr, dtype=torch.float64)
+
+
+def compose_update(d6, tau, T_pr, centre, diameter: float):
+    """:func:`update_about_centre` with the 6D rotation ``d6`` (Adam's parameters)."""
+    return update_about_centre(rotation_6d_to_matrix(d6), tau, T_pr, centre, diameter)
 
 
 @dataclass

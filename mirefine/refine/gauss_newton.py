@@ -37,37 +37,17 @@ from typing import Sequence
 import numpy as np
 
 from mirefine.core.geometry import Cameras, pose_change
+from mirefine.core.rotations import axis_angle_to_matrix_torch
 from mirefine.refine.crops import CroppedViews
-from mirefine.refine.descent import Descent, check_views
+from mirefine.refine.descent import Descent, check_views, update_about_centre
+from mirefine.refine.loss import rho
 from mirefine.refine.scoring import Scorer
 
 
-def axis_angle_matrix(w):
-    """Rodrigues' rotation of the torch 3-vector ``w`` (differentiable, also at 0)."""
-    import torch
-
-    theta2 = (w * w).sum()
-    theta = torch.sqrt(theta2 + 1e-30)
-    zero = torch.zeros((), dtype=w.dtype)
-    K = torch.stack([torch.stack([zero, -w[2], w[1]]), torch.stack([w[2], zero, -w[0]]),
-                     torch.stack([-w[1], w[0], zero])])
-    small = theta2 < 1e-12
-    a = torch.where(small, 1 - theta2 / 6, torch.sin(theta) / theta)
-    b = torch.where(small, 0.5 - theta2 / 24, (1 - torch.cos(theta)) / (theta2 + 1e-30))
-    return torch.eye(3, dtype=w.dtype) + a * K + b * (K @ K)
-
-
 def pose_update(delta, T, centre, diameter: float):
-    """``[R(delta[:3]), c - R c + diameter * delta[3:]] @ T`` (torch ``(4, 4)``): ``delta[:3]``
-    turns the object about ``centre`` (reference-camera frame), ``delta[3:]`` moves it in
-    diameters."""
-    import torch
-
-    R = axis_angle_matrix(delta[:3])
-    c = torch.as_tensor(centre, dtype=delta.dtype)
-    top = torch.cat([R, (c - R @ c + diameter * delta[3:])[:, None]], 1)
-    upd = torch.cat([top, torch.tensor([[0.0, 0.0, 0.0, 1.0]], dtype=delta.dtype)], 0)
-    return upd @ torch.as_tensor(T, dtype=delta.dtype)
+    """:func:`mirefine.refine.descent.update_about_centre` with the axis-angle rotation
+    ``delta[:3]`` and the translation ``delta[3:]`` (diameters): the solver's step."""
+    return update_about_centre(axis_angle_to_matrix_torch(delta[:3]), delta[3:], T, centre, diameter)
 
 
 def pixel_rays(cameras: Cameras):
@@ -141,7 +121,7 @@ def rescaled(terms, weights, scale_factor: float):
     if not active.any():
         return replace(terms, scale=float("nan"))
     c = float(scale_factor * e[active].median())
-    per_view = ((1.0 - torch.exp(-0.5 * (e / c) ** 2)) * (e > 0) * w).sum((1, 2))
+    per_view = (rho(e, c) * (e > 0) * w).sum((1, 2))
     return replace(terms, total=per_view.sum(), per_view=per_view, scale=c)
 
 

@@ -67,12 +67,14 @@ class Initialization:
         joint: the joint PnP, None when it did not run.
         hypotheses: the joint PnP's winner, then its runners-up (:class:`JointHypothesis`), each
             with its choice of prediction per view; empty without a joint pose.
+        timings: seconds: ``pnp`` (the views' own) and ``joint_pnp``.
     """
 
     main_views: list
     inits: list
     joint: MultiViewPnPResult | None = None
     hypotheses: list = field(default_factory=list)
+    timings: dict = field(default_factory=dict)
 
     def with_choice(self, choice) -> list:
         """The views, each with the prediction ``choice`` picks (0 its main one, k its candidate k - 1)."""

@@ -37,8 +37,8 @@ from mirefine.core.geometry import invert_rigid
 from mirefine.models import ObjectModel
 from mirefine.refine.config import RefineConfig
 from mirefine.refine.crops import crop_views
-from mirefine.refine.gauss_newton import solve as solve_gauss_newton
 from mirefine.refine.descent import ImageLoss, descend
+from mirefine.refine.gauss_newton import solve as solve_gauss_newton
 from mirefine.refine.image_refine import image_pick, refine_with_images
 from mirefine.refine.image_terms import ImageTerms
 from mirefine.refine.initialization import (
@@ -79,7 +79,6 @@ class MultiViewRefiner:
         self.renderer = make_renderer(config.backend, self.render_model, config.render_size, config.render_size,
                                       variant=variant, softras=config.softras)
         self.symmetries = None if symmetries is None or len(symmetries) <= 1 else np.asarray(symmetries, dtype=np.float64)
-        self._init_times: dict = {}                  # the last initialize()'s stage timings
 
     def initial_poses(self, views: Sequence) -> list:
         """Per view its own PnP (or its given pose), None without prediction."""
@@ -99,8 +98,8 @@ class MultiViewRefiner:
         if self.config.recrop and joint is not None and joint.ok and any(v.recrop is not None for v in views):
             views = with_recrops(views, joint.pose)
             joint = self.joint_initial_pose(views, inits, [joint.pose])
-        self._init_times = {"pnp": t1 - t0, "joint_pnp": time.perf_counter() - t1}
-        return Initialization(list(views), inits, joint, hypotheses_of(joint))
+        return Initialization(list(views), inits, joint, hypotheses_of(joint),
+                              timings={"pnp": t1 - t0, "joint_pnp": time.perf_counter() - t1})
 
     def crop(self, views: Sequence):
         """:func:`mirefine.refine.crops.crop_views` of ``views`` with this refiner's settings."""
@@ -166,7 +165,7 @@ class MultiViewRefiner:
         t_opt = time.perf_counter()
         self._finish(result, scorer, start, cameras, descent, reports)
         result.timings = {"init": t_init - t_start, "reference": t_ref - t_init, "refine": t_opt - t_ref,
-                          "total": time.perf_counter() - t_start, **self._init_times}
+                          "total": time.perf_counter() - t_start, **init.timings}
         return result
 
     def loss_for(self, views: Sequence) -> str:

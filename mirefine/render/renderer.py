@@ -133,12 +133,7 @@ class MitsubaRenderer:
             # integrators' silhouettes, which this AOV integrator does not sample) and warns, with
             # a 20-line dump on stdout, about the non-manifold vertices that decimation leaves in
             # some meshes (LM-O's holepuncher). They do not affect NOCS, mask or depth renders.
-            level = mi.log_level()
-            mi.set_log_level(mi.LogLevel.Error)
-            try:
-                params.update()
-            finally:
-                mi.set_log_level(level)
+            _update_quietly(mi, params)
             channels = integrator.render_views(scene, flat)
             dr.eval(*channels)      # one kernel for all channels (else one per torch conversion)
             return channels
@@ -163,12 +158,7 @@ class MitsubaRenderer:
         if views not in self._static:
             params[f"{OBJECT_KEY}.vertex_positions"] = self.mi.Float(
                 np.ascontiguousarray(self._vertices64, dtype=np.float32).reshape(-1))
-            level = self.mi.log_level()
-            self.mi.set_log_level(self.mi.LogLevel.Error)
-            try:
-                params.update()
-            finally:
-                self.mi.set_log_level(level)
+            _update_quietly(self.mi, params)
             self._static.add(views)
         w2c = np.asarray(cameras.world_to_camera, dtype=np.float64) @ model_to_world
         integrator.set_views(cameras.intrinsics_array(), w2c, self.width)
@@ -247,6 +237,17 @@ def _release_pending_backward() -> None:
             if hasattr(node, name):
                 setattr(node, name, None)
     _PENDING_BACKWARD.clear()
+
+
+def _update_quietly(mi, params) -> None:
+    """``params.update()`` with Mitsuba's log at errors only (see ``render_vertices``: the mesh's
+    first update warns about a decimated mesh's non-manifold vertices, harmless here)."""
+    level = mi.log_level()
+    mi.set_log_level(mi.LogLevel.Error)
+    try:
+        params.update()
+    finally:
+        mi.set_log_level(level)
 
 
 def _check_pose_tensor(T):

@@ -7,9 +7,15 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from mirefine.core.errors import ConfigError
+from mirefine.core.rotations import axis_angle_to_matrix_torch as axis_angle_matrix
 from mirefine.eval.metrics import rotation_error_deg, translation_error
 from mirefine.refine.config import RefineConfig
-from mirefine.refine.gauss_newton import axis_angle_matrix, hit_jacobians, hit_points, pixel_rays, pose_update
+from mirefine.refine.gauss_newton import (
+    hit_jacobians,
+    hit_points,
+    pixel_rays,
+    pose_update,
+)
 from mirefine.refine.refiner import MultiViewRefiner
 from mirefine.refine.types import views_from_arrays
 from mirefine.render import MitsubaRenderer
