@@ -33,10 +33,13 @@ from mirefine.refine.config import LOSSES, SOLVERS, ImageTermsConfig, RefineConf
 from mirefine.refine.grouping import STRATEGIES
 from mirefine.render.backends import BACKEND_NAMES, BACKENDS
 
+MASKS_HELP = ("object masks from elsewhere for the image terms, DIR/{im_id:06d}_{obj_id:06d}.png (nonzero = object); "
+              "they replace the image terms' colour model in the views that have one")
 
-def add_refine_options(p) -> None:
-    """The options of a refinement run through a scene (``refine``, ``pipeline``); the command
-    builds its settings with ``args.run_flags.build(args)`` and ``args.refine_flags.build(args)``."""
+
+def add_refine_options(p, masks_help: str = MASKS_HELP) -> None:
+    """The options of a refinement run through a scene (``refine``, ``pipeline``, ``batch``); the
+    command builds its settings with ``args.run_flags.build(args)`` and ``args.refine_flags.build(args)``."""
     run, refine, image = ConfigFlags(SceneRunConfig), ConfigFlags(RefineConfig), ConfigFlags(ImageTermsConfig)
     p.set_defaults(run_flags=run, refine_flags=refine, image_flags=image)
     p.add_argument("--im-ids", type=int, nargs="+", default=None, help="only these images (default: all)")
@@ -69,9 +72,7 @@ def add_refine_options(p) -> None:
                     "silhouette edges and colour regions against the photographs (no network: needs --init START.csv); "
                     "'nocs+image', both; 'auto', nocs+image where every view's photograph is readable, else nocs")
     refine.add(p, "image_weight", "--image-weight", type=float, metavar="W")
-    p.add_argument("--masks", type=Path, default=None, metavar="DIR",
-                   help="object masks from elsewhere for the image terms, DIR/{im_id:06d}_{obj_id:06d}.png (nonzero "
-                        "= object); they replace the image terms' colour model in the views that have one")
+    p.add_argument("--masks", type=Path, default=None, metavar="DIR", help=masks_help)
     image.add(p, "edge_weight", "--image-edge-weight", type=float)
     image.add(p, "region_weight", "--image-region-weight", type=float)
     image.add(p, "crop_margin", "--image-crop-margin", type=float)
@@ -99,20 +100,34 @@ def _refine_outputs(args, scene, pred_dir) -> tuple[Path, Path]:
     return out, check_output_path(out.with_suffix(".json"), args.overwrite, inputs=inputs, what="report")
 
 
+def resolved(p):
+    """A path as a run's settings record it (absolute), or None."""
+    return None if p is None else str(Path(p).resolve())
+
+
+def flag_settings(args) -> dict:
+    """The refinement flags' values (grouping, refiner, image terms) under their spellings."""
+    out = {}
+    for flags in (args.run_flags, args.refine_flags, args.image_flags):
+        out.update({flag: value for flag, value in zip((f for f, _, _ in flags.flags.values()), flags.values(args).values())})
+    return out
+
+
+def checkpoint_settings(args):
+    if args.checkpoint is None:
+        return None
+    return [resolved(c) for c in (args.checkpoint if isinstance(args.checkpoint, list) else [args.checkpoint])]
+
+
 def _settings(args, pred_dir) -> dict:
     """What a run was started with, under the flags that set it: a rerun resumes only with the same."""
-    def path(p):
-        return None if p is None else str(Path(p).resolve())
-
+    path = resolved
     out = {"--models": path(args.models), "--scene": path(args.scene), "--obj-id": args.obj_id,
            "--pred": path(pred_dir), "--init": args.init if args.init == "pnp" else path(args.init),
            "--im-ids": sorted(set(args.im_ids)) if args.im_ids else None, "--group-detect": bool(args.group_detect),
            "--masks": path(args.masks),
-           "--checkpoint": None if args.checkpoint is None else [path(c) for c in
-                                                                  (args.checkpoint if isinstance(args.checkpoint, list)
-                                                                   else [args.checkpoint])]}
-    for flags in (args.run_flags, args.refine_flags, args.image_flags):
-        out.update({flag: value for flag, value in zip((f for f, _, _ in flags.flags.values()), flags.values(args).values())})
+           "--checkpoint": checkpoint_settings(args)}
+    out.update(flag_settings(args))
     return out
 
 
@@ -126,6 +141,28 @@ def refine_config(args) -> RefineConfig:
         print(f"warning: --lr-rot / --lr-trans set Adam's step sizes; --solver {config.solver} does not use them",
               file=sys.stderr)
     return config
+
+
+def config_record(config: RefineConfig, group_detect: bool) -> dict:
+    """The refiner's settings as results.json records them."""
+    return {"backend": config.backend, "loss": config.loss, "image_weight": config.image_weight,
+            "iterations": config.iterations, "solver": config.solver, "lr_rotation": config.lr_rotation,
+            "lr_translation": config.lr_translation, "render_size": config.render_size,
+            "joint_init": config.joint_init, "group_detect": bool(group_detect),
+            **({"image": dataclasses.asdict(config.image)} if config.loss != "nocs" else {})}
+
+
+def check_loss_inputs(args, config: RefineConfig) -> None:
+    """The inputs the loss needs: starting poses for the image loss; ``--masks`` only with image terms."""
+    if config.loss == "image" and args.init == "pnp":
+        raise MirefineError("--loss image needs starting poses: pass --init START.csv, a BOP results CSV of any "
+                            "estimator (the image loss refines them from the photographs; it has no network to run "
+                            "PnP on)")
+    if config.loss == "nocs" and args.masks is not None:
+        raise MirefineError("--masks is used only by the image terms (--loss image, nocs+image or auto); this run's "
+                            "loss is 'nocs'")
+    if config.loss == "image" and args.group_detect:
+        raise MirefineError("--group-detect votes on the network's predictions; --loss image has none: leave one out")
 
 
 def cmd_refine(args) -> int:
@@ -142,13 +179,7 @@ def cmd_refine(args) -> int:
     pred_dir = _pred_dir(args, scene)
     out, report_path = _refine_outputs(args, scene, pred_dir)
     config = refine_config(args)
-    if config.loss == "image" and args.init == "pnp":
-        raise MirefineError("--loss image needs starting poses: pass --init START.csv, a BOP results CSV of any "
-                            "estimator (the image loss refines them from the photographs; it has no network to run "
-                            "PnP on)")
-    if config.loss == "nocs" and args.masks is not None:
-        raise MirefineError("--masks is used only by the image terms (--loss image, nocs+image or auto); this run's "
-                            "loss is 'nocs'")
+    check_loss_inputs(args, config)
     if args.masks is not None and not Path(args.masks).is_dir():
         raise MirefineError(f"--masks {args.masks}: no such folder (expected DIR/{{im_id:06d}}_{{obj_id:06d}}.png)")
     log = (lambda m: print(m, file=sys.stderr))
@@ -156,8 +187,6 @@ def cmd_refine(args) -> int:
     if args.command == "refine" and args.checkpoint is not None and not args.group_detect:
         raise MirefineError("--checkpoint is used only by --group-detect (the multi-view detection); add "
                             "--group-detect or leave --checkpoint out")
-    if config.loss == "image" and args.group_detect:
-        raise MirefineError("--group-detect votes on the network's predictions; --loss image has none: leave one out")
     if not args.quiet:
         print(f"loss: {config.loss}", file=sys.stderr)
     run = args.run_flags.build(args)
@@ -189,12 +218,7 @@ def cmd_refine(args) -> int:
            "rel_noise_rot_deg": run.rel_noise_rot, "rel_noise_trans_frac": run.rel_noise_trans,
            "loss": config.loss, "masks": None if args.masks is None else str(args.masks),
            "loss_per_group": {loss: sum(r.loss == loss for r in reports) for loss in sorted({r.loss for r in reports})},
-           "config": {"backend": config.backend, "loss": config.loss, "image_weight": config.image_weight,
-                      "iterations": config.iterations, "solver": config.solver,
-                      "lr_rotation": config.lr_rotation,
-                      "lr_translation": config.lr_translation, "render_size": config.render_size,
-                      "joint_init": config.joint_init, "group_detect": bool(args.group_detect),
-                      **({"image": dataclasses.asdict(config.image)} if config.loss != "nocs" else {})},
+           "config": config_record(config, args.group_detect),
            "groups": [r.to_json() for r in reports]}
     with atomic_path(report_path) as tmp:
         tmp.write_text(json.dumps(doc, indent=1) + "\n")

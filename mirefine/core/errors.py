@@ -32,6 +32,12 @@ class OutputExists(InputError):
         return f"{self.problem}; add --overwrite {self.remedy}"
 
 
+class NothingToRefine(InputError):
+    """A scene holds nothing to start a refinement of the object from: no prediction folder, no
+    prediction file of the object, or no starting pose for it. The batch command skips such a
+    (scene, object) pair with a note; ``mirefine refine`` reports it as an error."""
+
+
 class BackendUnavailableError(MirefineError, RuntimeError):
     """The rendering backend (Mitsuba variant, libLLVM, CUDA) cannot be used on this machine."""
 

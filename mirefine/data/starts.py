@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mirefine.core.errors import InputError
+from mirefine.core.errors import InputError, NothingToRefine
 from mirefine.core.geometry import project_points, transform_points
 from mirefine.data.bop import BopModels, BopScene
 from mirefine.data.results import read_results
@@ -35,7 +35,7 @@ def starting_poses(path, models: BopModels, scene: BopScene, obj_id: int, what: 
         log(f"note: {what} {path} holds {several} more row(s) of obj_id {obj_id} for an image already given; per image "
             "the row with the highest score is used")
     if not init:
-        raise InputError(f"{what} {path}: no pose of obj_id {obj_id} in scene {scene.scene_id}")
+        raise NothingToRefine(f"{what} {path}: no pose of obj_id {obj_id} in scene {scene.scene_id}")
     info = models.info_of(obj_id)
     centre = (info.bbox_min + info.bbox_size / 2)[None]
     for im_id, T in sorted(init.items()):

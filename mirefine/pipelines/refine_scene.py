@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mirefine.core.errors import ConfigError, InputError, OutputExists
+from mirefine.core.errors import ConfigError, InputError, NothingToRefine, OutputExists
 from mirefine.core.interrupts import check_interrupt
 from mirefine.data.bop import BopModels, BopScene
 from mirefine.data.group_shards import GroupShards, estimate_of
@@ -170,7 +170,7 @@ def plan_scene(scene: BopScene, obj_id: int, run: SceneRunConfig, pred_dir=None,
     a starting pose: ``{im_id: (4, 4)}``), their cameras and their groups (``run``)."""
     pred_dir = Path(pred_dir) if pred_dir is not None else scene.path / "pred"
     if starts is None and not pred_dir.is_dir():
-        raise InputError(f"prediction folder not found: {pred_dir} (run `mirefine predict` or pass --pred)")
+        raise NothingToRefine(f"prediction folder not found: {pred_dir} (run `mirefine predict` or pass --pred)")
     source = run.relative_poses
     if source == "auto":
         source = "extrinsics" if scene.has_extrinsics else "gt"
@@ -194,8 +194,8 @@ def plan_scene(scene: BopScene, obj_id: int, run: SceneRunConfig, pred_dir=None,
         log(f"note: {len(skipped)} image(s) skipped ({why}): {skipped[:10]}{' ...' if len(skipped) > 10 else ''}")
     if not frames:
         if starts is not None:
-            raise InputError(f"no image of {scene.path} has a starting pose for obj_id {obj_id}")
-        raise InputError(f"no image of {scene.path} has a prediction for obj_id {obj_id} in {pred_dir}")
+            raise NothingToRefine(f"no image of {scene.path} has a starting pose for obj_id {obj_id}")
+        raise NothingToRefine(f"no image of {scene.path} has a prediction for obj_id {obj_id} in {pred_dir}")
     if source == "gt":
         log(f"relative camera transforms from the ground truth of obj {obj_id} (the paper's protocol)")
         w2c = {i: gt[i].model_to_camera for i in frames}
