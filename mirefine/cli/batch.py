@@ -108,7 +108,7 @@ def cmd_batch(args) -> int:
     job = BatchJob(str(args.models), config, group_detect=bool(args.group_detect),
                    checkpoint=None if args.checkpoint is None else tuple(str(c) for c in (
                        args.checkpoint if isinstance(args.checkpoint, list) else [args.checkpoint])),
-                   masks_root=None if args.masks is None else str(args.masks))
+                   masks_root=None if args.masks is None else str(args.masks), measure_kernels=args.kernel_stats)
     bar = None
     if not args.quiet:
         from tqdm import tqdm
@@ -145,7 +145,9 @@ def cmd_batch(args) -> int:
     doc = {"command": "batch", "settings": settings, "summary": summary,
            "config": config_record(config, args.group_detect),
            "groups": [{"index": o["index"], "scene_id": o["scene_id"], "obj_id": o["obj_id"],
-                       "group": plan.units[o["index"]].group, **o["report"]} for o in result.outcomes
+                       "group": plan.units[o["index"]].group, **o["report"],
+                       "worker": {k: o.get(k) for k in ("worker", "seconds", "rss_mb", "kernels_new")}}
+                      for o in result.outcomes
                       if o["error"] is None],
            "failed": [{k: o[k] for k in ("index", "scene_id", "obj_id", "im_ids", "error", "traceback")}
                       for o in result.failed],
@@ -199,6 +201,9 @@ def add_batch(sub) -> None:
     p.add_argument("--cpus-per-worker", type=positive_int, default=None, metavar="C",
                    help="cores each Ray actor reserves and gives Dr.Jit (default: cores/K on this machine, 1 on a "
                         "cluster)")
+    p.add_argument("--kernel-stats", action="store_true",
+                   help="record per group the Dr.Jit kernels it added to its worker's kernel cache (results.json; "
+                        "a steady-state check for benchmarks)")
     p.add_argument("-o", "--output", required=True, type=Path, metavar="OUT_DIR",
                    help="output folder: results.csv, results.json (and parts/ while running)")
     p.set_defaults(func=cmd_batch)

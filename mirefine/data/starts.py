@@ -14,16 +14,17 @@ from mirefine.data.results import read_results
 
 
 def starting_poses(path, models: BopModels, scene: BopScene, obj_id: int, what: str = "starting poses",
-                   log=print) -> dict:
+                   log=print, rows=None) -> dict:
     """``{im_id: (4, 4)}`` model-to-camera poses of ``obj_id`` in ``scene`` from a BOP results CSV
     (another method's estimates; where it holds several rows for one image, the highest score
     wins and ``log`` says so), after refusing poses that put the object's box centre behind the
     camera, nearer than its diameter or far outside the image (a pose in another dataset's units,
-    or a placeholder row). Errors start with ``what`` and the path."""
-    if not Path(path).is_file():
+    or a placeholder row). Errors start with ``what`` and the path. ``rows``: the file's rows
+    already read (``read_results(path)``), for callers that take many scenes from one file."""
+    if rows is None and not Path(path).is_file():
         raise InputError(f"{what} {path}: expected 'pnp' or an existing BOP results CSV; no such file")
     init, best, several = {}, {}, 0
-    for e in read_results(path):
+    for e in (read_results(path) if rows is None else rows):
         if e.obj_id != obj_id or e.scene_id != scene.scene_id:
             continue
         if e.im_id in best:

@@ -27,7 +27,7 @@ from mirefine.core.errors import (
 )
 from mirefine.data.bop import BopModels, BopScene
 from mirefine.data.group_shards import estimate_of
-from mirefine.data.results import PoseEstimate
+from mirefine.data.results import PoseEstimate, read_results
 from mirefine.pipelines.batch_workers import BatchJob, GroupUnit, refine_units
 
 
@@ -66,7 +66,11 @@ def plan_batch(models: BopModels, scenes: Iterable, obj_ids: Iterable[int], run=
     obj_ids = list(dict.fromkeys(int(o) for o in obj_ids))
     for obj_id in obj_ids:
         models.info_of(obj_id)                       # an unknown object is an error before any work
-    opened, units, skipped = {}, [], []
+    opened, units, skipped, loaded = {}, [], [], {}
+    if init_csv is not None:
+        if not Path(init_csv).is_file():
+            raise InputError(f"--init {init_csv}: expected 'pnp' or an existing BOP results CSV; no such file")
+        rows = read_results(init_csv)                  # read once for every scene
     for path in scenes:
         scene = path if isinstance(path, BopScene) else BopScene(path)
         if scene.scene_id in opened:
@@ -83,7 +87,7 @@ def plan_batch(models: BopModels, scenes: Iterable, obj_ids: Iterable[int], run=
             init = None
             if init_csv is not None:
                 try:
-                    init = starting_poses(init_csv, models, scene, obj_id, what="--init", log=note)
+                    init = starting_poses(init_csv, models, scene, obj_id, what="--init", log=note, rows=rows)
                 except NothingToRefine:
                     init = None
             try:
@@ -95,7 +99,9 @@ def plan_batch(models: BopModels, scenes: Iterable, obj_ids: Iterable[int], run=
                 note(f"skipped: {exc}")
                 skipped.append({"scene_id": scene.scene_id, "obj_id": obj_id, "why": str(exc)})
                 continue
-            model = models.load(obj_id) if run.noisy else None     # the noise is drawn about the model's centre
+            if run.noisy and obj_id not in loaded:             # the noise is drawn about the model's centre
+                loaded[obj_id] = models.load(obj_id)
+            model = loaded.get(obj_id)
             rng = np.random.default_rng(run.seed)
             for k, ids in enumerate(plan.groups):
                 cameras = group_cameras(plan, ids, run, model, rng)

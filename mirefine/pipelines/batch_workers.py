@@ -43,7 +43,8 @@ class BatchJob:
         checkpoint: the network's checkpoint(s) for ``group_detect`` (None: the bundled one).
         masks_root: object masks from elsewhere, ``ROOT/{scene_id:06d}/{im_id:06d}_{obj_id:06d}.png``.
         measure_kernels: count the Dr.Jit kernels each unit adds to the in-memory kernel cache
-            (``dr.JitFlag.KernelHistory``; the batch benchmark's steady-state check).
+            (the JIT launches that missed it, from ``dr.JitFlag.KernelHistory``; the batch
+            benchmark's steady-state check).
     """
 
     models: str
@@ -178,7 +179,10 @@ class GroupEngine:
             return None
         import drjit as dr
 
-        return sum(1 for entry in dr.kernel_history() if not entry.get("cache_hit", False))
+        # a JIT launch adds a kernel to the in-memory cache when it missed it: compiled afresh
+        # (no hit) or loaded from the on-disk cache (a hit there)
+        return sum(1 for entry in dr.kernel_history() if entry.get("type") == dr.KernelType.JIT
+                   and (not entry.get("cache_hit", False) or entry.get("cache_disk", False)))
 
 
 class RayGroupWorker:
@@ -239,7 +243,11 @@ def _on_ray(units, job, workers, address, cpus_per_worker, log) -> Iterator[dict
     from ray.exceptions import RayActorError, RayTaskError
 
     units = list(units)
-    if address is None:
+    own = not ray.is_initialized()             # a caller's own Ray session is used as it is, and left running
+    if not own:
+        cpw = int(cpus_per_worker) if cpus_per_worker else 1
+        workers = workers or max(1, int(ray.cluster_resources().get("CPU", 1) // cpw))
+    elif address is None:
         cpw, offered = worker_layout(workers, cpus_per_worker)
         ray.init(num_cpus=offered, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False,
                  logging_level=logging.WARNING, configure_logging=True)
@@ -249,24 +257,30 @@ def _on_ray(units, job, workers, address, cpus_per_worker, log) -> Iterator[dict
         if workers is None:
             workers = max(1, int(ray.cluster_resources().get("CPU", 1) // cpw))
         log(f"Ray cluster at {address}: {workers} worker(s) of {cpw} CPU(s)")
+    actors = []
     try:
         actor = ray.remote(num_cpus=cpw, max_restarts=-1, max_task_retries=0)(RayGroupWorker)
         actors = [actor.remote(job, cpw) for _ in range(workers)]
-        queue, pending = list(reversed(units)), {}
-        idle = list(actors)
+        queue, pending, idle = list(reversed(units)), {}, list(actors)
         while queue or pending:
-            while idle and queue:
+            while idle and queue:                           # one unit in flight per actor
                 a, unit = idle.pop(), queue.pop()
                 pending[a.refine.remote(unit)] = (a, unit)
             ready, _ = ray.wait(list(pending), num_returns=1)
             a, unit = pending.pop(ready[0])
             idle.append(a)
             try:
-                yield ray.get(ready[0])
-            except (RayActorError, RayTaskError) as exc:    # the worker died (it is restarted) or Ray failed it
-                yield _failed_outcome(unit, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
+                outcome = ray.get(ready[0])
+            except (RayActorError, RayTaskError) as exc:    # the worker died (Ray restarts it) or Ray failed the task
+                first = str(exc).splitlines()[0] if str(exc) else ""
+                outcome = _failed_outcome(unit, f"{type(exc).__name__}: {first}")
+            yield outcome
     finally:
-        ray.shutdown()
+        if own:
+            ray.shutdown()
+        else:
+            for a in actors:
+                ray.kill(a)
 
 
 def refine_units(units: Iterable[GroupUnit], job: BatchJob, workers: int = 0, address: str | None = None,
@@ -274,7 +288,8 @@ def refine_units(units: Iterable[GroupUnit], job: BatchJob, workers: int = 0, ad
     """The outcomes (:meth:`GroupEngine.refine`) of ``units``, as they finish: in this process for
     ``workers=0`` (in order), else on ``workers`` Ray actors, on this machine or, with
     ``address``, on a Ray cluster (``workers=None`` there: one per ``cpus_per_worker`` CPUs of the
-    cluster). Ray is shut down when the iteration ends, however it ends."""
+    cluster). A Ray session this function started is shut down when the iteration ends, however it
+    ends; one the caller had started (``ray.init`` before) is used and left running."""
     if address is None and not workers:
         return _in_process(units, job)
     return _on_ray(units, job, workers, address, cpus_per_worker, log)

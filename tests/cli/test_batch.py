@@ -224,3 +224,26 @@ def test_flag_errors_name_what_to_do(two_scenes, tmp_path, capsys, monkeypatch):
     assert main(_batch(models_dir, scenes, tmp_path / "c", "--workers", "2")) == 2
     assert "pip install 'mirefine[ray]'" in capsys.readouterr().err
     assert not (tmp_path / "c").exists()
+
+
+def test_run_batch_uses_a_callers_own_ray_session_and_leaves_it_running(two_scenes):
+    ray = pytest.importorskip("ray")
+    from mirefine.data.bop import BopModels
+    from mirefine.pipelines.batch import plan_batch, run_batch
+    from mirefine.pipelines.batch_workers import BatchJob
+    from mirefine.pipelines.refine_scene import SceneRunConfig
+    from mirefine.refine.config import RefineConfig
+
+    models_dir, scenes, refined = two_scenes
+    models = BopModels(models_dir)
+    plan = plan_batch(models, scenes[:1], [1], SceneRunConfig(views=2, rel_noise_trans=0.05), log=lambda m: None)
+    before = _ray_processes()
+    ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
+    try:
+        result = run_batch(plan, BatchJob(str(models_dir), RefineConfig(iterations=8)), workers=1)
+        assert ray.is_initialized()
+        _assert_same_poses(result.estimates, read_results(refined[0]))
+        assert [o["error"] for o in result.outcomes] == [None] * 3
+    finally:
+        ray.shutdown()
+        _stop_new_ray_processes(before)
