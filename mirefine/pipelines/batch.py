@@ -53,7 +53,8 @@ def plan_batch(models: BopModels, scenes: Iterable, obj_ids: Iterable[int], run=
 
     A pair with nothing to start from (no prediction of the object in the scene and, for the
     image loss, no starting pose in ``init_csv``) is skipped with a note. ``init_csv`` is one BOP
-    results CSV for all scenes; a pair it holds no pose for is started by PnP.
+    results CSV for all scenes; a pair it holds no pose for is started by PnP. ``im_ids`` apply to
+    every scene: each scene refines those it has (a note names the others).
     """
     from mirefine.data.starts import starting_poses
     from mirefine.pipelines.refine_scene import (
@@ -78,6 +79,19 @@ def plan_batch(models: BopModels, scenes: Iterable, obj_ids: Iterable[int], run=
                              f"{scene.path}); each scene once")
         opened[scene.scene_id] = scene.path
         pred_dir = scene_pred_dir(scene, pred_root)
+        scene_ids = None
+        if im_ids is not None:                           # --im-ids applies to every scene: those it has
+            scene_ids = [i for i in dict.fromkeys(int(i) for i in im_ids) if i in scene.cameras]
+            absent = [int(i) for i in dict.fromkeys(im_ids) if int(i) not in scene.cameras]
+            if absent:
+                log(f"scene {scene.scene_id}: note: {len(absent)} of the --im-ids are not in this scene: "
+                    f"{absent[:10]}{' ...' if len(absent) > 10 else ''}")
+            if not scene_ids:
+                for obj_id in obj_ids:
+                    skipped.append({"scene_id": scene.scene_id, "obj_id": obj_id,
+                                    "why": "none of the --im-ids is in this scene"})
+                log(f"scene {scene.scene_id}: skipped: none of the --im-ids is in this scene")
+                continue
         for obj_id in obj_ids:
             where = f"scene {scene.scene_id}, obj {obj_id}"
 
@@ -94,7 +108,8 @@ def plan_batch(models: BopModels, scenes: Iterable, obj_ids: Iterable[int], run=
                 if loss == "image" and not init:
                     raise NothingToRefine(f"--init {init_csv}: no starting pose of obj_id {obj_id} in scene "
                                           f"{scene.scene_id} (the image loss starts only from given poses)")
-                plan = plan_scene(scene, obj_id, run, pred_dir, im_ids, note, starts=init if loss == "image" else None)
+                plan = plan_scene(scene, obj_id, run, pred_dir, scene_ids, note,
+                                  starts=init if loss == "image" else None)
             except NothingToRefine as exc:
                 note(f"skipped: {exc}")
                 skipped.append({"scene_id": scene.scene_id, "obj_id": obj_id, "why": str(exc)})

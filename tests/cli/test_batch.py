@@ -247,3 +247,17 @@ def test_run_batch_uses_a_callers_own_ray_session_and_leaves_it_running(two_scen
     finally:
         ray.shutdown()
         _stop_new_ray_processes(before)
+
+
+def test_im_ids_apply_to_every_scene_that_has_them(two_scenes, tmp_path, capsys):
+    models_dir, scenes, _ = two_scenes
+    other = tmp_path / "ds" / "test" / "000005"               # a scene holding only images 0-2
+    shutil.copytree(scenes[1], other)
+    shutil.copy(scenes[1].parent.parent / "camera.json", other.parent.parent / "camera.json")
+    cams = json.loads((other / "scene_camera.json").read_text())
+    (other / "scene_camera.json").write_text(json.dumps({k: v for k, v in cams.items() if int(k) <= 2}))
+    out = tmp_path / "batch"
+    assert main(_batch(models_dir, [scenes[0], other], out, "--im-ids", "1", "2", "4", "5")) == 0
+    assert "scene 5: note: 2 of the --im-ids are not in this scene: [4, 5]" in capsys.readouterr().err
+    assert sorted((e.scene_id, e.im_id) for e in read_results(out / "results.csv")) == \
+        [(3, 1), (3, 2), (3, 4), (3, 5), (5, 1), (5, 2)]
