@@ -115,11 +115,22 @@ def cmd_batch(args) -> int:
 
         bar = tqdm(total=len(plan.units), initial=len(done), desc="batch", unit="group")
 
+    said = set()
+
+    def say(message):
+        (bar.write(message, file=sys.stderr) if bar is not None else log(message))
+
     def on_outcome(outcome):
+        where = (f"group {outcome['index']} (scene {outcome['scene_id']}, obj {outcome['obj_id']}, images "
+                 f"{outcome['im_ids']})")
         if outcome["error"] is not None:
-            message = (f"group {outcome['index']} (scene {outcome['scene_id']}, obj {outcome['obj_id']}, images "
-                       f"{outcome['im_ids']}) failed: {outcome['error']}")
-            (bar.write(message, file=sys.stderr) if bar is not None else log(message))
+            say(f"{where} failed: {outcome['error']}")
+        elif not outcome["estimates"]:
+            say(f"{where}: no view had an initial pose; no estimate written")
+        for note in outcome.get("notes", ()):
+            if note not in said:                          # each distinct note of the workers once
+                said.add(note)
+                say(note)
         if bar is not None:
             bar.update(1)
 
