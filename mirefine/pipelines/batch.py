@@ -183,7 +183,8 @@ def run_batch(plan: BatchPlan, job: BatchJob, workers: int = 0, address: str | N
     check_kept(plan.units, done)
     outcomes = {i: kept_outcome(r) for i, r in done.items()}
     todo = [u for u in plan.units if u.index not in done]
-    for outcome in refine_units(todo, job, workers, address, cpus_per_worker, log):
+    running = refine_units(todo, job, workers, address, cpus_per_worker, log) if todo else ()   # all kept: no Ray
+    for outcome in running:
         unit = plan.units[outcome["index"]]
         if outcome["error"] is None and shards is not None:
             shards.write(unit.index, unit.scene_id, unit.obj_id, list(unit.im_ids),

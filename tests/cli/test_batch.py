@@ -261,3 +261,26 @@ def test_im_ids_apply_to_every_scene_that_has_them(two_scenes, tmp_path, capsys)
     assert "scene 5: note: 2 of the --im-ids are not in this scene: [4, 5]" in capsys.readouterr().err
     assert sorted((e.scene_id, e.im_id) for e in read_results(out / "results.csv")) == \
         [(3, 1), (3, 2), (3, 4), (3, 5), (5, 1), (5, 2)]
+
+
+def test_a_run_stopped_after_its_last_group_merges_without_starting_ray(two_scenes, tmp_path, capsys, monkeypatch):
+    import mirefine.data.results as results
+
+    models_dir, scenes, refined = two_scenes
+    out = tmp_path / "batch"
+    real = results.write_results
+
+    def crash(*args, **kwargs):
+        raise RuntimeError("the machine went down before the merge")
+
+    monkeypatch.setattr(results, "write_results", crash)
+    with pytest.raises(RuntimeError, match="before the merge"):
+        main(_batch(models_dir, scenes, out))
+    assert len(list((out / "parts").glob("group_*.json"))) == 6 and not (out / "results.csv").exists()
+    monkeypatch.setattr(results, "write_results", real)
+    before = _ray_processes()
+    assert main(_batch(models_dir, scenes, out, "--workers", "2")) == 0
+    assert {p: c for p, c in _ray_processes().items() if p not in before} == {}
+    captured = capsys.readouterr()
+    assert "resuming: 6 finished group(s)" in captured.err and "6 group(s): 0 refined, 6 resumed" in captured.out
+    _assert_same_poses(read_results(out / "results.csv"), read_results(refined[0]) + read_results(refined[1]))
