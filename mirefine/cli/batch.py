@@ -136,7 +136,7 @@ def cmd_batch(args) -> int:
 
     t0 = time.perf_counter()
     try:
-        result = run_batch(plan, job, workers=args.workers or 0, address=args.address,
+        result = run_batch(plan, job, workers=args.workers, address=args.address,
                            cpus_per_worker=args.cpus_per_worker, shards=shards, done=done, on_outcome=on_outcome,
                            log=log)
     except KeyboardInterrupt:

@@ -173,7 +173,7 @@ class BatchResult:
         return [o for o in self.outcomes if o["error"] is not None]
 
 
-def run_batch(plan: BatchPlan, job: BatchJob, workers: int = 0, address: str | None = None,
+def run_batch(plan: BatchPlan, job: BatchJob, workers: int | None = 0, address: str | None = None,
               cpus_per_worker: int | None = None, shards=None, done: dict | None = None,
               on_outcome: Callable[[dict], None] | None = None, log=print) -> BatchResult:
     """Refine every unit of ``plan`` not in ``done`` (the groups an interrupted run kept, taken as

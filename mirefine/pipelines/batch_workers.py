@@ -254,7 +254,7 @@ def _on_ray(units, job, workers, address, cpus_per_worker, log) -> Iterator[dict
     else:
         ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING, configure_logging=True)
         cpw = int(cpus_per_worker) if cpus_per_worker else 1
-        if workers is None:
+        if not workers:
             workers = max(1, int(ray.cluster_resources().get("CPU", 1) // cpw))
         log(f"Ray cluster at {address}: {workers} worker(s) of {cpw} CPU(s)")
     actors = []

@@ -284,3 +284,34 @@ def test_a_run_stopped_after_its_last_group_merges_without_starting_ray(two_scen
     captured = capsys.readouterr()
     assert "resuming: 6 finished group(s)" in captured.err and "6 group(s): 0 refined, 6 resumed" in captured.out
     _assert_same_poses(read_results(out / "results.csv"), read_results(refined[0]) + read_results(refined[1]))
+
+
+def test_batch_joins_a_running_ray_cluster_with_address(two_scenes, tmp_path, capsys):
+    """One node started as `ray start --head` would be on a cluster's head; --address without
+    --workers: one actor per --cpus-per-worker of the cluster's CPUs."""
+    pytest.importorskip("ray")
+    import socket
+
+    models_dir, scenes, refined = two_scenes
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    ray_bin = Path(sys.executable).parent / "ray"
+    before = _ray_processes()
+    import tempfile
+
+    short = tempfile.mkdtemp(prefix="rt", dir="/tmp")        # Ray's socket paths must stay under 108 characters
+    env = {**os.environ, "RAY_TMPDIR": short}
+    subprocess.run([str(ray_bin), "start", "--head", "--port", str(port), "--num-cpus", "2",
+                    "--node-ip-address", "127.0.0.1", "--include-dashboard", "false", "--disable-usage-stats"],
+                   check=True, capture_output=True, timeout=120, env=env)
+    try:
+        out = tmp_path / "batch"
+        assert main(_batch(models_dir, scenes, out, "--address", f"127.0.0.1:{port}", "--cpus-per-worker", "1")) == 0
+        assert f"Ray cluster at 127.0.0.1:{port}: 2 worker(s) of 1 CPU(s)" in capsys.readouterr().err
+        _assert_same_poses(read_results(out / "results.csv"), read_results(refined[0]) + read_results(refined[1]))
+        assert len(json.loads((out / "results.json").read_text())["workers"]) == 2
+    finally:
+        subprocess.run([str(ray_bin), "stop", "--force"], capture_output=True, timeout=120, env=env)
+        _stop_new_ray_processes(before)
+        shutil.rmtree(short, ignore_errors=True)
