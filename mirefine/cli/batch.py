@@ -8,7 +8,6 @@ runs, ``parts/``: one file per finished group, which a rerun of the same command
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -16,9 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
-from mirefine.cli.options import MODELS_HELP, CheckpointPaths, positive_int
+from mirefine.cli.options import (
+    MODELS_HELP,
+    CheckpointPaths,
+    non_negative_int,
+    positive_int,
+)
 from mirefine.cli.refine import (
     add_refine_options,
+    check_checkpoint_use,
     check_loss_inputs,
     checkpoint_settings,
     config_record,
@@ -77,9 +82,7 @@ def cmd_batch(args) -> int:
     if args.masks is not None and not Path(args.masks).is_dir():
         raise MirefineError(f"--masks {args.masks}: no such folder (expected DIR/{{scene_id:06d}}/{{im_id:06d}}_"
                             "{obj_id:06d}.png)")
-    if args.checkpoint is not None and not args.group_detect:
-        raise MirefineError("--checkpoint is used only by --group-detect (the multi-view detection); add "
-                            "--group-detect or leave --checkpoint out")
+    check_checkpoint_use(args)
     if args.workers == 0 and args.address is not None:
         raise MirefineError("--address joins a Ray cluster; --workers 0 runs in this process: leave one out")
     on_ray = bool(args.workers) or args.address is not None
@@ -175,17 +178,6 @@ def cmd_batch(args) -> int:
               file=sys.stderr)
         return 1
     return 0
-
-
-def non_negative_int(text: str) -> int:
-    """An argparse type: an integer >= 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
-    return value
 
 
 def add_batch(sub) -> None:

@@ -165,6 +165,13 @@ def check_loss_inputs(args, config: RefineConfig) -> None:
         raise MirefineError("--group-detect votes on the network's predictions; --loss image has none: leave one out")
 
 
+def check_checkpoint_use(args) -> None:
+    """``refine``'s and ``batch``'s ``--checkpoint`` serves only ``--group-detect``."""
+    if args.checkpoint is not None and not args.group_detect:
+        raise MirefineError("--checkpoint is used only by --group-detect (the multi-view detection); add "
+                            "--group-detect or leave --checkpoint out")
+
+
 def cmd_refine(args) -> int:
     from mirefine.core.errors import Interrupted
     from mirefine.core.io import atomic_path
@@ -184,9 +191,8 @@ def cmd_refine(args) -> int:
         raise MirefineError(f"--masks {args.masks}: no such folder (expected DIR/{{im_id:06d}}_{{obj_id:06d}}.png)")
     log = (lambda m: print(m, file=sys.stderr))
     init = None if args.init == "pnp" else starting_poses(args.init, models, scene, args.obj_id, what="--init", log=log)
-    if args.command == "refine" and args.checkpoint is not None and not args.group_detect:
-        raise MirefineError("--checkpoint is used only by --group-detect (the multi-view detection); add "
-                            "--group-detect or leave --checkpoint out")
+    if args.command == "refine":                  # pipeline's --checkpoint also predicts
+        check_checkpoint_use(args)
     if not args.quiet:
         print(f"loss: {config.loss}", file=sys.stderr)
     run = args.run_flags.build(args)

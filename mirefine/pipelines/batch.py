@@ -4,8 +4,8 @@ The work unit is one view group of one object in one scene (:class:`GroupUnit`).
 plans every unit exactly as ``mirefine refine`` plans its groups (:func:`plan_batch`: the same
 frames, grouping, seed and relative-pose noise stream per scene and object), so a batch and
 per-scene ``refine`` runs give the same groups and the same poses. Workers refine units
-(:class:`mirefine.pipelines.batch_workers.GroupEngine`, which keeps per object its refiner, i.e. its Mitsuba scene and compiled
-kernels, warm across units) and return the results to the driver, which keeps each finished
+(:class:`mirefine.pipelines.batch_workers.GroupEngine`, which keeps per object its refiner,
+i.e. its Mitsuba scene and compiled kernels, warm across units) and return the results to the driver, which keeps each finished
 group as it arrives (:class:`mirefine.data.group_shards.GroupShards`) and merges them at the end.
 
 Where the workers run: :mod:`mirefine.pipelines.batch_workers`.
@@ -28,7 +28,12 @@ from mirefine.core.errors import (
 from mirefine.data.bop import BopModels, BopScene
 from mirefine.data.group_shards import estimate_of
 from mirefine.data.results import PoseEstimate, read_results
-from mirefine.pipelines.batch_workers import BatchJob, GroupUnit, refine_units
+from mirefine.pipelines.batch_workers import (
+    BatchJob,
+    GroupUnit,
+    new_outcome,
+    refine_units,
+)
 
 
 # ------------------------------------------------------------------------------ the plan
@@ -141,10 +146,8 @@ def per_image_times(estimates: list[PoseEstimate]) -> list[PoseEstimate]:
 
 def kept_outcome(record: dict) -> dict:
     """A finished group kept by an interrupted run, as an outcome."""
-    return {"index": int(record["index"]), "scene_id": record["scene_id"], "obj_id": record["obj_id"],
-            "im_ids": list(record["im_ids"]), "estimates": record["estimates"], "report": record["report"],
-            "error": None, "traceback": None, "notes": [], "seconds": None, "worker": None, "rss_mb": None,
-            "peak_rss_mb": None, "kernels_new": None, "resumed": True}
+    return new_outcome(record["index"], record["scene_id"], record["obj_id"], record["im_ids"],
+                       estimates=record["estimates"], report=record["report"], resumed=True)
 
 
 def check_kept(units: list, done: dict) -> None:

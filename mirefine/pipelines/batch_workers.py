@@ -84,8 +84,8 @@ class GroupUnit:
 
     def matches(self, record: dict) -> bool:
         """Whether a kept finished group (``GroupShards.open``) is this unit's."""
-        return (int(record.get("scene_id", -1)), int(record.get("obj_id", -1)), [int(i) for i in record.get("im_ids", [])]) \
-            == (self.scene_id, self.obj_id, list(self.im_ids))
+        kept = (int(record.get("scene_id", -1)), int(record.get("obj_id", -1)), [int(i) for i in record.get("im_ids", [])])
+        return kept == (self.scene_id, self.obj_id, list(self.im_ids))
 
 
 # ------------------------------------------------------------------------------ the worker
@@ -105,7 +105,7 @@ class GroupEngine:
     def __init__(self, job: BatchJob):
         self.job = job
         self.models = BopModels(job.models)
-        self._scenes, self._objects, self._refiners, self._nets, self._detectors = {}, {}, {}, {}, {}
+        self._scenes, self._refiners, self._nets, self._detectors = {}, {}, {}, {}
         if job.measure_kernels:
             import drjit as dr
 
@@ -118,15 +118,11 @@ class GroupEngine:
         return self._scenes[path]
 
     def _refiner(self, obj_id: int):
-        from mirefine.models.symmetry import symmetries_for
-        from mirefine.refine.refiner import MultiViewRefiner
+        from mirefine.pipelines.refine_scene import object_refiner
 
         if obj_id not in self._refiners:
-            info, model = self.models.info_of(obj_id), self.models.load(obj_id)
-            self._objects[obj_id] = model
-            self._refiners[obj_id] = MultiViewRefiner(model, self.job.config,
-                                                      symmetries=symmetries_for(info, self.job.config.symmetry_steps))
-        return self._refiners[obj_id], self._objects[obj_id]
+            self._refiners[obj_id] = object_refiner(self.models, obj_id, self.job.config)
+        return self._refiners[obj_id]
 
     def _detector(self, scene: BopScene, obj_id: int):
         if not self.job.group_detect:
@@ -152,8 +148,7 @@ class GroupEngine:
         from mirefine.pipelines.refine_scene import ScenePlan, refine_group
 
         t0, notes = time.perf_counter(), []
-        out = {"index": unit.index, "scene_id": unit.scene_id, "obj_id": unit.obj_id, "im_ids": list(unit.im_ids),
-               "estimates": [], "report": None, "error": None, "traceback": None, "notes": notes}
+        out = new_outcome(unit.index, unit.scene_id, unit.obj_id, unit.im_ids, notes=notes)
         try:
             scene = self._scene(unit.scene)
             refiner, model = self._refiner(unit.obj_id)
@@ -224,10 +219,13 @@ def worker_layout(workers: int, cpus_per_worker: int | None = None, cores: int |
     return cpw, max(cores, cpw * workers)
 
 
-def _failed_outcome(unit: GroupUnit, error: str) -> dict:
-    return {"index": unit.index, "scene_id": unit.scene_id, "obj_id": unit.obj_id, "im_ids": list(unit.im_ids),
-            "estimates": [], "report": None, "error": error, "traceback": None, "notes": [], "seconds": None,
-            "worker": None, "rss_mb": None, "peak_rss_mb": None, "kernels_new": None}
+def new_outcome(index: int, scene_id: int, obj_id: int, im_ids, **fields) -> dict:
+    """A unit's outcome (:meth:`GroupEngine.refine` lists its keys), empty but for ``fields``."""
+    out = {"index": int(index), "scene_id": int(scene_id), "obj_id": int(obj_id), "im_ids": [int(i) for i in im_ids],
+           "estimates": [], "report": None, "error": None, "traceback": None, "notes": [], "seconds": None,
+           "worker": None, "rss_mb": None, "peak_rss_mb": None, "kernels_new": None}
+    out.update(fields)
+    return out
 
 
 def _in_process(units, job) -> Iterator[dict]:
@@ -244,19 +242,16 @@ def _on_ray(units, job, workers, address, cpus_per_worker, log) -> Iterator[dict
 
     units = list(units)
     own = not ray.is_initialized()             # a caller's own Ray session is used as it is, and left running
-    if not own:
-        cpw = int(cpus_per_worker) if cpus_per_worker else 1
-        workers = workers or max(1, int(ray.cluster_resources().get("CPU", 1) // cpw))
-    elif address is None:
+    if own and address is None:                # a local instance of our own
         cpw, offered = worker_layout(workers, cpus_per_worker)
         ray.init(num_cpus=offered, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False,
                  logging_level=logging.WARNING, configure_logging=True)
-    else:
-        ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING, configure_logging=True)
-        cpw = int(cpus_per_worker) if cpus_per_worker else 1
-        if not workers:
-            workers = max(1, int(ray.cluster_resources().get("CPU", 1) // cpw))
-        log(f"Ray cluster at {address}: {workers} worker(s) of {cpw} CPU(s)")
+    else:                                      # a cluster, or the caller's session: sized by its CPUs
+        if own:
+            ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING, configure_logging=True)
+        cpw = int(cpus_per_worker or 1)
+        workers = workers or max(1, int(ray.cluster_resources().get("CPU", 1) // cpw))
+        log(f"Ray cluster at {address or 'the running session'}: {workers} worker(s) of {cpw} CPU(s)")
     actors = []
     try:
         actor = ray.remote(num_cpus=cpw, max_restarts=-1, max_task_retries=0)(RayGroupWorker)
@@ -273,7 +268,8 @@ def _on_ray(units, job, workers, address, cpus_per_worker, log) -> Iterator[dict
                 outcome = ray.get(ready[0])
             except (RayActorError, RayTaskError) as exc:    # the worker died (Ray restarts it) or Ray failed the task
                 first = str(exc).splitlines()[0] if str(exc) else ""
-                outcome = _failed_outcome(unit, f"{type(exc).__name__}: {first}")
+                outcome = new_outcome(unit.index, unit.scene_id, unit.obj_id, unit.im_ids,
+                                      error=f"{type(exc).__name__}: {first}")
             yield outcome
     finally:
         if own:

@@ -318,6 +318,13 @@ def refine_group(refiner: MultiViewRefiner, scene: BopScene, plan: ScenePlan, id
     return (estimates_of(scene, plan.obj_id, ids, res, report) if res.ok else []), report
 
 
+def object_refiner(models: BopModels, obj_id: int, config: RefineConfig) -> tuple[MultiViewRefiner, object]:
+    """``(refiner, model)`` for ``obj_id``: its mesh, and a refiner with its symmetries (models_info)."""
+    model = models.load(obj_id)
+    symmetries = symmetries_for(models.info_of(obj_id), config.symmetry_steps)
+    return MultiViewRefiner(model, config, symmetries=symmetries), model
+
+
 def refine_scene(models: BopModels, scene: BopScene, obj_id: int, run: SceneRunConfig = SceneRunConfig(),
                  config: RefineConfig = RefineConfig(), pred_dir=None, init_poses: dict | None = None, im_ids=None,
                  refiner: MultiViewRefiner | None = None, group_detector=None, progress: bool = False,
@@ -346,9 +353,7 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, run: SceneRunC
     Returns ``(estimates, reports)``: a :class:`PoseEstimate` per image of every group that got
     a pose, and a :class:`GroupReport` per group.
     """
-    info = models.info_of(obj_id)
-    model = models.load(obj_id)
-    refiner = refiner or MultiViewRefiner(model, config, symmetries=symmetries_for(info, config.symmetry_steps))
+    refiner, model = object_refiner(models, obj_id, config) if refiner is None else (refiner, models.load(obj_id))
     image_loss = refiner.config.loss == "image"
     if image_loss and not init_poses:
         raise InputError("the image loss needs starting poses (init_poses; on the command line --init START.csv, a BOP "
