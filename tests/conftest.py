@@ -25,6 +25,15 @@ def lmo_dir() -> Path:
 
 
 @pytest.fixture(scope="session")
+def distractors_dir() -> Path:
+    """The shared LM distractor objects' models folder (scanned objects that are never targets)."""
+    path = LMO.parent / "lm_distractors" / "models"
+    if not (path / "models_info.json").is_file():
+        pytest.skip(f"shared LM distractor models not found at {path}")
+    return path
+
+
+@pytest.fixture(scope="session")
 def lmo_models_info(lmo_dir) -> dict:
     return json.loads((lmo_dir / "models" / "models_info.json").read_text())
 

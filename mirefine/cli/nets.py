@@ -27,7 +27,7 @@ def cmd_synth(args) -> int:
     config = args.synth_flags.build(args)
     try:
         synthesize(BopModels(args.models), args.obj_id, args.count, args.output, config, seed=args.seed,
-                   progress=not args.quiet, backgrounds=args.backgrounds)
+                   progress=not args.quiet, backgrounds=args.backgrounds, distractor_models=args.distractor_models)
     except KeyboardInterrupt:
         shards = len(list(Path(args.output).glob("shard_*.npz")))
         raise Interrupted(f"interrupted: {shards} finished shard(s) are in {args.output}; run the same command "
@@ -155,6 +155,15 @@ def add_synth(sub) -> None:
     flags.add(p, "auto_exposure", FLAGS["auto_exposure"], type=float, nargs=2, metavar=("LOW", "HIGH"))
     for name in ("table_uv_scale", "marker_board", "clutter_spread", "on_top"):
         flags.add(p, name, FLAGS[name], type=float)
+    p.add_argument("--distractor-models", type=Path, default=None,
+                   help="BOP models folder of scanned objects that stand in the scenes but are never targets "
+                        "(their pixels are background), e.g. ../shared/data/lm_distractors/models")
+    flags.add(p, "real_distractors", FLAGS["real_distractors"], type=positive_int,
+              help="how many of the --distractor-models objects stand in each layout, a random subset (none: all of them)")
+    flags.add(p, "distractor_faces", FLAGS["distractor_faces"], type=positive_int)
+    flags.add(p, "centre_piece", FLAGS["centre_piece"], type=int,
+              help="obj_id of the --distractor-models folder that stands touching the target in every layout "
+                   "(LM-O: 2, the benchvise in the middle of every frame)")
     p.add_argument("--seed", type=int, default=default_of(synthesize, "seed"), help=SEED_HELP)
     add_quiet(p)
     p.set_defaults(func=cmd_synth)

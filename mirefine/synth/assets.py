@@ -83,16 +83,29 @@ def colored_mesh(path, name: str, to_world: np.ndarray, smooth_shading: int = 0)
     ``smooth_shading`` > 0 smooths the shading normals and the colours over the mesh by that many
     Laplacian passes (:func:`laplacian_smooth`); the vertex positions are never changed.
     """
-    import mitsuba as mi
     import trimesh
 
     if Path(path).suffix.lower() == ".ply":
         check_ply(path)
     tm = trimesh.load(str(path), process=False, force="mesh")
-    v = np.asarray(tm.vertices, dtype=np.float64) @ to_world[:3, :3].T + to_world[:3, 3]
-    f = np.asarray(tm.faces)
     colors = getattr(tm.visual, "vertex_colors", None)
-    rgb = np.full((len(v), 3), 0.5) if colors is None or len(colors) != len(v) else np.asarray(colors)[:, :3] / 255.0
+    rgb = None if colors is None or len(colors) != len(tm.vertices) else np.asarray(colors)[:, :3] / 255.0
+    return colored_mesh_from_arrays(name, tm.vertices, tm.faces, rgb, to_world, smooth_shading, tm)
+
+
+def colored_mesh_from_arrays(name: str, vertices, faces, rgb, to_world: np.ndarray, smooth_shading: int = 0,
+                             tm=None):
+    """A ``mi.Mesh`` of vertices, faces and per-vertex sRGB colours in [0, 1] (None: grey), as
+    :func:`colored_mesh` builds it (e.g. from a decimated :class:`mirefine.models.ObjectModel`);
+    ``tm``: the same mesh as a trimesh, when the caller has one (its edges and normals)."""
+    import mitsuba as mi
+    import trimesh
+
+    if tm is None:
+        tm = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces), process=False)
+    v = np.asarray(vertices, dtype=np.float64) @ to_world[:3, :3].T + to_world[:3, 3]
+    f = np.asarray(faces)
+    rgb = np.full((len(v), 3), 0.5) if rgb is None else np.asarray(rgb, dtype=np.float64)
     mesh = mi.Mesh(name, vertex_count=len(v), face_count=len(f), has_vertex_normals=True, has_vertex_texcoords=False)
     params = mi.traverse(mesh)
     params["vertex_positions"] = mi.Float(v.astype(np.float32).reshape(-1))

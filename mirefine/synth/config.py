@@ -49,6 +49,14 @@ class SynthConfig:
             neighbour is a random one of the clutter models no larger than the target (the
             smallest when none is), placed upright at a random yaw, its centre within a quarter of
             the target's footprint of the target's axis. 0 keeps every neighbour on the table.
+        real_distractors: with a folder of scanned distractor objects (``--distractor-models``,
+            objects of the test photographs that are never targets): how many of them stand in
+            each layout, a random subset (None: all of them); their pixels are background.
+        distractor_faces: the faces each distractor scan is decimated to for the path tracer
+            (None: the full scans).
+        centre_piece: the obj_id of the distractor folder that stands touching the target in
+            every layout, as the benchvise (2) stands in the middle of every LM-O frame (None: the
+            distractors stand around the target like the clutter).
     """
 
     size: int = 128
@@ -73,6 +81,9 @@ class SynthConfig:
     marker_board: float = 0.0
     clutter_spread: float = 1.0
     on_top: float = 0.0
+    real_distractors: int | None = None
+    distractor_faces: int | None = 4000
+    centre_piece: int | None = None
 
     def __post_init__(self):
         def fail(name, problem):
@@ -100,9 +111,17 @@ class SynthConfig:
             fail("clutter_spread", f"must be non-negative and finite, got {self.clutter_spread!r}")
         if not 0.0 <= self.on_top <= 1.0:
             fail("on_top", f"must be a share in [0, 1], got {self.on_top!r}")
+        if self.real_distractors is not None and (int(self.real_distractors) != self.real_distractors
+                                                  or self.real_distractors < 1):
+            fail("real_distractors", f"must be None (all) or a positive integer, got {self.real_distractors!r}")
+        if self.distractor_faces is not None and (int(self.distractor_faces) != self.distractor_faces
+                                                  or self.distractor_faces < 4):
+            fail("distractor_faces", f"must be None (full scans) or an integer >= 4, got {self.distractor_faces!r}")
+        if self.centre_piece is not None and int(self.centre_piece) != self.centre_piece:
+            fail("centre_piece", f"must be None or an obj_id, got {self.centre_piece!r}")
 
 
 #: The command-line spelling of SynthConfig's fields, for its error messages (``mirefine synth``).
 FLAGS = {name: "--" + name.replace("_", "-") for name in (
     "size", "spp", "shard_size", "smooth_shading", "auto_exposure", "clutter", "distractors", "table_uv_scale",
-    "marker_board", "clutter_spread", "on_top")}
+    "marker_board", "clutter_spread", "on_top", "real_distractors", "distractor_faces", "centre_piece")}

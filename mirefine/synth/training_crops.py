@@ -3,7 +3,8 @@ NOCS, visible mask and pose.
 
 One Mitsuba scene per run, built once (:mod:`mirefine.synth.assets`): the vertex-coloured BOP model
 of the target resting on a table, other models of the dataset as clutter and occluders around it,
-distractor boxes, a constant environment light and a point light. The table top and the boxes
+distractor boxes, optionally real scanned distractor objects that are never targets
+(:mod:`mirefine.synth.scans`), a constant environment light and a point light. The table top and the boxes
 wear real photographs from a background bank (:mod:`mirefine.synth.backgrounds`; procedural
 textures when no bank is given). Per image only cheap parameters change: the camera (a tabletop
 prior: random azimuth, elevation and distance, looking at the object with some jitter), the
@@ -36,22 +37,27 @@ from mirefine.synth.assets import (
     _yaw,
     box_mesh,
     colored_mesh,
+    colored_mesh_from_arrays,
     marker_board_texture,
 )
 from mirefine.synth.config import SynthConfig
+from mirefine.synth.scans import ScanDistractors, parked, place_touching
 
 
 class SynthGenerator:
     """Generates shards for one target object of a BOP models folder (see the module docstring).
 
     ``backgrounds``: an optional :class:`BackgroundBank` (or its path) whose photographs texture
-    the table and the distractor boxes.
+    the table and the distractor boxes. ``distractor_models``: an optional BOP models folder (or
+    its :class:`mirefine.data.bop.BopModels`) of scanned objects that stand in the scenes but are
+    never targets (``config.real_distractors``, ``distractor_faces`` and ``centre_piece`` say how).
     """
 
     TEXTURE = 256          # table texture side (px)
     BOX_TEXTURE = 128      # distractor box texture side (px)
 
-    def __init__(self, models, obj_id: int, config: SynthConfig = SynthConfig(), seed: int = 0, backgrounds=None):
+    def __init__(self, models, obj_id: int, config: SynthConfig = SynthConfig(), seed: int = 0, backgrounds=None,
+                 distractor_models=None):
         from mirefine.render import MitsubaRenderer, use_variant
         from mirefine.synth.backgrounds import BackgroundBank
 
@@ -67,6 +73,9 @@ class SynthGenerator:
         others = [o for o in sorted(models.info) if o != obj_id]
         self.clutter_ids = [others[i % len(others)] for i in range(config.clutter)] if others else []
         self.clutter_models = [models.load(o) for o in self.clutter_ids]     # the meshes the path tracer sees
+        self.scans = _scan_distractors(distractor_models, config)
+        # the target's footprint in the table frame (the centre piece is placed against it)
+        self._target_xy = (self.target.vertices @ self.table_from_model[:3, :3].T + self.table_from_model[:3, 3])[:, :2]
         self.truth = MitsubaRenderer(self.target, config.size, config.size)
         self._build_scene()
 
@@ -94,22 +103,27 @@ class SynthGenerator:
              "light": {"type": "point", "position": [300.0, -200.0, 800.0], "intensity": {"type": "rgb", "value": 3e5}}}
         for k, o in enumerate(self.clutter_ids):
             d[f"clutter_{k}"] = colored_mesh(self.models.model_path(o), f"clutter_{k}", np.eye(4), cfg.smooth_shading)
+        scans = self.scans.meshes if self.scans is not None else []
+        for k, m in enumerate(scans):
+            d[f"scan_{k}"] = colored_mesh_from_arrays(f"scan_{k}", m.vertices, m.faces, m.colors, np.eye(4),
+                                                      cfg.smooth_shading)
         for k in range(cfg.distractors):
             d[f"box_{k}"] = box_mesh(f"box_{k}")
             d[f"box_{k}"].set_bsdf(mi.load_dict({"type": "diffuse", "reflectance": {
                 "type": "bitmap", "bitmap": mi.Bitmap(self._texture(rng0, self.BOX_TEXTURE))}}))
         # materials: principled BSDFs over the vertex colours (set on the meshes before loading)
-        for key in ["target"] + [f"clutter_{k}" for k in range(len(self.clutter_ids))]:
+        for key in ["target"] + [f"clutter_{k}" for k in range(len(self.clutter_ids))] + \
+                [f"scan_{k}" for k in range(len(scans))]:
             d[key].set_bsdf(mi.load_dict({"type": "principled", "roughness": 0.5, "specular": 0.5,
                                           "base_color": {"type": "mesh_attribute", "name": "vertex_color"}}))
         self.scene = mi.load_dict(d)
         self.params = mi.traverse(self.scene)
-        self._clutter_rest = [np.array(self.params[f"clutter_{k}.vertex_positions"]).reshape(-1, 3)
-                              for k in range(len(self.clutter_ids))]
-        # smoothed shading normals move with their mesh (an update of the positions alone would
-        # recompute the bumpy ones)
-        self._clutter_rest_normals = [np.array(self.params[f"clutter_{k}.vertex_normals"]).reshape(-1, 3)
-                                      for k in range(len(self.clutter_ids))] if cfg.smooth_shading else None
+        # rest vertices (and, smoothed, shading normals, which must move with their mesh: an update of
+        # the positions alone would recompute the bumpy ones) of every mesh a layout moves
+        self._rest = {key: (np.array(self.params[f"{key}.vertex_positions"]).reshape(-1, 3),
+                            np.array(self.params[f"{key}.vertex_normals"]).reshape(-1, 3) if cfg.smooth_shading else None)
+                      for key in [f"clutter_{k}" for k in range(len(self.clutter_ids))] +
+                      [f"scan_{k}" for k in range(len(scans))]}
         self._box_rest = [np.array(self.params[f"box_{k}.vertex_positions"]).reshape(-1, 3)   # the cube [-1, 1]^3
                           for k in range(cfg.distractors)]
 
@@ -152,11 +166,7 @@ class SynthGenerator:
                 P = self._place_on_top(rng, m)
             else:
                 P = self._place_around(rng, m.diameter, m.diameter, -m.bbox_min[2], m.center[:2])
-            v = self._clutter_rest[k] @ P[:3, :3].T + P[:3, 3]
-            self.params[f"clutter_{k}.vertex_positions"] = mi.Float(v.astype(np.float32).reshape(-1))
-            if self._clutter_rest_normals is not None:
-                n = self._clutter_rest_normals[k] @ P[:3, :3].T
-                self.params[f"clutter_{k}.vertex_normals"] = mi.Float(n.astype(np.float32).reshape(-1))
+            self._move(f"clutter_{k}", P)
         for k in range(cfg.distractors):
             half = 0.5 * rng.uniform(*cfg.box_size, size=3) * self.target.diameter
             P = self._place_around(rng, 2 * half.max(), 2 * np.linalg.norm(half[:2]), half[2])
@@ -168,7 +178,33 @@ class SynthGenerator:
         else:
             table = self._texture(rng, self.TEXTURE)
         self.params["table.bsdf.reflectance.data"] = mi.TensorXf(table)
+        if self.scans is not None:              # last, so the rest of a layout is as without them
+            self._place_scans(rng)
         self.params.update()
+
+    def _move(self, key: str, P: np.ndarray) -> None:
+        """Put mesh ``key`` (a clutter model or a distractor scan) at table pose ``P``."""
+        mi = self.mi
+        rest, rest_normals = self._rest[key]
+        v = rest @ P[:3, :3].T + P[:3, 3]
+        self.params[f"{key}.vertex_positions"] = mi.Float(v.astype(np.float32).reshape(-1))
+        if rest_normals is not None:
+            self.params[f"{key}.vertex_normals"] = mi.Float((rest_normals @ P[:3, :3].T).astype(np.float32).reshape(-1))
+
+    def _place_scans(self, rng) -> None:
+        """This layout's distractor scans: the centre piece touching the target (up to 5% of the
+        target's diameter, times ``clutter_spread``, apart), the other chosen ones around it like
+        the clutter, the rest parked under the table."""
+        chosen = self.scans.chosen(rng)
+        for k, m in enumerate(self.scans.meshes):
+            if k not in chosen:
+                P = parked()
+            elif self.scans.obj_ids[k] == self.scans.centre_piece:
+                gap = rng.uniform(0.0, 0.05) * self.config.clutter_spread * self.target.diameter
+                P, _ = place_touching(rng, self._target_xy, m, gap)
+            else:
+                P = self._place_around(rng, m.diameter, m.diameter, -float(m.vertices[:, 2].min()), m.center[:2])
+            self._move(f"scan_{k}", P)
 
     def _camera(self, rng):
         cfg = self.config
@@ -258,14 +294,37 @@ class SynthGenerator:
         return cfg.shard_size
 
 
+def _scan_distractors(distractor_models, config: SynthConfig):
+    """The :class:`ScanDistractors` of a models folder (path or BopModels) under ``config``, or None."""
+    if distractor_models is None:
+        if config.centre_piece is not None:
+            raise InputError(f"a centre piece (obj_id {config.centre_piece}) needs a distractor models folder "
+                             "(--distractor-models)")
+        return None
+    if isinstance(distractor_models, ScanDistractors):
+        return distractor_models
+    from mirefine.data.bop import BopModels
+
+    if not isinstance(distractor_models, BopModels):
+        distractor_models = BopModels(distractor_models)
+    return ScanDistractors(distractor_models, config.distractor_faces, config.real_distractors, config.centre_piece)
+
+
 def synthesize(models, obj_id: int, count: int, out_dir, config: SynthConfig = SynthConfig(), seed: int = 0,
-               progress: bool = False, log=print, backgrounds=None) -> dict:
-    """Generate ``count`` crops (rounded up to whole shards) into ``out_dir``; resumable."""
+               progress: bool = False, log=print, backgrounds=None, distractor_models=None) -> dict:
+    """Generate ``count`` crops (rounded up to whole shards) into ``out_dir``; resumable.
+
+    ``distractor_models``: a BOP models folder of objects that stand in the scenes but are never
+    targets (see :class:`SynthGenerator`); not the targets' own folder."""
     out_dir = Path(out_dir)
     if int(count) != count or count < 1:
         raise InputError(f"count must be a positive integer, got {count!r}")
     models.info_of(obj_id)
-    inputs = [models.path, backgrounds]
+    scans = _scan_distractors(distractor_models, config)
+    if scans is not None and scans.models.path.resolve() == models.path.resolve():
+        raise InputError(f"--distractor-models {scans.models.path} is the targets' own models folder: distractors "
+                         "are objects that are never targets (e.g. ../shared/data/lm_distractors/models)")
+    inputs = [models.path, backgrounds] + ([scans.models.path] if scans is not None else [])
     check_output_dir(out_dir, "synth output folder", inputs)
     bank = None
     if backgrounds is not None:
@@ -274,7 +333,8 @@ def synthesize(models, obj_id: int, count: int, out_dir, config: SynthConfig = S
         bank = BackgroundBank.load(backgrounds)
     make_dir(out_dir, "synth output folder", inputs)
     manifest = {"obj_id": obj_id, "seed": seed, "config": asdict(config), "models": str(models.path),
-                "backgrounds": None if bank is None else {"path": str(bank.path), "patches": len(bank)}}
+                "backgrounds": None if bank is None else {"path": str(bank.path), "patches": len(bank)},
+                "distractor_models": None if scans is None else scans.describe()}
     mpath = out_dir / "synth.json"
     if mpath.is_file():
         old = read_json(mpath, "synth.json")
@@ -283,10 +343,12 @@ def synthesize(models, obj_id: int, count: int, out_dir, config: SynthConfig = S
             old["config"] = {**json.loads(json.dumps(asdict(SynthConfig()))), **old["config"]}
         old_bg = (old.get("backgrounds") or {}).get("patches")
         new_bg = (fresh["backgrounds"] or {}).get("patches")
-        if any(old.get(k) != fresh[k] for k in ("obj_id", "seed", "config")) or old_bg != new_bg:
-            raise InputError(f"{mpath}: this folder holds data made with other settings (obj_id, seed, config or "
-                             "backgrounds); "
-                             "use another output folder")
+        old_scans = (old.get("distractor_models") or {}).get("obj_ids")
+        new_scans = (fresh["distractor_models"] or {}).get("obj_ids")
+        if any(old.get(k) != fresh[k] for k in ("obj_id", "seed", "config")) or old_bg != new_bg \
+                or old_scans != new_scans:
+            raise InputError(f"{mpath}: this folder holds data made with other settings (obj_id, seed, config, "
+                             "backgrounds or distractor models); use another output folder")
     shards = -(-int(count) // config.shard_size)
     todo = [i for i in range(shards) if not _complete(out_dir / f"shard_{i:05d}.npz", config.shard_size)]
     with atomic_path(mpath) as tmp:
@@ -295,7 +357,7 @@ def synthesize(models, obj_id: int, count: int, out_dir, config: SynthConfig = S
         log(f"all {shards} shards already in {out_dir}")
         return {"shards": shards, "written": 0, "seconds": 0.0}
     t0 = time.perf_counter()
-    gen = SynthGenerator(models, obj_id, config, seed, backgrounds=bank)
+    gen = SynthGenerator(models, obj_id, config, seed, backgrounds=bank, distractor_models=scans)
     iterator = todo
     if progress:
         from tqdm import tqdm

@@ -2,6 +2,8 @@
 ensemble of checkpoints, the prediction options."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -68,6 +70,20 @@ def test_synth_cli_errors(lmo_dir, tmp_path, capsys):
     assert main(["synth", "--models", str(lmo_dir / "models"), "--obj-id", "3", "--count", "2", "-o",
                  str(tmp_path / "s"), "--quiet"]) == 2
     assert "unknown obj_id 3" in capsys.readouterr().err
+
+
+def test_synth_cli_with_scanned_distractors(lmo_dir, distractors_dir, tmp_path, capsys):
+    out = tmp_path / "s"
+    base = ["synth", "--models", str(lmo_dir / "models"), "--obj-id", "1", "--count", "1", "--size", "16", "--spp", "1",
+            "--shard-size", "1", "--clutter", "0", "--distractor-faces", "100", "-o", str(out), "--quiet"]
+    assert main(base + ["--distractor-models", str(distractors_dir), "--centre-piece", "2",
+                        "--real-distractors", "2"]) == 0
+    manifest = json.loads((out / "synth.json").read_text())
+    assert manifest["distractor_models"] == {"path": str(distractors_dir), "obj_ids": [2, 4, 7, 13, 14, 15]}
+    assert manifest["config"]["centre_piece"] == 2 and manifest["config"]["real_distractors"] == 2
+    assert main(base[:-3] + ["--centre-piece", "3", "--distractor-models", str(distractors_dir), "-o",
+                             str(tmp_path / "t"), "--quiet"]) == 2
+    assert "centre piece obj_id 3 is not in the distractor models folder" in capsys.readouterr().err
 
 
 def test_train_cli_bad_input(tmp_path, capsys):

@@ -1,5 +1,7 @@
 """mirefine.synth.training_crops: path-traced crops consistent with the renderer, occlusion cuts,
-shading, exposure, clutter, resumable shards."""
+shading, exposure, clutter, scanned distractors, resumable shards."""
+import json
+
 import numpy as np
 import pytest
 
@@ -17,7 +19,7 @@ SMALL = SynthConfig(size=64, spp=4, shard_size=2, clutter=1, relayout_every=1)
 def _moved_affine(gen, k):
     """``(moved, A)`` of clutter model ``k``: its current vertices and the affine map from its rest
     vertices to them (moved = [rest 1] A)."""
-    rest = gen._clutter_rest[k]
+    rest = gen._rest[f"clutter_{k}"][0]
     moved = np.array(gen.params[f"clutter_{k}.vertex_positions"]).reshape(-1, 3)
     A, *_ = np.linalg.lstsq(np.c_[rest, np.ones(len(rest))], moved, rcond=None)
     return moved, A
@@ -141,7 +143,7 @@ def test_smoothed_clutter_normals_move_with_the_clutter(lmo_dir):
     from mirefine.synth.training_crops import SynthGenerator
 
     gen = SynthGenerator(BopModels(lmo_dir / "models"), 1, SynthConfig(size=32, spp=1, clutter=1, smooth_shading=3))
-    rest_v, rest_n = gen._clutter_rest[0], gen._clutter_rest_normals[0]
+    rest_v, rest_n = gen._rest["clutter_0"]
     gen._relayout(np.random.default_rng(4))
     v = np.array(gen.params["clutter_0.vertex_positions"]).reshape(-1, 3)
     n = np.array(gen.params["clutter_0.vertex_normals"]).reshape(-1, 3)
@@ -242,3 +244,100 @@ def test_on_top_rests_a_neighbour_on_the_target_and_occludes_it(lmo_dir):
     for _ in range(3):
         flat._relayout(rng)
         assert all(abs(_moved_affine(flat, k)[0][:, 2].min()) < 1e-3 for k in range(2))
+
+
+def test_place_touching_puts_the_footprints_gap_apart():
+    """Pushed in along the returned direction, the neighbour's footprint stops ``gap`` short of
+    the target's: no pair of points within the band across the direction is closer along it than
+    ``gap``, one pair is exactly ``gap`` apart; whatever the yaw, the neighbour rests on the table."""
+    from types import SimpleNamespace
+
+    from mirefine.synth.scans import place_touching
+
+    rng = np.random.default_rng(0)
+    target_xy = rng.normal(size=(400, 2)) * [40.0, 20.0]
+    verts = rng.normal(size=(300, 3)) * [60.0, 30.0, 25.0] + [5.0, -3.0, 0.0]
+    model = SimpleNamespace(vertices=verts)
+    for gap in (0.0, 3.5):
+        for _ in range(5):
+            P, u = place_touching(rng, target_xy, model, gap, band=3.0)
+            moved = verts @ P[:3, :3].T + P[:3, 3]
+            across = np.array([-u[1], u[0]])
+            pairs = np.abs((moved[:, :2] @ across)[:, None] - (target_xy @ across)[None]) < 3.0
+            along = (moved[:, :2] @ u)[:, None] - (target_xy @ u)[None]
+            assert pairs.any() and abs(along[pairs].min() - gap) < 1e-9
+            assert abs(moved[:, 2].min()) < 1e-9 and np.allclose(P[:3, 2], [0, 0, 1])
+
+
+def test_scan_distractors_stand_beside_the_target_and_are_background(lmo_dir, distractors_dir):
+    """With the LM distractor scans: every layout stands ``real_distractors`` of them on the table
+    (the centre piece always, touching the target's footprint), parks the rest under it, and the
+    pixels where a scan is the first surface seen are never in the target's mask, while the mask
+    keeps every target pixel nothing is in front of."""
+    import copy
+
+    from mirefine.core.geometry import invert_rigid
+    from mirefine.synth.scans import PARKED_DEPTH, parked
+    from mirefine.synth.training_crops import SynthGenerator
+
+    cfg = SynthConfig(size=64, spp=2, clutter=0, real_distractors=3, centre_piece=2, distractor_faces=400,
+                      fill=(0.4, 0.5), elevation_deg=(20.0, 40.0))
+    gen = SynthGenerator(BopModels(lmo_dir / "models"), 1, cfg, distractor_models=distractors_dir)
+    assert gen.scans.obj_ids == [2, 4, 7, 13, 14, 15]
+    assert all(len(m.faces) <= 440 for m in gen.scans.meshes)
+    vise = gen.scans.obj_ids.index(2)
+    rng = np.random.default_rng(2)
+    seen = 0
+    for _ in range(4):
+        gen._relayout(rng)
+        lows = [np.array(gen.params[f"scan_{k}.vertex_positions"]).reshape(-1, 3)[:, 2].min() for k in range(6)]
+        standing = [k for k, z in enumerate(lows) if abs(z) < 1e-2]
+        assert len(standing) == 3 and vise in standing
+        assert all(z < -0.5 * PARKED_DEPTH for k, z in enumerate(lows) if k not in standing)
+        vise_xy = np.array(gen.params[f"scan_{vise}.vertex_positions"]).reshape(-1, 3)[:, :2]
+        # touching: the closest pair of footprint points is within the gap (5% of the diameter) plus
+        # the band and the meshes' vertex spacing
+        closest = np.min(np.linalg.norm(vise_xy[:, None] - gen._target_xy[None, ::4], axis=-1))
+        assert closest < 0.05 * gen.target.diameter + 4.0, closest
+        state = copy.deepcopy(rng)
+        _, _, mask, pose, K = gen.render_one(rng)
+        w2c = pose @ invert_rigid(gen.table_from_model)
+        hit_with, _ = gen._first_hit_distance(w2c, Intrinsics.from_matrix(K, 64, 64))
+        gen._move(f"scan_{vise}", parked())
+        gen.params.update()
+        _, _, mask_without, pose2, _ = gen.render_one(state)
+        np.testing.assert_allclose(pose2, pose)
+        hit_without, _ = gen._first_hit_distance(w2c, Intrinsics.from_matrix(K, 64, 64))
+        vise_px = hit_with < hit_without - 1.0
+        seen += vise_px.sum()
+        assert not (mask & vise_px).any() and not (mask & ~mask_without).any()
+        assert (mask != (mask_without & ~vise_px)).sum() <= 3
+    assert seen > 100            # the benchvise was in the crops
+
+
+def test_scan_distractor_errors(lmo_dir, distractors_dir, tmp_path):
+    from mirefine.core.errors import ConfigError
+    from mirefine.synth.training_crops import SynthGenerator
+
+    models = BopModels(lmo_dir / "models")
+    tiny = dict(size=16, spp=1, clutter=0, shard_size=1, distractor_faces=100)
+    with pytest.raises(InputError, match=r"centre piece obj_id 5 is not in the distractor models folder .*\[2, 4, 7"):
+        SynthGenerator(models, 1, SynthConfig(**tiny, centre_piece=5), distractor_models=distractors_dir)
+    with pytest.raises(InputError, match="7 real distractors per layout asked, but .* has 6 objects"):
+        SynthGenerator(models, 1, SynthConfig(**tiny, real_distractors=7), distractor_models=distractors_dir)
+    with pytest.raises(InputError, match="needs a distractor models folder"):
+        SynthGenerator(models, 1, SynthConfig(**tiny, centre_piece=2))
+    with pytest.raises(InputError, match="is the targets' own models folder"):
+        synthesize(models, 1, 1, tmp_path / "a", SynthConfig(**tiny), distractor_models=lmo_dir / "models",
+                   log=lambda m: None)
+    with pytest.raises(ConfigError, match="--real-distractors"):
+        SynthConfig(real_distractors=0)
+    with pytest.raises(ConfigError, match="--distractor-faces"):
+        SynthConfig(distractor_faces=2)
+    # a folder made with the distractors resumes only with them
+    out = tmp_path / "s"
+    synthesize(models, 1, 1, out, SynthConfig(**tiny, real_distractors=1), distractor_models=distractors_dir,
+               log=lambda m: None)
+    assert json.loads((out / "synth.json").read_text())["distractor_models"]["obj_ids"] == [2, 4, 7, 13, 14, 15]
+    with pytest.raises(InputError, match="distractor models"):
+        synthesize(models, 1, 2, out, SynthConfig(**tiny, real_distractors=1), log=lambda m: None)
