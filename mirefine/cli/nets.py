@@ -55,7 +55,8 @@ def cmd_train(args) -> int:
     config = args.train_flags.build(args)
     try:
         train(args.data, args.output, config, resume=not args.no_resume, progress=not args.quiet,
-              init_checkpoint=args.init, folder_weights=args.weights, models_dir=args.models)
+              init_checkpoint=args.init, folder_weights=args.weights, models_dir=args.models,
+              time_limit_s=None if args.time_limit is None else 60.0 * args.time_limit)
     except KeyboardInterrupt:
         ckpt = Path(args.output) / "checkpoint.pt"
         kept = (f"{ckpt} holds the last checkpoint (one every --checkpoint-every steps); run the same command again "
@@ -207,6 +208,9 @@ def add_train(sub) -> None:
     flags.add(p, "symmetry_aware", "--no-symmetry-aware", invert=True,
               help="plain NOCS targets for symmetric objects too (default: the loss takes each crop's nearest symmetric twin)")
     p.add_argument("--init", type=Path, default=None, help="model.pt to fine-tune (keeps its network settings)")
+    p.add_argument("--time-limit", type=float, default=None, metavar="MIN",
+                   help="stop after this many minutes of training, writing the model (the learning rate's cosine "
+                        "follows whichever of --steps and the time runs out first)")
     p.add_argument("--weights", type=non_negative, nargs="+", default=None,
                    help="sampling weight per --data folder (default: every crop equally likely)")
     p.add_argument("--no-resume", action="store_true", help="ignore an existing checkpoint")

@@ -114,7 +114,7 @@ FLAGS = {name: "--" + name.replace("_", "-") for name in (
     "gamma", "brightness", "contrast")}
 
 def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = True, progress: bool = False,
-          log=print, init_checkpoint=None, folder_weights=None, models_dir=None) -> dict:
+          log=print, init_checkpoint=None, folder_weights=None, models_dir=None, time_limit_s: float | None = None) -> dict:
     """Train on the crops of ``folders``; writes checkpoint.pt, model.pt, train.json, loss.png.
 
     Args:
@@ -124,9 +124,16 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
             proportional to its weight (default: every crop equally likely).
         models_dir: a BOP models folder whose models_info.json gives the objects' symmetries
             (``config.symmetry_aware``; default: the folder each synth folder records).
+        time_limit_s: stop after the step at which this run has trained this long (seconds),
+            writing the checkpoint and the model as at the last step; the learning rate's cosine
+            then follows whichever of the step count and the time runs out first, so a run on a
+            fixed time budget (a GPU lent for minutes) still ends at the low learning rate.
     """
     import torch
 
+    if time_limit_s is not None and not (math.isfinite(time_limit_s) and time_limit_s > 0):
+        raise InputError(f"the training time limit (--time-limit) must be a positive number of minutes, got "
+                         f"{time_limit_s / 60.0!r}")
     inputs = [*folders, models_dir, init_checkpoint]
     out_dir = check_output_dir(out_dir, "training output folder", inputs)      # made once the inputs have loaded
     data = load_crops(folders)
@@ -166,8 +173,15 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
             net = build_network(net_cfg).to(device)
     params = [p for p in net.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
-    sched = torch.optim.lr_scheduler.LambdaLR(
-        opt, lambda k: 0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * min(k, config.steps) / config.steps)))
+    clock = {"t0": time.perf_counter()}
+
+    def progress_of(k: int) -> float:         # the share of the run done: steps, or time where limited
+        done = min(k, config.steps) / config.steps
+        if time_limit_s is not None:
+            done = max(done, min(1.0, (time.perf_counter() - clock["t0"]) / time_limit_s))
+        return done
+
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda k: 0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * progress_of(k))))
     make_dir(out_dir, "training output folder", inputs)
     ckpt = out_dir / "checkpoint.pt"
     history = {"step": [], "loss": [], "mask": [], "nocs": [], "val": []}
@@ -225,7 +239,15 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
         net.train()
         return float(np.mean(errs)) if errs else float("nan")
 
-    t0 = time.perf_counter()
+    def save_checkpoint(done: int) -> None:
+        with atomic_path(ckpt) as tmp:
+            torch.save({"model": net.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
+                        "step": done, "history": history, "config": asdict(config), "obj_ids": list(obj_ids),
+                        "rng": {"augment": gen.get_state(), "batches": data_rng.bit_generator.state}}, tmp)
+
+    t0 = clock["t0"] = time.perf_counter()
+    stopped_by_time = False
+    done = step
     iterator = range(step, config.steps)
     if progress:
         from tqdm import tqdm
@@ -253,16 +275,18 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
         history["mask"].append(parts["mask"])
         history["nocs"].append(parts["nocs"])
         done = step + 1
-        if done % config.checkpoint_every == 0 or done == config.steps:
+        stopped_by_time = time_limit_s is not None and time.perf_counter() - t0 >= time_limit_s and done < config.steps
+        if done % config.checkpoint_every == 0 or done == config.steps or stopped_by_time:
             history["val"].append([done, validate()])
-            with atomic_path(ckpt) as tmp:
-                torch.save({"model": net.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
-                            "step": done, "history": history, "config": asdict(config), "obj_ids": list(obj_ids),
-                            "rng": {"augment": gen.get_state(), "batches": data_rng.bit_generator.state}}, tmp)
+            save_checkpoint(done)
+        if stopped_by_time:
+            log(f"time limit of {time_limit_s / 60.0:.3g} min reached at step {done} of {config.steps}")
+            break
     elapsed = time.perf_counter() - t0
     save_model(net, out_dir / "model.pt")
     summary = {"crops": len(data), "train": int(len(train_idx)), "val": int(len(val_idx)), "obj_ids": list(obj_ids),
-               "steps": config.steps, "seconds_this_run": elapsed, "final_loss": history["loss"][-1] if history["loss"] else None,
+               "steps": config.steps, "steps_done": done, "time_limit_s": time_limit_s,
+               "stopped_by_time_limit": stopped_by_time, "seconds_this_run": elapsed, "final_loss": history["loss"][-1] if history["loss"] else None,
                "val_nocs_mae": _finite_or_none(history["val"][-1][1]) if history["val"] else None, "config": asdict(config),
                "device": str(device), "init_checkpoint": None if init_checkpoint is None else str(init_checkpoint),
                "folders": [str(f) for f in folders], "folder_weights": None if folder_weights is None else list(folder_weights)}
@@ -273,7 +297,7 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
     if history["loss"]:
         plot_lines(out_dir / "loss.png", {"training loss": history["loss"], "NOCS bin CE": history["nocs"]}, "step",
                    f"training on {len(data)} crops of objects {list(obj_ids)}")
-    log(f"trained {config.steps} steps ({elapsed:.0f} s this run); final loss {summary['final_loss']:.3f}; "
+    log(f"trained {done} steps ({elapsed:.0f} s this run); final loss {summary['final_loss']:.3f}; "
         + (f"val NOCS MAE {summary['val_nocs_mae']:.4f}" if summary["val_nocs_mae"] is not None else
            f"no validation error ({len(val_idx)} crop(s) held out, none with a predicted mask on the object)")
         + f"; wrote {out_dir}/model.pt")

@@ -47,16 +47,21 @@ def use_variant(variant: str | None = None):
     """Select and check a Mitsuba variant, register mirefine's plugins, return the ``mitsuba`` module.
 
     Args:
-        variant: ``"llvm_ad_rgb"`` (default, CPU) or ``"cuda_ad_rgb"`` (NVIDIA GPU, when present).
+        variant: ``"llvm_ad_rgb"`` (default, CPU) or ``"cuda_ad_rgb"`` (NVIDIA GPU, when present);
+            None: the environment variable ``MIREFINE_VARIANT`` where it is set (so a whole process,
+            e.g. a ``mirefine synth`` run on a GPU machine, renders with one variant), else the default.
 
     Raises:
         InputError: ``variant`` is not one mirefine supports.
         BackendUnavailableError: libLLVM missing or too old, no CUDA device, or Mitsuba lacks
             the variant; the message says what to install.
     """
-    variant = DEFAULT_VARIANT if variant is None else variant
+    from_env = variant is None and bool(os.environ.get("MIREFINE_VARIANT"))
+    if variant is None:
+        variant = os.environ.get("MIREFINE_VARIANT") or DEFAULT_VARIANT
     if variant not in SUPPORTED_VARIANTS:
-        raise InputError(f"variant must be one of {SUPPORTED_VARIANTS}, got {variant!r}")
+        where = "the environment variable MIREFINE_VARIANT" if from_env else "variant"
+        raise InputError(f"{where} must be one of {SUPPORTED_VARIANTS}, got {variant!r}")
     try:
         import drjit as dr
         import mitsuba as mi

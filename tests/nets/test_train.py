@@ -132,3 +132,30 @@ def test_frozen_layers_keep_their_batchnorm_statistics():
     assert not torch.equal(free_before, free[0].running_mean)           # the trained layers do learn statistics
     net.eval()
     assert not any(m.training for m in free)
+
+
+def test_time_limit_stops_the_run_writes_the_model_and_ends_the_learning_rate(tiny_data, tmp_path, monkeypatch):
+    """With a time limit the run stops after the step at which it runs out, writes the checkpoint
+    and the model there, and its learning rate has followed the time to near the cosine's floor (5%)."""
+    import torch
+
+    import mirefine.nets.train as train_module
+
+    now = [0.0]
+
+    def fake_clock():                 # each call advances 1 s: the limit of 3.5 s ends a run early
+        now[0] += 1.0
+        return now[0]
+
+    monkeypatch.setattr(train_module.time, "perf_counter", fake_clock)
+    cfg = TrainConfig(steps=1000, batch_size=2, checkpoint_every=500, pretrained=False, decoder_width=16, bins=8, lr=1e-3)
+    logs = []
+    s = train(tiny_data, tmp_path / "run", cfg, log=logs.append, time_limit_s=3.5)
+    assert s["stopped_by_time_limit"] and 1 <= s["steps_done"] < 10 and s["steps"] == 1000
+    assert any("time limit of 0.0583 min reached at step" in m for m in logs)
+    state = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
+    assert state["step"] == s["steps_done"] and (tmp_path / "run" / "model.pt").is_file()
+    # the cosine followed the clock: near its floor (5% of lr) at the end, not at step ~5 of 1000 (~lr)
+    assert state["optimizer"]["param_groups"][0]["lr"] < 0.1 * 1e-3
+    with pytest.raises(InputError, match="--time-limit"):
+        train(tiny_data, tmp_path / "bad", cfg, log=lambda m: None, time_limit_s=0.0)

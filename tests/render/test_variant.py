@@ -41,6 +41,17 @@ def test_unknown_variant_is_named():
         use_variant("scalar_rgb")
 
 
+def test_variant_from_the_environment(monkeypatch, mi):
+    """``MIREFINE_VARIANT`` picks the variant of a whole process (an explicit argument wins);
+    a wrong value is named with the variable."""
+    monkeypatch.setenv("MIREFINE_VARIANT", "llvm_ad_rgb")
+    assert use_variant().variant() == "llvm_ad_rgb"
+    monkeypatch.setenv("MIREFINE_VARIANT", "scalar_spectral")
+    with pytest.raises(InputError, match="environment variable MIREFINE_VARIANT must be one of .* 'scalar_spectral'"):
+        use_variant()
+    assert use_variant("llvm_ad_rgb").variant() == "llvm_ad_rgb"
+
+
 def test_cuda_variant_without_gpu_says_so():
     import drjit as dr
 
