@@ -8,7 +8,8 @@ minutes: one prepared script, in two steps.
 
 ``pack`` gathers what the GPU machine lacks into one folder (ignored by git, carried with the
 tree): Python 3.12 wheels of Mitsuba (pruned to the variants and data mirefine uses: the full
-wheel alone is 62.6 MB of the 64 MiB that travel), Dr.Jit, trimesh and fast_simplification; the
+wheel alone is 62.6 MB of the 64 MiB that travel), Dr.Jit, trimesh, fast_simplification and the
+EfficientNet-Lite code; the
 target and distractor meshes gzipped; a subset of the background bank at 128 px. It refuses, and
 says by how much, when the folder and the tracked tree together would not travel.
 
@@ -50,8 +51,9 @@ KEEP_PLUGINS = ("aov", "area", "batch", "bitmap", "blackbody", "box", "constant"
                 "direct", "disk", "envmap", "gaussian", "hdrfilm", "independent", "irregular", "ldsampler",
                 "mask", "merge", "mesh_attribute", "multijitter", "null", "obj", "path", "perspective", "ply", "point", "principled",
                 "rectangle", "regular", "sphere", "srgb", "stratified", "tent", "twosided", "uniform")
-#: The packages the GPU machine lacks (its image has torch, numpy, scipy, OpenCV, tqdm, matplotlib).
-WHEELS = ("mitsuba", "drjit", "trimesh", "fast_simplification")
+#: The packages the GPU machine lacks (its image has torch, numpy, scipy, OpenCV, tqdm, matplotlib); the
+#: ImageNet weights package is not needed: run fine-tunes a checkpoint.
+WHEELS = ("mitsuba", "drjit", "trimesh", "fast_simplification", "efficientnet-lite-pytorch")
 #: Look of the crops: the bundled network's stage-6 scenes plus the LM distractors (stage 8).
 SYNTH_LOOK = ["--clutter", "7", "--distractors", "2", "--spp", "32", "--smooth-shading", "4", "--auto-exposure", "0.7",
               "1.0", "--table-uv-scale", "15", "--marker-board", "0.5", "--clutter-spread", "0.3", "--centre-piece", "2"]
