@@ -45,3 +45,43 @@ def test_autolabel_benchmark_refuses_a_work_folder_labeled_on_the_other_split(lm
                           capture_output=True, text=True, timeout=300, cwd=REPO)
     assert done.returncode != 0 and "would score frames it trained on" in done.stderr, done.stderr[-2000:]
     assert not (tmp_path / "out.json").exists()
+
+
+def _small_lmo(lmo_dir, root, frames=5):
+    """An LM-O folder of the first ``frames`` annotated images (metadata copied, images and models linked)."""
+    import shutil
+
+    src, dst = lmo_dir / "test" / "000002", root / "test" / "000002"
+    dst.mkdir(parents=True)
+    keep = sorted(json.loads((src / "scene_gt.json").read_text()), key=int)[:frames]
+    for name in ("scene_camera.json", "scene_gt.json", "scene_gt_info.json"):
+        data = json.loads((src / name).read_text())
+        (dst / name).write_text(json.dumps({k: data[k] for k in keep}))
+    (dst / "rgb").symlink_to(src / "rgb")
+    (root / "models").symlink_to(lmo_dir / "models")
+    shutil.copy(lmo_dir / "camera.json", root / "camera.json")
+    return root
+
+
+def test_data_scaling_runs_every_step_then_resumes_without_redoing_them(lmo_dir, tmp_path):
+    """A tiny curve (one object, 2 crops, one scale): render, subset, train, domain gap, real DR4,
+    the table; a rerun reuses every output; a scale that is no whole number of shards is refused."""
+    lmo = _small_lmo(lmo_dir, tmp_path / "lmo")
+    cmd = [sys.executable, "-m", "benchmarks.data_scaling", "--lmo", str(lmo), "--objects", "1", "--unit", "2",
+           "--scales", "1", "--shard-size", "1", "--size", "32", "--synth-args", "--clutter 0 --spp 1",
+           "--val-count", "1", "--steps-per-crop", "1", "--batch-size", "2", "--no-pretrained", "--seeds", "0",
+           "--work", str(tmp_path / "work"), "--out", str(tmp_path / "scaling.json")]
+    res = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    doc = json.loads((tmp_path / "scaling.json").read_text())
+    row = doc["rows"]["x1"]
+    assert row["crops_per_object"] == 2 and row["steps"] == 2
+    assert {"synthetic_gt_crops_PnP", "real_gt_crops_PnP", "real_recall", "real_DR4"} <= set(row)
+    assert sorted((tmp_path / "work" / "subsets" / "x1" / "obj1").glob("shard_*.npz"))[0].is_symlink()
+    again = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "mirefine.cli train" not in again.stdout and "benchmarks.real_lmo" not in again.stdout
+    assert json.loads((tmp_path / "scaling.json").read_text())["rows"]["x1"]["real_DR4"] == row["real_DR4"]
+    bad = subprocess.run(cmd[:cmd.index("--scales") + 1] + ["0.25"] + cmd[cmd.index("--scales") + 2:],
+                         capture_output=True, text=True, cwd=REPO)
+    assert bad.returncode == 2 and "must be a positive multiple of --shard-size 1" in bad.stderr
