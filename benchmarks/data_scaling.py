@@ -7,7 +7,7 @@ synthetic crops, on ground-truth crops of the real frames (the domain gap) and b
         [--baseline checkpoints/lmo.pt] [--out benchmarks/results/data_scaling.json]
 
 One set is rendered, ``max(scales) x unit`` crops per object (``mirefine synth``, resumable
-shards; by default stage 8's look: the LM distractors with the benchvise as centre piece), and
+shards; by default stage 9's look: the LM distractors with the benchvise as centre piece), and
 each scale trains on its first shards, so a larger scale holds every crop of a smaller one and
 the curve measures the amount of data, not a different draw. Held-out crops come from another
 seed. Every step keeps its output in ``--work`` and is skipped when it is there, so an
@@ -27,8 +27,8 @@ from pathlib import Path
 
 from benchmarks.common import NAMES, REPO, RESULTS, default_lmo, write_json
 
-#: Stage 8's look (docs/networks.md): stage 6's scenes with the LM distractors.
-STAGE8_LOOK = ("--clutter 7 --distractors 2 --spp 32 --smooth-shading 4 --auto-exposure 0.7 1.0 --table-uv-scale 15 "
+#: Stage 9's look (docs/networks.md): stage 6's scenes with the LM distractors.
+STAGE9_LOOK = ("--clutter 7 --distractors 2 --spp 32 --smooth-shading 4 --auto-exposure 0.7 1.0 --table-uv-scale 15 "
                "--marker-board 0.5 --clutter-spread 0.3 --centre-piece 2")
 TRAIN_AUGMENT = ["--blur-prob", "0.5", "--blur-sigma", "0.5", "1.5", "--noise-std", "0.02", "--noise-prob", "0.5",
                  "--gamma", "0.3"]
@@ -46,7 +46,7 @@ def mirefine(*args) -> list:
 
 
 def synth_args(args) -> list[str]:
-    extra = shlex.split(args.synth_args if args.synth_args is not None else STAGE8_LOOK)
+    extra = shlex.split(args.synth_args if args.synth_args is not None else STAGE9_LOOK)
     if args.distractor_models is not None and "--distractor-models" not in extra:
         extra += ["--distractor-models", str(args.distractor_models)]
     if args.backgrounds is not None and args.backgrounds.is_file() and "--backgrounds" not in extra:
@@ -116,7 +116,7 @@ def main(argv=None) -> None:
     ap.add_argument("--shard-size", type=int, default=50)
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--seed", type=int, default=30, help="seed of the rendered set (held-out crops: seed + 1000)")
-    ap.add_argument("--synth-args", default=None, help=f"mirefine synth's look (default: {STAGE8_LOOK!r})")
+    ap.add_argument("--synth-args", default=None, help=f"mirefine synth's look (default: {STAGE9_LOOK!r})")
     ap.add_argument("--distractor-models", type=Path, default=shared / "lm_distractors" / "models")
     ap.add_argument("--backgrounds", type=Path, default=REPO / "data" / "backgrounds.npz")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="real DR4's view-group seeds")
