@@ -300,6 +300,9 @@ def _scan_distractors(distractor_models, config: SynthConfig):
         if config.centre_piece is not None:
             raise InputError(f"a centre piece (obj_id {config.centre_piece}) needs a distractor models folder "
                              "(--distractor-models)")
+        if config.real_distractors is not None:
+            raise InputError(f"{config.real_distractors} real distractors per layout (--real-distractors) need a "
+                             "distractor models folder (--distractor-models)")
         return None
     if isinstance(distractor_models, ScanDistractors):
         return distractor_models

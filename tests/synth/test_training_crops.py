@@ -327,6 +327,8 @@ def test_scan_distractor_errors(lmo_dir, distractors_dir, tmp_path):
         SynthGenerator(models, 1, SynthConfig(**tiny, real_distractors=7), distractor_models=distractors_dir)
     with pytest.raises(InputError, match="needs a distractor models folder"):
         SynthGenerator(models, 1, SynthConfig(**tiny, centre_piece=2))
+    with pytest.raises(InputError, match=r"per layout \(--real-distractors\) need a distractor models folder"):
+        SynthGenerator(models, 1, SynthConfig(**tiny, real_distractors=2))
     with pytest.raises(InputError, match="is the targets' own models folder"):
         synthesize(models, 1, 1, tmp_path / "a", SynthConfig(**tiny), distractor_models=lmo_dir / "models",
                    log=lambda m: None)
