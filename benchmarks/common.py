@@ -16,6 +16,15 @@ REPO = Path(__file__).resolve().parent.parent
 RESULTS = REPO / "benchmarks" / "results"
 
 
+#: Stage 9's synthetic look (docs/networks.md, scripts/train_stage9.sh): stage 6's scenes with the
+#: LM distractors, the benchvise as centre piece; ``mirefine synth`` flags (the distractor folder
+#: and the background bank are added by the caller).
+STAGE9_LOOK = ("--clutter 7 --distractors 2 --spp 32 --smooth-shading 4 --auto-exposure 0.7 1.0 --table-uv-scale 15 "
+               "--marker-board 0.5 --clutter-spread 0.3 --centre-piece 2")
+#: The augmentation of the fine-tuning stages 5, 6 and 9 (``mirefine train`` flags).
+STAGE9_AUGMENT = "--blur-prob 0.5 --blur-sigma 0.5 1.5 --noise-std 0.02 --noise-prob 0.5 --gamma 0.3"
+
+
 def default_lmo() -> Path:
     """``$MIREFINE_LMO`` or ``../shared/data/lmo`` beside the repository."""
     return Path(os.environ.get("MIREFINE_LMO", REPO.parent / "shared" / "data" / "lmo"))

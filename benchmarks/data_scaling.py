@@ -25,13 +25,15 @@ import subprocess
 import sys
 from pathlib import Path
 
-from benchmarks.common import NAMES, REPO, RESULTS, default_lmo, write_json
-
-#: Stage 9's look (docs/networks.md): stage 6's scenes with the LM distractors.
-STAGE9_LOOK = ("--clutter 7 --distractors 2 --spp 32 --smooth-shading 4 --auto-exposure 0.7 1.0 --table-uv-scale 15 "
-               "--marker-board 0.5 --clutter-spread 0.3 --centre-piece 2")
-TRAIN_AUGMENT = ["--blur-prob", "0.5", "--blur-sigma", "0.5", "1.5", "--noise-std", "0.02", "--noise-prob", "0.5",
-                 "--gamma", "0.3"]
+from benchmarks.common import (
+    NAMES,
+    REPO,
+    RESULTS,
+    STAGE9_AUGMENT,
+    STAGE9_LOOK,
+    default_lmo,
+    write_json,
+)
 
 
 def run(cmd: list, what: str) -> None:
@@ -151,7 +153,7 @@ def main(argv=None) -> None:
         if not (done.is_file() and json.loads(done.read_text()).get("steps") == steps):
             cmd = mirefine("train", "--data", *folders, "-o", run_dir, "--steps", steps, "--batch-size", args.batch_size,
                            "--lr", args.lr, "--checkpoint-every", max(1, min(250, steps)), "--models", models,
-                           *TRAIN_AUGMENT, "--quiet")
+                           *shlex.split(STAGE9_AUGMENT), "--quiet")
             if args.init is not None:
                 cmd += ["--init", args.init]
             if args.no_pretrained:

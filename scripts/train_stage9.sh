@@ -14,6 +14,8 @@ LMO=${MIREFINE_LMO:-../shared/data/lmo}
 DIS=${MIREFINE_LM_DISTRACTORS:-../shared/data/lm_distractors/models}
 BIN=.venv/bin/mirefine
 [ -f data/backgrounds.npz ] || bash scripts/get_backgrounds.sh data/backgrounds.npz
+# the look is benchmarks/common.py's STAGE9_LOOK (and its augmentation STAGE9_AUGMENT below), which
+# scripts/gpu_train.py and benchmarks/data_scaling.py use
 LOOK=(--clutter 7 --distractors 2 --spp 32 --smooth-shading 4 --auto-exposure 0.7 1.0 --table-uv-scale 15
       --marker-board 0.5 --clutter-spread 0.3 --distractor-models "$DIS" --centre-piece 2 --backgrounds data/backgrounds.npz)
 synth9() {

@@ -173,12 +173,12 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
             net = build_network(net_cfg).to(device)
     params = [p for p in net.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
-    clock = {"t0": time.perf_counter()}
+    t0 = time.perf_counter()                  # set again where the steps start
 
     def progress_of(k: int) -> float:         # the share of the run done: steps, or time where limited
         done = min(k, config.steps) / config.steps
         if time_limit_s is not None:
-            done = max(done, min(1.0, (time.perf_counter() - clock["t0"]) / time_limit_s))
+            done = max(done, min(1.0, (time.perf_counter() - t0) / time_limit_s))
         return done
 
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda k: 0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * progress_of(k))))
@@ -245,7 +245,7 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
                         "step": done, "history": history, "config": asdict(config), "obj_ids": list(obj_ids),
                         "rng": {"augment": gen.get_state(), "batches": data_rng.bit_generator.state}}, tmp)
 
-    t0 = clock["t0"] = time.perf_counter()
+    t0 = time.perf_counter()
     stopped_by_time = False
     done = step
     iterator = range(step, config.steps)
