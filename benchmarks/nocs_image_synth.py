@@ -11,7 +11,8 @@ detection), exactly as ``mirefine predict`` does on a BOP scene, and kept in ``-
 (stamped with the checkpoint and settings like ``benchmarks.real_lmo``'s). The cameras are exact.
 Runs: ``nocs`` (the paper's loss and today's start contest) and ``nocs+image`` for each
 ``ImageTermsConfig.start_agreement`` in ``--agreements`` (1: the agreement's pick, the image terms
-only in the descent; lower: the image cost ranks the candidates). Columns per object and run: the
+only in the descent; lower: the image cost ranks the candidates), with and without the
+photographs' acceptance test (``--acceptance on off``, ``ImageTermsConfig.accept``). Columns per object and run: the
 start's ADD(-S) success (how often the contest picks a right start), the refined success (< 10%
 of the diameter), the median ADD(-S) in % of the diameter, seconds per group.
 
@@ -67,6 +68,9 @@ def main() -> None:
     ap.add_argument("--agreements", type=float, nargs="+", default=[1.0, 0.5, 0.0],
                     help="ImageTermsConfig.start_agreement values of the nocs+image runs")
     ap.add_argument("--no-nocs", action="store_true", help="leave out the nocs run")
+    ap.add_argument("--acceptance", nargs="+", default=["on"], choices=("on", "off"),
+                    help="ImageTermsConfig.accept of the nocs+image runs: 'on' (the default), 'off' (the descent's pose "
+                         "is returned whatever the photographs say), or both")
     ap.add_argument("--detect-width", type=int, default=320, help="PredictConfig.detect_width (the scenes' width)")
     ap.add_argument("--input-noise", type=float, default=0.0, help="PredictConfig.input_noise (harder predictions)")
     ap.add_argument("--start-scales", type=float, nargs="*", default=None,
@@ -98,8 +102,9 @@ def main() -> None:
         tmp = tempfile.TemporaryDirectory()
     pred_dir = PredictionCache(args.pred_cache or tmp.name, args.checkpoint, pcfg).open()
     runs = ([("nocs", RefineConfig(loss="nocs"))] if not args.no_nocs else []) + [
-        (f"nocs+image a={a:g}", RefineConfig(loss="nocs+image", image=ImageTermsConfig(start_agreement=a)))
-        for a in args.agreements]
+        (f"nocs+image a={a:g}" + ("" if on == "on" else " no-accept"),
+         RefineConfig(loss="nocs+image", image=ImageTermsConfig(start_agreement=a, accept=on == "on")))
+        for a in args.agreements for on in args.acceptance]
     models = BopModels(args.lmo / "models")
     rows, t0 = [], time.perf_counter()
     for obj_id in args.objects:
@@ -115,7 +120,7 @@ def main() -> None:
         for (label, config), scale in [(r, s) for s in (args.start_scales or [None]) for r in runs]:
             symmetries = symmetries_for(info, config.symmetry_steps)
             refiner = MultiViewRefiner(model, config, symmetries=symmetries)
-            start, refined, times, changed = [], [], [], 0
+            start, refined, times, changed, rejected = [], [], [], 0, 0
             for k, (g, p) in enumerate(zip(scenes, preds)):
                 inits = [None] * len(g.rgb)
                 if scale is not None:
@@ -134,16 +139,17 @@ def main() -> None:
                 times.append(res.timings["total"])
                 if res.contest and res.contest.get("winner") != res.contest.get("agreement_winner"):
                     changed += 1
+                rejected += bool(res.acceptance and not res.acceptance["accepted"])
             label_run = label if scale is None else f"{label} x{scale:g}"
             row = {"obj_id": obj_id, "name": NAMES.get(obj_id, str(obj_id)), "run": label_run, "start_scale": scale,
                    "start": 100 * float(np.mean(np.array(start) < 0.1)),
                    "refined": 100 * float(np.mean(np.array(refined) < 0.1)),
                    "median_add_pct": 100 * float(np.median(refined)), "s_per_group": float(np.median(times)),
-                   "contest_changed": changed}
+                   "contest_changed": changed, "acceptance_rejected": rejected}
             rows.append(row)
             print(f"obj {obj_id:>2} {row['name']:<12} {label_run:<22} start {row['start']:5.1f}  refined "
                   f"{row['refined']:5.1f}  median ADD {row['median_add_pct']:6.2f}%  {row['s_per_group']:.2f} s/group"
-                  f"  image changed the start in {changed}/{len(scenes)}", flush=True)
+                  f"  image changed the start in {changed}/{len(scenes)}, rejected the descent in {rejected}", flush=True)
     labels = list(dict.fromkeys(r["run"] for r in rows))
     summary = {label: {k: float(np.mean([r[k] for r in rows if r["run"] == label]))
                        for k in ("start", "refined", "median_add_pct", "s_per_group")} for label in labels}

@@ -93,6 +93,7 @@ class GroupReport:
     agreement_refined: float | None = None  # the agreements (Scorer.agreement) of both
     loss: str = "nocs"                # the loss minimized (RefineConfig.loss)
     contest: dict | None = None       # the start contest's image costs: candidates, costs, winner
+    acceptance: dict | None = None    # nocs+image: the image costs of the start and the refined pose, accepted
 
     @classmethod
     def of(cls, ids: list, res: RefineResult, detect_info: dict | None = None) -> "GroupReport":
@@ -114,7 +115,7 @@ class GroupReport:
                    start=None if choice is None else choice.source, group_detect=detect_info,
                    start_rank=choice.joint_rank if choice is not None and choice.source == "joint" else None,
                    kept_start=bool(res.kept_initial), agreement_start=res.agreement_init,
-                   agreement_refined=res.agreement_final, loss=res.loss, contest=res.contest)
+                   agreement_refined=res.agreement_final, loss=res.loss, contest=res.contest, acceptance=res.acceptance)
 
     @classmethod
     def from_json(cls, doc: dict) -> "GroupReport":
@@ -126,7 +127,7 @@ class GroupReport:
                    time_s=doc["time_s"], init_time_s=doc["init_time_s"], views=list(doc["views"]), start=doc["start"],
                    group_detect=doc["group_detect"], start_rank=doc["start_rank"], kept_start=doc["kept_start"],
                    agreement_start=doc["agreement_start"], agreement_refined=doc["agreement_refined"],
-                   loss=doc.get("loss", "nocs"), contest=doc.get("contest"))
+                   loss=doc.get("loss", "nocs"), contest=doc.get("contest"), acceptance=doc.get("acceptance"))
 
     def to_json(self) -> dict:
         return {"im_ids": self.im_ids, "ref_im_id": self.ref_im_id, "ref_scores": self.ref_scores,
@@ -134,7 +135,8 @@ class GroupReport:
                 "time_s": self.time_s, "init_time_s": self.init_time_s, "start": self.start,
                 "start_rank": self.start_rank, "kept_start": self.kept_start,
                 "agreement_start": _num(self.agreement_start), "agreement_refined": _num(self.agreement_refined),
-                "group_detect": self.group_detect, "loss": self.loss, "contest": self.contest, "views": self.views}
+                "group_detect": self.group_detect, "loss": self.loss, "contest": self.contest,
+                "acceptance": self.acceptance, "views": self.views}
 
 
 def _num(x):

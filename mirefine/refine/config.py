@@ -56,6 +56,12 @@ class ImageTermsConfig:
             among those whose agreement with the predictions is at least this fraction of the best
             candidate's; 1 keeps the agreement's pick (the image cost only breaks its ties), 0
             lets the image cost alone choose.
+        accept: with ``loss="nocs+image"``, the photographs judge the descent: its pose is
+            returned only where its image cost (at ``contest_scale``, on crops and a render of its
+            own, as the contest compares candidates) is not above the start's; else the start is,
+            as the safeguard (``RefineConfig.keep_better``) does when the predictions agree less.
+            The descent's own loss cannot be the test: it falls in nearly every group, also where
+            the network's biased predictions pull a right start off.
     """
 
     crop_margin: float = 0.5
@@ -73,6 +79,7 @@ class ImageTermsConfig:
     wrong_view_ratio: float = 2.0
     near_px: float = 2.0
     start_agreement: float = 0.5
+    accept: bool = True
 
     def edge_scale(self, iteration: int, iterations: int) -> float:
         """The edge term's robust scale at ``iteration`` of ``iterations``: linear from

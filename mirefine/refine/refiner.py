@@ -157,6 +157,8 @@ class MultiViewRefiner:
         else:
             descent = descend(scorer, start.pose, cameras, start.cropped, start.reference,
                               [reports[i] for i in start.active], self.model.center, image=image)
+        if image is not None and self.config.image.accept:
+            result.acceptance = self._judge(start, cameras, descent)
         result.loss = loss
         result.contest = contest or None
         for name in ("loss_history", "scale_history", "residual_history", "pose_history", "iterations", "converged",
@@ -191,6 +193,21 @@ class MultiViewRefiner:
         terms = ImageTerms.for_views(views, [cameras.world_to_camera[f] @ start.pose for f in range(len(views))],
                                      self.renderer, self.render_model, cfg.render_size, cfg.image)
         return ImageLoss(terms, Cameras(terms.photos.intrinsics, cameras.world_to_camera), cfg.image_weight, cfg.image)
+
+    def _judge(self, start: Start, cameras, descent) -> dict:
+        """``ImageTermsConfig.accept``: the image costs of the start and of the refined pose (each on
+        crops and a render of its own, at the contest's scale); where the refined pose costs more,
+        ``descent`` returns the start."""
+        from mirefine.refine.image_refine import candidate_costs
+
+        cfg = self.config
+        views = [start.views[i] for i in start.active]
+        costs = candidate_costs(views, cameras.world_to_camera, [start.pose, descent.pose], self.renderer,
+                                self.render_model, cfg.render_size, cfg.image)
+        accepted = not costs[1] > costs[0]
+        if not accepted:
+            descent.pose, descent.kept_initial, descent.render = start.pose.copy(), True, None
+        return {"cost_start": _finite(costs[0]), "cost_refined": _finite(costs[1]), "accepted": bool(accepted)}
 
     def _frames(self, start: Start, cameras) -> bool:
         """Whether every active view's photograph can be cropped around the start."""
@@ -240,3 +257,8 @@ class MultiViewRefiner:
         result.pose_reference = T_final
         result.reference_choice = replace(choice, index=ref, scores=scores, losses=losses, ious=ious,
                                           agreement_views=agreements)
+
+
+def _finite(x) -> float | None:
+    """``x`` as a float, None where it is not finite (a pose some view cannot frame)."""
+    return float(x) if np.isfinite(x) else None

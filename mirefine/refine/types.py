@@ -182,6 +182,9 @@ class RefineResult:
             also their ``agreements`` and the ``agreement_winner`` (the pick without the image
             terms); None for ``nocs``.
         loss: the loss the descent minimized (``RefineConfig.loss``).
+        acceptance: with ``nocs+image`` (``ImageTermsConfig.accept``): the image ``cost_start``
+            and ``cost_refined`` and whether the refined pose was ``accepted`` (else the start was
+            returned); None otherwise.
     """
 
     ok: bool
@@ -207,3 +210,4 @@ class RefineResult:
     kept_initial: bool = False
     contest: dict | None = None
     loss: str = "nocs"
+    acceptance: dict | None = None

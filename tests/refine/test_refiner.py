@@ -1,5 +1,7 @@
 """mirefine.refine.refiner: ground-truth recovery, reference selection, wrong views, skipped views,
 diagnostics, bad views, the soft-rasterizer backend."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -176,3 +178,64 @@ def test_nocs_plus_image_needs_every_photograph(default_model):
     views = [photographed[0], dataclasses.replace(photographed[1], rgb=None), photographed[2]]
     with pytest.raises(InputError, match=r"views \[1\] have no photograph \(View.rgb\).*loss='auto'"):
         MultiViewRefiner(default_model, RefineConfig(loss="nocs+image")).refine(views)
+
+
+def _shifted_photographs(default_model, seed, shift):
+    """The 3-view scenario of :func:`_photographed_scenario` whose photographs show the object moved
+    by ``shift`` (model units, model frame) from where its predictions put it: a network biased
+    alike in every view. Returns the scenario, the photographed views starting at the photographs'
+    pose, and that pose per view."""
+    import dataclasses
+
+    import torch
+
+    from mirefine.render import MitsubaRenderer
+
+    sc = make_scenario(default_model, CameraRig(views=3), MILD, seed=seed)
+    k = sc.cameras.intrinsics[0]
+    moved = np.eye(4)
+    moved[:3, 3] = shift
+    with torch.no_grad():
+        out = MitsubaRenderer(default_model, k.width, k.height, colors=True).render(torch.as_tensor(moved), sc.cameras)
+    back = np.random.default_rng(seed).uniform(0.2, 0.7, (3, k.height, k.width, 3)) * np.array([0.4, 0.7, 1.0])
+    rgb = (255 * np.where(out.mask.numpy()[..., None] > 0.5, out.color.numpy(), back)).astype(np.uint8)
+    truth = [sc.gt_poses[i] @ moved for i in range(3)]
+    views = views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras, truth)
+    return sc, [dataclasses.replace(v, rgb=rgb[i]) for i, v in enumerate(views)], truth
+
+
+def test_nocs_plus_image_returns_the_start_where_the_photographs_favour_it(default_model):
+    """ImageTermsConfig.accept: started at the photographs' pose, predictions biased by 3% of the
+    diameter pull the descent off it; the image cost at the refined pose is then higher than at the
+    start, so the start is returned (recorded in ``acceptance``). Without the test the refined pose
+    moves towards the predictions' pose."""
+    from mirefine.refine.config import ImageTermsConfig
+
+    shift = np.array([0.03, 0.0, 0.0]) * default_model.diameter
+    sc, views, truth = _shifted_photographs(default_model, 7, shift)
+    judged = MultiViewRefiner(default_model, RefineConfig(loss="nocs+image")).refine(views)
+    free = MultiViewRefiner(default_model, RefineConfig(loss="nocs+image", image=ImageTermsConfig(accept=False),
+                                                        keep_better=False)).refine(views)
+    assert np.allclose(judged.start_poses, free.start_poses)
+    start_err = translation_error(judged.start_poses[0][:3, 3], truth[0][:3, 3])
+    assert start_err < 0.5                                                # the views' given starts
+    assert free.acceptance is None
+    moved = translation_error(free.poses[0][:3, 3], truth[0][:3, 3])
+    assert moved > start_err + 0.5 * np.linalg.norm(shift)                # the bias pulled the free descent off
+    acc = judged.acceptance
+    assert acc["accepted"] is False and acc["cost_refined"] > acc["cost_start"]
+    assert judged.kept_initial and np.allclose(judged.poses, judged.start_poses)
+
+
+def test_nocs_plus_image_accepts_a_descent_that_fits_the_photographs(default_model, refiner):
+    """Predictions and photographs agree (no bias): from the 10 deg / 10 mm starts the refined pose
+    fits the photographs better than the start, so the acceptance test keeps it."""
+    sc, plain, photographed = _photographed_scenario(default_model, 5)
+    rng = np.random.default_rng(5)
+    starts = [replace(v, init_pose=perturbed(sc.gt_poses[i], default_model, rng))
+              for i, v in enumerate(photographed)]
+    res = MultiViewRefiner(default_model, RefineConfig(loss="nocs+image")).refine(starts)
+    acc = res.acceptance
+    assert acc["accepted"] is True and acc["cost_refined"] < acc["cost_start"]
+    for i in range(3):
+        assert translation_error(res.poses[i][:3, 3], sc.gt_poses[i][:3, 3]) < 1.5
