@@ -236,3 +236,11 @@ def test_refine_with_loss_auto_uses_the_photographs_and_says_so(tiny_scene, tmp_
     doc = json.loads(out.with_suffix(".json").read_text())
     assert doc["loss"] == "auto" and doc["loss_per_group"] == {"nocs+image": 1}
     assert doc["config"]["image_weight"] == 0.5 and doc["groups"][0]["loss"] == "nocs+image"
+    acceptance = doc["groups"][0]["acceptance"]              # the photographs' verdict on the descent
+    assert acceptance["accepted"] == (not acceptance["cost_refined"] > acceptance["cost_start"])
+    assert doc["groups"][0]["kept_start"] or acceptance["accepted"]
+    out = tmp_path / "free.csv"
+    assert main(["refine", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--loss", "auto",
+                 "--no-image-accept", "--iters", "10", "-o", str(out)]) == 0
+    doc = json.loads(out.with_suffix(".json").read_text())
+    assert doc["config"]["image"]["accept"] is False and doc["groups"][0]["acceptance"] is None
