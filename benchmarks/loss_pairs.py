@@ -2,7 +2,7 @@
 photographs could tell (the analysis behind ``nocs+image``'s acceptance test).
 
     python -m benchmarks.loss_pairs --checkpoint checkpoints/lmo.pt --pred-cache DIR [--objects 9]
-        [--seeds 0 1 2] [--losses nocs nocs+image] [--no-accept]
+        [--seeds 0 1 2] [--losses nocs nocs+image] [--accept]
 
 For each object, seed and loss the 4-view random groups of ``benchmarks.real_lmo`` (the same
 predictions, multi-view detection and relative cameras from the ground truth) are refined twice:
@@ -11,7 +11,7 @@ refined pose's median ADD(-S) (fraction of the diameter) and how many of its ins
 whether the start was returned, and the image cost (the contest's, on crops framing each pose) at
 the start and at the refined pose. It prints the groups whose success differs between the start
 and the refined pose or between the losses, and writes every group to ``--out``.
-``--no-accept`` runs ``nocs+image`` without its acceptance test (``ImageTermsConfig.accept``).
+``--accept`` runs ``nocs+image`` with its acceptance test (``ImageTermsConfig.accept``).
 """
 from __future__ import annotations
 
@@ -102,7 +102,7 @@ def main() -> None:
     ap.add_argument("--pred-cache", type=Path, required=True,
                     help="the predictions of benchmarks.real_lmo's --pred-cache (made there when missing)")
     ap.add_argument("--losses", nargs=2, default=["nocs", "nocs+image"], choices=("nocs", "nocs+image"))
-    ap.add_argument("--no-accept", action="store_true", help="nocs+image without ImageTermsConfig.accept")
+    ap.add_argument("--accept", action="store_true", help="nocs+image with ImageTermsConfig.accept")
     ap.add_argument("--out", type=Path, default=RESULTS / "loss_pairs.json")
     args = ap.parse_args()
 
@@ -126,7 +126,7 @@ def main() -> None:
                              pred_cache=args.pred_cache, runs=[])
     pred_dir = cache.open()
     net = load_network(args.checkpoint)
-    configs = {loss: RefineConfig(loss=loss, image=ImageTermsConfig(accept=not args.no_accept)) for loss in args.losses}
+    configs = {loss: RefineConfig(loss=loss, image=ImageTermsConfig(accept=args.accept)) for loss in args.losses}
     cost = image_costs(scene, RefineConfig())
     rows = []
     for obj_id in args.objects:
@@ -148,7 +148,7 @@ def main() -> None:
             print(f"  {loss:<11} start {100 * sum(r['start_ok'] for r in rs) / n:5.1f}  refined "
                   f"{100 * sum(r['refined_ok'] for r in rs) / n:5.1f}  (% of {n} instances over the seeds)")
             rows += rs
-    write_json(args.out, {"benchmark": "loss_pairs", "losses": args.losses, "accept": not args.no_accept,
+    write_json(args.out, {"benchmark": "loss_pairs", "losses": args.losses, "accept": args.accept,
                           "seeds": args.seeds, "rows": rows, "environment": environment()})
     print(f"wrote {args.out}")
 

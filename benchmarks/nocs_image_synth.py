@@ -68,9 +68,9 @@ def main() -> None:
     ap.add_argument("--agreements", type=float, nargs="+", default=[1.0, 0.5, 0.0],
                     help="ImageTermsConfig.start_agreement values of the nocs+image runs")
     ap.add_argument("--no-nocs", action="store_true", help="leave out the nocs run")
-    ap.add_argument("--acceptance", nargs="+", default=["on"], choices=("on", "off"),
-                    help="ImageTermsConfig.accept of the nocs+image runs: 'on' (the default), 'off' (the descent's pose "
-                         "is returned whatever the photographs say), or both")
+    ap.add_argument("--acceptance", nargs="+", default=["off"], choices=("on", "off"),
+                    help="ImageTermsConfig.accept of the nocs+image runs: 'off' (the default: the descent's pose), 'on' "
+                         "(the start where the photographs favour it), or both")
     ap.add_argument("--detect-width", type=int, default=320, help="PredictConfig.detect_width (the scenes' width)")
     ap.add_argument("--input-noise", type=float, default=0.0, help="PredictConfig.input_noise (harder predictions)")
     ap.add_argument("--start-scales", type=float, nargs="*", default=None,
@@ -102,7 +102,7 @@ def main() -> None:
         tmp = tempfile.TemporaryDirectory()
     pred_dir = PredictionCache(args.pred_cache or tmp.name, args.checkpoint, pcfg).open()
     runs = ([("nocs", RefineConfig(loss="nocs"))] if not args.no_nocs else []) + [
-        (f"nocs+image a={a:g}" + ("" if on == "on" else " no-accept"),
+        (f"nocs+image a={a:g}" + (" accept" if on == "on" else ""),
          RefineConfig(loss="nocs+image", image=ImageTermsConfig(start_agreement=a, accept=on == "on")))
         for a in args.agreements for on in args.acceptance]
     models = BopModels(args.lmo / "models")

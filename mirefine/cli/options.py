@@ -184,13 +184,13 @@ class ConfigFlags:
     def add(self, parser, field: str, flag: str, *, help: str | None = None, invert: bool = False, convert=None,
             **kwargs):
         """Add ``flag`` for ``field``. ``invert``: a ``--no-...`` switch that sets a boolean field
-        to False; ``convert``: turns the parsed value into the field's (it may raise
+        to False (a boolean field that defaults to False gets a switch that sets it); ``convert``: turns the parsed value into the field's (it may raise
         :class:`mirefine.core.errors.InputError` naming the flag). Other keyword arguments go to
         ``add_argument`` (``type``, ``nargs``, ...)."""
         default = default_of(self.cls, field)
         text = help if help is not None else first_sentence(self.docs.get(field, ""))
         dest = flag.lstrip("-").replace("-", "_")
-        if invert:
+        if invert or (default is False and "type" not in kwargs):      # a switch: off -> on, or on -> off
             parser.add_argument(flag, dest=dest, action="store_true", help=text)
         elif isinstance(default, bool) and "type" not in kwargs:
             raise ValueError(f"{self.cls.__name__}.{field} is boolean: give its --no-... switch (invert=True)")

@@ -76,9 +76,9 @@ def add_refine_options(p, masks_help: str = MASKS_HELP) -> None:
     image.add(p, "edge_weight", "--image-edge-weight", type=float)
     image.add(p, "region_weight", "--image-region-weight", type=float)
     image.add(p, "crop_margin", "--image-crop-margin", type=float)
-    image.add(p, "accept", "--no-image-accept", invert=True,
-              help="nocs+image: return the descent's pose even where the photographs fit the start better "
-                   "(default: the start is returned there)")
+    image.add(p, "accept", "--image-accept",
+              help="nocs+image: return the start instead of the descent's pose where the photographs fit the start "
+                   "better (the image cost at the contest's scale; default: the descent's pose)")
     add_overwrite(p, "the results (and drop an interrupted run's finished groups; default: resume)")
     add_quiet(p)
 

@@ -61,7 +61,9 @@ class ImageTermsConfig:
             own, as the contest compares candidates) is not above the start's; else the start is,
             as the safeguard (``RefineConfig.keep_better``) does when the predictions agree less.
             The descent's own loss cannot be the test: it falls in nearly every group, also where
-            the network's biased predictions pull a right start off.
+            the network's biased predictions pull a right start off. Off by default: on the
+            synthetic validation scenes it changed no result and cost two renders per group
+            (docs/history/2026-12-23-acceptance.md).
     """
 
     crop_margin: float = 0.5
@@ -79,7 +81,7 @@ class ImageTermsConfig:
     wrong_view_ratio: float = 2.0
     near_px: float = 2.0
     start_agreement: float = 0.5
-    accept: bool = True
+    accept: bool = False
 
     def edge_scale(self, iteration: int, iterations: int) -> float:
         """The edge term's robust scale at ``iteration`` of ``iterations``: linear from

@@ -230,7 +230,7 @@ def test_refine_with_loss_auto_uses_the_photographs_and_says_so(tiny_scene, tmp_
     models_dir, scene_dir, _, _ = tiny_scene
     out = tmp_path / "auto.csv"
     assert main(["refine", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--loss", "auto",
-                 "--image-weight", "0.5", "--iters", "10", "-o", str(out)]) == 0
+                 "--image-weight", "0.5", "--iters", "10", "--image-accept", "-o", str(out)]) == 0
     err = capsys.readouterr().err
     assert "loss: auto" in err and "loss auto: nocs+image in 1 group" in err
     doc = json.loads(out.with_suffix(".json").read_text())
@@ -241,6 +241,6 @@ def test_refine_with_loss_auto_uses_the_photographs_and_says_so(tiny_scene, tmp_
     assert doc["groups"][0]["kept_start"] or acceptance["accepted"]
     out = tmp_path / "free.csv"
     assert main(["refine", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--loss", "auto",
-                 "--no-image-accept", "--iters", "10", "-o", str(out)]) == 0
+                 "--iters", "10", "-o", str(out)]) == 0
     doc = json.loads(out.with_suffix(".json").read_text())
     assert doc["config"]["image"]["accept"] is False and doc["groups"][0]["acceptance"] is None

@@ -213,9 +213,9 @@ def test_nocs_plus_image_returns_the_start_where_the_photographs_favour_it(defau
 
     shift = np.array([0.03, 0.0, 0.0]) * default_model.diameter
     sc, views, truth = _shifted_photographs(default_model, 7, shift)
-    judged = MultiViewRefiner(default_model, RefineConfig(loss="nocs+image")).refine(views)
-    free = MultiViewRefiner(default_model, RefineConfig(loss="nocs+image", image=ImageTermsConfig(accept=False),
-                                                        keep_better=False)).refine(views)
+    judged = MultiViewRefiner(default_model, RefineConfig(loss="nocs+image", image=ImageTermsConfig(accept=True))
+                              ).refine(views)
+    free = MultiViewRefiner(default_model, RefineConfig(loss="nocs+image", keep_better=False)).refine(views)
     assert np.allclose(judged.start_poses, free.start_poses)
     start_err = translation_error(judged.start_poses[0][:3, 3], truth[0][:3, 3])
     assert start_err < 0.5                                                # the views' given starts
@@ -234,7 +234,10 @@ def test_nocs_plus_image_accepts_a_descent_that_fits_the_photographs(default_mod
     rng = np.random.default_rng(5)
     starts = [replace(v, init_pose=perturbed(sc.gt_poses[i], default_model, rng))
               for i, v in enumerate(photographed)]
-    res = MultiViewRefiner(default_model, RefineConfig(loss="nocs+image")).refine(starts)
+    from mirefine.refine.config import ImageTermsConfig
+
+    res = MultiViewRefiner(default_model, RefineConfig(loss="nocs+image", image=ImageTermsConfig(accept=True))
+                           ).refine(starts)
     acc = res.acceptance
     assert acc["accepted"] is True and acc["cost_refined"] < acc["cost_start"]
     for i in range(3):
