@@ -3,6 +3,7 @@ validation set on which ``nocs+image``'s start contest is chosen (the real frame
 
     python -m benchmarks.nocs_image_synth --checkpoint checkpoints/lmo.pt [--objects ...] [--scenes 10]
         [--views 4] [--agreements 1 0.5 0] [--input-noise 0] [--start-scales 0.5 1 2] [--cache DIR] [--pred-cache DIR]
+        [--acceptance off on] [--image-weights 1 3 10] [--nocs-bias FRAC]
 
 Scenes: :func:`mirefine.synth.multiview_scenes.multiview_scenes` (path-traced, clutter, each view
 under its own lighting; kept in ``--cache`` as in :mod:`benchmarks.image_synth`). Each view is
@@ -56,6 +57,19 @@ def predictions(net, models, obj_id: int, scenes, folder: Path, cfg) -> list:
     return out
 
 
+def biased(row: list, model, fraction: float, rng) -> list:
+    """Per view ``(nocs, mask, candidates)`` of the predictions ``row`` (one scene), every NOCS
+    value in a mask moved by ``fraction`` of the diameter along one random direction, the same in
+    every view and candidate (``fraction`` 0: as predicted)."""
+    d = rng.normal(size=3)
+    shift = fraction * model.diameter * d / np.linalg.norm(d) / np.asarray(model.bbox_size, dtype=np.float64)
+
+    def move(nocs, mask):
+        return np.where(np.asarray(mask)[..., None] > 0, nocs + shift, nocs).astype(np.float32), mask
+
+    return [(*move(p.nocs, p.mask), tuple(move(n, m) for n, m in p.candidates())) for p in row]
+
+
 def main() -> None:
     from benchmarks.common import default_lmo
 
@@ -68,6 +82,14 @@ def main() -> None:
     ap.add_argument("--agreements", type=float, nargs="+", default=[1.0, 0.5, 0.0],
                     help="ImageTermsConfig.start_agreement values of the nocs+image runs")
     ap.add_argument("--no-nocs", action="store_true", help="leave out the nocs run")
+    ap.add_argument("--image-weights", type=float, nargs="+", default=[1.0],
+                    help="RefineConfig.image_weight values of the nocs+image runs")
+    ap.add_argument("--no-keep-better", action="store_true",
+                    help="RefineConfig.keep_better off in every run (the safeguard that returns the start where the "
+                         "predictions agree with it better)")
+    ap.add_argument("--nocs-bias", type=float, default=0.0, metavar="FRAC",
+                    help="shift every predicted NOCS value of a scene by this fraction of the diameter along one random "
+                         "direction per scene, alike in all its views (a network biased the same way in every view)")
     ap.add_argument("--acceptance", nargs="+", default=["off"], choices=("on", "off"),
                     help="ImageTermsConfig.accept of the nocs+image runs: 'off' (the default: the descent's pose), 'on' "
                          "(the start where the photographs favour it), or both")
@@ -101,10 +123,12 @@ def main() -> None:
     if args.pred_cache is None:
         tmp = tempfile.TemporaryDirectory()
     pred_dir = PredictionCache(args.pred_cache or tmp.name, args.checkpoint, pcfg).open()
-    runs = ([("nocs", RefineConfig(loss="nocs"))] if not args.no_nocs else []) + [
-        (f"nocs+image a={a:g}" + (" accept" if on == "on" else ""),
-         RefineConfig(loss="nocs+image", image=ImageTermsConfig(start_agreement=a, accept=on == "on")))
-        for a in args.agreements for on in args.acceptance]
+    keep = not args.no_keep_better
+    runs = ([("nocs", RefineConfig(loss="nocs", keep_better=keep))] if not args.no_nocs else []) + [
+        (f"nocs+image a={a:g}" + (" accept" if on == "on" else "") + ("" if w == 1 else f" w={w:g}"),
+         RefineConfig(loss="nocs+image", image_weight=w, keep_better=keep,
+                      image=ImageTermsConfig(start_agreement=a, accept=on == "on")))
+        for a in args.agreements for on in args.acceptance for w in args.image_weights]
     models = BopModels(args.lmo / "models")
     rows, t0 = [], time.perf_counter()
     for obj_id in args.objects:
@@ -113,6 +137,8 @@ def main() -> None:
         scenes = load_scenes(models, obj_id, args.scenes, args.views, args.cache)
         net = load_network(args.checkpoint, obj_id)
         preds = predictions(net, models, obj_id, scenes, pred_dir, pcfg)
+        preds = [biased(row, model, args.nocs_bias, np.random.default_rng([2, obj_id, k]))   # (nocs, mask, candidates)
+                 for k, row in enumerate(preds)]
 
         def error(P, T):
             return f(P[:3, :3], P[:3, 3], T[:3, :3], T[:3, 3], model.vertices) / model.diameter
@@ -128,8 +154,8 @@ def main() -> None:
                     est = EstimatorErrors(scale=scale).estimates(truth, model.center, model.diameter,
                                                                  np.random.default_rng([0, obj_id, k]))
                     inits = [est[v] for v in range(len(g.rgb))]
-                views = [View(p[v].nocs, p[v].mask, g.intrinsics[v], g.world_to_camera[v], inits[v], name=v,
-                              candidates=tuple(p[v].candidates()), rgb=g.rgb[v]) for v in range(len(g.rgb))]
+                views = [View(p[v][0], p[v][1], g.intrinsics[v], g.world_to_camera[v], inits[v], name=v,
+                              candidates=p[v][2], rgb=g.rgb[v]) for v in range(len(g.rgb))]
                 res = refiner.refine(views)
                 for v in range(len(g.rgb)):
                     truth = g.model_to_camera(v)
@@ -160,6 +186,7 @@ def main() -> None:
     write_json(args.out, {"benchmark": "nocs_image_synth", "checkpoint": checkpoint_label(args.checkpoint),
                           "objects": args.objects, "scenes": args.scenes, "views": args.views,
                           "predict_config": {"detect_width": pcfg.detect_width, "input_noise": pcfg.input_noise},
+                          "nocs_bias": args.nocs_bias, "keep_better": keep,
                           "start_scales": args.start_scales,
                           "summary": summary, "rows": rows, "wall_s": time.perf_counter() - t0,
                           "environment": environment()})
