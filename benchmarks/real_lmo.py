@@ -57,6 +57,9 @@ def main() -> None:
     ap.add_argument("--loss", default="nocs", choices=("nocs", "nocs+image", "auto"),
                     help="the refinement's loss (RefineConfig.loss; the frames' photographs feed the image terms)")
     ap.add_argument("--image-weight", type=float, default=1.0, help="RefineConfig.image_weight for nocs+image")
+    ap.add_argument("--no-keep-better", action="store_true",
+                    help="RefineConfig.keep_better off (the safeguard that returns the start where the predictions agree "
+                         "with it better)")
     ap.add_argument("--out", type=Path, default=RESULTS / "real_lmo.json")
     args = ap.parse_args()
 
@@ -72,7 +75,8 @@ def main() -> None:
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")
     t0 = time.perf_counter()
-    refine_config = RefineConfig(joint_init=not args.no_joint_init, loss=args.loss, image_weight=args.image_weight)
+    refine_config = RefineConfig(joint_init=not args.no_joint_init, loss=args.loss, image_weight=args.image_weight,
+                                 keep_better=not args.no_keep_better)
     table = evaluate_real_frames(models, scene, args.checkpoint, args.objects, args.seeds, predict_config=predict_config,
                                  refine_config=refine_config, pred_cache=args.pred_cache,
                                  group_detect=not args.no_group_detect, runs=args.runs, group_config=group_config)
