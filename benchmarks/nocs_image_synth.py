@@ -12,10 +12,12 @@ detection), exactly as ``mirefine predict`` does on a BOP scene, and kept in ``-
 (stamped with the checkpoint and settings like ``benchmarks.real_lmo``'s). The cameras are exact.
 Runs: ``nocs`` (the paper's loss and today's start contest) and ``nocs+image`` for each
 ``ImageTermsConfig.start_agreement`` in ``--agreements`` (1: the agreement's pick, the image terms
-only in the descent; lower: the image cost ranks the candidates), with and without the
-photographs' acceptance test (``--acceptance on off``, ``ImageTermsConfig.accept``). Columns per object and run: the
-start's ADD(-S) success (how often the contest picks a right start), the refined success (< 10%
-of the diameter), the median ADD(-S) in % of the diameter, seconds per group.
+only in the descent; lower: the image cost ranks the candidates), at each ``--image-weights``,
+with and without the photographs' acceptance test (``--acceptance on off``,
+``ImageTermsConfig.accept``). ``--nocs-bias`` moves the predictions of a scene alike in all its
+views (a biased network); ``--no-keep-better`` turns the safeguard off. Columns per object and
+run: the start's ADD(-S) success (how often the contest picks a right start), the refined success
+(< 10% of the diameter), the median ADD(-S) in % of the diameter, seconds per group.
 
 ``--start-scales``: the convergence basin instead. Each view starts from its ground truth with
 :class:`mirefine.synth.estimator_errors.EstimatorErrors` at each scale (as
