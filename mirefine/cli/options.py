@@ -184,7 +184,8 @@ class ConfigFlags:
     def add(self, parser, field: str, flag: str, *, help: str | None = None, invert: bool = False, convert=None,
             **kwargs):
         """Add ``flag`` for ``field``. ``invert``: a ``--no-...`` switch that sets a boolean field
-        to False (a boolean field that defaults to False gets a switch that sets it); ``convert``: turns the parsed value into the field's (it may raise
+        to False (a boolean field that defaults to False gets a switch that sets it); ``convert``:
+        turns the parsed value into the field's (it may raise
         :class:`mirefine.core.errors.InputError` naming the flag). Other keyword arguments go to
         ``add_argument`` (``type``, ``nargs``, ...)."""
         default = default_of(self.cls, field)
