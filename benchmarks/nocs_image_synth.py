@@ -4,6 +4,7 @@ validation set on which ``nocs+image``'s start contest is chosen (the real frame
     python -m benchmarks.nocs_image_synth --checkpoint checkpoints/lmo.pt [--objects ...] [--scenes 10]
         [--views 4] [--agreements 1 0.5 0] [--input-noise 0] [--start-scales 0.5 1 2] [--cache DIR] [--pred-cache DIR]
         [--acceptance off on] [--image-weights 1 3 10] [--nocs-bias FRAC]
+        [--safeguards agreement overrule none]
 
 Scenes: :func:`mirefine.synth.multiview_scenes.multiview_scenes` (path-traced, clutter, each view
 under its own lighting; kept in ``--cache`` as in :mod:`benchmarks.image_synth`). Each view is
@@ -15,7 +16,10 @@ Runs: ``nocs`` (the paper's loss and today's start contest) and ``nocs+image`` f
 only in the descent; lower: the image cost ranks the candidates), at each ``--image-weights``,
 with and without the photographs' acceptance test (``--acceptance on off``,
 ``ImageTermsConfig.accept``). ``--nocs-bias`` moves the predictions of a scene alike in all its
-views (a biased network); ``--no-keep-better`` turns the safeguard off. Columns per object and
+views (a biased network); ``--safeguards`` chooses the nocs+image runs' safeguard: ``agreement``
+(``RefineConfig.keep_better`` alone: the start where the predictions agree with it better),
+``overrule`` (the default: the same, but the photographs overrule it where the refined pose's image
+cost is lower, ``ImageTermsConfig.overrule``) or ``none``; ``--no-keep-better`` turns the safeguard off in every run. Columns per object and
 run: the start's ADD(-S) success (how often the contest picks a right start), the refined success
 (< 10% of the diameter), the median ADD(-S) in % of the diameter, seconds per group.
 
@@ -84,8 +88,9 @@ def main() -> None:
     ap.add_argument("--agreements", type=float, nargs="+", default=[1.0, 0.5, 0.0],
                     help="ImageTermsConfig.start_agreement values of the nocs+image runs")
     ap.add_argument("--no-nocs", action="store_true", help="leave out the nocs run")
-    ap.add_argument("--image-weights", type=float, nargs="+", default=[1.0],
-                    help="RefineConfig.image_weight values of the nocs+image runs")
+    ap.add_argument("--image-weights", type=float, nargs="+", default=None,
+                    help="RefineConfig.image_weight values of the nocs+image runs (default: RefineConfig's; a run's "
+                         "label names its weight where it is not 1)")
     ap.add_argument("--no-keep-better", action="store_true",
                     help="RefineConfig.keep_better off in every run (the safeguard that returns the start where the "
                          "predictions agree with it better)")
@@ -95,6 +100,10 @@ def main() -> None:
     ap.add_argument("--acceptance", nargs="+", default=["off"], choices=("on", "off"),
                     help="ImageTermsConfig.accept of the nocs+image runs: 'off' (the default: the descent's pose), 'on' "
                          "(the start where the photographs favour it), or both")
+    ap.add_argument("--safeguards", nargs="+", default=["overrule"], choices=("agreement", "overrule", "none"),
+                    help="the nocs+image runs' safeguard: 'overrule' (the default: RefineConfig.keep_better, which the "
+                         "photographs overrule: ImageTermsConfig.overrule), 'agreement' (keep_better alone), 'none', or "
+                         "several")
     ap.add_argument("--detect-width", type=int, default=320, help="PredictConfig.detect_width (the scenes' width)")
     ap.add_argument("--input-noise", type=float, default=0.0, help="PredictConfig.input_noise (harder predictions)")
     ap.add_argument("--start-scales", type=float, nargs="*", default=None,
@@ -127,10 +136,12 @@ def main() -> None:
     pred_dir = PredictionCache(args.pred_cache or tmp.name, args.checkpoint, pcfg).open()
     keep = not args.no_keep_better
     runs = ([("nocs", RefineConfig(loss="nocs", keep_better=keep))] if not args.no_nocs else []) + [
-        (f"nocs+image a={a:g}" + (" accept" if on == "on" else "") + ("" if w == 1 else f" w={w:g}"),
-         RefineConfig(loss="nocs+image", image_weight=w, keep_better=keep,
-                      image=ImageTermsConfig(start_agreement=a, accept=on == "on")))
-        for a in args.agreements for on in args.acceptance for w in args.image_weights]
+        (f"nocs+image a={a:g}" + (" accept" if on == "on" else "") + ("" if w == 1 else f" w={w:g}")
+         + ("" if g == "agreement" else f" {g}"),
+         RefineConfig(loss="nocs+image", image_weight=w, keep_better=keep and g != "none",
+                      image=ImageTermsConfig(start_agreement=a, accept=on == "on", overrule=g == "overrule")))
+        for a in args.agreements for on in args.acceptance for w in (args.image_weights or [RefineConfig().image_weight])
+        for g in args.safeguards]
     models = BopModels(args.lmo / "models")
     rows, t0 = [], time.perf_counter()
     for obj_id in args.objects:
@@ -148,7 +159,7 @@ def main() -> None:
         for (label, config), scale in [(r, s) for s in (args.start_scales or [None]) for r in runs]:
             symmetries = symmetries_for(info, config.symmetry_steps)
             refiner = MultiViewRefiner(model, config, symmetries=symmetries)
-            start, refined, times, changed, rejected = [], [], [], 0, 0
+            start, refined, times, changed, rejected, kept, overruled = [], [], [], 0, 0, 0, 0
             for k, (g, p) in enumerate(zip(scenes, preds)):
                 inits = [None] * len(g.rgb)
                 if scale is not None:
@@ -167,17 +178,22 @@ def main() -> None:
                 times.append(res.timings["total"])
                 if res.contest and res.contest.get("winner") != res.contest.get("agreement_winner"):
                     changed += 1
-                rejected += bool(res.acceptance and not res.acceptance["accepted"])
+                test = (res.acceptance or {}).get("test")
+                rejected += bool(test == "accept" and not res.acceptance["accepted"])
+                overruled += bool(test == "overrule" and res.acceptance["accepted"])
+                kept += bool(res.kept_initial)
             label_run = label if scale is None else f"{label} x{scale:g}"
             row = {"obj_id": obj_id, "name": NAMES.get(obj_id, str(obj_id)), "run": label_run, "start_scale": scale,
                    "start": 100 * float(np.mean(np.array(start) < 0.1)),
                    "refined": 100 * float(np.mean(np.array(refined) < 0.1)),
                    "median_add_pct": 100 * float(np.median(refined)), "s_per_group": float(np.median(times)),
-                   "contest_changed": changed, "acceptance_rejected": rejected}
+                   "contest_changed": changed, "acceptance_rejected": rejected, "start_kept": kept,
+                   "safeguard_overruled": overruled}
             rows.append(row)
             print(f"obj {obj_id:>2} {row['name']:<12} {label_run:<22} start {row['start']:5.1f}  refined "
                   f"{row['refined']:5.1f}  median ADD {row['median_add_pct']:6.2f}%  {row['s_per_group']:.2f} s/group"
-                  f"  image changed the start in {changed}/{len(scenes)}, rejected the descent in {rejected}", flush=True)
+                  f"  image changed the start in {changed}/{len(scenes)}, rejected the descent in {rejected}, start kept in "
+                  f"{kept}, safeguard overruled in {overruled}", flush=True)
     labels = list(dict.fromkeys(r["run"] for r in rows))
     summary = {label: {k: float(np.mean([r[k] for r in rows if r["run"] == label]))
                        for k in ("start", "refined", "median_add_pct", "s_per_group")} for label in labels}

@@ -2,7 +2,7 @@
 NOCS error, and ADD(-S) success of PnP only and DR1 / DR2 / DR4 (the paper's Occlusion table).
 
     python -m benchmarks.real_lmo --checkpoint checkpoints/lmo.pt [--objects ...] [--seeds 0 1 2] [--pred-cache DIR]
-        [--loss nocs|nocs+image|auto] [--image-weight W]
+        [--loss nocs|nocs+image|auto] [--image-weight W] [--no-keep-better] [--no-image-overrule]
 
 Predictions come from the network alone (``mirefine predict``: no ground truth read); the ground
 truth scores them and, as in the paper, gives the relative camera transforms of the groups
@@ -56,10 +56,14 @@ def main() -> None:
     group_flags = add_group_detect_options(ap)
     ap.add_argument("--loss", default="nocs", choices=("nocs", "nocs+image", "auto"),
                     help="the refinement's loss (RefineConfig.loss; the frames' photographs feed the image terms)")
-    ap.add_argument("--image-weight", type=float, default=1.0, help="RefineConfig.image_weight for nocs+image")
+    ap.add_argument("--image-weight", type=float, default=None,
+                    help="RefineConfig.image_weight for nocs+image (default: RefineConfig's)")
     ap.add_argument("--no-keep-better", action="store_true",
                     help="RefineConfig.keep_better off (the safeguard that returns the start where the predictions agree "
                          "with it better)")
+    ap.add_argument("--no-image-overrule", action="store_true",
+                    help="ImageTermsConfig.overrule off for nocs+image (the safeguard's verdict stands even where the "
+                         "photographs fit the refined pose better)")
     ap.add_argument("--out", type=Path, default=RESULTS / "real_lmo.json")
     args = ap.parse_args()
 
@@ -68,15 +72,17 @@ def main() -> None:
     torch.set_num_threads(1)
     from mirefine.data.bop import BopModels, BopScene
     from mirefine.pipelines.real_frames import evaluate_real_frames
-    from mirefine.refine.config import RefineConfig
+    from mirefine.refine.config import ImageTermsConfig, RefineConfig
 
     predict_config = args.predict_flags.build(args)
     group_config = group_flags.build(args)
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")
     t0 = time.perf_counter()
-    refine_config = RefineConfig(joint_init=not args.no_joint_init, loss=args.loss, image_weight=args.image_weight,
-                                 keep_better=not args.no_keep_better)
+    weight = {} if args.image_weight is None else {"image_weight": args.image_weight}
+    refine_config = RefineConfig(joint_init=not args.no_joint_init, loss=args.loss, **weight,
+                                 keep_better=not args.no_keep_better,
+                                 image=ImageTermsConfig(overrule=not args.no_image_overrule))
     table = evaluate_real_frames(models, scene, args.checkpoint, args.objects, args.seeds, predict_config=predict_config,
                                  refine_config=refine_config, pred_cache=args.pred_cache,
                                  group_detect=not args.no_group_detect, runs=args.runs, group_config=group_config)
@@ -85,6 +91,7 @@ def main() -> None:
            "paper": PAPER_LMO, "paper_objects": PAPER_LMO_OBJECTS, "seeds": args.seeds,
            "predict_config": asdict(predict_config), "joint_init": refine_config.joint_init,
            "loss": refine_config.loss, "image_weight": refine_config.image_weight,
+           "keep_better": refine_config.keep_better, "image_config": asdict(refine_config.image),
            "joint_pnp_config": asdict(refine_config.joint_pnp),
            "group_detect": not args.no_group_detect, "group_detect_config": asdict(group_config),
            "runs": args.runs or list(RUNS), "seconds": time.perf_counter() - t0, "environment": environment()}

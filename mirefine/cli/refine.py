@@ -79,6 +79,9 @@ def add_refine_options(p, masks_help: str = MASKS_HELP) -> None:
     image.add(p, "accept", "--image-accept",
               help="nocs+image: return the start instead of the descent's pose where the photographs fit the start "
                    "better (the image cost at the contest's scale; default: the descent's pose)")
+    image.add(p, "overrule", "--no-image-overrule", invert=True,
+              help="nocs+image: return the start wherever the safeguard (the predictions' agreement) prefers it, even "
+                   "where the photographs fit the refined pose better (default: the photographs decide there)")
     add_overwrite(p, "the results (and drop an interrupted run's finished groups; default: resume)")
     add_quiet(p)
 

@@ -64,6 +64,13 @@ class ImageTermsConfig:
             the network's biased predictions pull a right start off. Off by default: on the
             synthetic validation scenes it changed no result and cost two renders per group
             (docs/history/2026-12-23-acceptance.md).
+        overrule: with ``loss="nocs+image"``, where the safeguard (``RefineConfig.keep_better``)
+            would return the start because it agrees better with the predictions, the photographs
+            decide instead: the refined pose stays where its image cost (as ``accept`` computes
+            it) is below the start's. On by default: the safeguard alone vetoes every move the
+            photographs make away from a network's biased predictions; on the synthetic validation
+            scenes it held the median ADD(-S) at 4-6% of the diameter where the photographs,
+            allowed to overrule it, reach 0.6-1.7% (docs/history/2026-12-23-overrule.md).
     """
 
     crop_margin: float = 0.5
@@ -82,6 +89,7 @@ class ImageTermsConfig:
     near_px: float = 2.0
     start_agreement: float = 0.5
     accept: bool = False
+    overrule: bool = True
 
     def edge_scale(self, iteration: int, iterations: int) -> float:
         """The edge term's robust scale at ``iteration`` of ``iterations``: linear from
@@ -175,7 +183,10 @@ class RefineConfig:
             ``nocs+image`` (both: the NOCS loss, normalized by its value at the start, plus
             ``image_weight`` times the image cost per view) or ``auto`` (nocs+image when every
             view carries its photograph, nocs otherwise).
-        image_weight: the image terms' weight in ``nocs+image``.
+        image_weight: the image terms' weight in ``nocs+image``. 3: on the synthetic validation
+            scenes it widened the basin (87.5% refined from starts at twice the estimator error
+            model, against 82.5% at weight 1) and halved the median ADD(-S) with a network biased
+            alike in all views (docs/history/2026-12-23-overrule.md).
         image: settings of the image terms.
         solver: the descent's solver, one of :data:`SOLVERS`: ``adam`` (the paper's: ``iterations``
             steps at ``lr_rotation`` / ``lr_translation``) or ``gauss_newton`` (Levenberg-Marquardt
@@ -220,7 +231,7 @@ class RefineConfig:
     softras: SoftRasConfig = SoftRasConfig()
     mask_gradient: bool = False
     loss: str = "nocs"
-    image_weight: float = 1.0
+    image_weight: float = 3.0
     image: ImageTermsConfig = ImageTermsConfig()
     solver: str = "adam"
     lm_damping: float = 1e-3

@@ -57,6 +57,8 @@ class Descent:
         iterations: steps taken; ``converged``: stopped early by the tolerance.
         agreement_init, agreement_final: the agreement of the start and of the refined pose (nan
             without the safeguard); ``kept_initial``: the start was returned.
+        set_aside: the refined pose where the safeguard returned the start in its place, else None
+            (with ``nocs+image`` the photographs may overrule it: ``ImageTermsConfig.overrule``).
         render: the :class:`RenderOutput` at ``pose`` (no gradient) where the solver took it
             last, else None.
     """
@@ -72,6 +74,7 @@ class Descent:
     agreement_init: float = float("nan")
     agreement_final: float = float("nan")
     kept_initial: bool = False
+    set_aside: np.ndarray | None = None
     render: object = None
 
 
@@ -180,6 +183,6 @@ def descend(scorer: Scorer, T_pr: np.ndarray, cameras: Cameras, cropped: Cropped
         out.agreement_init, out.agreement_final = (scorer.agreement(T, cameras, points, mask, out.weights)
                                                    for T in (T_pr, out.pose))
         if out.agreement_init > out.agreement_final:
-            out.pose = T_pr.copy()
+            out.set_aside, out.pose = out.pose, T_pr.copy()
             out.kept_initial = True
     return out

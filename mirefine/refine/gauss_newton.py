@@ -220,7 +220,7 @@ def solve(scorer: Scorer, T_pr: np.ndarray, cameras: Cameras, cropped: CroppedVi
         out.agreement_init, out.agreement_final = (scorer.agreement(P, cameras, points, mask, out.weights, terms=t)
                                                    for P, t in ((T_pr, first), (out.pose, current[0])))
         if out.agreement_init > out.agreement_final:
-            out.pose = np.asarray(T_pr, dtype=np.float64).copy()
+            out.set_aside, out.pose = out.pose, np.asarray(T_pr, dtype=np.float64).copy()
             out.kept_initial = True
             out.render = None
     return out

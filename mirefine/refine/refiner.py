@@ -157,7 +157,8 @@ class MultiViewRefiner:
         else:
             descent = descend(scorer, start.pose, cameras, start.cropped, start.reference,
                               [reports[i] for i in start.active], self.model.center, image=image)
-        if image is not None and self.config.image.accept:
+        if image is not None and (self.config.image.accept
+                                  or (self.config.image.overrule and descent.set_aside is not None)):
             result.acceptance = self._judge(start, cameras, descent)
         result.loss = loss
         result.contest = contest or None
@@ -195,19 +196,29 @@ class MultiViewRefiner:
         return ImageLoss(terms, Cameras(terms.photos.intrinsics, cameras.world_to_camera), cfg.image_weight, cfg.image)
 
     def _judge(self, start: Start, cameras, descent) -> dict:
-        """``ImageTermsConfig.accept``: the image costs of the start and of the refined pose (each on
-        crops and a render of its own, at the contest's scale); where the refined pose costs more,
-        ``descent`` returns the start."""
+        """The photographs judge the descent (each pose's image cost on crops and a render of its
+        own, at the contest's scale). Where the safeguard returned the start in place of the
+        refined pose (``ImageTermsConfig.overrule``), the refined pose is restored if it costs
+        less; else (``ImageTermsConfig.accept``) the start is returned if the refined pose costs
+        more. The record names the ``test`` and both costs."""
         from mirefine.refine.image_refine import candidate_costs
 
         cfg = self.config
         views = [start.views[i] for i in start.active]
-        costs = candidate_costs(views, cameras.world_to_camera, [start.pose, descent.pose], self.renderer,
+        overrule = cfg.image.overrule and descent.set_aside is not None
+        refined = descent.set_aside if overrule else descent.pose
+        costs = candidate_costs(views, cameras.world_to_camera, [start.pose, refined], self.renderer,
                                 self.render_model, cfg.render_size, cfg.image)
-        accepted = not costs[1] > costs[0]
-        if not accepted:
-            descent.pose, descent.kept_initial, descent.render = start.pose.copy(), True, None
-        return {"cost_start": _finite(costs[0]), "cost_refined": _finite(costs[1]), "accepted": bool(accepted)}
+        if overrule:
+            accepted = bool(costs[1] < costs[0])
+            if accepted:
+                descent.pose, descent.kept_initial, descent.render = refined, False, None
+        else:
+            accepted = not costs[1] > costs[0]
+            if not accepted:
+                descent.pose, descent.kept_initial, descent.render = start.pose.copy(), True, None
+        return {"test": "overrule" if overrule else "accept", "cost_start": _finite(costs[0]),
+                "cost_refined": _finite(costs[1]), "accepted": bool(accepted)}
 
     def _frames(self, start: Start, cameras) -> bool:
         """Whether every active view's photograph can be cropped around the start."""

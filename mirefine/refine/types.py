@@ -182,8 +182,10 @@ class RefineResult:
             also their ``agreements`` and the ``agreement_winner`` (the pick without the image
             terms); None for ``nocs``.
         loss: the loss the descent minimized (``RefineConfig.loss``).
-        acceptance: with ``nocs+image`` (``ImageTermsConfig.accept``): the image ``cost_start``
-            and ``cost_refined`` and whether the refined pose was ``accepted`` (else the start was
+        acceptance: with ``nocs+image``, where the photographs judged the descent
+            (``ImageTermsConfig.accept``, or ``overrule`` where the safeguard returned the start):
+            the ``test`` (``accept`` or ``overrule``), the image ``cost_start`` and
+            ``cost_refined`` and whether the refined pose was ``accepted`` (else the start was
             returned); None otherwise.
     """
 

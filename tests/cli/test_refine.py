@@ -241,6 +241,7 @@ def test_refine_with_loss_auto_uses_the_photographs_and_says_so(tiny_scene, tmp_
     assert doc["groups"][0]["kept_start"] or acceptance["accepted"]
     out = tmp_path / "free.csv"
     assert main(["refine", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--loss", "auto",
-                 "--iters", "10", "-o", str(out)]) == 0
+                 "--iters", "10", "--no-image-overrule", "-o", str(out)]) == 0
     doc = json.loads(out.with_suffix(".json").read_text())
-    assert doc["config"]["image"]["accept"] is False and doc["groups"][0]["acceptance"] is None
+    assert doc["config"]["image"]["accept"] is False and doc["config"]["image"]["overrule"] is False
+    assert doc["groups"][0]["acceptance"] is None                 # neither test ran

@@ -242,3 +242,26 @@ def test_nocs_plus_image_accepts_a_descent_that_fits_the_photographs(default_mod
     assert acc["accepted"] is True and acc["cost_refined"] < acc["cost_start"]
     for i in range(3):
         assert translation_error(res.poses[i][:3, 3], sc.gt_poses[i][:3, 3]) < 1.5
+
+
+def test_nocs_plus_image_photographs_overrule_the_safeguard(default_model):
+    """ImageTermsConfig.overrule (the default): the predictions are biased by 3% of the diameter against the
+    photographs and the views start where the predictions agree best. The descent moves towards the
+    photographs, so the safeguard (the NOCS agreement) returns the start; with ``overrule`` the
+    photographs judge instead, find the refined pose better and keep it (recorded in
+    ``acceptance``)."""
+    from mirefine.refine.config import ImageTermsConfig
+
+    shift = np.array([0.03, 0.0, 0.0]) * default_model.diameter
+    sc, views, truth = _shifted_photographs(default_model, 7, shift)
+    views = [replace(v, init_pose=sc.gt_poses[i]) for i, v in enumerate(views)]     # the predictions' pose
+    guarded = MultiViewRefiner(default_model, RefineConfig(loss="nocs+image", image_weight=3.0,
+                                                           image=ImageTermsConfig(overrule=False))).refine(views)
+    overruled = MultiViewRefiner(default_model, RefineConfig(loss="nocs+image", image_weight=3.0)).refine(views)
+    assert guarded.kept_initial and guarded.acceptance is None         # the safeguard vetoed the move
+    assert np.allclose(guarded.poses, guarded.start_poses)
+    acc = overruled.acceptance
+    assert acc["test"] == "overrule" and acc["accepted"] is True and acc["cost_refined"] < acc["cost_start"]
+    assert not overruled.kept_initial
+    start_err = translation_error(overruled.start_poses[0][:3, 3], truth[0][:3, 3])
+    assert translation_error(overruled.poses[0][:3, 3], truth[0][:3, 3]) < start_err - 0.2 * np.linalg.norm(shift)
