@@ -36,6 +36,11 @@ def print_table(table: dict, title: str) -> None:
     m = mean_row(table)
     print(f"{'mean':<14}" + "".join(f"{m.get(c, float('nan')):>14.2f}" for c in cols))
     print(f"{'paper':<14}" + "".join(f"{PAPER_LMO.get(c, float('nan')):>14.1f}" for c in cols))
+    for key in [k for k in ("DR4_start", "DR4") if all(f"{k}_error_bins" in r for r in table.values())]:
+        print(f"\n{key}: % of the instances by ADD(-S) in diameters (a missing estimate counts as >= 0.5)")
+        print(f"{'object':<14}" + "".join(f"{c:>10}" for c in ("< 0.1", "0.1-0.2", "0.2-0.5", ">= 0.5")))
+        for o, r in table.items():
+            print(f"{LMO_NAMES.get(o, o):<14}" + "".join(f"{b:>10.1f}" for b in r[f"{key}_error_bins"]))
 
 
 def main() -> None:

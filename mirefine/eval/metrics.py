@@ -93,3 +93,23 @@ def success_rate(poses: dict, gts: dict, model, symmetric: bool, only=None) -> f
                                          gts[i].model_to_camera[:3, 3], model.vertices, model.diameter, symmetric)
           for i in ids]
     return 100.0 * float(np.mean(ok)) if ok else 0.0
+
+
+ERROR_BIN_EDGES = (0.1, 0.2, 0.5)
+
+
+def error_bins(poses: dict, gts: dict, model, symmetric: bool, edges=ERROR_BIN_EDGES) -> list:
+    """% of the ground-truth instances ``gts`` (as :func:`success_rate`'s) whose ADD (ADD-S when
+    ``symmetric``), as a fraction of the diameter, falls below ``edges[0]``, between each pair of
+    edges, and at or above the last (a missing estimate counts there): how far the failures
+    are, e.g. within a local descent's reach or where the detector found another place."""
+    metric = adi if symmetric else add
+    counts = np.zeros(len(edges) + 1)
+    for i, g in gts.items():
+        if i not in poses:
+            counts[-1] += 1
+            continue
+        P, T = poses[i], g.model_to_camera
+        err = metric(P[:3, :3], P[:3, 3], T[:3, :3], T[:3, 3], model.vertices) / model.diameter
+        counts[int(np.searchsorted(edges, err, side="right"))] += 1
+    return (100.0 * counts / max(len(gts), 1)).tolist()

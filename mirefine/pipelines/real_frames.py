@@ -2,8 +2,9 @@
 
 Per object: the network predicts on every frame (``mirefine predict``: no ground truth read), and
 the ground truth scores the predictions (detection recall at box IoU >= 0.5, mask IoU, NOCS error
-against the rendered truth), PnP alone, and the refinement in groups of 1, 2 and 4 views; as in the
-paper, the ground truth gives the groups' relative camera transforms. A missed detection counts as
+against the rendered truth), PnP alone, and the refinement in groups of 1, 2 and 4 views, each
+run's instances also binned by their error (``*_error_bins``); as in the paper, the ground truth
+gives the groups' relative camera transforms. A missed detection counts as
 a failure; the paper's detected-only figures are reported beside. DR4 is averaged over the
 grouping seeds for random groups and also given for closest and furthest groups
 (``python -m benchmarks.real_lmo`` prints and records the table).
@@ -23,7 +24,7 @@ from mirefine.core.environment import library_versions
 from mirefine.core.errors import InputError
 from mirefine.data.predictions import prediction_path, read_prediction
 from mirefine.eval.detection import detected_instances
-from mirefine.eval.metrics import success_rate
+from mirefine.eval.metrics import error_bins, success_rate
 from mirefine.eval.tables import LMO_NAMES, RUNS
 from mirefine.init.pnp import pnp_from_nocs
 from mirefine.nets.checkpoint import checkpoint_label
@@ -165,7 +166,7 @@ def evaluate_real_frames(models, scene, checkpoint, objects, seeds=(0, 1, 2), im
                 key = (f"DR{n}" if strategy == "random" else f"DR{n}_{strategy}") + suffix
                 if runs is not None and key not in runs:
                     continue
-                vals, vals_det = [], []
+                vals, vals_det, bins = [], [], []
                 for seed in run_seeds:
                     est, _ = refine_scene(models, scene, obj_id, SceneRunConfig(n, strategy, seed, "gt"),
                                           config=run_refiner.config, pred_dir=pred_dir, refiner=run_refiner,
@@ -173,8 +174,10 @@ def evaluate_real_frames(models, scene, checkpoint, objects, seeds=(0, 1, 2), im
                     poses = {e.im_id: e.model_to_camera for e in est}
                     vals.append(success(poses))
                     vals_det.append(success(poses, detected))
+                    bins.append(error_bins(poses, gts, model, info.is_symmetric))
                 row[key] = float(np.mean(vals))
                 row[key + "_detected"] = float(np.mean(vals_det))
+                row[key + "_error_bins"] = np.mean(bins, axis=0).tolist()     # % < 0.1, 0.1-0.2, 0.2-0.5, >= 0.5
             row["seconds"] = time.perf_counter() - t0
             table[obj_id] = row
             log(f"obj {obj_id:>2} {LMO_NAMES.get(obj_id, ''):<12} recall {row['recall']:5.1f}  IoU {row['mask_iou']:.2f}  "

@@ -50,3 +50,22 @@ def test_against_slow_references(pts, rng):
 def test_rotation_error_of_a_known_angle():
     R = axis_angle_to_matrix([0, 0, np.radians(30)])
     assert rotation_error_deg(R, np.eye(3)) == pytest.approx(30.0)
+
+
+def test_error_bins_place_each_instance_by_its_add_and_count_missing_ones_as_far():
+    """Four instances shifted by 5%, 15%, 30% and 80% of the diameter, one missing: a pure
+    translation's ADD is its length, so each falls in its own bin and the missing one in the last."""
+    from types import SimpleNamespace
+
+    from mirefine.eval.metrics import error_bins
+
+    verts = np.random.default_rng(0).uniform(-50, 50, (200, 3))
+    model = SimpleNamespace(vertices=verts, diameter=100.0)
+    gts, poses = {}, {}
+    for i, frac in enumerate([0.05, 0.15, 0.30, 0.80, None]):
+        gts[i] = SimpleNamespace(model_to_camera=np.eye(4))
+        if frac is not None:
+            poses[i] = np.eye(4)
+            poses[i][:3, 3] = [frac * model.diameter, 0.0, 0.0]
+    assert error_bins(poses, gts, model, symmetric=False) == pytest.approx([20.0, 20.0, 20.0, 40.0])
+    assert error_bins({}, gts, model, symmetric=True) == pytest.approx([0.0, 0.0, 0.0, 100.0])
