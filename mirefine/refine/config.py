@@ -185,8 +185,9 @@ class RefineConfig:
             view carries its photograph, nocs otherwise).
         image_weight: the image terms' weight in ``nocs+image``. 3: on the synthetic validation
             scenes it widened the basin (87.5% refined from starts at twice the estimator error
-            model, against 82.5% at weight 1) and halved the median ADD(-S) with a network biased
-            alike in all views (docs/history/2026-12-23-overrule.md).
+            model, against 82.5% at weight 1) and lowered the median ADD(-S) from 1.4% to 0.9% of
+            the diameter with a network biased alike in all views, from 1.0% to 0.8% without
+            (docs/history/2026-12-23-overrule.md).
         image: settings of the image terms.
         solver: the descent's solver, one of :data:`SOLVERS`: ``adam`` (the paper's: ``iterations``
             steps at ``lr_rotation`` / ``lr_translation``) or ``gauss_newton`` (Levenberg-Marquardt
