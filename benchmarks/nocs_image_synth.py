@@ -19,8 +19,8 @@ with and without the photographs' acceptance test (``--acceptance on off``,
 views (a biased network); ``--safeguards`` chooses the nocs+image runs' safeguard: ``agreement``
 (``RefineConfig.keep_better`` alone: the start where the predictions agree with it better),
 ``overrule`` (the default: the same, but the photographs overrule it where the refined pose's image
-cost is lower, ``ImageTermsConfig.overrule``) or ``none``; ``--no-keep-better`` turns the safeguard off in every run. Columns per object and
-run: the start's ADD(-S) success (how often the contest picks a right start), the refined success
+cost is lower, ``ImageTermsConfig.overrule``) or ``none``; ``--no-keep-better`` turns the safeguard
+off in every run. Columns per object and run: the start's ADD(-S) success (how often the contest picks a right start), the refined success
 (< 10% of the diameter), the median ADD(-S) in % of the diameter, seconds per group.
 
 ``--start-scales``: the convergence basin instead. Each view starts from its ground truth with

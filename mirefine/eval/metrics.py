@@ -79,8 +79,12 @@ ADD_THRESHOLD = 0.1
 def linemod_correct(R_est, t_est, R_gt, t_gt, points, diameter: float, symmetric: bool,
                     threshold: float = ADD_THRESHOLD) -> bool:
     """The Linemod criterion: ADD (ADD-S for symmetric objects) below ``threshold`` x diameter."""
-    err = adi(R_est, t_est, R_gt, t_gt, points) if symmetric else add(R_est, t_est, R_gt, t_gt, points)
-    return err < threshold * diameter
+    return add_or_adi(R_est, t_est, R_gt, t_gt, points, symmetric) < threshold * diameter
+
+
+def add_or_adi(R_est, t_est, R_gt, t_gt, points, symmetric: bool) -> float:
+    """ADD-S (:func:`adi`) for a symmetric object, else ADD (:func:`add`): the Linemod error."""
+    return adi(R_est, t_est, R_gt, t_gt, points) if symmetric else add(R_est, t_est, R_gt, t_gt, points)
 
 
 def success_rate(poses: dict, gts: dict, model, symmetric: bool, only=None) -> float:
@@ -103,13 +107,12 @@ def error_bins(poses: dict, gts: dict, model, symmetric: bool, edges=ERROR_BIN_E
     ``symmetric``), as a fraction of the diameter, falls below ``edges[0]``, between each pair of
     edges, and at or above the last (a missing estimate counts there): how far the failures
     are, e.g. within a local descent's reach or where the detector found another place."""
-    metric = adi if symmetric else add
     counts = np.zeros(len(edges) + 1)
     for i, g in gts.items():
         if i not in poses:
             counts[-1] += 1
             continue
         P, T = poses[i], g.model_to_camera
-        err = metric(P[:3, :3], P[:3, 3], T[:3, :3], T[:3, 3], model.vertices) / model.diameter
+        err = add_or_adi(P[:3, :3], P[:3, 3], T[:3, :3], T[:3, 3], model.vertices, symmetric) / model.diameter
         counts[int(np.searchsorted(edges, err, side="right"))] += 1
     return (100.0 * counts / max(len(gts), 1)).tolist()
