@@ -49,6 +49,18 @@ def cmd_backgrounds(args) -> int:
     return 0
 
 
+def cmd_route(args) -> int:
+    from mirefine.core.io import check_output_path
+    from mirefine.nets.checkpoint import load_network, save_routed
+
+    check_output_path(args.output, args.overwrite, inputs=args.checkpoints, what="--output")
+    save_routed(args.checkpoints, args.output)
+    net = load_network(args.output)                   # what a user will load: read back and checked
+    groups = ", ".join(f"{list(m.config.obj_ids)}" for m in net.members)
+    print(f"wrote {args.output}: {len(net.members)} networks for the object groups {groups}")
+    return 0
+
+
 def cmd_train(args) -> int:
     from mirefine.nets.train import train
 
@@ -216,6 +228,16 @@ def add_train(sub) -> None:
     p.add_argument("--no-resume", action="store_true", help="ignore an existing checkpoint")
     add_quiet(p)
     p.set_defaults(func=cmd_train)
+
+
+def add_route(sub) -> None:
+    p = sub.add_parser("route", help="combine networks trained for groups of objects into one checkpoint that "
+                       "sends each object to its group's network")
+    p.add_argument("checkpoints", type=Path, nargs="+",
+                   help="model.pt files of `mirefine train` (2 or more; each object served by exactly one)")
+    p.add_argument("-o", "--output", required=True, type=Path, help="the routed checkpoint (.pt) to write")
+    add_overwrite(p, "the output checkpoint")
+    p.set_defaults(func=cmd_route)
 
 
 def add_autolabel(sub) -> None:

@@ -1,7 +1,8 @@
 """Network checkpoints: ``model.pt`` (half-precision weights and the network's settings, a few MB)
 written by :func:`save_model` and read by :func:`load_network`, which also builds an ensemble from
-several; the bundled network for the 8 LM-O objects is :data:`BUNDLED_CHECKPOINT`. Loading a network
-does not import the trainer.
+several; a routed checkpoint (:func:`save_routed`) holds one network per group of objects
+(:mod:`mirefine.nets.routing`). The bundled network for the 8 LM-O objects is
+:data:`BUNDLED_CHECKPOINT`. Loading a network does not import the trainer.
 """
 from __future__ import annotations
 
@@ -13,6 +14,9 @@ from pathlib import Path
 from mirefine.core.errors import InputError
 from mirefine.core.io import atomic_path
 from mirefine.nets.dpod import NetConfig, build_network
+
+#: The key of a routed checkpoint's list of member states (a plain ``model.pt`` has ``model``).
+MEMBERS_KEY = "routed_members"
 
 #: The bundled network for the 8 LM-O objects (``scripts/train_lmo.sh`` reproduces it).
 BUNDLED_CHECKPOINT = Path(__file__).resolve().parent.parent.parent / "checkpoints" / "lmo.pt"
@@ -28,12 +32,34 @@ def save_model(net, path) -> Path:
     return Path(path)
 
 
+def save_routed(checkpoints, path) -> Path:
+    """Write the ``model.pt`` files ``checkpoints`` (2 or more, no object served twice) as one
+    routed checkpoint at ``path``; a routed checkpoint among them contributes its members."""
+    import torch
+
+    from mirefine.nets.routing import check_routes
+
+    states, names = [], []
+    for c in checkpoints:
+        held, routed = read_checkpoint_states(c)
+        for i, state in enumerate(held):
+            states.append(state)
+            names.append(str(state.get("source") or f"{c} (member {i})") if routed else str(c))
+    if len(states) < 2:
+        raise InputError(f"a routed checkpoint needs at least 2 networks, got {len(states)} from "
+                         f"{list(map(str, checkpoints))}")
+    check_routes([_network_from_state(s, n).config for s, n in zip(states, names)], names)  # each one loads
+    with atomic_path(path) as tmp:
+        torch.save({MEMBERS_KEY: [{"model": s["model"], "net_config": s["net_config"], "source": n}
+                                  for s, n in zip(states, names)]}, tmp)
+    return Path(path)
+
+
 def load_network(path, obj_id: int | None = None):
     """A network from ``model.pt``; with ``obj_id``, checks the network serves that object.
     ``path`` may also be a list of checkpoints: then their ensemble (:mod:`mirefine.nets.ensemble`;
-    a list of one is that one network)."""
-    import torch
-
+    a list of one is that one network). A routed checkpoint (:mod:`mirefine.nets.routing`) gives
+    the network that sends each object's crops to the member trained for its group."""
     if isinstance(path, (list, tuple)):
         if not path:
             raise InputError("no checkpoint given: the list of checkpoints is empty")
@@ -42,28 +68,61 @@ def load_network(path, obj_id: int | None = None):
         from mirefine.nets.ensemble import build_ensemble
 
         return build_ensemble([load_network(p, obj_id) for p in path], names=[str(p) for p in path])
+    states, routed = read_checkpoint_states(path)
+    path = Path(path)
+    if not routed:
+        net = _network_from_state(states[0], str(path))
+    else:
+        from mirefine.nets.routing import build_router
+
+        names = [f"{path} ({s.get('source') or f'member {i}'})" for i, s in enumerate(states)]
+        net = build_router([_network_from_state(s, n) for s, n in zip(states, names)], names=names)
+    if obj_id is not None and int(obj_id) not in net.config.obj_ids:
+        raise InputError(f"{path}: this checkpoint serves objects {list(net.config.obj_ids)}, not obj_id {obj_id}")
+    return net
+
+
+def read_checkpoint_states(path) -> tuple[list[dict], bool]:
+    """``(states, routed)``: the network states (``{"model", "net_config"}``) a checkpoint file
+    holds, one for a ``model.pt``, one per member for a routed checkpoint (:mod:`mirefine.nets.routing`)."""
+    import torch
+
     path = Path(path)
     if not path.is_file():
         raise InputError(f"checkpoint not found: {path}")
     try:
         state = torch.load(path, map_location="cpu", weights_only=False)
-        cfg = NetConfig(**{**state["net_config"], "obj_ids": tuple(state["net_config"]["obj_ids"]), "pretrained": False})
-    except (KeyError, TypeError, RuntimeError, EOFError, ValueError, AttributeError, pickle.UnpicklingError,
-            zipfile.BadZipFile) as exc:
+    except (RuntimeError, EOFError, ValueError, AttributeError, pickle.UnpicklingError, zipfile.BadZipFile) as exc:
         raise InputError(f"{path}: not a mirefine network checkpoint ({type(exc).__name__}: {exc})") from None
-    if obj_id is not None and int(obj_id) not in cfg.obj_ids:
-        raise InputError(f"{path}: this checkpoint serves objects {list(cfg.obj_ids)}, not obj_id {obj_id}")
+    if isinstance(state, dict) and MEMBERS_KEY in state:
+        members = state[MEMBERS_KEY]
+        if not isinstance(members, list) or not all(isinstance(m, dict) for m in members):
+            raise InputError(f"{path}: a routed checkpoint's {MEMBERS_KEY!r} must be a list of network states")
+        return members, True
+    if not isinstance(state, dict):
+        raise InputError(f"{path}: not a mirefine network checkpoint (it holds a {type(state).__name__})")
+    return [state], False
+
+
+def _network_from_state(state: dict, name: str):
+    """The eval-mode network of one state (``model`` weights + ``net_config``); ``name`` labels errors."""
+    import torch
+
+    try:
+        cfg = NetConfig(**{**state["net_config"], "obj_ids": tuple(state["net_config"]["obj_ids"]), "pretrained": False})
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise InputError(f"{name}: not a mirefine network checkpoint ({type(exc).__name__}: {exc})") from None
     net = build_network(cfg)
     try:
         weights = state["model"]
         net.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in weights.items()})
     except (KeyError, TypeError, AttributeError, RuntimeError) as exc:
         first = str(exc).strip().splitlines()[:3]
-        raise InputError(f"{path}: its weights do not fit the network its settings describe ({type(exc).__name__}: "
+        raise InputError(f"{name}: its weights do not fit the network its settings describe ({type(exc).__name__}: "
                          f"{' '.join(first)})") from None
     bad = [k for k, v in net.state_dict().items() if v.is_floating_point() and not bool(torch.isfinite(v).all())]
     if bad:
-        raise InputError(f"{path}: the checkpoint's weights hold NaN or inf ({len(bad)} tensors, e.g. {bad[0]!r})")
+        raise InputError(f"{name}: the checkpoint's weights hold NaN or inf ({len(bad)} tensors, e.g. {bad[0]!r})")
     net.eval()
     return net
 

@@ -159,7 +159,12 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
         probs = probs / probs.sum()
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if init_checkpoint is not None:
-        net = load_network(init_checkpoint).to(device)
+        net = load_network(init_checkpoint)
+        if hasattr(net, "routes"):                        # a routed checkpoint: its member for these objects
+            from mirefine.nets.routing import member_for
+
+            net = member_for(net, obj_ids)
+        net = net.to(device)
         missing = sorted(set(obj_ids) - set(net.config.obj_ids))
         if missing:
             raise InputError(f"{init_checkpoint}: serves objects {list(net.config.obj_ids)}; the crops also hold {missing}")

@@ -253,6 +253,10 @@ def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
         models.info_of(o)
         if o not in start.config.obj_ids:
             raise InputError(f"{checkpoint}: this checkpoint serves objects {list(start.config.obj_ids)}, not obj_id {o}")
+    if hasattr(start, "routes"):                      # fine-tuning starts from one group's network
+        from mirefine.nets.routing import member_for
+
+        member_for(start, obj_ids)
     ids = scene.im_ids if im_ids is None else sorted({int(i) for i in im_ids})
     unknown = sorted(set(ids) - set(scene.im_ids))
     if unknown:

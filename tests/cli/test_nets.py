@@ -1,5 +1,5 @@
 """The learned part's commands (mirefine.cli.nets): ``synth``, ``train`` and ``predict`` errors, an
-ensemble of checkpoints, the prediction options."""
+ensemble of checkpoints, a routed checkpoint (``route``), the prediction options."""
 from __future__ import annotations
 
 import json
@@ -64,6 +64,36 @@ def test_predict_cli_with_an_ensemble_of_checkpoints(tiny_scene, tmp_path, capsy
     assert main(base + ["--checkpoint", str(ckpt), str(tmp_path / "other.pt"), "-o", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err
     assert "other.pt serves objects [1, 5]" in err and "an ensemble's networks must agree" in err
+
+
+def test_route_cli_combines_group_networks_and_predicts_as_each(tiny_scene, tmp_path, capsys):
+    """``mirefine route A B -o R`` writes one checkpoint whose predictions for each object are its
+    group network's; an existing output and an object served twice are refused, the inputs untouched."""
+    import torch
+
+    models_dir, scene_dir, ckpt, _ = tiny_scene
+    state = torch.load(ckpt, weights_only=False)
+    state["net_config"]["obj_ids"] = [5]
+    torch.save(state, tmp_path / "five.pt")
+    routed = tmp_path / "routed.pt"
+    assert main(["route", str(ckpt), str(tmp_path / "five.pt"), "-o", str(routed)]) == 0
+    assert "2 networks for the object groups [1], [5]" in capsys.readouterr().out
+    assert load_network(routed).routes == {1: 0, 5: 1}
+    base = ["predict", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--quiet"]
+    assert main(base + ["--checkpoint", str(ckpt), "-o", str(tmp_path / "one")]) == 0
+    assert main(base + ["--checkpoint", str(routed), "-o", str(tmp_path / "routed")]) == 0
+    for i in range(4):
+        a = read_prediction(prediction_path(tmp_path / "one", i, 1))
+        b = read_prediction(prediction_path(tmp_path / "routed", i, 1))
+        np.testing.assert_array_equal(a.mask, b.mask)
+        np.testing.assert_array_equal(a.nocs, b.nocs)
+    before = routed.read_bytes()
+    assert main(["route", str(ckpt), str(tmp_path / "five.pt"), "-o", str(routed)]) == 2
+    assert "already exists" in capsys.readouterr().err and routed.read_bytes() == before
+    assert main(["route", str(ckpt), str(ckpt), "-o", str(tmp_path / "twice.pt")]) == 2
+    assert "both serve obj_id 1" in capsys.readouterr().err and not (tmp_path / "twice.pt").exists()
+    assert main(["route", str(ckpt), str(tmp_path / "five.pt"), "-o", str(ckpt)]) == 2
+    assert str(ckpt) in capsys.readouterr().err
 
 
 def test_synth_cli_errors(lmo_dir, tmp_path, capsys):

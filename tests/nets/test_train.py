@@ -68,6 +68,35 @@ def test_fine_tuning_from_a_checkpoint_with_folder_weights(tiny_data, tmp_path):
         train(tiny_data, tmp_path / "y", cfg, init_checkpoint=tmp_path / "one" / "model.pt", log=lambda m: None)
 
 
+def test_fine_tuning_from_a_routed_checkpoint_starts_from_its_group_network(tiny_data, tmp_path):
+    from dataclasses import asdict
+
+    import torch
+
+    from mirefine.nets.checkpoint import save_routed
+    from mirefine.nets.dpod import NetConfig, build_network
+
+    cfg = TrainConfig(steps=2, batch_size=2, checkpoint_every=2, pretrained=False, decoder_width=16, bins=8)
+    train(tiny_data, tmp_path / "base", cfg, log=lambda m: None)          # objects 1 and 9
+    torch.manual_seed(0)
+    other_cfg = NetConfig(obj_ids=(5,), bins=8, decoder_width=16, pretrained=False)
+    torch.save({"model": build_network(other_cfg).state_dict(), "net_config": asdict(other_cfg)}, tmp_path / "o.pt")
+    routed = save_routed([tmp_path / "o.pt", tmp_path / "base" / "model.pt"], tmp_path / "routed.pt")
+    logs = []
+    s = train(tiny_data, tmp_path / "tuned", cfg, init_checkpoint=routed, log=logs.append)
+    assert s["obj_ids"] == [1, 9] and any("fine-tuning" in m for m in logs)
+    assert load_network(tmp_path / "tuned" / "model.pt").config.obj_ids == (1, 9)
+    # objects 1 and 9 in two groups: no one network to start from, and both groups named
+    torch.manual_seed(1)
+    nine = NetConfig(obj_ids=(9,), bins=8, decoder_width=16, pretrained=False)
+    one = NetConfig(obj_ids=(1,), bins=8, decoder_width=16, pretrained=False)
+    for name, c in (("nine.pt", nine), ("one.pt", one)):
+        torch.save({"model": build_network(c).state_dict(), "net_config": asdict(c)}, tmp_path / name)
+    split = save_routed([tmp_path / "one.pt", tmp_path / "nine.pt"], tmp_path / "split.pt")
+    with pytest.raises(InputError, match=r"no single network of this routed checkpoint serves objects \[1, 9\]"):
+        train(tiny_data, tmp_path / "z", cfg, init_checkpoint=split, log=lambda m: None)
+
+
 def test_train_json_holds_no_nan_without_validation_crops(lmo_dir, tmp_path):
     def strict(text):
         return json.loads(text, parse_constant=lambda c: pytest.fail(f"train.json holds {c}"))
