@@ -49,14 +49,31 @@ def cmd_backgrounds(args) -> int:
     return 0
 
 
+def object_list(text: str) -> list[int]:
+    """``"1,5,8"`` -> ``[1, 5, 8]`` (``--serves``)."""
+    try:
+        ids = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        ids = []
+    if not ids:
+        raise MirefineError(f"--serves {text!r}: expected comma-separated object ids such as 1,5,8, or 'all'")
+    return ids
+
+
 def cmd_route(args) -> int:
     from mirefine.core.io import check_output_path
     from mirefine.nets.checkpoint import load_network, save_routed
 
     check_output_path(args.output, args.overwrite, inputs=args.checkpoints, what="--output")
-    save_routed(args.checkpoints, args.output)
+    serves = None
+    if args.serves is not None:
+        if len(args.serves) != len(args.checkpoints):
+            raise MirefineError(f"--serves gives {len(args.serves)} object lists for {len(args.checkpoints)} "
+                                "checkpoints: give one per checkpoint, in the same order ('all': every object it serves)")
+        serves = [None if v == "all" else object_list(v) for v in args.serves]
+    save_routed(args.checkpoints, args.output, serves=serves)
     net = load_network(args.output)                   # what a user will load: read back and checked
-    groups = ", ".join(f"{list(m.config.obj_ids)}" for m in net.members)
+    groups = ", ".join(f"{net.served_by(i)}" for i in range(len(net.members)))
     print(f"wrote {args.output}: {len(net.members)} networks for the object groups {groups}")
     return 0
 
@@ -235,6 +252,10 @@ def add_route(sub) -> None:
                        "sends each object to its group's network")
     p.add_argument("checkpoints", type=Path, nargs="+",
                    help="model.pt files of `mirefine train` (2 or more; each object served by exactly one)")
+    p.add_argument("--serves", nargs="+", default=None, metavar="IDS",
+                   help="per checkpoint, in order, the comma-separated object ids it answers for, or 'all' "
+                        "(default: every object each one serves; a network fine-tuned on some objects' crops "
+                        "keeps all its objects, so name them)")
     p.add_argument("-o", "--output", required=True, type=Path, help="the routed checkpoint (.pt) to write")
     add_overwrite(p, "the output checkpoint")
     p.set_defaults(func=cmd_route)

@@ -32,26 +32,37 @@ def save_model(net, path) -> Path:
     return Path(path)
 
 
-def save_routed(checkpoints, path) -> Path:
-    """Write the ``model.pt`` files ``checkpoints`` (2 or more, no object served twice) as one
-    routed checkpoint at ``path``; a routed checkpoint among them contributes its members."""
+def save_routed(checkpoints, path, serves=None) -> Path:
+    """Write the ``model.pt`` files ``checkpoints`` (2 or more) as one routed checkpoint at ``path``
+    (:mod:`mirefine.nets.routing`): ``checkpoints[i]`` answers for the objects ``serves[i]`` (None,
+    or a None entry: every object it serves); no object may be answered by two. A routed
+    checkpoint among the inputs contributes its members as they are (its entry in ``serves`` None)."""
     import torch
 
     from mirefine.nets.routing import check_routes
 
-    states, names = [], []
-    for c in checkpoints:
+    checkpoints = list(checkpoints)
+    serves = [None] * len(checkpoints) if serves is None else list(serves)
+    if len(serves) != len(checkpoints):
+        raise InputError(f"{len(checkpoints)} checkpoints but {len(serves)} object lists: give one list per checkpoint")
+    states, names, answers = [], [], []
+    for c, objs in zip(checkpoints, serves):
         held, routed = read_checkpoint_states(c)
+        if routed and objs is not None:
+            raise InputError(f"{c} is a routed checkpoint: its networks keep their own objects (give no list for it)")
         for i, state in enumerate(held):
             states.append(state)
             names.append(str(state.get("source") or f"{c} (member {i})") if routed else str(c))
+            answers.append(state.get("serves") if routed else (None if objs is None else [int(o) for o in objs]))
     if len(states) < 2:
         raise InputError(f"a routed checkpoint needs at least 2 networks, got {len(states)} from "
                          f"{list(map(str, checkpoints))}")
-    check_routes([_network_from_state(s, n).config for s, n in zip(states, names)], names)  # each one loads
+    configs = [_network_from_state(s, n).config for s, n in zip(states, names)]      # each one loads
+    routes = check_routes(configs, names, answers)
     with atomic_path(path) as tmp:
-        torch.save({MEMBERS_KEY: [{"model": s["model"], "net_config": s["net_config"], "source": n}
-                                  for s, n in zip(states, names)]}, tmp)
+        torch.save({MEMBERS_KEY: [{"model": s["model"], "net_config": s["net_config"], "source": n,
+                                   "serves": [o for o, m in routes.items() if m == i]}
+                                  for i, (s, n) in enumerate(zip(states, names))]}, tmp)
     return Path(path)
 
 
@@ -76,7 +87,8 @@ def load_network(path, obj_id: int | None = None):
         from mirefine.nets.routing import build_router
 
         names = [f"{path} ({s.get('source') or f'member {i}'})" for i, s in enumerate(states)]
-        net = build_router([_network_from_state(s, n) for s, n in zip(states, names)], names=names)
+        net = build_router([_network_from_state(s, n) for s, n in zip(states, names)], names=names,
+                           serves=[s.get("serves") for s in states])
     if obj_id is not None and int(obj_id) not in net.config.obj_ids:
         raise InputError(f"{path}: this checkpoint serves objects {list(net.config.obj_ids)}, not obj_id {obj_id}")
     return net

@@ -5,7 +5,9 @@ same crops (docs/networks.md, "How much data pays"), so one checkpoint may hold 
 group of objects. A routed checkpoint (:func:`mirefine.nets.checkpoint.save_routed`, ``mirefine
 route``) is one file holding each member's ``model.pt`` content; :func:`~mirefine.nets.checkpoint.load_network` reads it
 as a :func:`build_router` module that answers ``forward(images, obj_ids)`` like a single network by
-sending every crop to the member that serves its object. Detection, cropping, decoding, the
+sending every crop to the member that answers for its object. A member may have been built for
+more objects than it answers: a network fine-tuned from the 8-object ``lmo.pt`` on 3 objects'
+crops keeps all 8 embeddings, and the routed checkpoint names the 3 it answers. Detection, cropping, decoding, the
 multi-view detection and ensembles therefore take it unchanged, and every object's predictions
 are its own member's (bit for bit when a batch holds one group's crops, as in prediction). Each object is served by exactly one member. It is for inference;
 fine-tuning starts from the member that serves the crops' objects (:func:`member_for`).
@@ -16,25 +18,36 @@ from __future__ import annotations
 from mirefine.core.errors import InputError
 
 
-def check_routes(configs, names) -> dict[int, int]:
-    """``{obj_id: member index}`` of member configs; raises when two serve one object or bins differ."""
+def check_routes(configs, names, serves=None) -> dict[int, int]:
+    """``{obj_id: member index}``: member ``i`` (network settings ``configs[i]``) answers the objects
+    ``serves[i]`` (None or a None entry: every object it serves). Raises when a member is given an
+    object it was not built for, two members answer one object, or their bins differ."""
+    serves = [None] * len(configs) if serves is None else list(serves)
+    if len(serves) != len(configs):
+        raise InputError(f"{len(configs)} networks but {len(serves)} object lists: give one list per network")
     routes, owner = {}, {}
-    for i, (cfg, name) in enumerate(zip(configs, names)):
+    for i, (cfg, name, objs) in enumerate(zip(configs, names, serves)):
         if cfg.bins != configs[0].bins:
             raise InputError(f"{name} has {cfg.bins} NOCS bins, {names[0]} {configs[0].bins}: the networks of a "
                              "routed checkpoint must agree on the bins")
-        for o in cfg.obj_ids:
-            if int(o) in routes:
-                raise InputError(f"{name} and {owner[int(o)]} both serve obj_id {int(o)}: each object of a routed "
-                                 "checkpoint must be served by exactly one network")
-            routes[int(o)], owner[int(o)] = i, name
+        objs = [int(o) for o in (cfg.obj_ids if objs is None else objs)]
+        if not objs:
+            raise InputError(f"{name}: its list of objects to serve is empty")
+        foreign = sorted(set(objs) - {int(o) for o in cfg.obj_ids})
+        if foreign:
+            raise InputError(f"{name} serves objects {list(cfg.obj_ids)}; it cannot answer obj_id {foreign[0]}")
+        for o in objs:
+            if o in routes:
+                raise InputError(f"{name} and {owner[o]} both serve obj_id {o}: each object of a routed "
+                                 "checkpoint must be served by exactly one network (name each network's objects)")
+            routes[o], owner[o] = i, name
     return routes
 
 
-def build_router(nets, names=None):
-    """One ``torch.nn.Module`` serving the union of ``nets``' objects (networks of
-    :func:`build_network` in eval mode, one object per network at most, the same bins); ``names``
-    label the members in error messages."""
+def build_router(nets, names=None, serves=None):
+    """One ``torch.nn.Module`` answering for the objects ``serves[i]`` with ``nets[i]`` (networks of
+    :func:`build_network` in eval mode with the same bins; ``serves`` None: each network for all
+    its objects; no object answered by two); ``names`` label the members in error messages."""
     import dataclasses
 
     import torch
@@ -44,7 +57,7 @@ def build_router(nets, names=None):
     names = [f"network {i}" for i in range(len(nets))] if names is None else [str(n) for n in names]
     if len(nets) < 2:
         raise InputError(f"a routed checkpoint needs at least 2 networks, got {len(nets)}")
-    routes = check_routes([n.config for n in nets], names)
+    routes = check_routes([n.config for n in nets], names, serves)
     config = dataclasses.replace(nets[0].config, obj_ids=tuple(routes))
 
     class RoutedNetwork(nn.Module):
@@ -82,6 +95,10 @@ def build_router(nets, names=None):
                 mask[index], nocs[index] = part_mask, part_nocs
             return mask, nocs
 
+        def served_by(self, member: int) -> list[int]:
+            """The objects member ``member`` answers."""
+            return [o for o, m in self.routes.items() if m == member]
+
         def member_for(self, obj_ids):
             return member_for(self, obj_ids)
 
@@ -89,11 +106,11 @@ def build_router(nets, names=None):
 
 
 def member_for(router, obj_ids):
-    """The member network of ``router`` that serves every one of ``obj_ids`` (for fine-tuning)."""
+    """The member network of ``router`` that answers every one of ``obj_ids`` (for fine-tuning)."""
     wanted = sorted({int(o) for o in obj_ids})
     owners = {router.routes[o] for o in wanted if o in router.routes}
     if len(owners) == 1 and all(o in router.routes for o in wanted):
         return router.members[owners.pop()]
-    groups = "; ".join(f"{n}: {list(m.config.obj_ids)}" for n, m in zip(router.member_names, router.members))
+    groups = "; ".join(f"{n}: {router.served_by(i)}" for i, n in enumerate(router.member_names))
     raise InputError(f"no single network of this routed checkpoint serves objects {wanted} (its groups: {groups}); "
                      "fine-tune from one network's model.pt, or train on one group's objects")

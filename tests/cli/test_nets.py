@@ -94,6 +94,17 @@ def test_route_cli_combines_group_networks_and_predicts_as_each(tiny_scene, tmp_
     assert "both serve obj_id 1" in capsys.readouterr().err and not (tmp_path / "twice.pt").exists()
     assert main(["route", str(ckpt), str(tmp_path / "five.pt"), "-o", str(ckpt)]) == 2
     assert str(ckpt) in capsys.readouterr().err
+    # a network built for more objects than it should answer: --serves names them, one list per checkpoint
+    state["net_config"]["obj_ids"] = [1, 5]
+    state["model"]["embed.weight"] = torch.cat([state["model"]["embed.weight"]] * 2)
+    torch.save(state, tmp_path / "wide.pt")
+    named = tmp_path / "named.pt"
+    assert main(["route", str(ckpt), str(tmp_path / "wide.pt"), "--serves", "all", "5", "-o", str(named)]) == 0
+    assert "the object groups [1], [5]" in capsys.readouterr().out
+    assert main(["route", str(ckpt), str(tmp_path / "wide.pt"), "--serves", "1", "-o", str(tmp_path / "y.pt")]) == 2
+    assert "--serves gives 1 object lists for 2 checkpoints" in capsys.readouterr().err
+    assert main(["route", str(ckpt), str(tmp_path / "wide.pt"), "--serves", "1", "a,b", "-o", str(tmp_path / "y.pt")]) == 2
+    assert "--serves 'a,b': expected comma-separated object ids" in capsys.readouterr().err
 
 
 def test_synth_cli_errors(lmo_dir, tmp_path, capsys):

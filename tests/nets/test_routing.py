@@ -90,6 +90,34 @@ def test_fine_tuning_starts_from_the_member_of_the_crops_objects(groups):
         net.train()
 
 
+def test_a_network_built_for_more_objects_answers_only_the_ones_named(groups, tmp_path):
+    """A fine-tuned copy of an 8-object network keeps all 8 embeddings: the routed checkpoint names
+    the objects each member answers for, and the others go to the other members."""
+    a, b, _ = groups
+    wide = save_net(tmp_path / "wide.pt", 4, (1, 5, 6, 9))
+    with pytest.raises(InputError, match=r"wide\.pt and .*a\.pt both serve obj_id 1"):
+        save_routed([a, wide], tmp_path / "x.pt")
+    routed = save_routed([a, wide], tmp_path / "named.pt", serves=[[1], [5, 6, 9]])
+    net = load_network(routed)
+    assert net.routes == {1: 0, 5: 1, 6: 1, 9: 1} and net.served_by(1) == [5, 6, 9]
+    assert read_checkpoint_states(routed)[0][1]["serves"] == [5, 6, 9]
+    x = torch.rand(2, 3, 32, 32, generator=torch.Generator().manual_seed(2))
+    with torch.no_grad():
+        m, _ = net(x, [5, 1])
+        torch.testing.assert_close(m[0], load_network(wide)(x[:1], [5])[0][0], rtol=0, atol=0)
+        torch.testing.assert_close(m[1], load_network(a)(x[1:], [1])[0][0], rtol=0, atol=0)
+    with pytest.raises(InputError, match=r"a\.pt serves objects \[1, 5\]; it cannot answer obj_id 9"):
+        save_routed([a, wide], tmp_path / "x.pt", serves=[[1, 9], [5, 6]])
+    with pytest.raises(InputError, match=r"named\.pt is a routed checkpoint: its networks keep their own objects"):
+        save_routed([routed, b], tmp_path / "x.pt", serves=[[1], None])
+    with pytest.raises(InputError, match=r"2 checkpoints but 1 object lists"):
+        save_routed([a, wide], tmp_path / "x.pt", serves=[[1]])
+    assert not (tmp_path / "x.pt").exists()
+    # a nested routed checkpoint keeps each member's objects
+    nested = load_network(save_routed([routed, save_net(tmp_path / "t.pt", 5, (12,))], tmp_path / "nest.pt"))
+    assert nested.routes == {1: 0, 5: 1, 6: 1, 9: 1, 12: 2}
+
+
 def test_checkpoints_that_cannot_be_routed_are_refused_with_both_named(groups, tmp_path):
     a, b, _ = groups
     overlap = save_net(tmp_path / "overlap.pt", 3, (5, 9))
