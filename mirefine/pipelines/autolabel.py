@@ -17,7 +17,9 @@ images, and the network is fine-tuned on them.
    occlude each other) and cut ``crops_per_instance`` jittered crops per label into a
    ``mirefine synth``-format shard (``crops/``).
 6. **Fine-tune** the network on those crops, mixed with synthetic crops when given (the
-   synthetic share keeps what the network knew), into ``train/model.pt``.
+   synthetic share keeps what the network knew), into ``train/model.pt``. A routed checkpoint
+   (:mod:`mirefine.nets.routing`) fine-tunes each group's network on its own objects' crops and
+   synthetic folders, and ``train/model.pt`` routes them again.
 
 ``autolabel.json`` records the frames, the labels kept and dropped per object, and the timings.
 """
@@ -217,6 +219,40 @@ def _write_shards(crops: dict, folder: Path) -> list[Path]:
     return paths
 
 
+def folder_objects(folder) -> set[int]:
+    """The object ids a crop folder holds (its ``synth.json``, else its shards' ``obj_id``)."""
+    folder = Path(folder)
+    if (folder / "synth.json").is_file():
+        return {int(json.loads((folder / "synth.json").read_text())["obj_id"])}
+    found = set()
+    for f in folder.glob("shard_*.npz"):
+        with np.load(f, allow_pickle=False) as d:
+            found.add(int(d["obj_id"]))
+    return found
+
+
+def fine_tune_groups(router, labeled, synth_folders, out_dir: Path, fine_tune, log) -> dict:
+    """Fine-tune each network of a routed checkpoint that answers for a labeled object on its own
+    objects' crops and synthetic folders (``crops/netK``, ``train/netK``; ``train`` starts from the
+    member that answers for them) and route them again as ``train/model.pt``, the networks of
+    unlabeled groups as they were; returns the last run's summary."""
+    from mirefine.nets.checkpoint import save_model, save_routed
+
+    paths, summary = [], None
+    for k, member in enumerate(router.members):
+        objs = router.served_by(k)
+        run_dir = out_dir / "train" / f"net{k}"
+        if set(objs) & set(labeled):
+            log(f"fine-tuning the network of objects {objs} ({router.member_names[k]})")
+            mixed = [Path(f) for f in synth_folders if folder_objects(f) and folder_objects(f) <= set(objs)]
+            summary = fine_tune(out_dir / "crops" / f"net{k}", run_dir, objs, mixed)
+        else:
+            save_model(member, run_dir / "model.pt")
+        paths.append(run_dir / "model.pt")
+    save_routed(paths, out_dir / "train" / "model.pt", serves=[router.served_by(k) for k in range(len(paths))])
+    return summary
+
+
 def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
               config: AutolabelConfig = AutolabelConfig(), synth_folders=(), relative_poses: str = "auto",
               refine_config=None, train_threads: int | None = None, net=None, progress: bool = False,
@@ -253,10 +289,6 @@ def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
         models.info_of(o)
         if o not in start.config.obj_ids:
             raise InputError(f"{checkpoint}: this checkpoint serves objects {list(start.config.obj_ids)}, not obj_id {o}")
-    if hasattr(start, "routes"):                      # fine-tuning starts from one group's network
-        from mirefine.nets.routing import member_for
-
-        member_for(start, obj_ids)
     ids = scene.im_ids if im_ids is None else sorted({int(i) for i in im_ids})
     unknown = sorted(set(ids) - set(scene.im_ids))
     if unknown:
@@ -318,18 +350,22 @@ def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
     if not crops["rgb"]:
         raise InputError(f"the labels of {label_scene_dir} have fewer than {config.min_visible_px} visible pixels each; "
                          "nothing to fine-tune on")
-    _write_shards(crops, out_dir / "crops")
-    folders = [out_dir / "crops"] + [Path(f) for f in synth_folders]
-    weights = None
-    if synth_folders:
-        share = (1 - config.real_share) / len(synth_folders)
-        weights = [config.real_share] + [share] * len(synth_folders)
     t1 = time.perf_counter()
     train_cfg = TrainConfig(steps=config.steps, lr=config.lr, batch_size=config.batch_size, seed=config.seed,
                             checkpoint_every=max(1, config.steps // 4), val_fraction=0.02)
-    with torch_threads(train_threads) if train_threads else contextlib.nullcontext():
-        summary = train(folders, out_dir / "train", train_cfg, progress=progress, log=log, init_checkpoint=checkpoint,
-                        folder_weights=weights, models_dir=models.path)
+
+    def fine_tune(crop_dir, run_dir, objs, mixed):      # the real crops of objs, mixed with synthetic folders
+        _write_shards({k: [v for v, o in zip(crops[k], crops["obj"]) if o in objs] for k in crops}, crop_dir)
+        weights = None if not mixed else [config.real_share] + [(1 - config.real_share) / len(mixed)] * len(mixed)
+        with torch_threads(train_threads) if train_threads else contextlib.nullcontext():
+            return train([crop_dir, *mixed], run_dir, train_cfg, progress=progress, log=log, init_checkpoint=checkpoint,
+                         folder_weights=weights, models_dir=models.path)
+
+    labeled = sorted({int(o) for o in crops["obj"]})
+    if not hasattr(start, "routes"):
+        summary = fine_tune(out_dir / "crops", out_dir / "train", labeled, [Path(f) for f in synth_folders])
+    else:                                                   # each group's network on its own objects' labels
+        summary = fine_tune_groups(start, labeled, synth_folders, out_dir, fine_tune, log)
     t_train = time.perf_counter() - t1
     doc = {"scene": str(scene.path), "checkpoint": str(checkpoint), "im_ids": ids, "obj_ids": obj_ids,
            "relative_poses": relative_poses, "config": asdict(config),

@@ -67,6 +67,28 @@ def test_autolabel_recovers_the_poses_writes_a_scene_and_fine_tunes(unlabeled_sc
         autolabel(models, scene, ckpt, out, config=FAST, net=oracle_net([1]), log=lambda m: None)
 
 
+def test_a_routed_checkpoint_fine_tunes_the_labeled_objects_group_and_keeps_the_others(unlabeled_scene, tmp_path,
+                                                                                       oracle_net):
+    from mirefine.nets.checkpoint import save_routed
+
+    models_dir, scene_dir, ckpt, _ = unlabeled_scene
+    other = save_model(build_network(NetConfig(obj_ids=(2,), bins=8, decoder_width=16, pretrained=False)),
+                       tmp_path / "other.pt")
+    routed = save_routed([ckpt, other], tmp_path / "routed.pt")
+    start = load_network(routed)
+    out = tmp_path / "auto"
+    logs = []
+    doc = autolabel(BopModels(models_dir), BopScene(scene_dir), routed, out, obj_ids=[1], im_ids=[0, 1, 2, 3],
+                    config=FAST, net=oracle_net([1]), log=logs.append)
+    assert doc["labels"] == 4 and any("fine-tuning the network of objects [1]" in m for m in logs)
+    tuned = load_network(out / "train" / "model.pt")
+    assert tuned.routes == {1: 0, 2: 1} and (out / "crops" / "net0" / "shard_00000.npz").is_file()
+    moved = [max(float((a.float() - b.float()).abs().max()) for a, b in zip(m.state_dict().values(),
+                                                                               s.state_dict().values())
+                 if a.is_floating_point()) for m, s in zip(tuned.members, start.members)]
+    assert moved[0] > 0 and moved[1] == 0          # object 1's network learned, object 2's is kept as it was
+
+
 def test_a_view_labels_only_with_its_group_agreeing(unlabeled_scene, tmp_path, oracle_net):
     """Frame 1 shows nothing: its group partner's mask alone is matched by its refined pose, so the
     single-view rule labels it and the two-view rule does not; the other group labels both frames."""
