@@ -2,7 +2,7 @@
 written by :func:`save_model` and read by :func:`load_network`, which also builds an ensemble from
 several; a routed checkpoint (:func:`save_routed`) holds one network per group of objects
 (:mod:`mirefine.nets.routing`). The bundled network for the 8 LM-O objects is
-:data:`BUNDLED_CHECKPOINT`. Loading a network does not import the trainer.
+:data:`BUNDLED_CHECKPOINT` (a routed checkpoint). Loading a network does not import the trainer.
 """
 from __future__ import annotations
 
@@ -18,8 +18,9 @@ from mirefine.nets.dpod import NetConfig, build_network
 #: The key of a routed checkpoint's list of member states (a plain ``model.pt`` has ``model``).
 MEMBERS_KEY = "routed_members"
 
-#: The bundled network for the 8 LM-O objects (``scripts/train_lmo.sh`` reproduces it).
-BUNDLED_CHECKPOINT = Path(__file__).resolve().parent.parent.parent / "checkpoints" / "lmo.pt"
+#: The bundled networks for the 8 LM-O objects, one per group of objects in a routed checkpoint
+#: (``scripts/train_groups.sh`` reproduces it from ``lmo.pt``, which ``scripts/train_lmo.sh`` makes).
+BUNDLED_CHECKPOINT = Path(__file__).resolve().parent.parent.parent / "checkpoints" / "lmo_groups.pt"
 
 
 def save_model(net, path) -> Path:

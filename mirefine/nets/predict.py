@@ -141,7 +141,8 @@ def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: Predic
         checkpoint = Path(checkpoint) if checkpoint is not None else BUNDLED_CHECKPOINT
     if net is None and checkpoint == BUNDLED_CHECKPOINT and not checkpoint.is_file():
         raise InputError(f"the bundled checkpoint {checkpoint} is missing from this copy of mirefine: restore it "
-                         "(git checkout checkpoints/lmo.pt), rebuild it with scripts/train_lmo.sh, or pass --checkpoint")
+                         f"(git checkout checkpoints/{checkpoint.name}), rebuild it with scripts/train_groups.sh, or pass "
+                         "--checkpoint")
     settings = None
     if net is None:
         net = load_network(checkpoint, obj_id=obj_id)
