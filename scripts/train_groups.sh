@@ -11,17 +11,10 @@
 # (data/synth9/objN, the first 300 crops at seed 8) may be hard-linked into data/groups/synth/objN
 # beforehand; every step resumes or is skipped when its output is there. Writes
 # runs/groups/lmo_groups.pt. Measured on the 2-core development machine: about 80 s per 50 crops
-# per process (two side by side), 1.34 s per training step.
+# per process (two side by side), 1.4-2.0 s per training step.
 set -euo pipefail
 COUNT=${1:-600}
-LMO=${MIREFINE_LMO:-../shared/data/lmo}
-DIS=${MIREFINE_LM_DISTRACTORS:-../shared/data/lm_distractors/models}
-BIN=.venv/bin/mirefine
-[ -f data/backgrounds.npz ] || bash scripts/get_backgrounds.sh data/backgrounds.npz
-# benchmarks/common.py's STAGE9_LOOK and STAGE9_AUGMENT
-LOOK=(--clutter 7 --distractors 2 --spp 32 --smooth-shading 4 --auto-exposure 0.7 1.0 --table-uv-scale 15
-      --marker-board 0.5 --clutter-spread 0.3 --distractor-models "$DIS" --centre-piece 2 --backgrounds data/backgrounds.npz)
-AUGMENT=(--blur-prob 0.5 --blur-sigma 0.5 1.5 --noise-std 0.02 --noise-prob 0.5 --gamma 0.3)
+source scripts/stage9_look.sh        # LMO, DIS, BIN, LOOK, AUGMENT
 render() {
   for o in "$@"; do
     $BIN synth --models "$LMO/models" --obj-id "$o" --count "$COUNT" "${LOOK[@]}" --seed 8 -o "data/groups/synth/obj$o" --quiet

@@ -10,14 +10,7 @@
 set -euo pipefail
 COUNT=${1:-300}
 STEPS=${2:-800}
-LMO=${MIREFINE_LMO:-../shared/data/lmo}
-DIS=${MIREFINE_LM_DISTRACTORS:-../shared/data/lm_distractors/models}
-BIN=.venv/bin/mirefine
-[ -f data/backgrounds.npz ] || bash scripts/get_backgrounds.sh data/backgrounds.npz
-# the look is benchmarks/common.py's STAGE9_LOOK (and its augmentation STAGE9_AUGMENT below), which
-# scripts/gpu_train.py and benchmarks/data_scaling.py use
-LOOK=(--clutter 7 --distractors 2 --spp 32 --smooth-shading 4 --auto-exposure 0.7 1.0 --table-uv-scale 15
-      --marker-board 0.5 --clutter-spread 0.3 --distractor-models "$DIS" --centre-piece 2 --backgrounds data/backgrounds.npz)
+source scripts/stage9_look.sh        # LMO, DIS, BIN, LOOK, AUGMENT
 synth9() {
   for o in "$@"; do
     $BIN synth --models "$LMO/models" --obj-id "$o" --count "$COUNT" "${LOOK[@]}" --seed 8 -o "data/synth9/obj$o" --quiet
@@ -29,6 +22,5 @@ synth9 1 5 8 10 & A=$!
 synth9 6 9 11 12 & B=$!
 wait $A $B
 $BIN train --data data/synth9/obj{1,5,6,8,9,10,11,12} --init checkpoints/lmo.pt -o runs/lmo_s9 --steps "$STEPS" \
-  --lr 4e-4 --blur-prob 0.5 --blur-sigma 0.5 1.5 --noise-std 0.02 --noise-prob 0.5 --gamma 0.3 \
-  --checkpoint-every 200 --models "$LMO/models" --quiet
+  --lr 4e-4 "${AUGMENT[@]}" --checkpoint-every 200 --models "$LMO/models" --quiet
 echo "wrote runs/lmo_s9/model.pt"

@@ -1,5 +1,6 @@
 """Helpers several test modules share: cameras on a ring, centred poses, perturbed poses, prediction
-corruptions, a distractor object's candidates, decoded markers, autolabel fold records."""
+corruptions, a distractor object's candidates, decoded markers, autolabel fold records, tiny saved
+networks."""
 from __future__ import annotations
 
 import numpy as np
@@ -84,3 +85,21 @@ def fold_row(frames, recall, dr4, dr4_det, pnp=0.0):
 def autolabel_fold(split, labeled, evaluated, before, after):
     return {"label_split": split, "labeled_frames": labeled, "evaluated_frames": evaluated, "checkpoint": "c.pt",
             "seeds": [0, 1, 2], "runs": ["DR4"], "before": before, "after": after, "seconds": 5.0}
+
+
+def save_tiny_net(path, seed: int, obj_ids=(1, 5), bins: int = 8):
+    """A tiny random network for ``obj_ids`` saved as a ``model.pt`` at ``path``; its heads are
+    scaled up so that networks of different seeds give clearly different bins."""
+    from dataclasses import asdict
+
+    import torch
+
+    from mirefine.nets.dpod import NetConfig, build_network
+
+    torch.manual_seed(seed)
+    cfg = NetConfig(obj_ids=tuple(obj_ids), bins=bins, decoder_width=16, pretrained=False)
+    net = build_network(cfg)
+    with torch.no_grad():                     # untrained heads give near-uniform bins: make them differ
+        net.head.weight.mul_(50.0)
+    torch.save({"model": net.state_dict(), "net_config": asdict(cfg)}, path)
+    return path

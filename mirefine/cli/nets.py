@@ -69,7 +69,8 @@ def cmd_route(args) -> int:
     if args.serves is not None:
         if len(args.serves) != len(args.checkpoints):
             raise MirefineError(f"--serves gives {len(args.serves)} object lists for {len(args.checkpoints)} "
-                                "checkpoints: give one per checkpoint, in the same order ('all': every object it serves)")
+                                "checkpoints: give one per checkpoint, in the same order "
+                                "('all': every object it serves)")
         serves = [None if v == "all" else object_list(v) for v in args.serves]
     save_routed(args.checkpoints, args.output, serves=serves)
     net = load_network(args.output)                   # what a user will load: read back and checked

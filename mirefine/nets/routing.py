@@ -1,16 +1,19 @@
 """Several networks, each trained for its own group of objects, used as one network for all of them.
 
 A network trained for 3 objects detects and ranks them better than one trained for all 8 on the
-same crops (docs/networks.md, "How much data pays"), so one checkpoint may hold a network per
-group of objects. A routed checkpoint (:func:`mirefine.nets.checkpoint.save_routed`, ``mirefine
-route``) is one file holding each member's ``model.pt`` content; :func:`~mirefine.nets.checkpoint.load_network` reads it
-as a :func:`build_router` module that answers ``forward(images, obj_ids)`` like a single network by
-sending every crop to the member that answers for its object. A member may have been built for
-more objects than it answers: a network fine-tuned from the 8-object ``lmo.pt`` on 3 objects'
-crops keeps all 8 embeddings, and the routed checkpoint names the 3 it answers. Detection, cropping, decoding, the
-multi-view detection and ensembles therefore take it unchanged, and every object's predictions
-are its own member's (bit for bit when a batch holds one group's crops, as in prediction). Each object is served by exactly one member. It is for inference;
-fine-tuning starts from the member that serves the crops' objects (:func:`member_for`).
+same crops (docs/networks.md, "Networks for groups of objects"), so one checkpoint may hold a
+network per group of objects. A routed checkpoint (:func:`mirefine.nets.checkpoint.save_routed`,
+``mirefine route``) is one file holding each member's ``model.pt`` content;
+:func:`~mirefine.nets.checkpoint.load_network` reads it as a :func:`build_router` module that
+answers ``forward(images, obj_ids)`` like a single network by sending every crop to the member
+that answers for its object. Each object is answered by exactly one member. A member may have
+been built for more objects than it answers: a network fine-tuned from the 8-object ``lmo.pt`` on
+3 objects' crops keeps all 8 embeddings, and the routed checkpoint names the 3 it answers.
+
+Detection, cropping, decoding, the multi-view detection and ensembles take it unchanged, and every
+object's predictions are its own member's (bit for bit when a batch holds one group's crops, as in
+prediction). It is for inference; fine-tuning starts from the member that answers for the crops'
+objects (:func:`member_for`).
 """
 
 from __future__ import annotations

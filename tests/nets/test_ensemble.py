@@ -1,7 +1,5 @@
 """mirefine.nets.ensemble: probabilities averaged exactly, a drop-in for one network, checkpoints that
 cannot be combined refused with both named, inference only."""
-from dataclasses import asdict
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,24 +7,15 @@ import torch
 
 from mirefine.core.errors import InputError
 from mirefine.nets.checkpoint import load_network
-from mirefine.nets.dpod import NetConfig, build_network, decode_bins
+from mirefine.nets.dpod import decode_bins
 from mirefine.nets.inference import run_network
+from tests.helpers import save_tiny_net as save_net
 
 
 @pytest.fixture(scope="module")
 def ckpts(tmp_path_factory):
     root = tmp_path_factory.mktemp("ens")
     return [save_net(root / f"n{s}.pt", s) for s in range(3)]
-
-
-def save_net(path: Path, seed: int, obj_ids=(1, 5), bins: int = 8) -> Path:
-    torch.manual_seed(seed)
-    cfg = NetConfig(obj_ids=obj_ids, bins=bins, decoder_width=16, pretrained=False)
-    net = build_network(cfg)
-    with torch.no_grad():                     # untrained heads give near-uniform bins: make them differ
-        net.head.weight.mul_(50.0)
-    torch.save({"model": net.state_dict(), "net_config": asdict(cfg)}, path)
-    return path
 
 
 def test_ensemble_averages_the_members_probabilities(ckpts):

@@ -1,8 +1,6 @@
 """mirefine.nets.routing: every crop answered by exactly its own group's network, a drop-in for one
 network (prediction, ensembles, fine-tuning from a member), checkpoints that cannot be routed refused
 with both named."""
-from dataclasses import asdict
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,19 +8,9 @@ import torch
 
 from mirefine.core.errors import InputError
 from mirefine.nets.checkpoint import load_network, read_checkpoint_states, save_routed
-from mirefine.nets.dpod import NetConfig, build_network
 from mirefine.nets.inference import run_network
 from mirefine.nets.routing import member_for
-
-
-def save_net(path: Path, seed: int, obj_ids, bins: int = 8) -> Path:
-    torch.manual_seed(seed)
-    cfg = NetConfig(obj_ids=obj_ids, bins=bins, decoder_width=16, pretrained=False)
-    net = build_network(cfg)
-    with torch.no_grad():                     # untrained heads give near-uniform bins: make them differ
-        net.head.weight.mul_(50.0)
-    torch.save({"model": net.state_dict(), "net_config": asdict(cfg)}, path)
-    return path
+from tests.helpers import save_tiny_net as save_net
 
 
 @pytest.fixture(scope="module")
