@@ -102,10 +102,12 @@ def build_router(nets, names=None, serves=None):
             """The objects member ``member`` answers."""
             return [o for o, m in self.routes.items() if m == member]
 
-        def member_for(self, obj_ids):
-            return member_for(self, obj_ids)
-
     return RoutedNetwork().eval()
+
+
+def is_routed(net) -> bool:
+    """Whether ``net`` is a :func:`build_router` module (a routed checkpoint, loaded)."""
+    return hasattr(net, "routes") and hasattr(net, "members")
 
 
 def member_for(router, obj_ids):

@@ -160,9 +160,9 @@ def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = 
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if init_checkpoint is not None:
         net = load_network(init_checkpoint)
-        if hasattr(net, "routes"):                        # a routed checkpoint: its member for these objects
-            from mirefine.nets.routing import member_for
+        from mirefine.nets.routing import is_routed, member_for
 
+        if is_routed(net):                                # a routed checkpoint: its member for these objects
             net = member_for(net, obj_ids)
         net = net.to(device)
         missing = sorted(set(obj_ids) - set(net.config.obj_ids))

@@ -239,12 +239,13 @@ def fine_tune_groups(router, labeled, synth_folders, out_dir: Path, fine_tune, l
     from mirefine.nets.checkpoint import save_model, save_routed
 
     paths, summary = [], None
+    holds = [folder_objects(f) for f in synth_folders]
     for k, member in enumerate(router.members):
         objs = router.served_by(k)
         run_dir = out_dir / "train" / f"net{k}"
         if set(objs) & set(labeled):
             log(f"fine-tuning the network of objects {objs} ({router.member_names[k]})")
-            mixed = [Path(f) for f in synth_folders if folder_objects(f) and folder_objects(f) <= set(objs)]
+            mixed = [Path(f) for f, held in zip(synth_folders, holds) if held and held <= set(objs)]
             summary = fine_tune(out_dir / "crops" / f"net{k}", run_dir, objs, mixed)
         else:
             save_model(member, run_dir / "model.pt")
@@ -271,6 +272,7 @@ def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
     from mirefine.nets.checkpoint import load_network
     from mirefine.nets.group_detect import GroupDetector
     from mirefine.nets.predict import predict_scene
+    from mirefine.nets.routing import is_routed
     from mirefine.nets.train import TrainConfig, train
     from mirefine.pipelines.refine_scene import SceneRunConfig, refine_scene
     from mirefine.refine.config import RefineConfig
@@ -362,7 +364,7 @@ def autolabel(models, scene, checkpoint, out_dir, obj_ids=None, im_ids=None,
                          folder_weights=weights, models_dir=models.path)
 
     labeled = sorted({int(o) for o in crops["obj"]})
-    if not hasattr(start, "routes"):
+    if not is_routed(start):
         summary = fine_tune(out_dir / "crops", out_dir / "train", labeled, [Path(f) for f in synth_folders])
     else:                                                   # each group's network on its own objects' labels
         summary = fine_tune_groups(start, labeled, synth_folders, out_dir, fine_tune, log)
