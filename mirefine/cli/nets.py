@@ -114,6 +114,9 @@ def add_predict_options(p) -> None:
     p.set_defaults(predict_flags=flags)
     flags.add(p, "mask_threshold", "--mask-threshold", type=float)
     flags.add(p, "input_noise", "--input-noise", type=float)
+    flags.add(p, "detect_scales", "--detect-scales", type=float, nargs="+", metavar="SCALE", convert=tuple,
+              help="detect at the detection width times each SCALE and pool the blobs of all scales (an object "
+                   "larger in the photograph than in the training crops is found at a smaller scale)")
     flags.add(p, "crop_variants", "--crop-variants", nargs="*", metavar="SCALE,DX,DY", convert=crop_variants,
               help="test-time crop variants: each SCALE,DX,DY one more crop, its side SCALE times the crop's and "
                    "its centre moved by (DX, DY) crop sides, averaged in")

@@ -19,6 +19,13 @@ class PredictConfig:
     Attributes:
         detect_width: the image is resized to this width for detection (height in proportion,
             both rounded to multiples of 16; enlarged bilinearly, shrunk by area averaging).
+        detect_scales: the detection runs at ``detect_width`` times each of these, and the blobs
+            of all scales are pooled by rank (each scale's largest, in the scales' order, then each
+            one's second largest, ...), a box dropped where it overlaps one of another scale's with
+            IoU >= ``weak_overlap``. The network learnt each
+            object at the sizes its training crops show it (``SynthConfig.fill`` of the crop
+            side): an object that appears larger in the photograph is found at a smaller scale.
+            ``(1.0,)``: one scale, the default.
         candidates: how many of the largest blobs are verified by PnP (1: the largest blob, no
             verification).
         detect_threshold: mask probability for detection.
@@ -53,6 +60,7 @@ class PredictConfig:
     """
 
     detect_width: int = 640
+    detect_scales: tuple = (1.0,)
     candidates: int = 5
     detect_threshold: float = 0.5
     min_pixels: int = 20
@@ -68,6 +76,10 @@ class PredictConfig:
     crop_variants: tuple = ()
 
     def __post_init__(self):
+        if not self.detect_scales or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and 0.0 < x <= 4.0
+                                             for x in self.detect_scales):
+            raise InputError(f"PredictConfig.detect_scales must be a non-empty list of numbers in (0, 4], got "
+                             f"{self.detect_scales!r}")
         for v in self.crop_variants:
             if len(v) != 3 or not all(isinstance(x, (int, float)) and np.isfinite(x) for x in v) or not v[0] > 0:
                 raise InputError(f"PredictConfig.crop_variants must hold (scale > 0, dx, dy) triples of numbers, "
@@ -87,6 +99,19 @@ class PredictConfig:
                              f"{self.detect_threshold}), got {self.weak_thresholds!r}")
         if not 0.0 < self.weak_overlap <= 1.0:
             raise InputError(f"PredictConfig.weak_overlap must be in (0, 1], got {self.weak_overlap!r}")
+
+
+#: Settings added after prediction folders were first recorded, with the value that behaves as
+#: before: at that value they are left out of a folder's record, so earlier folders still resume.
+LATER_SETTINGS = {"detect_scales": (1.0,)}
+
+
+def recorded_settings(cfg: PredictConfig) -> dict:
+    """``cfg`` as prediction folders and caches record it (see :data:`LATER_SETTINGS`)."""
+    from dataclasses import asdict
+
+    return {k: v for k, v in asdict(cfg).items()
+            if not (k in LATER_SETTINGS and tuple(v) == tuple(LATER_SETTINGS[k]))}
 
 
 def run_network(net, image_uint8: np.ndarray, obj_id: int, input_noise: float = 0.0, seed: int = 0):

@@ -26,7 +26,8 @@ from mirefine.core.errors import InputError
 from mirefine.nets.checkpoint import BUNDLED_CHECKPOINT
 from mirefine.nets.detect import (
     detect_candidates,
-    detection_heatmap,
+    detection_heatmaps,
+    fused_heatmap,
     stored_heatmap,
     weak_candidates,
 )
@@ -52,7 +53,7 @@ def predict_image(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = Predic
     largest blob is taken. ``return_candidates``: also return the other verified candidates as
     ``(Crop, mask, nocs)`` crops (a 4th item; for the multi-view PnP to choose from), followed by
     the crops of the :func:`weak_candidates` boxes (never the main prediction). ``prob``:
-    the :func:`detection_heatmap` when already computed.
+    the :func:`detection_heatmaps` (or one scale's map) when already computed.
     """
     from mirefine.init.pnp import pnp_from_nocs
 
@@ -60,7 +61,7 @@ def predict_image(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = Predic
     nocs = np.zeros((h, w, 3), np.float32)
     mask = np.zeros((h, w), bool)
     if prob is None:
-        prob = detection_heatmap(net, rgb, obj_id, cfg)
+        prob = detection_heatmaps(net, rgb, obj_id, cfg)
     boxes = detect_candidates(net, rgb, obj_id, cfg, prob)
     if not boxes:
         return (nocs, mask, None, _weak_crops(net, rgb, obj_id, cfg, prob, boxes)) if return_candidates \
@@ -101,15 +102,14 @@ def _weak_crops(net, rgb, obj_id: int, cfg: PredictConfig, prob, boxes) -> list:
 def prediction_settings(checkpoint, cfg: PredictConfig) -> dict:
     """What a folder of predictions records (``predict_OBJ.json``) to be resumed: the checkpoint(s)
     by absolute path and size, and the predict settings."""
-    from dataclasses import asdict
-
     from mirefine.nets.checkpoint import checkpoint_label
+    from mirefine.nets.inference import recorded_settings
 
     several = isinstance(checkpoint, (list, tuple))
     files = [Path(c) for c in checkpoint] if several else [Path(checkpoint)]
     return {"checkpoint": checkpoint_label([f.resolve() for f in files] if several else files[0].resolve()),
             "checkpoint_bytes": [f.stat().st_size for f in files] if several else files[0].stat().st_size,
-            "predict_config": asdict(cfg)}
+            "predict_config": recorded_settings(cfg)}
 
 
 def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: PredictConfig = PredictConfig(),
@@ -182,11 +182,11 @@ def predict_scene(scene, obj_id: int, checkpoint=None, out_dir=None, cfg: Predic
                             "pixels": int(pred.mask.sum()), "kept": True})
             continue
         rgb = scene.load_rgb(im_id)
-        prob = detection_heatmap(net, rgb, obj_id, cfg)
+        prob = detection_heatmaps(net, rgb, obj_id, cfg)
         nocs, mask, box, others = predict_image(net, rgb, obj_id, cfg, model=model, prob=prob,
                                                 intrinsics=scene.cameras[im_id].intrinsics, return_candidates=True)
         write_prediction(paths[im_id], nocs, mask, others if cfg.keep_candidates else (),
-                         stored_heatmap(prob) if cfg.keep_heatmap else None, box=() if box is None else box)
+                         stored_heatmap(fused_heatmap(prob)) if cfg.keep_heatmap else None, box=() if box is None else box)
         records.append({"im_id": im_id, "box": None if box is None else [float(b) for b in box],
                         "pixels": int(mask.sum())})
     return records

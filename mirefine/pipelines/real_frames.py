@@ -15,7 +15,7 @@ import copy
 import json
 import tempfile
 import time
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +28,7 @@ from mirefine.eval.metrics import error_bins, success_rate
 from mirefine.eval.tables import LMO_NAMES, RUNS
 from mirefine.init.pnp import pnp_from_nocs
 from mirefine.nets.checkpoint import checkpoint_label
+from mirefine.nets.inference import recorded_settings
 from mirefine.pipelines.refine_scene import SceneRunConfig, refine_scene
 
 
@@ -44,7 +45,7 @@ class PredictionCache:
                                               else Path(checkpoint).resolve()),
                "checkpoint_bytes": [Path(c).stat().st_size for c in checkpoint] if several
                else Path(checkpoint).stat().st_size,
-               "predict_config": asdict(predict_config), "versions": library_versions()}
+               "predict_config": recorded_settings(predict_config), "versions": library_versions()}
         self.key = json.loads(json.dumps(key))               # as cache.json holds it (tuples become lists)
 
     def open(self) -> Path:

@@ -48,12 +48,13 @@ class SyntheticGroup:
 
 
 def multiview_scenes(models, obj_id: int, count: int, views: int = 4, config: SynthConfig = SCENE_CONFIG,
-                     seed: int = 0, backgrounds=None) -> list[SyntheticGroup]:
+                     seed: int = 0, backgrounds=None, distractor_models=None) -> list[SyntheticGroup]:
     """``count`` scenes of ``obj_id`` (a :class:`mirefine.data.bop.BopModels` object), each seen by
-    ``views`` cameras; scene ``k`` is drawn from ``default_rng([seed, obj_id, k])``."""
+    ``views`` cameras; scene ``k`` is drawn from ``default_rng([seed, obj_id, k])``.
+    ``backgrounds``, ``distractor_models``: as :class:`mirefine.synth.training_crops.SynthGenerator`'s."""
     from mirefine.synth.training_crops import SynthGenerator
 
-    gen = SynthGenerator(models, obj_id, config, seed=seed, backgrounds=backgrounds)
+    gen = SynthGenerator(models, obj_id, config, seed=seed, backgrounds=backgrounds, distractor_models=distractor_models)
     model_to_world = gen.table_from_model
     out = []
     for k in range(count):

@@ -36,6 +36,10 @@ def test_predict_arguments_parse_crop_variants_and_name_a_bad_one():
         predict_config_from(ap.parse_args(["--crop-variants", "0.87,a,0"]))
     with pytest.raises(InputError, match=r"crop_variants must hold \(scale > 0, dx, dy\) triples"):
         predict_config_from(ap.parse_args(["--crop-variants", "0.87,0"]))
+    assert predict_config_from(ap.parse_args([])).detect_scales == (1.0,)
+    assert predict_config_from(ap.parse_args(["--detect-scales", "1", "0.7"])).detect_scales == (1.0, 0.7)
+    with pytest.raises(InputError, match=r"detect_scales must be a non-empty list of numbers in \(0, 4\]"):
+        predict_config_from(ap.parse_args(["--detect-scales", "0"]))
 
 
 def test_predict_cli_with_an_ensemble_of_checkpoints(tiny_scene, tmp_path, capsys):

@@ -76,3 +76,71 @@ def test_detection_boxes_stay_centred_when_the_image_is_enlarged_or_shrunk(oracl
         assert box is not None
         centre = (0.5 * (box[0] + box[2]), 0.5 * (box[1] + box[3]))
         assert abs(centre[0] - 145.0) <= tol and abs(centre[1] - 91.0) <= tol, (width, centre)
+
+
+def test_detection_scales_pool_blobs_by_rank_and_drop_a_scale_s_repeats():
+    """Two scales' maps of a 128 x 96 image: each scale's largest blob (in image pixels; the first
+    scale's first), then each one's second; a blob that one scale repeats from another (box IoU >=
+    weak_overlap) once; one map, or a list of one, gives what a single scale always gave."""
+    from mirefine.nets.detect import (
+        _blob_boxes,
+        detect_candidates,
+        fused_heatmap,
+        weak_candidates,
+    )
+    from mirefine.nets.inference import PredictConfig
+
+    full = np.zeros((48, 64), np.float32)              # scale 1: detection at half the image's width
+    full[4:10, 4:10] = 0.9                             # 12 x 12 image px
+    full[30:38, 40:50] = 0.9                           # 16 x 20 image px
+    half = np.zeros((24, 32), np.float32)              # scale 0.5
+    half[2:5, 2:5] = 0.9                               # the first blob again (12 x 12 image px)
+    half[14:20, 2:8] = 0.9                             # 24 x 24 image px: the largest, yet second
+    img = np.zeros((96, 128, 3), np.uint8)
+    cfg = PredictConfig(min_pixels=4, detect_scales=(1.0, 0.5))
+    boxes = detect_candidates(None, img, 1, cfg, prob=[full, half])
+    assert boxes == [(79.5, 59.5, 99.5, 75.5), (7.5, 55.5, 31.5, 79.5), (7.5, 7.5, 19.5, 19.5)]
+    assert detect_candidates(None, img, 1, cfg, prob=[full]) == detect_candidates(None, img, 1, cfg, prob=full) \
+        == _blob_boxes(full, 0.5, 4, 128, 96)
+    # faint copies: two boxes at 0.3 (the per-threshold limit), the third at 0.15
+    assert weak_candidates([full * 0.4, half * 0.4], 128, 96, [], cfg) == boxes
+    fused = fused_heatmap([full, half])
+    assert fused.shape == full.shape and np.array_equal(fused >= full, np.ones_like(full, bool))
+    assert fused[32, 8] > 0.5 and fused[16, 32] == 0.0               # the half map's blob, resampled
+    assert fused_heatmap(full) is full
+
+
+def test_a_smaller_detection_scale_finds_an_object_larger_than_the_network_learnt(oracle_net):
+    """A network that marks an object only while it covers at most 40 x 40 of its input pixels (as a
+    network trained on crops that show the object at most so large): a 60 x 60 object is missed at
+    scale 1 and found, at its place, with scales (1, 0.5)."""
+    import torch
+
+    from mirefine.nets.detect import detect_candidates
+    from mirefine.nets.inference import PredictConfig
+
+    class SmallObjectsNet(oracle_net):
+        def __call__(self, x, obj_ids):
+            logits, nocs = super().__call__(x, obj_ids)
+            bright = x.mean(1) > 0.2
+            small = bright.flatten(1).sum(1) <= 40 * 40
+            return torch.where(small[:, None, None], logits, torch.full_like(logits, -20.0)), nocs
+
+    img = np.zeros((240, 320, 3), np.uint8)
+    img[100:160, 200:260] = (200, 120, 60)
+    assert detect_candidates(SmallObjectsNet(), img, 1, PredictConfig(detect_width=320)) == []
+    boxes = detect_candidates(SmallObjectsNet(), img, 1, PredictConfig(detect_width=320, detect_scales=(1.0, 0.5)))
+    assert len(boxes) == 1
+    assert np.allclose(boxes[0], (199.5, 99.5, 259.5, 159.5), atol=1.0)
+
+
+def test_detection_scales_are_checked_and_recorded_only_when_set():
+    """Bad scales are refused by name; the default is left out of a predictions folder's record, so
+    folders written before the setting existed still resume."""
+    from mirefine.nets.inference import PredictConfig, recorded_settings
+
+    for bad in ((), (0.0,), (-1.0,), (5.0,), ("a",), (True,)):
+        with pytest.raises(InputError, match=r"detect_scales must be a non-empty list of numbers in \(0, 4\]"):
+            PredictConfig(detect_scales=bad)
+    assert "detect_scales" not in recorded_settings(PredictConfig())
+    assert recorded_settings(PredictConfig(detect_scales=(1.0, 0.7)))["detect_scales"] == (1.0, 0.7)
