@@ -105,6 +105,21 @@ def crop_variants(values) -> tuple:
         raise InputError(f"--crop-variants takes SCALE,DX,DY triples of numbers, got {values}") from None
 
 
+def object_detect_scales(values) -> tuple:
+    """``--object-detect-scales`` as ``PredictConfig.object_detect_scales``: ``OBJ=SCALE[,SCALE]``
+    words as ``(obj_id, scales)`` pairs."""
+    from mirefine.core.errors import InputError
+
+    out = []
+    for v in values:
+        obj, _, scales = v.partition("=")
+        try:
+            out.append((int(obj), tuple(float(x) for x in scales.split(","))))
+        except ValueError:
+            raise InputError(f"--object-detect-scales takes OBJ=SCALE[,SCALE...] words (e.g. 8=0.7), got {v!r}") from None
+    return tuple(out)
+
+
 def add_predict_options(p) -> None:
     """The prediction settings a run may change (``PredictConfig``); the command builds them with
     ``args.predict_flags.build(args)``."""
@@ -117,6 +132,10 @@ def add_predict_options(p) -> None:
     flags.add(p, "detect_scales", "--detect-scales", type=float, nargs="+", metavar="SCALE", convert=tuple,
               help="detect at the detection width times each SCALE and pool the blobs of all scales (an object "
                    "larger in the photograph than in the training crops is found at a smaller scale)")
+    flags.add(p, "object_detect_scales", "--object-detect-scales", nargs="+", metavar="OBJ=SCALE[,SCALE]",
+              convert=object_detect_scales,
+              help="detect these objects at their own scales instead of --detect-scales (e.g. 5=0.7 8=0.7: the can "
+                   "and the driller, larger in LM-O's photographs than in the training crops)")
     flags.add(p, "crop_variants", "--crop-variants", nargs="*", metavar="SCALE,DX,DY", convert=crop_variants,
               help="test-time crop variants: each SCALE,DX,DY one more crop, its side SCALE times the crop's and "
                    "its centre moved by (DX, DY) crop sides, averaged in")

@@ -30,8 +30,9 @@ def detection_heatmap(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = Pr
 
 
 def detection_heatmaps(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = PredictConfig()) -> list:
-    """:func:`detection_heatmap` at each of ``cfg.detect_scales``, in their order."""
-    return [detection_heatmap(net, rgb, obj_id, cfg, s) for s in cfg.detect_scales]
+    """:func:`detection_heatmap` at each of ``obj_id``'s detection scales (``cfg.scales_for``), in
+    their order."""
+    return [detection_heatmap(net, rgb, obj_id, cfg, s) for s in cfg.scales_for(obj_id)]
 
 
 def _maps(prob) -> list:

@@ -26,6 +26,13 @@ class PredictConfig:
             object at the sizes its training crops show it (``SynthConfig.fill`` of the crop
             side): an object that appears larger in the photograph is found at a smaller scale.
             ``(1.0,)``: one scale, the default.
+        object_detect_scales: ``(obj_id, scales)`` pairs: these objects are detected at their own
+            ``scales`` instead of ``detect_scales`` (:meth:`scales_for`). The scale an object needs
+            follows from its size in the photographs against the sizes the network learnt it at,
+            so it differs by object: on synthetic scenes at LM-O's pixel sizes, scale 0.7 finds
+            the can and the driller (110-185 px across there) more often than scale 1 and the ape
+            (48-81 px) less (``benchmarks/detect_synth.py``). Empty: every object at
+            ``detect_scales``.
         candidates: how many of the largest blobs are verified by PnP (1: the largest blob, no
             verification).
         detect_threshold: mask probability for detection.
@@ -61,6 +68,7 @@ class PredictConfig:
 
     detect_width: int = 640
     detect_scales: tuple = (1.0,)
+    object_detect_scales: tuple = ()
     candidates: int = 5
     detect_threshold: float = 0.5
     min_pixels: int = 20
@@ -76,10 +84,18 @@ class PredictConfig:
     crop_variants: tuple = ()
 
     def __post_init__(self):
-        if not self.detect_scales or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and 0.0 < x <= 4.0
-                                             for x in self.detect_scales):
+        if not _valid_scales(self.detect_scales):
             raise InputError(f"PredictConfig.detect_scales must be a non-empty list of numbers in (0, 4], got "
                              f"{self.detect_scales!r}")
+        ids = []
+        for pair in self.object_detect_scales:
+            if not (isinstance(pair, (tuple, list)) and len(pair) == 2 and isinstance(pair[0], (int, np.integer))
+                    and not isinstance(pair[0], bool) and _valid_scales(pair[1])):
+                raise InputError(f"PredictConfig.object_detect_scales must hold (obj_id, scales) pairs, each scale in "
+                                 f"(0, 4], got {pair!r}")
+            ids.append(int(pair[0]))
+        if len(set(ids)) != len(ids):
+            raise InputError(f"PredictConfig.object_detect_scales names an object twice: {sorted(ids)}")
         for v in self.crop_variants:
             if len(v) != 3 or not all(isinstance(x, (int, float)) and np.isfinite(x) for x in v) or not v[0] > 0:
                 raise InputError(f"PredictConfig.crop_variants must hold (scale > 0, dx, dy) triples of numbers, "
@@ -100,10 +116,23 @@ class PredictConfig:
         if not 0.0 < self.weak_overlap <= 1.0:
             raise InputError(f"PredictConfig.weak_overlap must be in (0, 1], got {self.weak_overlap!r}")
 
+    def scales_for(self, obj_id: int) -> tuple:
+        """The detection scales of ``obj_id``: its own in ``object_detect_scales``, else ``detect_scales``."""
+        for o, scales in self.object_detect_scales:
+            if int(o) == int(obj_id):
+                return tuple(scales)
+        return tuple(self.detect_scales)
+
+
+def _valid_scales(scales) -> bool:
+    """``scales`` is a non-empty sequence of numbers in (0, 4]."""
+    return isinstance(scales, (tuple, list)) and len(scales) > 0 and all(
+        isinstance(x, (int, float)) and not isinstance(x, bool) and 0.0 < x <= 4.0 for x in scales)
+
 
 #: Settings added after prediction folders were first recorded, with the value that behaves as
 #: before: at that value they are left out of a folder's record, so earlier folders still resume.
-LATER_SETTINGS = {"detect_scales": (1.0,)}
+LATER_SETTINGS = {"detect_scales": (1.0,), "object_detect_scales": ()}
 
 
 def recorded_settings(cfg: PredictConfig) -> dict:

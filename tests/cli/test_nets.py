@@ -40,6 +40,13 @@ def test_predict_arguments_parse_crop_variants_and_name_a_bad_one():
     assert predict_config_from(ap.parse_args(["--detect-scales", "1", "0.7"])).detect_scales == (1.0, 0.7)
     with pytest.raises(InputError, match=r"detect_scales must be a non-empty list of numbers in \(0, 4\]"):
         predict_config_from(ap.parse_args(["--detect-scales", "0"]))
+    cfg = predict_config_from(ap.parse_args(["--object-detect-scales", "5=0.7", "8=1,0.7"]))
+    assert cfg.object_detect_scales == ((5, (0.7,)), (8, (1.0, 0.7)))
+    assert cfg.scales_for(8) == (1.0, 0.7) and cfg.scales_for(1) == (1.0,)
+    with pytest.raises(InputError, match=r"--object-detect-scales takes OBJ=SCALE\[,SCALE...\] words .* got '8:0.7'"):
+        predict_config_from(ap.parse_args(["--object-detect-scales", "8:0.7"]))
+    with pytest.raises(InputError, match=r"object_detect_scales names an object twice: \[8, 8\]"):
+        predict_config_from(ap.parse_args(["--object-detect-scales", "8=0.7", "8=0.5"]))
 
 
 def test_predict_cli_with_an_ensemble_of_checkpoints(tiny_scene, tmp_path, capsys):

@@ -132,6 +132,10 @@ def test_a_smaller_detection_scale_finds_an_object_larger_than_the_network_learn
     boxes = detect_candidates(SmallObjectsNet(), img, 1, PredictConfig(detect_width=320, detect_scales=(1.0, 0.5)))
     assert len(boxes) == 1
     assert np.allclose(boxes[0], (199.5, 99.5, 259.5, 159.5), atol=1.0)
+    # the scale set for this object alone: object 1 found, object 2 still at scale 1
+    per_object = PredictConfig(detect_width=320, object_detect_scales=((1, (0.5,)),))
+    assert np.allclose(detect_candidates(SmallObjectsNet(), img, 1, per_object)[0], boxes[0], atol=1.0)
+    assert detect_candidates(SmallObjectsNet(), img, 2, per_object) == []
 
 
 def test_detection_scales_are_checked_and_recorded_only_when_set():
@@ -142,5 +146,10 @@ def test_detection_scales_are_checked_and_recorded_only_when_set():
     for bad in ((), (0.0,), (-1.0,), (5.0,), ("a",), (True,)):
         with pytest.raises(InputError, match=r"detect_scales must be a non-empty list of numbers in \(0, 4\]"):
             PredictConfig(detect_scales=bad)
+    for bad in (((8, ()),), ((8.0, (0.7,)),), ((8, (0.0,)),), ((8,),), ((8, (0.7,)), (8, (1.0,)))):
+        with pytest.raises(InputError, match=r"object_detect_scales (must hold \(obj_id, scales\) pairs|names an object twice)"):
+            PredictConfig(object_detect_scales=bad)
     assert "detect_scales" not in recorded_settings(PredictConfig())
+    assert "object_detect_scales" not in recorded_settings(PredictConfig())
+    assert recorded_settings(PredictConfig(object_detect_scales=((8, (0.7,)),)))["object_detect_scales"] == ((8, (0.7,)),)
     assert recorded_settings(PredictConfig(detect_scales=(1.0, 0.7)))["detect_scales"] == (1.0, 0.7)
