@@ -52,19 +52,22 @@ def load_scenes(models, obj_id: int, args) -> list:
     from mirefine.core.io import atomic_path
     from mirefine.synth.multiview_scenes import multiview_scenes
 
-    path = None if args.cache is None else args.cache / f"obj_{obj_id:06d}_{args.scenes}x{args.views}_{args.size}_spp{args.spp}.npz"
+    name = f"obj_{obj_id:06d}_{args.scenes}x{args.views}_{args.size}_spp{args.spp}.npz"
+    path = None if args.cache is None else args.cache / name
     if path is not None and path.is_file():
         z = np.load(path)
         return list(zip(z["rgb"], z["K"], z["pose"], z["visible"]))
     cfg = scene_config(models.info_of(obj_id).diameter, args.size, args.spp)
     groups = multiview_scenes(models, obj_id, args.scenes, args.views, cfg, seed=2008, backgrounds=args.backgrounds,
                               distractor_models=args.distractors)
-    views = [(g.rgb[v], g.intrinsics[v].matrix, g.model_to_camera(v), g.visible[v]) for g in groups for v in range(len(g.rgb))]
+    views = [(g.rgb[v], g.intrinsics[v].matrix, g.model_to_camera(v), g.visible[v])
+             for g in groups for v in range(len(g.rgb))]
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(path) as tmp:
             with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, **{k: np.stack([v[i] for v in views]) for i, k in enumerate(("rgb", "K", "pose", "visible"))})
+                fields = ("rgb", "K", "pose", "visible")
+                np.savez_compressed(fh, **{k: np.stack([v[i] for v in views]) for i, k in enumerate(fields)})
     return views
 
 
@@ -123,10 +126,13 @@ def score_object(net, models, obj_id: int, views: list, scales: tuple) -> dict:
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", type=Path, default=None, help="default: the bundled checkpoint")
-    ap.add_argument("--lmo", type=Path, default=None, help="the LM-O folder (default: $MIREFINE_LMO or ../shared/data/lmo)")
+    ap.add_argument("--lmo", type=Path, default=None,
+                    help="the LM-O folder (default: $MIREFINE_LMO or ../shared/data/lmo)")
     ap.add_argument("--distractors", type=Path, default=None,
                     help="the LM distractor models (default: lm_distractors/models beside the LM-O folder)")
-    ap.add_argument("--backgrounds", type=Path, default=Path("data/backgrounds.npz"))
+    ap.add_argument("--backgrounds", default="data/backgrounds.npz",
+                    help="the background bank (scripts/get_backgrounds.sh makes it), or 'none' for procedural "
+                         "tables only")
     ap.add_argument("--objects", type=int, nargs="+", default=[1, 5, 6, 8, 9, 10, 11, 12])
     ap.add_argument("--scenes", type=int, default=40)
     ap.add_argument("--views", type=int, default=2)
@@ -134,10 +140,17 @@ def main(argv=None) -> None:
     ap.add_argument("--spp", type=int, default=16)
     ap.add_argument("--scales", type=parse_scales, nargs="+", default=[(1.0,)],
                     help="detection settings to compare: each a comma-separated PredictConfig.detect_scales")
-    ap.add_argument("--cache", type=Path, default=None, help="keep and reuse the rendered scenes here")
+    ap.add_argument("--cache", type=Path, default=None,
+                    help="keep and reuse the rendered scenes here (one file per object, named by the scene count, "
+                         "views, size and spp: clear it after changing the scenes' look)")
     ap.add_argument("--render-only", action="store_true", help="render (and cache) the scenes, score nothing")
     ap.add_argument("--out", type=Path, default=RESULTS / "detect_synth.json")
     args = ap.parse_args(argv)
+    if args.backgrounds.lower() == "none":
+        args.backgrounds = None
+    elif not Path(args.backgrounds).is_file():
+        ap.error(f"--backgrounds {args.backgrounds}: no such file (make it with bash scripts/get_backgrounds.sh "
+                 f"{args.backgrounds}, or pass --backgrounds none)")
 
     import torch
 

@@ -85,3 +85,28 @@ def test_data_scaling_runs_every_step_then_resumes_without_redoing_them(lmo_dir,
     bad = subprocess.run(cmd[:cmd.index("--scales") + 1] + ["0.25"] + cmd[cmd.index("--scales") + 2:],
                          capture_output=True, text=True, cwd=REPO)
     assert bad.returncode == 2 and "must be a positive multiple of --shard-size 1" in bad.stderr
+
+
+def test_detect_synth_scores_each_scale_setting_and_refuses_bad_arguments(lmo_dir, tmp_path):
+    """A tiny run (one object, one layout seen once, 96 px, a tiny random network): the view scored, a row and a mean
+    per scale setting in the JSON, the rendered views cached; bad scales and a missing background
+    bank are refused by name."""
+    from tests.helpers import save_tiny_net
+
+    ckpt = save_tiny_net(tmp_path / "tiny.pt", seed=0, obj_ids=(1,))
+    cmd = [sys.executable, "-m", "benchmarks.detect_synth", "--lmo", str(lmo_dir), "--checkpoint", str(ckpt),
+           "--objects", "1", "--scenes", "1", "--views", "1", "--size", "96", "--spp", "1", "--backgrounds", "none",
+           "--scales", "1", "1,0.5", "--cache", str(tmp_path / "cache"), "--out", str(tmp_path / "det.json")]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    doc = json.loads((tmp_path / "det.json").read_text())
+    assert set(doc["summary"]) == {"1", "1,0.5"}
+    assert [r["scales"] for r in doc["rows"]] == [[1.0], [1.0, 0.5]]
+    assert all(0.0 <= r["recall"] <= r["any"] <= 100.0 and r["views"] == 1 for r in doc["rows"])
+    assert len(list((tmp_path / "cache").glob("obj_000001_1x1_96_spp1.npz"))) == 1
+    bad = subprocess.run(cmd[:cmd.index("--scales") + 1] + ["1,x"], capture_output=True, text=True, cwd=REPO)
+    assert bad.returncode == 2 and "--scales: '1,x' is not a comma-separated list of numbers" in bad.stderr
+    missing = cmd[:]
+    missing[missing.index("none")] = str(tmp_path / "no_bank.npz")
+    res = subprocess.run(missing, capture_output=True, text=True, cwd=REPO)
+    assert res.returncode == 2 and "no_bank.npz: no such file" in res.stderr
