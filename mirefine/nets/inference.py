@@ -22,10 +22,9 @@ class PredictConfig:
         detect_scales: the detection runs at ``detect_width`` times each of these, and the blobs
             of all scales are pooled by rank (each scale's largest, in the scales' order, then each
             one's second largest, ...), a box dropped where it overlaps one of another scale's with
-            IoU >= ``weak_overlap``. The network learnt each
-            object at the sizes its training crops show it (``SynthConfig.fill`` of the crop
-            side): an object that appears larger in the photograph is found at a smaller scale.
-            ``(1.0,)``: one scale, the default.
+            IoU >= ``weak_overlap``. The network learnt each object at the sizes its training crops
+            show it (``SynthConfig.fill`` of the crop side): an object that appears larger in the
+            photograph is found at a smaller scale. ``(1.0,)``: one scale, the default.
         object_detect_scales: ``(obj_id, scales)`` pairs: these objects are detected at their own
             ``scales`` instead of ``detect_scales`` (:meth:`scales_for`). The scale an object needs
             follows from its size in the photographs against the sizes the network learnt it at,
