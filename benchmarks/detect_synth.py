@@ -133,7 +133,7 @@ def main(argv=None) -> None:
     ap.add_argument("--backgrounds", default="data/backgrounds.npz",
                     help="the background bank (scripts/get_backgrounds.sh makes it), or 'none' for procedural "
                          "tables only")
-    ap.add_argument("--objects", type=int, nargs="+", default=[1, 5, 6, 8, 9, 10, 11, 12])
+    ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
     ap.add_argument("--scenes", type=int, default=40)
     ap.add_argument("--views", type=int, default=2)
     ap.add_argument("--size", type=int, default=384)

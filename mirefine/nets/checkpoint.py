@@ -60,11 +60,30 @@ def save_routed(checkpoints, path, serves=None) -> Path:
                          f"{list(map(str, checkpoints))}")
     configs = [_network_from_state(s, n).config for s, n in zip(states, names)]      # each one loads
     routes = check_routes(configs, names, answers)
+    models = _shared_equal_tensors([s["model"] for s in states])
     with atomic_path(path) as tmp:
-        torch.save({MEMBERS_KEY: [{"model": s["model"], "net_config": s["net_config"], "source": n,
+        torch.save({MEMBERS_KEY: [{"model": m, "net_config": s["net_config"], "source": n,
                                    "serves": [o for o, m in routes.items() if m == i]}
-                                  for i, (s, n) in enumerate(zip(states, names))]}, tmp)
+                                  for i, (m, s, n) in enumerate(zip(models, states, names))]}, tmp)
     return Path(path)
+
+
+def _shared_equal_tensors(models: list) -> list:
+    """Copies of the state dicts ``models`` in which a tensor equal (same dtype, shape and values) to
+    an earlier member's under the same name is that earlier tensor itself, so ``torch.save`` writes
+    its storage once: members fine-tuned from one network with frozen layers share those layers."""
+    import torch
+
+    first, out = {}, []
+    for model in models:
+        model = dict(model)
+        for k, v in model.items():
+            seen = first.setdefault(k, v)
+            if seen is not v and isinstance(v, torch.Tensor) and isinstance(seen, torch.Tensor) \
+                    and seen.dtype == v.dtype and seen.shape == v.shape and torch.equal(seen, v):
+                model[k] = seen
+        out.append(model)
+    return out
 
 
 def load_network(path, obj_id: int | None = None):

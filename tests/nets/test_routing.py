@@ -127,3 +127,22 @@ def test_checkpoints_that_cannot_be_routed_are_refused_with_both_named(groups, t
     torch.save({"routed_members": "nope"}, broken)
     with pytest.raises(InputError, match=r"broken\.pt: a routed checkpoint's 'routed_members' must be a list"):
         load_network(broken)
+
+
+def test_layers_the_members_share_are_stored_once(tmp_path):
+    """Two members alike but for their head (as networks fine-tuned from one with frozen layers):
+    the routed file is far smaller than the two files together, and each member loads with exactly
+    its own weights."""
+    a = save_net(tmp_path / "a.pt", 0, (1, 5))
+    state = torch.load(a, map_location="cpu", weights_only=False)
+    state["model"] = {k: (v + 1.0 if k.startswith("head.") else v.clone()) for k, v in state["model"].items()}
+    b = tmp_path / "b.pt"
+    torch.save(state, b)
+    routed = save_routed([a, b], tmp_path / "routed.pt", serves=[[1], [5]])
+    assert routed.stat().st_size < 0.75 * (a.stat().st_size + b.stat().st_size)
+    held, _ = read_checkpoint_states(routed)
+    for member, path in zip(held, (a, b)):
+        own = torch.load(path, map_location="cpu", weights_only=False)["model"]
+        assert member["model"].keys() == own.keys()
+        assert all(torch.equal(member["model"][k], own[k]) for k in own)
+    assert not torch.equal(held[0]["model"]["head.weight"], held[1]["model"]["head.weight"])
