@@ -189,7 +189,8 @@ class ConfigFlags:
         :class:`mirefine.core.errors.InputError` naming the flag). Other keyword arguments go to
         ``add_argument`` (``type``, ``nargs``, ...)."""
         default = default_of(self.cls, field)
-        text = help if help is not None else first_sentence(self.docs.get(field, ""))
+        # A docstring's text is plain prose: its "%" is no argparse format specifier.
+        text = help if help is not None else first_sentence(self.docs.get(field, "")).replace("%", "%%")
         dest = flag.lstrip("-").replace("-", "_")
         if invert or (default is False and "type" not in kwargs):      # a switch: off -> on, or on -> off
             parser.add_argument(flag, dest=dest, action="store_true", help=text)

@@ -25,6 +25,18 @@ def test_every_option_of_every_command_is_explained():
     assert [c.dest for c in subparsers._choices_actions if not c.help] == []      # `mirefine --help` lists each
 
 
+def test_help_of_every_command_prints(capsys):
+    # Formatting the help runs every option's help text through argparse's "%" formatting, which
+    # the check above does not: a bare "%" in a docstring-derived help once crashed `train --help`.
+    parser = build_parser()
+    subparsers = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for name in subparsers.choices:
+        with pytest.raises(SystemExit) as done:
+            parser.parse_args([name, "--help"])
+        assert done.value.code == 0, name
+        assert f"usage: mirefine {name}" in capsys.readouterr().out
+
+
 def test_threads_before_or_after_the_subcommand():
     parser = build_parser()
     base = ["eval", "--models", "m", "--scene", "s", "--results", "r.csv"]
