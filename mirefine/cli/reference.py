@@ -52,7 +52,7 @@ def _option(action: argparse.Action) -> tuple[str, str, str, str]:
         elif isinstance(action.nargs, int) and action.nargs > 1:
             value = " ".join([value] * action.nargs)
     required = " (required)" if getattr(action, "required", False) and action.option_strings else ""
-    text = re.sub(r"\s*\(default: [^)]*\)$", "", action.help or "")
+    text = re.sub(r"\s*\(default: [^)]*\)$", "", (action.help or "").replace("%%", "%"))   # argparse's escape
     return names, value, _default(action), text + required
 
 
