@@ -21,8 +21,19 @@ def test_starting_poses_come_from_a_results_csv_and_bad_ones_are_refused(tiny_bo
     behind = sc.gt_poses[0].copy()
     behind[2, 3] = -behind[2, 3]
     bad = write_results(tmp_path / "bad.csv", [PoseEstimate(3, 0, 1, 1.0, behind[:3, :3], behind[:3, 3])])
-    with pytest.raises(InputError, match=r"--init .*bad.csv: the pose of obj_id 1 in image 0 puts the object's centre"):
+    with pytest.raises(InputError, match=r"--init .*bad.csv: 1 of its 1 rows of obj_id 1 are implausible, e.g. the pose of obj_id 1 in image 0 puts the object.s centre"):
         starting_poses(bad, models, scene, 1, what="--init")
+    notes = []                            # one implausible row among plausible ones: left out, with a note
+    mixed = write_results(tmp_path / "mixed.csv", [PoseEstimate(3, 0, 1, 1.0, behind[:3, :3], behind[:3, 3])] +
+                          [PoseEstimate(3, i, 1, 1.0, sc.gt_poses[i][:3, :3], sc.gt_poses[i][:3, 3]) for i in (1, 2)])
+    poses = starting_poses(mixed, models, scene, 1, what="--init", log=notes.append)
+    assert sorted(poses) == [1, 2]
+    assert len(notes) == 1 and "1 implausible pose(s) of obj_id 1 left out (images [0])" in notes[0]
+    many_bad = write_results(tmp_path / "many_bad.csv", [PoseEstimate(3, i, 1, 1.0, behind[:3, :3], behind[:3, 3])
+                                                         for i in (0, 1)] +
+                             [PoseEstimate(3, 2, 1, 1.0, sc.gt_poses[2][:3, :3], sc.gt_poses[2][:3, 3])])
+    with pytest.raises(InputError, match=r"many_bad.csv: 2 of its 3 rows of obj_id 1 are implausible, e.g. the pose"):
+        starting_poses(many_bad, models, scene, 1, what="--init")
     with pytest.raises(InputError, match="no pose of obj_id 2 in scene 3"):
         starting_poses(good, models, scene, 2)
     with pytest.raises(InputError, match="expected 'pnp' or an existing BOP results CSV; no such file"):
