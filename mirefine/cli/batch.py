@@ -148,7 +148,15 @@ def cmd_batch(args) -> int:
     finally:
         if bar is not None:
             bar.close()
-    write_results(results_csv, result.estimates, overwrite=True)
+    carried = []
+    if args.init != "pnp":                        # the input rows no group reached, unchanged
+        from mirefine.data.results import read_results
+        from mirefine.data.starts import carried_over
+
+        carried = carried_over(read_results(args.init), result.estimates, [s.scene_id for s in scenes], args.obj_id)
+        if carried:
+            log(f"note: {len(carried)} --init row(s) of images no group reached are written unchanged")
+    write_results(results_csv, result.estimates + carried, overwrite=True)
     fresh = [o for o in result.outcomes if not o.get("resumed") and o["error"] is None]
     times = [o["seconds"] for o in fresh]
     summary = {"groups": len(plan.units), "refined": len(fresh), "resumed": len(done), "failed": len(result.failed),
@@ -165,7 +173,8 @@ def cmd_batch(args) -> int:
                       if o["error"] is None],
            "failed": [{k: o[k] for k in ("index", "scene_id", "obj_id", "im_ids", "error", "traceback")}
                       for o in result.failed],
-           "skipped": result.skipped, "workers": _worker_memory(result.outcomes)}
+           "skipped": result.skipped, "workers": _worker_memory(result.outcomes),
+           "carried_over": [[e.scene_id, e.im_id, e.obj_id] for e in carried]}
     with atomic_path(results_json) as tmp:
         tmp.write_text(json.dumps(doc, indent=1) + "\n")
     shards.remove()

@@ -29,7 +29,7 @@ from mirefine.cli.options import (
 )
 from mirefine.core.errors import MirefineError
 from mirefine.pipelines.refine_scene import RELATIVE_POSE_SOURCES, SceneRunConfig
-from mirefine.refine.config import LOSSES, SOLVERS, ImageTermsConfig, RefineConfig
+from mirefine.refine.config import LOSSES, SOLVERS, START_LOSSES, ImageTermsConfig, RefineConfig
 from mirefine.refine.grouping import STRATEGIES
 from mirefine.render.backends import BACKEND_NAMES, BACKENDS
 
@@ -53,6 +53,9 @@ def add_refine_options(p, masks_help: str = MASKS_HELP) -> None:
             help="camera motion: scene extrinsics, or the object's ground truth (paper protocol)")
     run.add(p, "rel_noise_rot", "--rel-noise-rot", type=float, metavar="DEG")
     run.add(p, "rel_noise_trans", "--rel-noise-trans", type=float, metavar="FRAC")
+    run.add(p, "fill_views", "--no-fill-views", invert=True,
+            help="--loss image / consensus: group only the images with a starting pose (default: every image with a "
+                 "camera is grouped, and those without a start get the group's pose)")
     refine.add(p, "backend", "--backend", choices=BACKEND_NAMES,
                help="renderer: " + "; ".join(f"{b.name}, {b.description}" for b in BACKENDS.values()))
     refine.add(p, "iterations", "--iters", type=int,
@@ -70,7 +73,8 @@ def add_refine_options(p, masks_help: str = MASKS_HELP) -> None:
     refine.add(p, "loss", "--loss", choices=LOSSES,
                help="what the refinement minimizes: 'nocs', the paper's loss on the network's predictions; 'image', "
                     "silhouette edges and colour regions against the photographs (no network: needs --init START.csv); "
-                    "'nocs+image', both; 'auto', nocs+image where every view's photograph is readable, else nocs")
+                    "'nocs+image', both; 'auto', nocs+image where every view's photograph is readable, else nocs; "
+                    "'consensus', no renders: the robust multi-view consensus of the --init poses")
     refine.add(p, "image_weight", "--image-weight", type=float, metavar="W")
     p.add_argument("--masks", type=Path, default=None, metavar="DIR", help=masks_help)
     image.add(p, "edge_weight", "--image-edge-weight", type=float)
@@ -164,11 +168,18 @@ def check_loss_inputs(args, config: RefineConfig) -> None:
         raise MirefineError("--loss image needs starting poses: pass --init START.csv, a BOP results CSV of any "
                             "estimator (the image loss refines them from the photographs; it has no network to run "
                             "PnP on)")
+    if config.loss == "consensus" and args.init == "pnp":
+        raise MirefineError("--loss consensus needs starting poses: pass --init START.csv, a BOP results CSV of any "
+                            "estimator (it returns their robust multi-view consensus)")
+    if config.loss == "consensus" and args.masks is not None:
+        raise MirefineError("--masks is used only by the image terms (--loss image, nocs+image or auto); --loss "
+                            "consensus renders nothing")
     if config.loss == "nocs" and args.masks is not None:
         raise MirefineError("--masks is used only by the image terms (--loss image, nocs+image or auto); this run's "
                             "loss is 'nocs'")
-    if config.loss == "image" and args.group_detect:
-        raise MirefineError("--group-detect votes on the network's predictions; --loss image has none: leave one out")
+    if config.loss in START_LOSSES and args.group_detect:
+        raise MirefineError(f"--group-detect votes on the network's predictions; --loss {config.loss} has none: leave "
+                            "one out")
 
 
 def check_checkpoint_use(args) -> None:
@@ -224,13 +235,23 @@ def cmd_refine(args) -> int:
     except KeyboardInterrupt:
         raise Interrupted(f"interrupted: {shards.count()} finished group(s) are kept in {shards.folder}; run the same "
                           "command again to resume") from None
-    write_results(out, estimates, overwrite=args.overwrite)
+    carried = []
+    if init is not None:                          # the input rows no group reached, unchanged
+        from mirefine.data.results import read_results
+        from mirefine.data.starts import carried_over
+
+        carried = carried_over(read_results(args.init), estimates, [scene.scene_id], [args.obj_id])
+        if carried:
+            log(f"note: {len(carried)} --init row(s) of images no group reached are written unchanged: images "
+                f"{[e.im_id for e in carried][:10]}{' ...' if len(carried) > 10 else ''}")
+    write_results(out, estimates + carried, overwrite=args.overwrite)
     doc = {"models": str(args.models), "scene": str(args.scene), "obj_id": args.obj_id, "pred": str(pred_dir),
            "views": run.views, "strategy": run.strategy, "seed": run.seed, "backend": config.backend, "init": args.init,
            "rel_noise_rot_deg": run.rel_noise_rot, "rel_noise_trans_frac": run.rel_noise_trans,
            "loss": config.loss, "masks": None if args.masks is None else str(args.masks),
            "loss_per_group": {loss: sum(r.loss == loss for r in reports) for loss in sorted({r.loss for r in reports})},
            "config": config_record(config, args.group_detect),
+           "carried_over": [e.im_id for e in carried],
            "groups": [r.to_json() for r in reports]}
     with atomic_path(report_path) as tmp:
         tmp.write_text(json.dumps(doc, indent=1) + "\n")
@@ -251,9 +272,10 @@ def cmd_pipeline(args) -> int:
     from mirefine.data.bop import BopScene
     from mirefine.data.predictions import prediction_path
 
-    if refine_config(args).loss == "image":
-        raise MirefineError("pipeline --loss image: the image loss runs no network; refine another estimator's poses "
-                            "with `mirefine refine --loss image --init START.csv`")
+    if refine_config(args).loss in START_LOSSES:
+        loss = refine_config(args).loss
+        raise MirefineError(f"pipeline --loss {loss}: the {loss} loss runs no network; start from another estimator's poses "
+                            f"with `mirefine refine --loss {loss} --init START.csv`")
     scene = BopScene(args.scene)
     pred_dir = _pred_dir(args, scene)
     _refine_outputs(args, scene, pred_dir)            # refuse a bad -o before predicting for minutes

@@ -28,6 +28,7 @@ from mirefine.core.errors import (
 from mirefine.data.bop import BopModels, BopScene
 from mirefine.data.group_shards import estimate_of
 from mirefine.data.results import PoseEstimate, read_results
+from mirefine.refine.config import START_LOSSES
 from mirefine.pipelines.batch_workers import (
     BatchJob,
     GroupUnit,
@@ -110,11 +111,11 @@ def plan_batch(models: BopModels, scenes: Iterable, obj_ids: Iterable[int], run=
                 except NothingToRefine:
                     init = None
             try:
-                if loss == "image" and not init:
+                if loss in START_LOSSES and not init:
                     raise NothingToRefine(f"--init {init_csv}: no starting pose of obj_id {obj_id} in scene "
-                                          f"{scene.scene_id} (the image loss starts only from given poses)")
+                                          f"{scene.scene_id} (the {loss} loss starts only from given poses)")
                 plan = plan_scene(scene, obj_id, run, pred_dir, scene_ids, note,
-                                  starts=init if loss == "image" else None)
+                                  starts=init if loss in START_LOSSES else None)
             except NothingToRefine as exc:
                 note(f"skipped: {exc}")
                 skipped.append({"scene_id": scene.scene_id, "obj_id": obj_id, "why": str(exc)})

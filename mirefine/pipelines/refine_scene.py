@@ -11,7 +11,7 @@ object being refined (world = the model's frame), optionally with added noise.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,8 +23,9 @@ from mirefine.data.group_shards import GroupShards, estimate_of
 from mirefine.data.predictions import crop_to_image, prediction_path, read_prediction
 from mirefine.data.results import PoseEstimate
 from mirefine.data.starts import read_object_mask, starting_poses  # noqa: F401  (starting_poses: part of this API)
+from mirefine.pipelines.group_report import GroupReport
 from mirefine.models.symmetry import symmetries_for
-from mirefine.refine.config import RefineConfig
+from mirefine.refine.config import START_LOSSES, RefineConfig
 from mirefine.refine.grouping import STRATEGIES, group_views
 from mirefine.refine.noise import perturb_extrinsics
 from mirefine.refine.refiner import MultiViewRefiner
@@ -45,6 +46,10 @@ class SceneRunConfig:
             ground truth, the paper's protocol) or ``auto`` (extrinsics when present, else gt).
         rel_noise_rot: relative-pose rotation noise, degrees (std per axis; the paper's noise table).
         rel_noise_trans: relative-pose translation noise, as a fraction of the diameter (3 sigma).
+        fill_views: with starting poses from elsewhere (the losses ``image`` and ``consensus``),
+            the groups are drawn over every image with a camera (and, for ``gt`` camera motion,
+            the object's ground truth), also those the estimator gave no pose: they get the
+            group's pose. Off: only the images with a starting pose are grouped.
     """
 
     views: int = 4
@@ -53,6 +58,7 @@ class SceneRunConfig:
     relative_poses: str = "auto"
     rel_noise_rot: float = 0.0
     rel_noise_trans: float = 0.0
+    fill_views: bool = True
 
     def __post_init__(self):
         if isinstance(self.views, bool) or int(self.views) != self.views or self.views < 1:
@@ -70,77 +76,6 @@ class SceneRunConfig:
     @property
     def noisy(self) -> bool:
         return bool(self.rel_noise_rot or self.rel_noise_trans)
-
-
-@dataclass
-class GroupReport:
-    """One group's entry of results.json."""
-
-    im_ids: list
-    ref_im_id: int | None
-    ref_scores: dict
-    loss_init: float
-    loss_final: float
-    iterations: int
-    time_s: float
-    init_time_s: float
-    views: list = field(default_factory=list)
-    start: str | None = None          # the starting pose: "view" (reference's own PnP) or "joint"
-    group_detect: dict | None = None  # the multi-view detection vote: score, evidence per view, detect_time_s
-    start_rank: int | None = None     # "joint": 0 the joint PnP's winner, k its k-th runner-up
-    kept_start: bool = False          # the refined pose agreed less with the predictions than the start did,
-    agreement_start: float | None = None    # so the start was returned (RefineConfig.keep_better);
-    agreement_refined: float | None = None  # the agreements (Scorer.agreement) of both
-    loss: str = "nocs"                # the loss minimized (RefineConfig.loss)
-    contest: dict | None = None       # the start contest's image costs: candidates, costs, winner
-    acceptance: dict | None = None    # nocs+image: the image costs of the start and the refined pose, accepted
-
-    @classmethod
-    def of(cls, ids: list, res: RefineResult, detect_info: dict | None = None) -> "GroupReport":
-        """The report of ``res``, the refinement of the images ``ids``."""
-        init_time = res.timings.get("init", 0.0)
-        views = [{"im_id": ids[k], "status": rep.status, "pnp": None if rep.pnp is None else (rep.pnp.reason or "ok"),
-                  "score": rep.score, "iou": rep.iou, "candidate": rep.candidate, "recropped": rep.recropped,
-                  "residual_median_mm": _num(rep.residual_median), "flagged_at": rep.flagged_at}
-                 for k, rep in enumerate(res.views)]
-        choice = res.reference_choice
-        ref_scores = {}
-        if choice is not None:
-            ref_scores = {str(ids[k]): _num(s) for k, s in enumerate(choice.scores)}
-            if res.joint is not None:
-                ref_scores["joint"] = _num(choice.joint_score)
-        return cls(im_ids=ids, ref_im_id=ids[res.reference] if res.ok else None, ref_scores=ref_scores,
-                   loss_init=res.loss_init, loss_final=res.loss_final, iterations=res.iterations,
-                   time_s=res.timings.get("total", 0.0) - init_time, init_time_s=init_time, views=views,
-                   start=None if choice is None else choice.source, group_detect=detect_info,
-                   start_rank=choice.joint_rank if choice is not None and choice.source == "joint" else None,
-                   kept_start=bool(res.kept_initial), agreement_start=res.agreement_init,
-                   agreement_refined=res.agreement_final, loss=res.loss, contest=res.contest, acceptance=res.acceptance)
-
-    @classmethod
-    def from_json(cls, doc: dict) -> "GroupReport":
-        """The report :meth:`to_json` wrote (a finished group kept by an interrupted run)."""
-        nan = float("nan")
-        return cls(im_ids=list(doc["im_ids"]), ref_im_id=doc["ref_im_id"], ref_scores=dict(doc["ref_scores"]),
-                   loss_init=nan if doc["loss_init"] is None else doc["loss_init"],
-                   loss_final=nan if doc["loss_final"] is None else doc["loss_final"], iterations=doc["iterations"],
-                   time_s=doc["time_s"], init_time_s=doc["init_time_s"], views=list(doc["views"]), start=doc["start"],
-                   group_detect=doc["group_detect"], start_rank=doc["start_rank"], kept_start=doc["kept_start"],
-                   agreement_start=doc["agreement_start"], agreement_refined=doc["agreement_refined"],
-                   loss=doc.get("loss", "nocs"), contest=doc.get("contest"), acceptance=doc.get("acceptance"))
-
-    def to_json(self) -> dict:
-        return {"im_ids": self.im_ids, "ref_im_id": self.ref_im_id, "ref_scores": self.ref_scores,
-                "loss_init": _num(self.loss_init), "loss_final": _num(self.loss_final), "iterations": self.iterations,
-                "time_s": self.time_s, "init_time_s": self.init_time_s, "start": self.start,
-                "start_rank": self.start_rank, "kept_start": self.kept_start,
-                "agreement_start": _num(self.agreement_start), "agreement_refined": _num(self.agreement_refined),
-                "group_detect": self.group_detect, "loss": self.loss, "contest": self.contest,
-                "acceptance": self.acceptance, "views": self.views}
-
-
-def _num(x):
-    return None if x is None or not np.isfinite(x) else float(x)
 
 
 @dataclass
@@ -168,8 +103,10 @@ class ScenePlan:
 
 def plan_scene(scene: BopScene, obj_id: int, run: SceneRunConfig, pred_dir=None, im_ids=None, log=print,
                starts: dict | None = None) -> ScenePlan:
-    """The frames of ``obj_id`` that have predictions (or, given ``starts`` for the image loss,
-    a starting pose: ``{im_id: (4, 4)}``), their cameras and their groups (``run``)."""
+    """The frames of ``obj_id`` that have predictions (or, given ``starts`` for the losses that start
+    from given poses, ``{im_id: (4, 4)}``: those with a starting pose, and with
+    ``run.fill_views`` every other image with a camera too), their cameras and their groups
+    (``run``)."""
     pred_dir = Path(pred_dir) if pred_dir is not None else scene.path / "pred"
     if starts is None and not pred_dir.is_dir():
         raise NothingToRefine(f"prediction folder not found: {pred_dir} (run `mirefine predict` or pass --pred)")
@@ -185,7 +122,10 @@ def plan_scene(scene: BopScene, obj_id: int, run: SceneRunConfig, pred_dir=None,
     for im_id in wanted:
         if im_id not in scene.cameras:
             raise InputError(f"im_id {im_id} is not in {scene.path / 'scene_camera.json'}")
-        has_input = im_id in starts if starts is not None else prediction_path(pred_dir, im_id, obj_id).is_file()
+        if starts is not None:
+            has_input = run.fill_views or im_id in starts
+        else:
+            has_input = prediction_path(pred_dir, im_id, obj_id).is_file()
         if not has_input or (source == "gt" and im_id not in gt):
             skipped.append(im_id)
             continue
@@ -194,6 +134,8 @@ def plan_scene(scene: BopScene, obj_id: int, run: SceneRunConfig, pred_dir=None,
         why = ("no starting pose" if starts is not None else "no prediction file") + \
             (" or no ground truth of the object" if source == "gt" else "")
         log(f"note: {len(skipped)} image(s) skipped ({why}): {skipped[:10]}{' ...' if len(skipped) > 10 else ''}")
+    if starts is not None and not any(i in starts for i in frames):
+        frames = []
     if not frames:
         if starts is not None:
             raise NothingToRefine(f"no image of {scene.path} has a starting pose for obj_id {obj_id}")
@@ -236,14 +178,14 @@ def group_cameras(plan: ScenePlan, ids: list, run: SceneRunConfig, model, rng) -
 
 
 def photo_views_of(scene: BopScene, plan: ScenePlan, ids: list, cameras: np.ndarray, init_poses: dict,
-                   masks_dir=None) -> list:
-    """The image loss's views of the group ``ids``: photographs, starts and, from ``masks_dir``,
-    object masks (no predictions)."""
+                   masks_dir=None, photographs: bool = True) -> list:
+    """The image loss's views of the group ``ids``: photographs (with ``photographs``), starts and,
+    from ``masks_dir``, object masks (no predictions)."""
     views = []
     for k, im_id in enumerate(ids):
         mask = None if masks_dir is None else read_object_mask(masks_dir, im_id, plan.obj_id, scene.image_size)
         views.append(View(None, None, scene.cameras[im_id].intrinsics, cameras[k], init_poses.get(im_id), name=im_id,
-                          rgb=scene.load_rgb(im_id), object_mask=mask))
+                          rgb=scene.load_rgb(im_id) if photographs else None, object_mask=mask))
     return views
 
 
@@ -310,8 +252,10 @@ def refine_group(refiner: MultiViewRefiner, scene: BopScene, plan: ScenePlan, id
                  masks_dir=None) -> tuple[list, GroupReport]:
     """Refine the group ``ids`` of ``plan`` seen by ``cameras`` (:func:`group_cameras`): its
     :class:`PoseEstimate` per image (empty when no view had an initial pose) and its report."""
-    if refiner.config.loss == "image":
-        views, detect_info = photo_views_of(scene, plan, ids, cameras, init_poses or {}, masks_dir), None
+    if refiner.config.loss in START_LOSSES:
+        views = photo_views_of(scene, plan, ids, cameras, init_poses or {}, masks_dir,
+                               photographs=refiner.config.loss == "image")
+        detect_info = None
     else:
         views, detect_info = group_views_of(scene, plan, ids, cameras, model, init_poses, group_detector, log,
                                             refiner.config.loss, masks_dir)
@@ -349,20 +293,22 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, run: SceneRunC
             run gives the rows of an uninterrupted one.
         masks_dir: object masks from elsewhere for the image loss (:func:`object_mask_path`).
 
-    With ``config.loss == "image"`` (the refiner's) the groups are made of the images with a
-    starting pose in ``init_poses`` (needed) and refined from their photographs; no prediction is read.
+    With ``config.loss`` ``image`` or ``consensus`` (the refiner's) the groups are made of the
+    images with a starting pose in ``init_poses`` (needed; with ``run.fill_views`` the other images
+    too, which get the group's pose) and refined from their photographs (or, ``consensus``, given
+    the robust consensus of the starts); no prediction is read.
 
     Returns ``(estimates, reports)``: a :class:`PoseEstimate` per image of every group that got
     a pose, and a :class:`GroupReport` per group.
     """
     refiner, model = object_refiner(models, obj_id, config) if refiner is None else (refiner, models.load(obj_id))
-    image_loss = refiner.config.loss == "image"
+    image_loss = refiner.config.loss in START_LOSSES
     if image_loss and not init_poses:
-        raise InputError("the image loss needs starting poses (init_poses; on the command line --init START.csv, a BOP "
-                         "results CSV of any estimator): it refines them from the photographs, without predictions")
+        raise InputError(f"the {refiner.config.loss} loss needs starting poses (init_poses; on the command line --init "
+                         "START.csv, a BOP results CSV of any estimator): it starts from them, without predictions")
     if image_loss and group_detector is not None:
-        raise InputError("the multi-view detection (--group-detect) works on the network's predictions; the image loss "
-                         "has none")
+        raise InputError("the multi-view detection (--group-detect) works on the network's predictions; the "
+                         f"{refiner.config.loss} loss has none")
     plan = plan_scene(scene, obj_id, run, pred_dir, im_ids, log, starts=init_poses if image_loss else None)
     rng = np.random.default_rng(run.seed)
     estimates, reports = [], []

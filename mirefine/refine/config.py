@@ -15,8 +15,18 @@ from mirefine.render.softras import SoftRasConfig
 
 #: The losses the refiner minimizes: ``nocs`` the paper's (rendered vs predicted NOCS), ``image``
 #: the image terms alone (silhouette edges and colour regions against the photographs, no network),
-#: ``nocs+image`` both, ``auto`` nocs+image where every view has its photograph, else nocs.
-LOSSES = ("nocs", "image", "nocs+image", "auto")
+#: ``nocs+image`` both, ``auto`` nocs+image where every view has its photograph, else nocs;
+#: ``consensus`` no renders at all: the robust multi-view consensus of the views' starting poses
+#: (:mod:`mirefine.init.consensus`).
+LOSSES = ("nocs", "image", "nocs+image", "auto", "consensus")
+#: The losses that start from given poses instead of a network's predictions.
+START_LOSSES = ("image", "consensus")
+#: The consensus candidates of the image loss's start contest (``ImageTermsConfig.consensus``).
+CONSENSUS_KINDS = ("robust", "mean")
+#: How a consensus candidate is made of its starts (``ImageTermsConfig.fusion``).
+FUSIONS = ("mean", "reprojection")
+#: What decides between the image loss's start and its descent (``ImageTermsConfig.judge``).
+JUDGES = ("none", "cost", "views")
 #: The descent's solvers: the paper's Adam, or Levenberg-Marquardt (:mod:`mirefine.refine.gauss_newton`).
 SOLVERS = ("adam", "gauss_newton")
 #: What a Levenberg-Marquardt step must not raise (:mod:`mirefine.refine.gauss_newton`).
@@ -41,8 +51,28 @@ class ImageTermsConfig:
         edge_scale_start, edge_scale_end: the edge term's robust scale in crop pixels, shrinking
             linearly over the descent (coarse to fine).
         contest_scale: the edge scale at which the starting candidates are compared.
-        contest_views: each view's own start also enters the contest (off: only the consensus and
-            the agreeing consensus compete). Off: the image cost ranks one view's start, right in
+        consensus: the consensus candidates of the image loss's contest: ``robust`` (the robust
+            consensus, :mod:`mirefine.init.consensus`, and the group's other clusters of at
+            least two agreeing starts) or ``mean`` (the mean of all starts and the mean of those
+            within a quarter diameter of the start most others are that near, with symmetric
+            starts brought to the first view's frame).
+        fusion: how a consensus candidate is made of its agreeing starts: ``mean`` (their mean
+            pose in the medoid's symmetric frame) or ``reprojection`` (the pose whose projection
+            in each of their views best matches that view's own projection of the model:
+            :func:`mirefine.init.consensus.reprojection_fusion`; one view's depth fixed by the
+            others' lateral evidence). Also the pose of ``loss="consensus"``.
+        prior_weight: the image descent's tie to the starts: per view whose start agrees with the
+            contest's winner (within 0.1 d, ADD(-S)), ``prior_weight`` times the mean robust
+            distance (``rho`` at ``prior_scale`` crop pixels) between the model's projection at
+            the pose and at that start. 0: the photographs alone.
+        prior_scale: see ``prior_weight``, crop pixels.
+        judge: with ``loss="image"``, what decides between the contest's winner and the
+            descent's pose: ``none`` (the descent's pose), ``cost`` (the lower image cost, each
+            pose rendered on crops of its own at ``contest_scale``) or ``views`` (the descent's
+            pose where its image cost is lower in a strict majority of the views, each pose on
+            crops of its own).
+        contest_views: each view's own start also enters the contest (off: only the consensus
+            candidates compete). Off: the image cost ranks one view's start, right in
             its own view and carrying its bias and depth error into the others, too often above
             the consensus (docs/benchmarks.md, image_synth).
         wrong_view_cost: a view whose mean cost per rim point (0 to edge_weight + region_weight)
@@ -83,6 +113,11 @@ class ImageTermsConfig:
     edge_scale_start: float = 8.0
     edge_scale_end: float = 1.5
     contest_scale: float = 4.0
+    consensus: str = "robust"
+    fusion: str = "reprojection"
+    prior_weight: float = 0.3
+    prior_scale: float = 4.0
+    judge: str = "none"
     contest_views: bool = False
     wrong_view_cost: float = 0.8
     wrong_view_ratio: float = 2.0
@@ -99,14 +134,19 @@ class ImageTermsConfig:
 
     def __post_init__(self):
         for name in ("crop_margin", "line_length", "band", "edge_scale_start", "edge_scale_end", "contest_scale",
-                     "wrong_view_ratio", "near_px"):
+                     "wrong_view_ratio", "near_px", "prior_scale"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ConfigError("ImageTermsConfig", name, f"must be > 0, got {v!r}")
-        for name in ("edge_weight", "region_weight", "wrong_view_cost"):
+        for name in ("edge_weight", "region_weight", "wrong_view_cost", "prior_weight"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ConfigError("ImageTermsConfig", name, f"must be >= 0, got {v!r}")
+        for name, allowed in (("fusion", FUSIONS), ("judge", JUDGES)):
+            if getattr(self, name) not in allowed:
+                raise ConfigError("ImageTermsConfig", name, f"must be one of {allowed}, got {getattr(self, name)!r}")
+        if self.consensus not in CONSENSUS_KINDS:
+            raise ConfigError("ImageTermsConfig", "consensus", f"must be one of {CONSENSUS_KINDS}, got {self.consensus!r}")
         if not (0.0 <= self.start_agreement <= 1.0):
             raise ConfigError("ImageTermsConfig", "start_agreement", f"must be in [0, 1], got {self.start_agreement!r}")
         if self.edge_weight + self.region_weight <= 0:
@@ -181,8 +221,10 @@ class RefineConfig:
             network's predictions), ``image`` (the image terms on the photographs: the views need
             ``rgb`` and a starting pose, no prediction; :mod:`mirefine.refine.image_refine`),
             ``nocs+image`` (both: the NOCS loss, normalized by its value at the start, plus
-            ``image_weight`` times the image cost per view) or ``auto`` (nocs+image when every
-            view carries its photograph, nocs otherwise).
+            ``image_weight`` times the image cost per view), ``auto`` (nocs+image when every
+            view carries its photograph, nocs otherwise) or ``consensus`` (no descent and no
+            renders: the robust multi-view consensus of the views' starting poses,
+            :mod:`mirefine.init.consensus`; the views need a camera and, some of them, a start).
         image_weight: the image terms' weight in ``nocs+image``. 3: on the synthetic validation
             scenes it widened the basin (87.5% refined from starts at twice the estimator error
             model, against 82.5% at weight 1) and lowered the median ADD(-S) from 1.4% to 0.9% of

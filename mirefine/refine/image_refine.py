@@ -1,12 +1,14 @@
 """Refinement from the photographs alone (``RefineConfig.loss == "image"``): no network, the starts
-from any estimator.
+from any estimator; and the renderer-free consensus of those starts (``loss == "consensus"``).
 
 Per group of views, each with a photograph and (most of them) a starting pose from elsewhere:
 
-1. **Candidates** (:func:`start_candidates`): the consensus of the views' starts (their mean pose
-   in the common frame, after bringing symmetric objects' starts to one symmetric frame) and the
-   consensus of the starts that agree with each other, carried into every view; with
-   ``ImageTermsConfig.contest_views`` also each view's own start.
+1. **Candidates** (:func:`contest_candidates`): the robust consensus of the views' starts
+   (:mod:`mirefine.init.consensus`: the ADD(-S) medoid's inliers averaged in its symmetric frame)
+   and the group's other clusters of agreeing starts, carried into every view (or, with
+   ``ImageTermsConfig.consensus == "mean"``, the mean of all starts and of those that agree);
+   with ``ImageTermsConfig.contest_views`` also each view's own start. ``loss == "consensus"``
+   stops here and returns the robust consensus, without a render.
 2. **The contest**: each candidate is rendered once and its image cost (the image terms at a fixed
    edge scale, :mod:`mirefine.refine.image_terms`) compared over all views; the lowest starts.
 3. **The descent**: Adam on the same pose update as the NOCS descent
@@ -14,7 +16,9 @@ Per group of views, each with a photograph and (most of them) a starting pose fr
    term's scale shrinking from coarse to fine; at the wrong-view checks a view whose cost stays far
    above the group's (occluded, or a wrong camera) gets weight 0 until it fits again.
 
-The world frame of the descent is the first view's camera, as in the NOCS refiner.
+A view without a start takes part with its photograph, unless the consensus puts the object
+outside its image or behind its camera (``out_of_view``); every view gets the group's pose. The
+world frame of the descent is the first taking part view's camera.
 """
 from __future__ import annotations
 
@@ -24,129 +28,36 @@ from typing import Sequence
 import numpy as np
 
 from mirefine.core.errors import InputError
-from mirefine.core.geometry import Cameras, invert_rigid, mean_pose, pose_change
-from mirefine.core.rotations import rotation_angle
+from mirefine.core.geometry import Cameras, invert_rigid
 from mirefine.refine.config import RefineConfig
 from mirefine.refine.descent import compose_update
+from mirefine.refine.image_contest import (  # noqa: F401  (start_candidates, image_pick, to_symmetric_frame: this API)
+    AGREEMENT,
+    candidate_costs,
+    contest_candidates,
+    image_pick,
+    start_candidates,
+    to_symmetric_frame,
+)
 from mirefine.refine.image_terms import ImageTerms
 from mirefine.refine.photo import frames
+from mirefine.refine.start_prior import StartPrior
 from mirefine.refine.types import ReferenceChoice, RefineResult, ViewReport
-
-#: A start agrees with the consensus when it is within this fraction of the diameter of it
-#: (:func:`mirefine.core.geometry.pose_change` at the object's radius).
-AGREEMENT = 0.25
-
-
-def to_symmetric_frame(pose, reference, symmetries) -> np.ndarray:
-    """``pose @ S`` for the model symmetry ``S`` (``(S, 4, 4)``, or None) that brings its rotation
-    nearest to ``reference``'s: the same physical pose, comparable with ``reference``."""
-    if symmetries is None or len(symmetries) <= 1:
-        return np.asarray(pose, dtype=np.float64)
-    options = np.asarray(pose, dtype=np.float64)[None] @ np.asarray(symmetries)
-    angles = [rotation_angle(o[:3, :3], reference[:3, :3]) for o in options]
-    return options[int(np.argmin(angles))]
-
-
-def start_candidates(world_starts: dict, centre, diameter: float, symmetries=None, views: bool = True) -> list:
-    """The starting candidates ``[(label, (4, 4) model-to-world)]`` from the views' own starts
-    ``{view index: model-to-world}``: ``consensus`` (the mean of all), ``consensus_agreeing``
-    (the mean of the starts within :data:`AGREEMENT` of the start that most others are that near,
-    where those are a strict subset of at least two: a wrong start left out) and ``view k`` for
-    each view's own start (with ``views``)."""
-    keys = sorted(world_starts)
-    first = world_starts[keys[0]]
-    aligned = {k: to_symmetric_frame(world_starts[k], first, symmetries) for k in keys}
-    consensus = mean_pose([aligned[k] for k in keys], centre=centre)
-    out = [("consensus", consensus)]
-    radius = 0.5 * diameter
-    apart = np.array([[pose_change(aligned[a], aligned[b], radius, centre) for b in keys] for a in keys])
-    support = (apart <= AGREEMENT * diameter).sum(1)
-    medoid = int(np.lexsort((apart.sum(1), -support))[0])       # the start most others agree with
-    near = [k for k, d in zip(keys, apart[medoid]) if d <= AGREEMENT * diameter]
-    if 2 <= len(near) < len(keys):
-        out.append(("consensus_agreeing", mean_pose([aligned[k] for k in near], centre=centre)))
-    if len(keys) > 1 and views:
-        out += [(f"view {k}", world_starts[k]) for k in keys]
-    return out
-
-
-#: Candidates whose framing crops differ by less than this fraction of the crop's side (centre and
-#: side, in every view) share one set of photograph crops in :func:`candidate_costs`.
-SHARED_CROP = 0.1
-
-
-def candidate_costs(views: Sequence, world_to_camera, poses: Sequence, renderer, render_model, size: int,
-                    icfg) -> np.ndarray:
-    """The image cost (per view, at the contest's edge scale) of each pose in ``poses`` (model to
-    world, in the frame of ``world_to_camera`` ``(V, 4, 4)``) in ``views`` (with ``rgb``), each on
-    crops of the photographs that frame it: candidates from different detections lie apart; those
-    that nearly agree share their crops (:data:`SHARED_CROP`: the edge maps are the costly part). A
-    candidate that some view cannot frame (behind its camera, or off its image:
-    :func:`mirefine.refine.photo.frames`) costs ``inf``."""
-    import torch
-
-    from mirefine.refine.photo import framing_crop
-
-    w2c = np.asarray(world_to_camera, dtype=np.float64)
-    costs, made = [], []                                   # made: (per-view crops, ImageTerms)
-    for T in poses:
-        T = np.asarray(T, dtype=np.float64)
-        cams_T = [w2c[f] @ T for f in range(len(views))]
-        if not all(frames(render_model, M, v.intrinsics) for M, v in zip(cams_T, views)):
-            costs.append(float("inf"))
-            continue
-        crops = [framing_crop(render_model, M, v.intrinsics, size, icfg.crop_margin) for M, v in zip(cams_T, views)]
-        terms = next((t for c, t in made if all(_close(a, b) for a, b in zip(c, crops))), None)
-        if terms is None:
-            terms = ImageTerms.for_views(views, cams_T, renderer, render_model, size, icfg)
-            made.append((crops, terms))
-        cams = Cameras(terms.photos.intrinsics, w2c)
-        with torch.no_grad():
-            Tt = torch.as_tensor(T)
-            costs.append(float(terms.evaluate(Tt, cams, terms.linearize(Tt, cams), icfg.contest_scale).total)
-                         / len(views))
-    return np.array(costs)
-
-
-def _close(a, b) -> bool:
-    """Two crops differ by less than :data:`SHARED_CROP` of their side in centre and side."""
-    side = max(a.side, b.side)
-    ca = np.array([a.x0 + a.side / 2, a.y0 + a.side / 2])
-    cb = np.array([b.x0 + b.side / 2, b.y0 + b.side / 2])
-    return bool(np.abs(ca - cb).max() < SHARED_CROP * side and abs(a.side - b.side) < SHARED_CROP * side)
-
-
-def image_pick(views: Sequence, world_to_camera, renderer, render_model, size: int, icfg, record: dict):
-    """A ``pick`` for :func:`mirefine.refine.start.choose_start`: among the candidates whose
-    agreement with the predictions is at least ``icfg.start_agreement`` of the best one's, the one
-    of lowest image cost (:func:`candidate_costs`; ties go to the agreement's pick). ``record``
-    receives the candidates' labels, agreements and costs, the winner and the agreement's pick."""
-    def pick(candidates: list, default: int) -> int:
-        costs = candidate_costs(views, world_to_camera, [c.pose for c in candidates], renderer, render_model, size,
-                                icfg)
-        agreements = np.array([c.agreement for c in candidates], dtype=np.float64)
-        floor = icfg.start_agreement * np.nanmax(agreements) if np.isfinite(agreements).any() else -np.inf
-        eligible = [k for k in range(len(candidates)) if not agreements[k] < floor and np.isfinite(costs[k])]
-        winner = min(eligible, key=lambda k: (costs[k], k != default)) if eligible else default
-        record.update(candidates=[c.label for c in candidates], agreements=agreements.tolist(),
-                      costs=costs.tolist(), winner=candidates[winner].label,
-                      agreement_winner=candidates[default].label)
-        return winner
-    return pick
-
 
 def refine_with_images(views: Sequence, model, render_model, renderer, config: RefineConfig,
                        symmetries=None) -> RefineResult:
     """Refine the pose of ``model`` from ``views`` (:class:`mirefine.refine.types.View` with
     ``rgb``; ``init_pose`` where the view has a start) with the image terms (module docstring);
-    ``renderer`` renders ``render_model`` at ``config.render_size``."""
+    ``renderer`` renders ``render_model`` at ``config.render_size``. With ``config.loss ==
+    "consensus"`` the robust consensus of the starts is returned (no photograph is needed)."""
     import torch
 
     t_start = time.perf_counter()
     cfg, icfg = config, config.image
     views = list(views)
+    only_consensus = cfg.loss == "consensus"
     for i, v in enumerate(views):
-        if v.rgb is None:
+        if v.rgb is None and not only_consensus:
             raise InputError(f"view {v.name if v.name is not None else i}: the image loss needs its photograph "
                              "(View.rgb)")
     n = len(views)
@@ -161,40 +72,62 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
         for r in reports:
             r.status = "no_prediction"
         return result
-    ref = 0
+    world_candidates, cons = contest_candidates(world_starts, model, symmetries, icfg,
+                                                {k: v.intrinsics.matrix for k, v in enumerate(views)},
+                                                dict(enumerate(w2c)))
+    result.consensus = cons.record()
+    seen = [k for k in range(n) if k in world_starts or frames(render_model, w2c[k] @ cons.pose, views[k].intrinsics)]
+    for k in range(n):
+        if k not in seen:
+            reports[k].status = "out_of_view"
+    ref = seen[0]
     rel = np.stack([w2c[f] @ invert_rigid(w2c[ref]) for f in range(n)])          # reference camera -> view f
-    candidates = [(label, w2c[ref] @ T) for label, T in
-                  start_candidates(world_starts, model.center, model.diameter, symmetries, icfg.contest_views)]
+    if only_consensus:
+        return _consensus_result(result, cons, world_candidates[0][1], w2c, ref, rel, world_starts, t_start)
+    candidates = [(label, w2c[ref] @ T) for label, T in world_candidates]
+    on = [views[k] for k in seen]                  # the views that take part
+    rel_on = rel[seen]
     t_init = time.perf_counter()
 
     # The contest, on crops framing the consensus.
-    terms = ImageTerms.for_views(views, [rel[f] @ candidates[0][1] for f in range(n)], renderer, render_model,
+    terms = ImageTerms.for_views(on, [rel_on[f] @ candidates[0][1] for f in range(len(on))], renderer, render_model,
                                  cfg.render_size, icfg)
-    cams = Cameras(terms.photos.intrinsics, rel)
+    cams = Cameras(terms.photos.intrinsics, rel_on)
     costs = []
     with torch.no_grad():
         for _, T in candidates:
             Tt = torch.as_tensor(T)
-            costs.append(float(terms.evaluate(Tt, cams, terms.linearize(Tt, cams), icfg.contest_scale).total) / n)
+            costs.append(float(terms.evaluate(Tt, cams, terms.linearize(Tt, cams), icfg.contest_scale).total)
+                         / len(on))
     best = int(np.argmin(costs))
     label, T_start = candidates[best]
     if best != 0:                         # crop again around the winner
-        terms = ImageTerms.for_views(views, [rel[f] @ T_start for f in range(n)], renderer, render_model,
+        terms = ImageTerms.for_views(on, [rel_on[f] @ T_start for f in range(len(on))], renderer, render_model,
                                      cfg.render_size, icfg)
-        cams = Cameras(terms.photos.intrinsics, rel)
+        cams = Cameras(terms.photos.intrinsics, rel_on)
     t_ref = time.perf_counter()
 
-    weights, history = _descend(terms, T_start, cams, model, cfg, reports)
+    reports_on = [reports[k] for k in seen]
+    prior = None
+    if icfg.prior_weight > 0:
+        prior = StartPrior.agreeing(T_start, {seen.index(k): w2c[ref] @ P for k, P in world_starts.items()},
+                                    model, symmetries, cams, icfg.prior_weight, icfg.prior_scale)
+    weights, history = _descend(terms, T_start, cams, model, cfg, reports_on, prior)
     T_final = history["pose"]
+    if icfg.judge != "none":
+        result.acceptance = _judge(on, rel_on, T_start, T_final, renderer, render_model, cfg.render_size, icfg)
+        if not result.acceptance["accepted"]:
+            T_final = T_start.copy()
+            result.kept_initial = True
     with torch.no_grad():
         Tt = torch.as_tensor(T_final)
         lin = terms.linearize(Tt, cams)
         final = terms.evaluate(Tt, cams, lin, icfg.edge_scale_end, weights=weights, near_px=icfg.near_px)
     t_opt = time.perf_counter()
-    for k, rep in enumerate(reports):
-        rep.score = float(final.near[k])
-        rep.mean_rho = float(final.per_view[k])
-        if weights[k] == 0:
+    for f, rep in enumerate(reports_on):
+        rep.score = float(final.near[f])
+        rep.mean_rho = float(final.per_view[f])
+        if weights[f] == 0:
             rep.status = "dropped_wrong"
     result.ok = True
     result.loss = "image"
@@ -221,9 +154,56 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
     return result
 
 
-def _descend(terms: ImageTerms, T_start, cams, model, cfg: RefineConfig, reports) -> tuple:
-    """Adam on the pose update from ``T_start`` (module docstring): the final view weights and the
-    histories."""
+def _consensus_result(result: RefineResult, cons, world_pose, w2c, ref: int, rel, world_starts: dict,
+                      t_start: float):
+    """``result`` completed with the robust consensus ``cons`` (its pose ``world_pose``, model to
+    world) as every view's pose (no render): a view's score is 1 where its own start is an
+    inlier of the consensus, else 0."""
+    n = len(w2c)
+    T = w2c[ref] @ world_pose
+    result.ok = True
+    result.loss = "consensus"
+    result.reference = ref
+    result.pose_reference = T
+    result.poses = np.stack([rel[f] @ T for f in range(n)])
+    result.start_poses = result.poses.copy()
+    inliers = set(cons.inliers)
+    for k, rep in enumerate(result.views):
+        rep.score = 1.0 if k in inliers else 0.0
+        if k not in world_starts and rep.status == "used":
+            rep.status = "no_prediction"             # it takes no part; it still gets the group's pose
+    result.reference_choice = ReferenceChoice(index=ref, scores=np.full(n, np.nan), losses=np.full((n, n), np.nan),
+                                              ious=np.full((n, n), np.nan), source="consensus")
+    result.loss_init = result.loss_final = float("nan")
+    total = time.perf_counter() - t_start
+    result.timings = {"init": total, "reference": 0.0, "refine": 0.0, "total": total}
+    return result
+
+
+def _judge(views, world_to_camera, T_start, T_refined, renderer, render_model, size: int, icfg) -> dict:
+    """Start or descent (``ImageTermsConfig.judge``): both poses' image costs, each on crops and a
+    render of its own; the record says which won and why."""
+    costs = candidate_costs(views, world_to_camera, [T_start, T_refined], renderer, render_model, size, icfg,
+                            per_view=True)
+    start, refined = costs
+    better = int(np.sum(refined < start))
+    if icfg.judge == "cost":
+        accepted = bool(np.isfinite(refined).all() and not refined.sum() > start.sum())
+    else:
+        accepted = bool(np.isfinite(refined).all() and better * 2 > len(start))
+    return {"test": icfg.judge, "cost_start": _mean_or_none(start), "cost_refined": _mean_or_none(refined),
+            "views_start": [None if not np.isfinite(c) else float(c) for c in start],
+            "views_refined": [None if not np.isfinite(c) else float(c) for c in refined],
+            "views_better": better, "accepted": accepted}
+
+
+def _mean_or_none(costs) -> float | None:
+    return float(np.mean(costs)) if np.isfinite(costs).all() else None
+
+
+def _descend(terms: ImageTerms, T_start, cams, model, cfg: RefineConfig, reports, prior=None) -> tuple:
+    """Adam on the pose update from ``T_start`` (module docstring), with the starts' ``prior``
+    (:class:`StartPrior`) where given: the final view weights and the histories."""
     import torch
 
     icfg = cfg.image
@@ -245,13 +225,14 @@ def _descend(terms: ImageTerms, T_start, cams, model, cfg: RefineConfig, reports
         if it in cfg.wrong_view_checks and len(cams) > 1:
             weights = _check_views(terms, T.detach(), cams, lin, scale, icfg, reports, it)
         cost = terms.evaluate(T, cams, lin, scale, weights=weights)
+        total = cost.total if prior is None else cost.total + prior.cost(T)
         hist["pose_history"].append(T.detach().numpy().copy())
-        hist["loss_history"].append(float(cost.total.detach()))
+        hist["loss_history"].append(float(total.detach()))
         hist["scale_history"].append(scale)
         hist["residual_history"].append(float(np.nanmedian(cost.edge_px[weights > 0]))
                                         if np.any(np.isfinite(cost.edge_px[weights > 0])) else float("nan"))
         opt.zero_grad()
-        cost.total.backward()
+        total.backward()
         if not all(torch.isfinite(p.grad).all() for p in (d6, tau) if p.grad is not None):
             raise FloatingPointError(f"image refinement: non-finite gradient at iteration {it}")
         opt.step()

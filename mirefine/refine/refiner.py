@@ -117,7 +117,7 @@ class MultiViewRefiner:
         for i, v in enumerate(views):
             v.check(i)
         loss = self.loss_for(views)
-        if loss == "image":
+        if loss in ("image", "consensus"):
             return refine_with_images(views, self.model, self.render_model, self.renderer, self.config,
                                       self.symmetries)
         missing = [v.name if v.name is not None else i for i, v in enumerate(views) if not v.has_prediction]

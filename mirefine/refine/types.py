@@ -90,7 +90,10 @@ def views_from_arrays(nocs, masks, cameras, init_poses=None, names=None) -> list
 class ViewReport:
     """Per-view diagnostics.
 
-    ``status``: ``used``, ``pnp_failed``, ``no_prediction`` or ``dropped_wrong``.
+    ``status``: ``used``, ``pnp_failed``, ``no_prediction``, ``dropped_wrong`` or, with the losses
+    that start from given poses, ``out_of_view`` (a view without a start where the consensus puts
+    the object off its image or behind its camera: it takes no part in the image terms and still
+    gets the group's pose).
     ``residual_median``: median 3D residual (model units) over the overlap at the final pose;
     ``mean_rho``: mean rho at the fixed reference scale; ``iou``: predicted vs rendered mask;
     ``score``: agreement in [0, 1], the fraction of the predicted mask where the render overlaps
@@ -187,6 +190,9 @@ class RefineResult:
             the ``test`` (``accept`` or ``overrule``), the image ``cost_start`` and
             ``cost_refined`` and whether the refined pose was ``accepted`` (else the start was
             returned); None otherwise.
+        consensus: with the losses that start from given poses (``image``, ``consensus``), the
+            robust consensus of the views' starts (:meth:`mirefine.init.consensus.Consensus.record`:
+            its medoid and inliers as view indices, its support, every cluster's size); None otherwise.
     """
 
     ok: bool
@@ -213,3 +219,4 @@ class RefineResult:
     contest: dict | None = None
     loss: str = "nocs"
     acceptance: dict | None = None
+    consensus: dict | None = None

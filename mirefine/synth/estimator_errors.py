@@ -98,3 +98,72 @@ def _about(R: np.ndarray, centre, shift) -> np.ndarray:
     T[:3, :3] = R
     T[:3, 3] = np.asarray(centre) - R @ np.asarray(centre) + np.asarray(shift)
     return T
+
+
+@dataclass(frozen=True)
+class PeerErrors:
+    """Starting poses with the failure modes of a real single-view method on cluttered, occluded
+    photographs (the peers' CSVs), for synthetic validation: per view, independently,
+
+    * ``right`` (probability): :class:`EstimatorErrors` at ``right_scale`` (a few degrees and
+      percent of the diameter, most of it in depth, part of it shared by the views);
+    * ``flip``: the right pose turned by 180 degrees about one of the model's box axes through its
+      centre (a front/back or upside-down confusion), then as ``right``;
+    * ``wrong``: a pose of another place: rotated by 30-180 degrees about a random axis and
+      shifted by 0.3-1 diameter (another object taken for the target);
+    * ``missing`` (the rest): no estimate.
+
+    A symmetric object's right and flipped poses are each put in a random symmetric frame (the
+    same physical pose: what a method trained with symmetry-aware losses writes).
+    """
+
+    right: float = 0.7
+    flip: float = 0.1
+    wrong: float = 0.1
+    right_scale: float = 0.5
+
+    def __post_init__(self):
+        for name in ("right", "flip", "wrong", "right_scale"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ConfigError("PeerErrors", name, f"must be a finite number >= 0, got {value!r}")
+        if self.right + self.flip + self.wrong > 1 + 1e-9:
+            raise ConfigError("PeerErrors", "right", "right + flip + wrong must be at most 1 (the rest is missing)")
+
+    def estimates(self, gt_poses: dict, centre, diameter: float, rng: np.random.Generator,
+                  symmetries=None) -> tuple[dict, dict]:
+        """``({key: (4, 4)}, {key: kind})``: the estimates of one object instance seen in the views
+        ``gt_poses`` (``{key: model-to-camera}``; a missing view has no entry) and each view's kind
+        (``right``, ``flip``, ``wrong`` or ``missing``)."""
+        centre = np.asarray(centre, dtype=np.float64)
+        right = EstimatorErrors(scale=self.right_scale).estimates(gt_poses, centre, diameter, rng)
+        out, kinds = {}, {}
+        for key, T in gt_poses.items():
+            T = np.asarray(T, dtype=np.float64)
+            u = rng.uniform()
+            if u < self.right:
+                kind, P = "right", right[key]
+            elif u < self.right + self.flip:
+                axis = np.eye(3)[rng.integers(3)]
+                kind, P = "flip", right[key] @ _about(axis_angle_to_matrix(np.pi * axis), centre, np.zeros(3))
+            elif u < self.right + self.flip + self.wrong:
+                R = _random_rotation_between(rng, 30.0, 180.0)
+                shift = _random_direction(rng) * rng.uniform(0.3, 1.0) * diameter
+                c_cam = T[:3, :3] @ centre + T[:3, 3]
+                kind, P = "wrong", _about(R, c_cam, shift) @ T
+            else:
+                kinds[key] = "missing"
+                continue
+            if symmetries is not None and len(symmetries) > 1 and kind != "wrong":
+                P = P @ np.asarray(symmetries)[rng.integers(len(symmetries))]
+            out[key], kinds[key] = P, kind
+        return out, kinds
+
+
+def _random_direction(rng: np.random.Generator) -> np.ndarray:
+    v = rng.normal(size=3)
+    return v / np.linalg.norm(v)
+
+
+def _random_rotation_between(rng: np.random.Generator, low_deg: float, high_deg: float) -> np.ndarray:
+    return axis_angle_to_matrix(_random_direction(rng) * np.deg2rad(rng.uniform(low_deg, high_deg)))

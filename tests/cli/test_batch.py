@@ -315,3 +315,34 @@ def test_batch_joins_a_running_ray_cluster_with_address(two_scenes, tmp_path, ca
         subprocess.run([str(ray_bin), "stop", "--force"], capture_output=True, timeout=120, env=env)
         _stop_new_ray_processes(before)
         shutil.rmtree(short, ignore_errors=True)
+
+
+def test_batch_init_gives_a_drop_in_csv_for_every_image(two_scenes, tmp_path, default_model):
+    """``batch --loss consensus --init STARTS.csv`` over two scenes: every image gets the group's
+    pose, also those the starts lack; a row of an image no group reaches is written unchanged."""
+    from mirefine.data.bop import BopScene
+    from mirefine.data.results import PoseEstimate, write_results
+    from mirefine.eval.metrics import add
+
+    models_dir, scenes, _ = two_scenes
+    rows = []
+    for scene_dir in scenes:
+        scene = BopScene(scene_dir)
+        gts = scene.gt_of(1)
+        rows += [PoseEstimate(scene.scene_id, i, 1, 0.5, g.model_to_camera[:3, :3], g.model_to_camera[:3, 3] + 1.0)
+                 for i, g in sorted(gts.items())[1:]]                      # the first image of each scene: none
+    rows.append(PoseEstimate(3, 999, 1, 0.7, np.eye(3), np.array([0.0, 0.0, 500.0])))
+    init = write_results(tmp_path / "starts.csv", rows)
+    out = tmp_path / "drop_in"
+    assert main(["batch", "--models", str(models_dir), "--scenes", *map(str, scenes), "--obj-id", "1", "--views", "3",
+                 "--loss", "consensus", "--init", str(init), "-o", str(out), "--quiet"]) == 0
+    got = {(e.scene_id, e.im_id): e for e in read_results(out / "results.csv")}
+    want = {(BopScene(s).scene_id, i) for s in scenes for i in BopScene(s).gt_of(1)} | {(3, 999)}
+    assert set(got) == want
+    for scene_dir in scenes:
+        scene = BopScene(scene_dir)
+        for i, g in scene.gt_of(1).items():
+            e, T = got[(scene.scene_id, i)], g.model_to_camera
+            assert add(e.R, e.t, T[:3, :3], T[:3, 3], default_model.vertices) < 0.03 * default_model.diameter
+    assert got[(3, 999)].score == pytest.approx(0.7)
+    assert json.loads((out / "results.json").read_text())["carried_over"] == [[3, 999, 1]]

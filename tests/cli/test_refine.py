@@ -245,3 +245,44 @@ def test_refine_with_loss_auto_uses_the_photographs_and_says_so(tiny_scene, tmp_
     doc = json.loads(out.with_suffix(".json").read_text())
     assert doc["config"]["image"]["accept"] is False and doc["config"]["image"]["overrule"] is False
     assert doc["groups"][0]["acceptance"] is None                 # neither test ran
+
+
+def test_consensus_and_filled_views_give_every_image_the_groups_pose(tiny_scene, tmp_path, default_model, capsys):
+    """``refine --loss consensus --init START.csv``: no render; a view the estimator gave no pose
+    (image 3) gets the group's pose, a wrong start (image 0) is outvoted, an input row of an image
+    no group reaches is written unchanged; ``--no-fill-views`` groups only the images with a start."""
+    from mirefine.data.results import PoseEstimate, read_results, write_results
+    from mirefine.eval.metrics import add
+    from tests.helpers import perturbed
+
+    models_dir, scene_dir, _, sc = tiny_scene
+    shutil.rmtree(scene_dir / "pred")
+    rng = np.random.default_rng(1)
+    d = default_model.diameter
+    starts = {i: perturbed(sc.gt_poses[i], default_model, rng, angle=1.0, shift=1.0) for i in (1, 2)}
+    starts[0] = perturbed(sc.gt_poses[0], default_model, rng, angle=50.0, shift=0.6 * d)      # wrong
+    rows = [PoseEstimate(1, i, 1, 0.0, T[:3, :3], T[:3, 3], 0.5) for i, T in starts.items()]
+    rows.append(PoseEstimate(1, 99, 1, 0.3, starts[1][:3, :3], starts[1][:3, 3], 0.5))    # no such image
+    init = write_results(tmp_path / "starts.csv", rows)
+    base = ["refine", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--quiet",
+            "--init", str(init)]
+    out = tmp_path / "cons.csv"
+    assert main([*base, "--loss", "consensus", "-o", str(out)]) == 0
+    got = {r.im_id: r for r in read_results(out)}
+    assert sorted(got) == [0, 1, 2, 3, 99]
+    for i in range(4):
+        gt = sc.gt_poses[i]
+        assert add(got[i].R, got[i].t, gt[:3, :3], gt[:3, 3], default_model.vertices) < 0.03 * d
+    assert got[99].score == pytest.approx(0.3) and np.allclose(got[99].t, starts[1][:3, 3])     # unchanged
+    assert got[1].score == 1.0 and got[0].score == 0.0             # an inlier of the consensus, or not
+    doc = json.loads(out.with_suffix(".json").read_text())
+    assert doc["carried_over"] == [99]
+    cons = doc["groups"][0]["consensus"]
+    assert cons["support"] == 2 and sorted(cons["inliers"]) == [1, 2] and cons["clusters"] == [2, 1]
+    assert {v["im_id"]: v["status"] for v in doc["groups"][0]["views"]}[3] == "no_prediction"
+    capsys.readouterr()
+    only = tmp_path / "only.csv"
+    assert main([*base, "--loss", "consensus", "--no-fill-views", "-o", str(only)]) == 0
+    assert sorted(r.im_id for r in read_results(only)) == [0, 1, 2, 99]
+    assert main([*base.__getitem__(slice(0, 8)), "--loss", "consensus", "-o", str(tmp_path / "x.csv")]) == 2
+    assert "--loss consensus needs starting poses" in capsys.readouterr().err

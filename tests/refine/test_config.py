@@ -33,11 +33,16 @@ def test_zero_iterations_is_a_start_only_run():
 def test_loss_and_image_settings_are_checked():
     from mirefine.refine.config import LOSSES, ImageTermsConfig
 
-    assert LOSSES == ("nocs", "image", "nocs+image", "auto") and RefineConfig().loss == "nocs"
+    assert LOSSES == ("nocs", "image", "nocs+image", "auto", "consensus") and RefineConfig().loss == "nocs"
     with pytest.raises(ConfigError, match=r"RefineConfig.loss must be one of .*'auto'.*got 'pixels'"):
         RefineConfig(loss="pixels")
     with pytest.raises(ConfigError, match=r"RefineConfig.image_weight must be >= 0, got -1"):
         RefineConfig(image_weight=-1)
+    for field, value in (("consensus", "median"), ("fusion", "max"), ("judge", "vote")):
+        with pytest.raises(ConfigError, match=rf"ImageTermsConfig.{field} must be one of .*got '{value}'"):
+            ImageTermsConfig(**{field: value})
+    with pytest.raises(ConfigError, match=r"ImageTermsConfig.prior_weight must be >= 0, got -1"):
+        ImageTermsConfig(prior_weight=-1)
     with pytest.raises(ConfigError, match=r"ImageTermsConfig.rim_points must be an integer >= 1, got 0"):
         ImageTermsConfig(rim_points=0)
     with pytest.raises(ConfigError, match=r"ImageTermsConfig.edge_weight edge_weight \+ region_weight must be > 0"):

@@ -138,3 +138,99 @@ def test_image_pick_ranks_the_candidates_by_image_cost_above_the_agreement_floor
         assert record["winner"] == cands[picks[a]].label
         assert record["costs"][1] < min(record["costs"][0], record["costs"][2])
     assert picks == {0.0: 1, 0.5: 1, 0.7: 0, 1.0: 0}
+
+
+def test_start_prior_gradient_matches_finite_differences_and_vanishes_at_the_start(default_model):
+    """The starts' prior (the model's projection against each agreeing start's): zero at a start
+    that every view shares, its autograd gradient equal to central differences elsewhere, and a
+    disagreeing start (0.3 diameters away) left out."""
+    from mirefine.core.geometry import Cameras
+    from mirefine.refine.image_refine import StartPrior
+
+    m = default_model
+    K = Intrinsics(300.0, 310.0, 64.0, 64.0, 128, 128)
+    cams = ring_cameras(K, 3, distance=420.0, seed=2)
+    rel = np.stack([w @ invert_rigid(cams.world_to_camera[0]) for w in cams.world_to_camera])
+    crop_cams = Cameras(cams.intrinsics, rel)
+    T0 = cams.world_to_camera[0] @ centred_pose(m)                    # model to the reference camera
+    far = T0.copy()
+    far[:3, 3] += [0.3 * m.diameter, 0, 0]
+    prior = StartPrior.agreeing(T0, {0: T0, 1: T0, 2: far}, m, None, crop_cams, weight=2.0, scale=3.0)
+    assert list(prior.views) == [0, 1]
+    assert float(prior.cost(torch.as_tensor(T0))) == pytest.approx(0.0, abs=1e-12)
+    rng = np.random.default_rng(0)
+    T = torch.as_tensor(perturbed(T0, m, rng, angle=2.0, shift=3.0), dtype=torch.float64).requires_grad_(True)
+    prior.cost(T).backward()
+    eps = 1e-6
+    for i, j in [(0, 3), (1, 3), (2, 3), (0, 1), (2, 0)]:
+        up, down = T.detach().clone(), T.detach().clone()
+        up[i, j] += eps
+        down[i, j] -= eps
+        fd = (float(prior.cost(up)) - float(prior.cost(down))) / (2 * eps)
+        assert T.grad[i, j].item() == pytest.approx(fd, rel=1e-5, abs=1e-8)
+    assert StartPrior.agreeing(T0, {2: far}, m, None, crop_cams, 1.0, 3.0) is None
+
+
+def test_the_consensus_candidate_is_right_for_symmetric_starts_in_other_frames_with_view_0_wrong(default_model):
+    """Right starts of a symmetric object (declared: 180 degrees about z) in different symmetric
+    frames and a wrong view 0 (three diameters off in depth, as some real estimates are): the
+    contest's first candidate, the consensus, is right. The mean of all starts (the earlier
+    consensus, still ``consensus="mean"``'s first candidate) is not."""
+    from mirefine.eval.metrics import add
+    from mirefine.refine.config import ImageTermsConfig
+    from mirefine.refine.image_refine import contest_candidates
+
+    m = default_model
+    flip = np.eye(4)
+    flip[:3, :3] = np.diag([-1.0, -1.0, 1.0])
+    flip[:3, 3] = 2 * np.array([m.center[0], m.center[1], 0.0])                # about the axis through the centre
+    S = np.stack([np.eye(4), flip])
+    rng = np.random.default_rng(11)
+    gt = centred_pose(m)
+    gt[:3, 3] += [0.0, 0.0, 800.0]
+    starts = {k: perturbed(gt, m, rng, angle=2.0, shift=2.0) @ S[k % 2] for k in (1, 2, 3)}
+    starts[0] = perturbed(gt, m, rng, angle=20.0, shift=3.0 * m.diameter)
+
+    def error(P):
+        return min(add((P @ s)[:3, :3], (P @ s)[:3, 3], gt[:3, :3], gt[:3, 3], m.vertices) for s in S) / m.diameter
+
+    robust, cons = contest_candidates(starts, m, S, ImageTermsConfig(fusion="mean"))
+    assert robust[0][0] == "consensus" and error(robust[0][1]) < 0.03
+    assert set(cons.inliers) == {1, 2, 3} and cons.medoid != 0
+    mean, _ = contest_candidates(starts, m, S, ImageTermsConfig(consensus="mean"))
+    assert error(mean[0][1]) > 0.1
+
+
+def test_a_right_start_of_a_small_object_on_rendered_photographs_stays_right(default_model):
+    """The ape 1 m from LM-O-like cameras (about 60 px across): the image refinement from starts a
+    degree and a millimetre off ends within 0.05 diameters in every view."""
+    from mirefine.eval.metrics import add
+
+    m = default_model
+    K = Intrinsics(572.0, 573.0, 320.0, 240.0, 640, 480)
+    cams = ring_cameras(K, 4, distance=1000.0, seed=6)
+    T_gt = centred_pose(m)
+    with torch.no_grad():
+        out = MitsubaRenderer(m, 640, 480, colors=True).render(torch.as_tensor(T_gt), cams)
+    rng = np.random.default_rng(3)
+    back = rng.uniform(0.2, 0.7, (4, 480, 640, 3)) * np.array([0.4, 0.7, 1.0])
+    rgb = (255 * np.where(out.mask.numpy()[..., None] > 0.5, out.color.numpy(), back)).astype(np.uint8)
+    truth = [cams.world_to_camera[k] @ T_gt for k in range(4)]
+    views = [View(None, None, K, cams.world_to_camera[k], perturbed(truth[k], m, rng, angle=1.0, shift=1.0), name=k,
+                  rgb=rgb[k]) for k in range(4)]
+    res = MultiViewRefiner(m, RefineConfig(loss="image")).refine(views)
+    for k in range(4):
+        P = res.poses[k]
+        assert add(P[:3, :3], P[:3, 3], truth[k][:3, :3], truth[k][:3, 3], m.vertices) < 0.05 * m.diameter
+
+
+def test_a_view_without_a_start_takes_part_and_gets_the_groups_pose(default_model, photographed):
+    K, cams, T_gt, rgb = photographed
+    rng = np.random.default_rng(2)
+    views = [View(None, None, K, cams.world_to_camera[k],
+                  perturbed(cams.world_to_camera[k] @ T_gt, default_model, rng, angle=3.0, shift=4.0) if k < 2 else None,
+                  name=k, rgb=rgb[k]) for k in range(3)]
+    res = MultiViewRefiner(default_model, RefineConfig(loss="image")).refine(views)
+    d = default_model.diameter
+    assert [v.status for v in res.views] == ["used"] * 3 and res.consensus["hypotheses"] == 2
+    assert pose_change(res.poses[2], cams.world_to_camera[2] @ T_gt, d / 2, default_model.center) < 0.03 * d
