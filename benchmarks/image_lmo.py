@@ -2,7 +2,8 @@
 estimator's starting poses, per object, beside the starts and their multi-view consensus.
 
     python -m benchmarks.image_lmo [--objects 1 5 6 8 9 10 11 12] [--seeds 0 1 2] [--views 1 2 4]
-        [--scales 0.5 1 2] [--noise] [--time-nocs] [--truth-check] [--out benchmarks/results/image_lmo.json]
+        [--scales 0.5 1 2] [--noise] [--time-nocs] [--truth-check] [--set FIELD=VALUE ...]
+        [--out benchmarks/results/image_lmo.json]
 
 The starts are the frames' ground truth with the errors of :class:`mirefine.synth.estimator_errors.
 EstimatorErrors` (its docstring has the model), drawn per object and seed with
@@ -101,6 +102,8 @@ def main() -> None:
     ap.add_argument("--truth-check", action="store_true",
                     help="also count the 4-view groups whose image cost is higher at the ground truth than at the "
                          "refined pose")
+    ap.add_argument("--set", action="append", metavar="FIELD=VALUE",
+                    help="a refiner setting (repeatable; as benchmarks.image_synth's --set)")
     ap.add_argument("--out", type=Path, default=RESULTS / "image_lmo.json")
     args = ap.parse_args()
 
@@ -117,7 +120,11 @@ def main() -> None:
 
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")
-    config = RefineConfig(loss="image")
+    from benchmarks.image_synth import parse_settings
+    from mirefine.refine.config import ImageTermsConfig
+
+    top, image = parse_settings(args.set)
+    config = RefineConfig(**{"loss": "image", **top}, image=ImageTermsConfig(**image))
     views = sorted(set(args.views) | {4})
     rows, t0 = [], time.perf_counter()
     quiet = dict(log=lambda m: None)
@@ -187,6 +194,7 @@ def main() -> None:
     if nocs_time is not None:
         print(f"--loss nocs on corrupted ground-truth predictions: {nocs_time:.2f} s per 4-view group (median)")
     write_json(args.out, {"benchmark": "image_lmo", "objects": args.objects, "seeds": args.seeds, "scales": args.scales,
+                          "settings": args.set or [],
                           "noise": list(NOISE) if args.noise else None, "summary": summary, "per_object": per_object,
                           "nocs_s_per_group": nocs_time, "rows": rows, "wall_s": time.perf_counter() - t0,
                           "environment": environment()})

@@ -154,6 +154,8 @@ def cmd_batch(args) -> int:
         from mirefine.data.starts import carried_over
 
         carried = carried_over(read_results(args.init), result.estimates, [s.scene_id for s in scenes], args.obj_id)
+        if args.im_ids:                           # a run on some images carries only theirs
+            carried = [e for e in carried if e.im_id in set(args.im_ids)]
         if carried:
             log(f"note: {len(carried)} --init row(s) of images no group reached are written unchanged")
     write_results(results_csv, result.estimates + carried, overwrite=True)

@@ -241,6 +241,8 @@ def cmd_refine(args) -> int:
         from mirefine.data.starts import carried_over
 
         carried = carried_over(read_results(args.init), estimates, [scene.scene_id], [args.obj_id])
+        if args.im_ids:                           # a run on some images carries only theirs
+            carried = [e for e in carried if e.im_id in set(args.im_ids)]
         if carried:
             log(f"note: {len(carried)} --init row(s) of images no group reached are written unchanged: images "
                 f"{[e.im_id for e in carried][:10]}{' ...' if len(carried) > 10 else ''}")

@@ -249,9 +249,11 @@ def estimates_of(scene: BopScene, obj_id: int, ids: list, res: RefineResult, rep
 
 def refine_group(refiner: MultiViewRefiner, scene: BopScene, plan: ScenePlan, ids: list, cameras: np.ndarray, model,
                  init_poses: dict | None = None, group_detector=None, log=print,
-                 masks_dir=None) -> tuple[list, GroupReport]:
+                 masks_dir=None, outcome_log=None) -> tuple[list, GroupReport]:
     """Refine the group ``ids`` of ``plan`` seen by ``cameras`` (:func:`group_cameras`): its
-    :class:`PoseEstimate` per image (empty when no view had an initial pose) and its report."""
+    :class:`PoseEstimate` per image (empty when no view had an initial pose) and its report.
+    ``outcome_log``: where a group refined from given poses says what won and why
+    (:func:`outcome_line`)."""
     if refiner.config.loss in START_LOSSES:
         views = photo_views_of(scene, plan, ids, cameras, init_poses or {}, masks_dir,
                                photographs=refiner.config.loss == "image")
@@ -261,7 +263,28 @@ def refine_group(refiner: MultiViewRefiner, scene: BopScene, plan: ScenePlan, id
                                             refiner.config.loss, masks_dir)
     res = refiner.refine(views)
     report = GroupReport.of(ids, res, detect_info)
+    if res.ok and res.consensus is not None and outcome_log is not None:
+        outcome_log(f"group {ids}: {outcome_line(report)}")
     return (estimates_of(scene, plan.obj_id, ids, res, report) if res.ok else []), report
+
+
+def outcome_line(report: GroupReport) -> str:
+    """What won in a group refined from given poses, and why: the consensus's support, the
+    contest's winner, how far the refinement moved and the judge's verdict."""
+    c = report.consensus
+    text = (f"consensus of {c['support']} of {c['hypotheses']} start(s) (medoid image {c['medoid']}, clusters "
+            f"{c['clusters']})")
+    if report.loss == "consensus" or report.contest is None:
+        return text + ", no renders"
+    k = report.contest
+    text += f"; contest won by {k['winner']} (image cost {min(k['costs']):.3f}"
+    text += ")" if len(k["costs"]) == 1 else f" against {sorted(k['costs'])[1]:.3f})"
+    a = report.acceptance
+    if a is not None and not a["accepted"]:
+        return text + (f"; the judge kept it: the refined pose costs less in {a['views_better']} of "
+                       f"{len(a['views_start'])} views")
+    return text + f"; refined, {100 * k['moved']:.1f}% of the diameter from it, " \
+        f"{100 * k['from_consensus']:.1f}% from the consensus"
 
 
 def object_refiner(models: BopModels, obj_id: int, config: RefineConfig) -> tuple[MultiViewRefiner, object]:
@@ -319,11 +342,16 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, run: SceneRunC
             warned[0] = True
             log(message)
 
-    groups = plan.groups
+    groups, say = plan.groups, log
     if progress:
+        import sys
+
         from tqdm import tqdm
 
         groups = tqdm(groups, desc=f"obj {obj_id}: groups of {run.views}", unit="group", initial=0)
+
+        def say(message):
+            tqdm.write(message, file=sys.stderr)
     done = done or {}
     for k, ids in enumerate(groups):
         check_interrupt()                                         # a Ctrl-C that native code swallowed
@@ -336,7 +364,7 @@ def refine_scene(models: BopModels, scene: BopScene, obj_id: int, run: SceneRunC
             report = GroupReport.from_json(done[k]["report"])
         else:
             group_estimates, report = refine_group(refiner, scene, plan, ids, cameras, model, init_poses,
-                                                   group_detector, warn_once, masks_dir)
+                                                   group_detector, warn_once, masks_dir, outcome_log=say)
             if shards is not None:
                 shards.write(k, scene.scene_id, obj_id, ids, group_estimates, report.to_json())
         reports.append(report)

@@ -148,7 +148,11 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
     result.residual_history = history["residual_history"]
     result.loss_init = history["loss_history"][0] if history["loss_history"] else float(final.total)
     result.loss_final = float(final.total)
-    result.contest = {"candidates": [lab for lab, _ in candidates], "costs": costs, "winner": label}
+    from mirefine.init.consensus import distance_points, pose_distances
+
+    d, _ = pose_distances(np.stack([T_final, T_start, candidates[0][1]]), distance_points(model.vertices), symmetries)
+    result.contest = {"candidates": [lab for lab, _ in candidates], "costs": costs, "winner": label,
+                      "moved": float(d[1, 0] / model.diameter), "from_consensus": float(d[2, 0] / model.diameter)}
     result.timings = {"init": t_init - t_start, "reference": t_ref - t_init, "refine": t_opt - t_ref,
                       "total": time.perf_counter() - t_start}
     return result

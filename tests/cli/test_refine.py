@@ -208,6 +208,8 @@ def test_refine_with_the_image_loss_from_another_estimators_poses(tiny_scene, tm
     doc = json.loads(out.with_suffix(".json").read_text())
     assert doc["loss"] == "image" and doc["config"]["image"]["edge_weight"] == 1.0
     assert doc["groups"][0]["loss"] == "image" and doc["groups"][0]["contest"]["winner"]
+    assert 0 <= doc["groups"][0]["contest"]["moved"] < 0.2 and doc["groups"][0]["consensus"]["support"] == 4
+    assert "contest won by consensus" in capsys.readouterr().err
 
     capsys.readouterr()
     assert main([*base, "--loss", "image", "-o", str(tmp_path / "x.csv")]) == 2
@@ -267,7 +269,9 @@ def test_consensus_and_filled_views_give_every_image_the_groups_pose(tiny_scene,
     base = ["refine", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--quiet",
             "--init", str(init)]
     out = tmp_path / "cons.csv"
+    capsys.readouterr()
     assert main([*base, "--loss", "consensus", "-o", str(out)]) == 0
+    assert "consensus of 2 of 3 start(s) (medoid image" in capsys.readouterr().err          # what won, per group
     got = {r.im_id: r for r in read_results(out)}
     assert sorted(got) == [0, 1, 2, 3, 99]
     for i in range(4):

@@ -46,12 +46,16 @@ def photographed(default_model):
     K = Intrinsics(520.0, 500.0, 160.0, 120.0, 320, 240)
     cams = ring_cameras(K, 3, distance=420.0, seed=5)
     T_gt = centred_pose(default_model)
+    return K, cams, T_gt, _photographs(default_model, K, cams, T_gt)
+
+
+def _photographs(model, K, cams, T_gt) -> np.ndarray:
+    """``(V, H, W, 3)`` uint8: ``model``'s coloured render at ``T_gt`` over a seeded textured background."""
     with torch.no_grad():
-        out = MitsubaRenderer(default_model, 320, 240, colors=True).render(torch.as_tensor(T_gt), cams)
+        out = MitsubaRenderer(model, K.width, K.height, colors=True).render(torch.as_tensor(T_gt), cams)
     rng = np.random.default_rng(3)
-    back = rng.uniform(0.2, 0.7, (3, 240, 320, 3)) * np.array([0.4, 0.7, 1.0])
-    rgb = (255 * np.where(out.mask.numpy()[..., None] > 0.5, out.color.numpy(), back)).astype(np.uint8)
-    return K, cams, T_gt, rgb
+    back = rng.uniform(0.2, 0.7, (len(cams), K.height, K.width, 3)) * np.array([0.4, 0.7, 1.0])
+    return (255 * np.where(out.mask.numpy()[..., None] > 0.5, out.color.numpy(), back)).astype(np.uint8)
 
 
 def test_image_refinement_recovers_the_pose_from_perturbed_starts(default_model, photographed):
@@ -210,11 +214,8 @@ def test_a_right_start_of_a_small_object_on_rendered_photographs_stays_right(def
     K = Intrinsics(572.0, 573.0, 320.0, 240.0, 640, 480)
     cams = ring_cameras(K, 4, distance=1000.0, seed=6)
     T_gt = centred_pose(m)
-    with torch.no_grad():
-        out = MitsubaRenderer(m, 640, 480, colors=True).render(torch.as_tensor(T_gt), cams)
+    rgb = _photographs(m, K, cams, T_gt)
     rng = np.random.default_rng(3)
-    back = rng.uniform(0.2, 0.7, (4, 480, 640, 3)) * np.array([0.4, 0.7, 1.0])
-    rgb = (255 * np.where(out.mask.numpy()[..., None] > 0.5, out.color.numpy(), back)).astype(np.uint8)
     truth = [cams.world_to_camera[k] @ T_gt for k in range(4)]
     views = [View(None, None, K, cams.world_to_camera[k], perturbed(truth[k], m, rng, angle=1.0, shift=1.0), name=k,
                   rgb=rgb[k]) for k in range(4)]
