@@ -53,7 +53,8 @@ def edge_offsets(gray: np.ndarray, pixels: np.ndarray, normals: np.ndarray, ref:
     left = step[np.arange(len(j)), np.maximum(j - 1, 0)]
     right = step[np.arange(len(j)), np.minimum(j + 1, step.shape[1] - 1)]
     denom = left - 2 * peak + right
-    sub = np.where(np.abs(denom) > 1e-12, 0.5 * (left - right) / denom, 0.0)   # parabola through the peak
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sub = np.where(np.abs(denom) > 1e-12, 0.5 * (left - right) / denom, 0.0)   # parabola through the peak
     mids = 0.5 * (s[:-1] + s[1:])
     out = mids[j] + np.clip(sub, -0.5, 0.5)
     return np.where(peak >= 0.2 * ref, out, np.nan)

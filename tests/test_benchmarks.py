@@ -110,3 +110,35 @@ def test_detect_synth_scores_each_scale_setting_and_refuses_bad_arguments(lmo_di
     missing[missing.index("none")] = str(tmp_path / "no_bank.npz")
     res = subprocess.run(missing, capture_output=True, text=True, cwd=REPO)
     assert res.returncode == 2 and "no_bank.npz: no such file" in res.stderr
+
+
+def test_peers_lmo_scores_the_methods_poses_their_consensus_and_the_refinement(lmo_dir, tmp_path):
+    """One method, one object, one seed on 8 of the shared frames: every run's success and AR in the
+    JSON, the flips counted against the consensus, and the method's own poses as they are."""
+    peers = REPO.parent / "shared" / "data" / "peer_estimates"
+    if not (peers / "zebrapose.csv").is_file():
+        pytest.skip(f"the peers' estimates are not at {peers}")
+    lmo = _small_lmo(lmo_dir, tmp_path / "lmo", frames=8)
+    out = tmp_path / "peers.json"
+    res = subprocess.run([sys.executable, "-m", "benchmarks.peers_lmo", "--lmo", str(lmo), "--peers", str(peers),
+                          "--methods", "zebrapose", "--objects", "5", "--seeds", "0", "--variant", "short",
+                          "iterations=5", "--out", str(out)], capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    doc = json.loads(out.read_text())
+    runs = doc["rows"][0]["runs"]
+    assert set(runs) == {"own", "consensus", "consensus_fused", "short"}
+    assert all(0.0 <= r["success"] <= 100.0 and 0.0 <= r["ar"] <= 1.0 for r in runs.values())
+    assert runs["short"]["lost"] <= runs["short"]["consensus_right"] and "rescued" in runs["short"]
+    assert doc["summary"]["zebrapose"]["mean"]["short"]["s_per_group"] > 0
+    assert "pooled AR" in res.stdout
+
+
+def test_contour_offsets_measures_the_parts_of_the_contour(lmo_dir, tmp_path):
+    lmo = _small_lmo(lmo_dir, tmp_path / "lmo", frames=4)
+    out = tmp_path / "offsets.json"
+    res = subprocess.run([sys.executable, "-m", "benchmarks.contour_offsets", "--lmo", str(lmo), "--objects", "5",
+                          "--out", str(out)], capture_output=True, text=True, timeout=600, cwd=REPO)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    can = json.loads(out.read_text())["per_object"]["can"]
+    assert can["frames"] >= 1 and set(can["parts"]) == {"base", "top", "side", "occluded"}
+    assert sum(p["points"] for p in can["parts"].values()) > 50

@@ -51,3 +51,30 @@ def test_scale_multiplies_every_magnitude_and_zero_is_the_truth():
 def test_a_bad_magnitude_names_the_field():
     with pytest.raises(ConfigError, match="EstimatorErrors.depth must be a finite number >= 0, got -1"):
         EstimatorErrors(depth=-1)
+
+
+def test_peer_errors_draw_each_kind_at_its_rate_and_put_symmetric_starts_in_random_frames():
+    from mirefine.core.geometry import pose_change
+    from mirefine.synth.estimator_errors import PeerErrors
+
+    centre, diameter = np.array([1.0, 2.0, 3.0]), 100.0
+    flip = np.eye(4)
+    flip[:3, :3] = np.diag([-1.0, -1.0, 1.0])
+    flip[:3, 3] = 2 * np.array([centre[0], centre[1], 0.0])
+    syms = np.stack([np.eye(4), flip])
+    gt = {k: np.eye(4) for k in range(4000)}
+    for k, T in gt.items():
+        T[:3, 3] = [0.0, 0.0, 800.0 + k % 7]
+    peers = PeerErrors(right=0.6, flip=0.1, wrong=0.2, right_scale=0.0)
+    est, kinds = peers.estimates(gt, centre, diameter, np.random.default_rng(0), symmetries=syms)
+    counts = {k: sum(v == k for v in kinds.values()) / len(gt) for k in ("right", "flip", "wrong", "missing")}
+    assert counts == pytest.approx({"right": 0.6, "flip": 0.1, "wrong": 0.2, "missing": 0.1}, abs=0.03)
+    assert set(est) == {k for k, v in kinds.items() if v != "missing"}
+    right = [k for k, v in kinds.items() if v == "right"]
+    in_other_frame = [np.allclose(est[k], gt[k] @ flip) for k in right]
+    assert all(np.allclose(est[k], gt[k]) or np.allclose(est[k], gt[k] @ flip) for k in right)   # scale 0: exact
+    assert 0.4 < np.mean(in_other_frame) < 0.6
+    wrong = [pose_change(est[k], gt[k], diameter / 2, centre) for k, v in kinds.items() if v == "wrong"]
+    assert min(wrong) > 0.3 * diameter
+    with pytest.raises(ConfigError, match="right \\+ flip \\+ wrong must be at most 1"):
+        PeerErrors(right=0.8, flip=0.2, wrong=0.1)
