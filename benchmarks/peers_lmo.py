@@ -194,9 +194,28 @@ def main() -> None:
     print_summary(summary, args.methods, ["own", *configs])
     write_json(args.out, {"benchmark": "peers_lmo", "methods": args.methods, "objects": args.objects,
                           "seeds": args.seeds, "views": args.views, "variants": {k: v for k, v in variants},
-                          "summary": summary, "rows": rows, "wall_s": time.perf_counter() - t0,
+                          "summary": summary, "rows": slim(rows), "wall_s": time.perf_counter() - t0,
                           "environment": environment()})
     print(f"wrote {args.out}")
+
+
+def slim(rows: list) -> list:
+    """The rows as the JSON keeps them: per-instance ADD(-S) errors to 4 decimals, per group
+    ``[im_ids, contest winner, the consensus's cluster sizes, the judge's verdict]``, without the
+    per-target MSSD/MSPD lists (the summary holds their recalls)."""
+    out = []
+    for r in rows:
+        runs = {}
+        for label, run in r["runs"].items():
+            run = {k: v for k, v in run.items() if k != "recall_errors"}
+            run["errors"] = {i: (round(e, 4) if e is not None and np.isfinite(e) else None)
+                             for i, e in run["errors"].items()}
+            run["groups"] = [[g["im_ids"], g["winner"], (g["consensus"] or {}).get("clusters"),
+                              None if g["acceptance"] is None else g["acceptance"]["accepted"]]
+                             for g in run.get("groups", [])]
+            runs[label] = run
+        out.append({**r, "runs": runs})
+    return out
 
 
 def summarize_rows(rows: list, models, labels: list) -> dict:

@@ -29,7 +29,15 @@ from mirefine.cli.options import (
 )
 from mirefine.core.errors import MirefineError
 from mirefine.pipelines.refine_scene import RELATIVE_POSE_SOURCES, SceneRunConfig
-from mirefine.refine.config import LOSSES, SOLVERS, START_LOSSES, ImageTermsConfig, RefineConfig
+from mirefine.refine.config import (
+    CONSENSUS_KINDS,
+    JUDGES,
+    LOSSES,
+    SOLVERS,
+    START_LOSSES,
+    ImageTermsConfig,
+    RefineConfig,
+)
 from mirefine.refine.grouping import STRATEGIES
 from mirefine.render.backends import BACKEND_NAMES, BACKENDS
 
@@ -80,6 +88,15 @@ def add_refine_options(p, masks_help: str = MASKS_HELP) -> None:
     image.add(p, "edge_weight", "--image-edge-weight", type=float)
     image.add(p, "region_weight", "--image-region-weight", type=float)
     image.add(p, "crop_margin", "--image-crop-margin", type=float)
+    image.add(p, "consensus", "--image-consensus", choices=CONSENSUS_KINDS,
+              help="--loss image: the contest's candidates: 'robust' (the robust consensus of the --init poses and its "
+                   "other clusters) or 'mean' (the earlier means of the starts)")
+    image.add(p, "prior_weight", "--image-prior-weight", type=float, metavar="W",
+              help="--loss image: how strongly the descent keeps the model's projection at the starts that agree with "
+                   "its start (0: the photographs alone)")
+    image.add(p, "judge", "--image-judge", choices=JUDGES,
+              help="--loss image: what decides between the contest's winner and the descent's pose: 'none' (the "
+                   "descent's), 'cost' (the lower image cost) or 'views' (lower in most views)")
     image.add(p, "accept", "--image-accept",
               help="nocs+image: return the start instead of the descent's pose where the photographs fit the start "
                    "better (the image cost at the contest's scale; default: the descent's pose)")

@@ -25,6 +25,8 @@ START_LOSSES = ("image", "consensus")
 CONSENSUS_KINDS = ("robust", "mean")
 #: How a consensus candidate is made of its starts (``ImageTermsConfig.fusion``).
 FUSIONS = ("mean", "reprojection")
+#: When every start made into one pose competes too (``ImageTermsConfig.contest_all``).
+CONTEST_ALL = ("never", "unagreed", "always")
 #: What decides between the image loss's start and its descent (``ImageTermsConfig.judge``).
 JUDGES = ("none", "cost", "views")
 #: The descent's solvers: the paper's Adam, or Levenberg-Marquardt (:mod:`mirefine.refine.gauss_newton`).
@@ -66,11 +68,22 @@ class ImageTermsConfig:
             distance (``rho`` at ``prior_scale`` crop pixels) between the model's projection at
             the pose and at that start. 0: the photographs alone.
         prior_scale: see ``prior_weight``, crop pixels.
+        prior_support: the prior holds only where at least this many starts agree with the
+            contest's winner (a lone start is no corroborated evidence).
         judge: with ``loss="image"``, what decides between the contest's winner and the
             descent's pose: ``none`` (the descent's pose), ``cost`` (the lower image cost, each
             pose rendered on crops of its own at ``contest_scale``) or ``views`` (the descent's
             pose where its image cost is lower in a strict majority of the views, each pose on
             crops of its own).
+        contest_all: with ``consensus="robust"``, when all the starts made into one pose
+            (``fusion``) also competes: ``never``, ``unagreed`` (where no two starts agree within
+            0.1 d, as starts that are all right but noisy in depth do: the consensus is then one
+            of them) or ``always`` (where the starts fall into several clusters).
+        contest_loose: with ``consensus="robust"``, the robust consensus at this looser
+            agreement threshold (a fraction of the diameter; 0: none) also competes where its
+            inliers differ from the consensus's: starts that are right but too noisy in depth to
+            agree within 0.1 d are averaged, starts 0.3 d and more off (flips, other objects) are
+            still left out.
         contest_views: each view's own start also enters the contest (off: only the consensus
             candidates compete). Off: the image cost ranks one view's start, right in
             its own view and carrying its bias and depth error into the others, too often above
@@ -117,7 +130,10 @@ class ImageTermsConfig:
     fusion: str = "reprojection"
     prior_weight: float = 0.3
     prior_scale: float = 4.0
+    prior_support: int = 2
     judge: str = "none"
+    contest_all: str = "never"
+    contest_loose: float = 0.25
     contest_views: bool = False
     wrong_view_cost: float = 0.8
     wrong_view_ratio: float = 2.0
@@ -138,11 +154,11 @@ class ImageTermsConfig:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ConfigError("ImageTermsConfig", name, f"must be > 0, got {v!r}")
-        for name in ("edge_weight", "region_weight", "wrong_view_cost", "prior_weight"):
+        for name in ("edge_weight", "region_weight", "wrong_view_cost", "prior_weight", "contest_loose"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ConfigError("ImageTermsConfig", name, f"must be >= 0, got {v!r}")
-        for name, allowed in (("fusion", FUSIONS), ("judge", JUDGES)):
+        for name, allowed in (("fusion", FUSIONS), ("judge", JUDGES), ("contest_all", CONTEST_ALL)):
             if getattr(self, name) not in allowed:
                 raise ConfigError("ImageTermsConfig", name, f"must be one of {allowed}, got {getattr(self, name)!r}")
         if self.consensus not in CONSENSUS_KINDS:
@@ -151,7 +167,7 @@ class ImageTermsConfig:
             raise ConfigError("ImageTermsConfig", "start_agreement", f"must be in [0, 1], got {self.start_agreement!r}")
         if self.edge_weight + self.region_weight <= 0:
             raise ConfigError("ImageTermsConfig", "edge_weight", "edge_weight + region_weight must be > 0")
-        for name in ("rim_points", "relinearize_every"):
+        for name in ("rim_points", "relinearize_every", "prior_support"):
             v = getattr(self, name)
             if isinstance(v, bool) or int(v) != v or v < 1:
                 raise ConfigError("ImageTermsConfig", name, f"must be an integer >= 1, got {v!r}")

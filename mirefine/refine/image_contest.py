@@ -61,8 +61,13 @@ def contest_candidates(world_starts: dict, model, symmetries, icfg, intrinsics=N
     (the robust consensus) and ``cluster k`` for each further cluster of at least two agreeing
     starts, each made of its starts as ``icfg.fusion`` says (``reprojection`` needs the views'
     ``intrinsics`` (3x3) and ``world_to_camera``, per view index); ``"mean"``:
-    :func:`start_candidates`' means. With ``icfg.contest_views`` each view's own start too
-    (``view k``)."""
+    :func:`start_candidates`' means. With ``icfg.contest_all`` (``always``, or ``unagreed``: where
+    no two starts agree) also ``all``: every start, in the consensus's symmetric frame, made into
+    one pose as ``icfg.fusion`` says (where the starts are all right but too noisy to agree within
+    0.1 d, the consensus is one of them); with
+    ``icfg.contest_loose`` the robust consensus at that looser agreement threshold (``consensus
+    loose``), where its inliers differ. With
+    ``icfg.contest_views`` each view's own start too (``view k``)."""
     from mirefine.init.consensus import reprojection_fusion
 
     cons = robust_consensus(world_starts, model.vertices, model.diameter, symmetries, model.center)
@@ -79,6 +84,18 @@ def contest_candidates(world_starts: dict, model, symmetries, icfg, intrinsics=N
 
     out = [("consensus", pose_of(cons.clusters[0]))]
     out += [(f"cluster {j}", pose_of(c)) for j, c in enumerate(cons.clusters) if j > 0 and c.support >= 2]
+    if len(cons.clusters) > 1 and (icfg.contest_all == "always" or (icfg.contest_all == "unagreed" and
+                                                                     cons.support < 2)):
+        from mirefine.init.consensus import Cluster
+
+        keys = cons.keys
+        every = Cluster(mean_pose([cons.aligned[k] for k in keys], centre=model.center), cons.medoid, keys, cons.aligned)
+        out.append(("all", pose_of(every)))
+    if icfg.contest_loose > 0:
+        loose = robust_consensus(world_starts, model.vertices, model.diameter, symmetries, model.center,
+                                 threshold=icfg.contest_loose).clusters[0]
+        if loose.support >= 2 and set(loose.members) != set(cons.inliers):
+            out.append(("consensus loose", pose_of(loose)))
     if len(world_starts) > 1 and icfg.contest_views:
         out += [(f"view {k}", world_starts[k]) for k in sorted(world_starts)]
     return out, cons

@@ -111,7 +111,8 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
     prior = None
     if icfg.prior_weight > 0:
         prior = StartPrior.agreeing(T_start, {seen.index(k): w2c[ref] @ P for k, P in world_starts.items()},
-                                    model, symmetries, cams, icfg.prior_weight, icfg.prior_scale)
+                                    model, symmetries, cams, icfg.prior_weight, icfg.prior_scale,
+                                    support=icfg.prior_support)
     weights, history = _descend(terms, T_start, cams, model, cfg, reports_on, prior)
     T_final = history["pose"]
     if icfg.judge != "none":

@@ -33,10 +33,10 @@ class StartPrior:
 
     @classmethod
     def agreeing(cls, pose, starts: dict, model, symmetries, cameras, weight: float, scale: float,
-                 threshold: float = 0.1, points: int = 100):
+                 threshold: float = 0.1, points: int = 100, support: int = 1):
         """The prior of the ``starts`` (``{view: model-to-reference (4, 4)}``) within ``threshold``
         diameters (ADD(-S)) of ``pose``, each brought into ``pose``'s symmetric frame; None when
-        none agrees."""
+        fewer than ``support`` agree."""
         from mirefine.init.consensus import distance_points, pose_distances
 
         keys = sorted(starts)
@@ -45,7 +45,7 @@ class StartPrior:
         syms = np.eye(4)[None] if symmetries is None else np.asarray(symmetries)
         agree = [(f, starts[k] @ syms[which[j, -1]]) for j, (f, k) in enumerate(zip(keys, keys))
                  if d[j, -1] <= threshold * model.diameter]
-        if not agree:
+        if not agree or len(agree) < support:
             return None
         W = np.asarray(cameras.world_to_camera, np.float64)
         K = cameras.intrinsics_array()

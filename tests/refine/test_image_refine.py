@@ -235,3 +235,58 @@ def test_a_view_without_a_start_takes_part_and_gets_the_groups_pose(default_mode
     d = default_model.diameter
     assert [v.status for v in res.views] == ["used"] * 3 and res.consensus["hypotheses"] == 2
     assert pose_change(res.poses[2], cams.world_to_camera[2] @ T_gt, d / 2, default_model.center) < 0.03 * d
+
+
+def test_noisy_starts_that_do_not_agree_within_a_tenth_are_averaged_by_the_loose_consensus(default_model):
+    """Four right starts, each 12-16% of the diameter off along its own axis (depth-like errors, as a
+    single-view estimator's): no two agree within 0.1 d, so the consensus is one of them; the loose
+    consensus (0.25 d) averages three of them and lands nearer the truth. A lone agreeing start gives
+    the descent no prior (``prior_support`` 2)."""
+    from mirefine.core.geometry import Cameras
+    from mirefine.eval.metrics import add
+    from mirefine.refine.config import ImageTermsConfig
+    from mirefine.refine.image_contest import contest_candidates
+    from mirefine.refine.start_prior import StartPrior
+
+    m = default_model
+    gt = centred_pose(m)
+    shifts = [[0.14, 0, 0], [-0.13, 0, 0], [0, 0.12, 0], [0, -0.16, 0]]
+    starts = {}
+    for k, s in enumerate(shifts):
+        starts[k] = gt.copy()
+        starts[k][:3, 3] += np.array(s) * m.diameter
+
+    def error(P):
+        return add(P[:3, :3], P[:3, 3], gt[:3, :3], gt[:3, 3], m.vertices) / m.diameter
+
+    cands, cons = contest_candidates(starts, m, None, ImageTermsConfig(fusion="mean"))
+    assert cons.support == 1 and [lab for lab, _ in cands] == ["consensus", "consensus loose"]
+    assert error(cands[0][1]) > 0.1 and error(cands[1][1]) < 0.05
+    only, _ = contest_candidates(starts, m, None, ImageTermsConfig(fusion="mean", contest_loose=0.0))
+    assert [lab for lab, _ in only] == ["consensus"]
+    K = Intrinsics(300.0, 310.0, 64.0, 64.0, 128, 128)
+    crop_cams = Cameras((K,), np.eye(4)[None])
+    T0 = gt.copy()
+    T0[:3, 3] += [0.0, 0.0, 600.0]
+    assert StartPrior.agreeing(T0, {0: T0}, m, None, crop_cams, 1.0, 3.0, support=2) is None
+    assert StartPrior.agreeing(T0, {0: T0}, m, None, crop_cams, 1.0, 3.0, support=1) is not None
+
+
+@pytest.mark.parametrize("judge", ["cost", "views"])
+def test_the_judge_records_both_poses_costs_and_returns_the_start_where_it_refuses(default_model, photographed, judge):
+    from mirefine.refine.config import ImageTermsConfig
+
+    K, cams, T_gt, rgb = photographed
+    rng = np.random.default_rng(5)
+    views = [View(None, None, K, cams.world_to_camera[k],
+                  perturbed(cams.world_to_camera[k] @ T_gt, default_model, rng, angle=4.0, shift=5.0), name=k,
+                  rgb=rgb[k]) for k in range(3)]
+    res = MultiViewRefiner(default_model, RefineConfig(loss="image", image=ImageTermsConfig(judge=judge))).refine(views)
+    a = res.acceptance
+    assert a["test"] == judge and len(a["views_start"]) == len(a["views_refined"]) == 3
+    better = sum(r < s for r, s in zip(a["views_refined"], a["views_start"]))
+    assert a["views_better"] == better
+    want = a["cost_refined"] <= a["cost_start"] if judge == "cost" else 2 * better > 3
+    assert a["accepted"] == want
+    assert np.allclose(res.poses, res.start_poses) == (not a["accepted"])
+    assert a["accepted"]                                 # from these starts the descent is better in every view
