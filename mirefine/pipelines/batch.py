@@ -28,13 +28,13 @@ from mirefine.core.errors import (
 from mirefine.data.bop import BopModels, BopScene
 from mirefine.data.group_shards import estimate_of
 from mirefine.data.results import PoseEstimate, read_results
-from mirefine.refine.config import START_LOSSES
 from mirefine.pipelines.batch_workers import (
     BatchJob,
     GroupUnit,
     new_outcome,
     refine_units,
 )
+from mirefine.refine.config import START_LOSSES
 
 
 # ------------------------------------------------------------------------------ the plan

@@ -23,8 +23,8 @@ from mirefine.data.group_shards import GroupShards, estimate_of
 from mirefine.data.predictions import crop_to_image, prediction_path, read_prediction
 from mirefine.data.results import PoseEstimate
 from mirefine.data.starts import read_object_mask, starting_poses  # noqa: F401  (starting_poses: part of this API)
-from mirefine.pipelines.group_report import GroupReport
 from mirefine.models.symmetry import symmetries_for
+from mirefine.pipelines.group_report import GroupReport
 from mirefine.refine.config import START_LOSSES, RefineConfig
 from mirefine.refine.grouping import STRATEGIES, group_views
 from mirefine.refine.noise import perturb_extrinsics

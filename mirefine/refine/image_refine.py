@@ -29,6 +29,7 @@ import numpy as np
 
 from mirefine.core.errors import InputError
 from mirefine.core.geometry import Cameras, invert_rigid
+from mirefine.init.consensus import distance_points, pose_distances
 from mirefine.refine.config import RefineConfig
 from mirefine.refine.descent import compose_update
 from mirefine.refine.image_contest import (  # noqa: F401  (start_candidates, image_pick, to_symmetric_frame: this API)
@@ -43,6 +44,7 @@ from mirefine.refine.image_terms import ImageTerms
 from mirefine.refine.photo import frames
 from mirefine.refine.start_prior import StartPrior
 from mirefine.refine.types import ReferenceChoice, RefineResult, ViewReport
+
 
 def refine_with_images(views: Sequence, model, render_model, renderer, config: RefineConfig,
                        symmetries=None) -> RefineResult:
@@ -149,8 +151,6 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
     result.residual_history = history["residual_history"]
     result.loss_init = history["loss_history"][0] if history["loss_history"] else float(final.total)
     result.loss_final = float(final.total)
-    from mirefine.init.consensus import distance_points, pose_distances
-
     d, _ = pose_distances(np.stack([T_final, T_start, candidates[0][1]]), distance_points(model.vertices), symmetries)
     result.contest = {"candidates": [lab for lab, _ in candidates], "costs": costs, "winner": label,
                       "moved": float(d[1, 0] / model.diameter), "from_consensus": float(d[2, 0] / model.diameter)}

@@ -43,7 +43,7 @@ class StartPrior:
         X = distance_points(model.vertices, points)
         d, which = pose_distances(np.stack([starts[k] for k in keys] + [np.asarray(pose, np.float64)]), X, symmetries)
         syms = np.eye(4)[None] if symmetries is None else np.asarray(symmetries)
-        agree = [(f, starts[k] @ syms[which[j, -1]]) for j, (f, k) in enumerate(zip(keys, keys))
+        agree = [(k, starts[k] @ syms[which[j, -1]]) for j, k in enumerate(keys)
                  if d[j, -1] <= threshold * model.diameter]
         if not agree or len(agree) < support:
             return None
