@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Set up everything mirefine needs on a fresh machine: the system libLLVM that Dr.Jit's CPU
 # backend loads, a local virtual environment, torch (the pinned CPU wheel, first) and the
-# package with its test extras. Idempotent; `make demo` and `make test` call it.
+# package with its test extras; Chromium for the report's browser test where it can. Idempotent;
+# `make demo` and `make test` call it.
 set -euo pipefail
 
 VENV="${VENV:-.venv}"
@@ -33,6 +34,20 @@ if ! have_llvm; then
         echo "  Install it, e.g.:  sudo apt-get install -y libllvm19" >&2
         echo "  or point DRJIT_LIBLLVM_PATH at an existing libLLVM.so (version >= ${MIN_LLVM})." >&2
         exit 1
+    fi
+fi
+
+# Chromium for the test that opens a run's HTML page in a real headless browser (Playwright drives
+# the system's browser; `playwright install` downloads its own and cannot work offline). Optional:
+# without it that test skips and says why, except under CI=true.
+if ! command -v chromium >/dev/null && ! command -v chromium-browser >/dev/null; then
+    if [[ "$(id -u)" == "0" ]] && command -v apt-get >/dev/null; then
+        echo "bootstrap: installing chromium (the report's browser test)"
+        export DEBIAN_FRONTEND=noninteractive
+        { apt-get update -qq && apt-get install -y -qq --no-install-recommends chromium >/dev/null; } \
+            || echo "bootstrap: chromium could not be installed; the report's browser test will skip" >&2
+    else
+        echo "bootstrap: no chromium (e.g. sudo apt-get install chromium): the report's browser test will skip" >&2
     fi
 fi
 

@@ -142,3 +142,18 @@ def test_contour_offsets_measures_the_parts_of_the_contour(lmo_dir, tmp_path):
     can = json.loads(out.read_text())["per_object"]["can"]
     assert can["frames"] >= 1 and set(can["parts"]) == {"base", "top", "side", "occluded"}
     assert sum(p["points"] for p in can["parts"].values()) > 50
+
+
+@pytest.mark.slow
+def test_the_report_benchmark_times_and_sizes_the_page_of_a_batch(tmp_path):
+    """``benchmarks.report`` on one scene of 8 frames: its photographs, one batch, the page twice."""
+    out = tmp_path / "report.json"
+    res = subprocess.run([sys.executable, "-m", "benchmarks.report", "--scenes", "1", "--frames", "8", "--work",
+                          str(tmp_path / "work"), "--out", str(out)], capture_output=True, text=True, cwd=REPO)
+    assert res.returncode == 0, res.stderr[-3000:]
+    doc = json.loads(out.read_text())
+    assert [r["attempt"] for r in doc["runs"]] == [1, 2]
+    for r in doc["runs"]:
+        assert r["groups"] == 2 and r["thumbnails"] == 8 and r["files"] == 10 and 0 < r["size_mb"] < 5
+        assert 0 < r["report_s"] <= r["wall_s"]
+    assert "thumbs" in res.stdout and len(list((tmp_path / "work").rglob("rgb/*.png"))) == 8

@@ -7,7 +7,7 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parent.parent / "mirefine"
 #: The stages, lowest first: a module may import from its own stage and the ones before it.
-STAGES = ("core", "models", "render", "viz", "data", "synth", "init", "nets", "refine", "eval", "pipelines", "cli")
+STAGES = ("core", "models", "render", "viz", "data", "synth", "init", "nets", "refine", "eval", "report", "pipelines", "cli")
 MAX_LINES = 400
 
 

@@ -10,7 +10,7 @@ import argparse
 import os
 import sys
 
-from mirefine.cli import batch, evaluate, nets, refine, scenes
+from mirefine.cli import batch, evaluate, nets, refine, report, scenes
 from mirefine.cli.options import positive_int
 from mirefine.core.errors import Interrupted, MirefineError, OutputExists
 
@@ -18,7 +18,7 @@ from mirefine.core.errors import Interrupted, MirefineError, OutputExists
 COMMANDS = (scenes.add_render, refine.add_demo, refine.add_refine, evaluate.add_eval, scenes.add_render_gt,
             scenes.add_cameras_from_gt, nets.add_synth, nets.add_backgrounds, nets.add_train, nets.add_route,
             nets.add_autolabel, nets.add_predict, refine.add_pipeline, batch.add_batch, evaluate.add_overlay,
-            scenes.add_models_info)
+            report.add_report, scenes.add_models_info)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -166,7 +166,8 @@ def cmd_batch(args) -> int:
                "seconds_per_group_median": float(np.median(times)) if times else None,
                "groups_per_second": len(fresh) / result.wall_s if result.wall_s > 0 and fresh else None,
                "wall_s": time.perf_counter() - t0, "workers": args.workers, "address": args.address}
-    doc = {"command": "batch", "settings": settings, "summary": summary,
+    doc = {"command": "batch", "paths": "absolute", "settings": settings, "summary": summary,
+           "scenes": {str(s.scene_id): resolved(s.path) for s in scenes},
            "config": config_record(config, args.group_detect),
            "groups": [{"index": o["index"], "scene_id": o["scene_id"], "obj_id": o["obj_id"],
                        "group": plan.units[o["index"]].group, **o["report"],
@@ -180,6 +181,10 @@ def cmd_batch(args) -> int:
     with atomic_path(results_json) as tmp:
         tmp.write_text(json.dumps(doc, indent=1) + "\n")
     shards.remove()
+    if args.report:
+        from mirefine.cli.report import write_run_report
+
+        write_run_report(out_dir)
     per_group = "" if not times else f", {np.median(times):.2f} s per group (median)"
     print(f"batch: {len(plan.units)} group(s): {len(fresh)} refined, {len(done)} resumed, {len(result.failed)} failed; "
           f"{len(plan.skipped)} (scene, object) pair(s) skipped{per_group}; wall {summary['wall_s']:.1f} s. Wrote "

@@ -27,6 +27,7 @@ from mirefine.cli.options import (
     default_of,
     positive_int,
 )
+from mirefine.cli.report import REPORT_HELP, write_run_report
 from mirefine.core.errors import MirefineError
 from mirefine.pipelines.refine_scene import RELATIVE_POSE_SOURCES, SceneRunConfig
 from mirefine.refine.config import (
@@ -103,6 +104,7 @@ def add_refine_options(p, masks_help: str = MASKS_HELP) -> None:
     image.add(p, "overrule", "--no-image-overrule", invert=True,
               help="nocs+image: return the start wherever the safeguard (the predictions' agreement) prefers it, even "
                    "where the photographs fit the refined pose better (default: the photographs decide there)")
+    p.add_argument("--report", action="store_true", help=REPORT_HELP)
     add_overwrite(p, "the results (and drop an interrupted run's finished groups; default: resume)")
     add_quiet(p)
 
@@ -264,10 +266,12 @@ def cmd_refine(args) -> int:
             log(f"note: {len(carried)} --init row(s) of images no group reached are written unchanged: images "
                 f"{[e.im_id for e in carried][:10]}{' ...' if len(carried) > 10 else ''}")
     write_results(out, estimates + carried, overwrite=args.overwrite)
-    doc = {"models": str(args.models), "scene": str(args.scene), "obj_id": args.obj_id, "pred": str(pred_dir),
-           "views": run.views, "strategy": run.strategy, "seed": run.seed, "backend": config.backend, "init": args.init,
+    doc = {"command": args.command, "paths": "absolute", "models": resolved(args.models),
+           "scene": resolved(args.scene), "scene_id": scene.scene_id, "obj_id": args.obj_id, "pred": resolved(pred_dir),
+           "views": run.views, "strategy": run.strategy, "seed": run.seed, "backend": config.backend,
+           "init": args.init if args.init == "pnp" else resolved(args.init),
            "rel_noise_rot_deg": run.rel_noise_rot, "rel_noise_trans_frac": run.rel_noise_trans,
-           "loss": config.loss, "masks": None if args.masks is None else str(args.masks),
+           "loss": config.loss, "masks": resolved(args.masks), "resumed": len(done),
            "loss_per_group": {loss: sum(r.loss == loss for r in reports) for loss in sorted({r.loss for r in reports})},
            "config": config_record(config, args.group_detect),
            "carried_over": [e.im_id for e in carried],
@@ -275,6 +279,8 @@ def cmd_refine(args) -> int:
     with atomic_path(report_path) as tmp:
         tmp.write_text(json.dumps(doc, indent=1) + "\n")
     shards.remove()
+    if args.report:
+        write_run_report(out)
     if config.loss == "auto":
         used = doc["loss_per_group"]
         print("loss auto: " + ", ".join(f"{loss} in {n} group{'s' * (n != 1)}" for loss, n in used.items()),

@@ -103,10 +103,12 @@ def split_by_visibility(scene: BopScene, pairs, visib_gt_min: float = VISIB_GT_M
 
 def compute_errors(models: BopModels, scene: BopScene, estimates, targets=None, with_vsd: bool | None = None,
                    renderer_faces: int | None = None, visib_gt_min: float = VISIB_GT_MIN,
-                   pairs=None) -> list[ErrorRow]:
+                   pairs=None, every_adi: bool = True) -> list[ErrorRow]:
     """One :class:`ErrorRow` per target that is at least ``visib_gt_min`` visible (see the module
     docstring; 0 keeps every target). ``pairs``: the ``(im_id, obj_id)`` targets to score when the
-    caller has chosen them already (:func:`targets_for`, then :func:`split_by_visibility`)."""
+    caller has chosen them already (:func:`targets_for`, then :func:`split_by_visibility`).
+    ``every_adi=False`` leaves the ADD-S of non-symmetric objects, which no score uses (the
+    costliest error: a nearest-neighbour search over the mesh), as NaN."""
     best: dict = {}
     for e in estimates:
         if e.scene_id != scene.scene_id:
@@ -139,7 +141,7 @@ def compute_errors(models: BopModels, scene: BopScene, estimates, targets=None, 
             Rg, tg = gt.model_to_camera[:3, :3], gt.model_to_camera[:3, 3]
             K = scene.cameras[im_id].intrinsics.matrix
             row.add = add(est.R, est.t, Rg, tg, pts)
-            row.adi = adi(est.R, est.t, Rg, tg, pts)
+            row.adi = adi(est.R, est.t, Rg, tg, pts) if every_adi or info.is_symmetric else float("nan")
             row.mssd = mssd(est.R, est.t, Rg, tg, pts, syms[obj_id])
             row.mspd = mspd(est.R, est.t, Rg, tg, pts, syms[obj_id], K) * 640.0 / width
             row.re_deg = rotation_error_deg(est.R, Rg)

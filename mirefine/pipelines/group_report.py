@@ -32,6 +32,10 @@ class GroupReport:
     contest: dict | None = None       # the start contest's image costs: candidates, costs, winner
     acceptance: dict | None = None    # nocs+image: the image costs of the start and the refined pose, accepted
     consensus: dict | None = None     # image / consensus: the robust consensus of the starts (by im_id)
+    start_poses: list | None = None   # per view the descent's start (model to camera, 4x4, model units)
+    poses: list | None = None         # per view the returned pose (model to camera, 4x4); None: no pose
+    loss_history: list = field(default_factory=list)   # the loss (image cost) per iteration
+    solver: str | None = None         # the solver that ran the descent (None: no descent, e.g. --loss consensus)
 
     @classmethod
     def of(cls, ids: list, res: RefineResult, detect_info: dict | None = None) -> "GroupReport":
@@ -54,7 +58,9 @@ class GroupReport:
                    start_rank=choice.joint_rank if choice is not None and choice.source == "joint" else None,
                    kept_start=bool(res.kept_initial), agreement_start=res.agreement_init,
                    agreement_refined=res.agreement_final, loss=res.loss, contest=res.contest, acceptance=res.acceptance,
-                   consensus=_by_im_id(res.consensus, ids))
+                   consensus=_by_im_id(res.consensus, ids), start_poses=_poses(res.start_poses),
+                   poses=_poses(res.poses) if res.ok else None,
+                   loss_history=[_num(v) for v in res.loss_history], solver=res.solver)
 
     @classmethod
     def from_json(cls, doc: dict) -> "GroupReport":
@@ -67,7 +73,8 @@ class GroupReport:
                    group_detect=doc["group_detect"], start_rank=doc["start_rank"], kept_start=doc["kept_start"],
                    agreement_start=doc["agreement_start"], agreement_refined=doc["agreement_refined"],
                    loss=doc.get("loss", "nocs"), contest=doc.get("contest"), acceptance=doc.get("acceptance"),
-                   consensus=doc.get("consensus"))
+                   consensus=doc.get("consensus"), start_poses=doc.get("start_poses"), poses=doc.get("poses"),
+                   loss_history=list(doc.get("loss_history", [])), solver=doc.get("solver"))
 
     def to_json(self) -> dict:
         return {"im_ids": self.im_ids, "ref_im_id": self.ref_im_id, "ref_scores": self.ref_scores,
@@ -76,7 +83,9 @@ class GroupReport:
                 "start_rank": self.start_rank, "kept_start": self.kept_start,
                 "agreement_start": _num(self.agreement_start), "agreement_refined": _num(self.agreement_refined),
                 "group_detect": self.group_detect, "loss": self.loss, "contest": self.contest,
-                "acceptance": self.acceptance, "consensus": self.consensus, "views": self.views}
+                "acceptance": self.acceptance, "consensus": self.consensus, "views": self.views,
+                "start_poses": self.start_poses, "poses": self.poses, "loss_history": self.loss_history,
+                "solver": self.solver}
 
 
 def _by_im_id(record: dict | None, ids: list) -> dict | None:
@@ -84,6 +93,14 @@ def _by_im_id(record: dict | None, ids: list) -> dict | None:
     if record is None:
         return None
     return {**record, "medoid": ids[record["medoid"]], "inliers": [ids[k] for k in record["inliers"]]}
+
+
+def _poses(poses) -> list | None:
+    """``(V, 4, 4)`` poses as nested lists at 9 significant digits (sub-micrometre for metre-scale
+    scenes), or None."""
+    if poses is None:
+        return None
+    return [[[float(f"{v:.9g}") for v in row] for row in np.asarray(T, np.float64)] for T in poses]
 
 
 def _num(x):

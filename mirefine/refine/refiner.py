@@ -154,9 +154,11 @@ class MultiViewRefiner:
         if self.config.solver == "gauss_newton" and image is None:
             descent = solve_gauss_newton(scorer, start.pose, cameras, start.cropped, start.reference,
                                          [reports[i] for i in start.active], self.model.center)
+            result.solver = "gauss_newton"
         else:
             descent = descend(scorer, start.pose, cameras, start.cropped, start.reference,
                               [reports[i] for i in start.active], self.model.center, image=image)
+            result.solver = "adam"
         if image is not None and (self.config.image.accept
                                   or (self.config.image.overrule and descent.set_aside is not None)):
             result.acceptance = self._judge(start, cameras, descent)

@@ -75,3 +75,33 @@ def full_masks(model, model_to_camera: np.ndarray, intrinsics, renderer=None) ->
         for T, k in zip(model_to_camera, intrinsics):
             out.append(r.render(T, Cameras.single(k)).mask[0].numpy() > 0.5)
     return np.stack(out)
+
+
+def projected_silhouette(vertices: np.ndarray, faces: np.ndarray, K: np.ndarray, model_to_camera: np.ndarray,
+                         size: tuple, offset=(0.0, 0.0), scale: float = 1.0) -> np.ndarray:
+    """``(h, w)`` boolean silhouette of a mesh at a pose: the union of its projected triangles
+    (a closed mesh's silhouette needs no depth test), each filled by OpenCV at a quarter-pixel, in the
+    crop of ``size`` ``(w, h)`` whose first pixel is the image's pixel ``offset`` ``(x0, y0)``,
+    zoomed by ``scale`` (as ``cv2.resize`` maps pixel centres: ``u' = (u - x0 + 0.5) * scale - 0.5``):
+    a thumbnail's outline without rendering the whole image. Triangles with a vertex behind the
+    camera (z <= 1e-6) are left out."""
+    import cv2
+
+    w, h = int(size[0]), int(size[1])
+    T = np.asarray(model_to_camera, np.float64)
+    cam = np.asarray(vertices, np.float64) @ T[:3, :3].T + T[:3, 3]
+    z = cam[:, 2]
+    front = z > 1e-6
+    zs = np.where(front, z, 1.0)
+    K = np.asarray(K, np.float64)
+    uv = np.stack([K[0, 0] * cam[:, 0] / zs + K[0, 2], K[1, 1] * cam[:, 1] / zs + K[1, 2]], 1)
+    uv = (uv - np.asarray(offset, np.float64) + 0.5) * scale - 0.5
+    tri = np.asarray(faces)[front[np.asarray(faces)].all(1)]
+    mask = np.zeros((h, w), np.uint8)
+    if len(tri):
+        pts = np.round(uv[tri] * 4).clip(-1 << 20, 1 << 20).astype(np.int32)      # (F, 3, 2), 2 bits of fraction
+        keep = ((pts[..., 0].max(1) >= 0) & (pts[..., 0].min(1) < 4 * w) &
+                (pts[..., 1].max(1) >= 0) & (pts[..., 1].min(1) < 4 * h))
+        for p in pts[keep]:              # one by one: fillPoly's even-odd rule would cut overlaps out
+            cv2.fillConvexPoly(mask, p, 1, lineType=cv2.LINE_8, shift=2)
+    return mask.astype(bool)

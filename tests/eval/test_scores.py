@@ -48,3 +48,27 @@ def test_mean_recalls_pool_every_target_as_bop_does():
     assert ev.per_object[1]["ar_mssd"] == pytest.approx(0.7) and ev.per_object[5]["ar_mssd"] == pytest.approx(0.9)
 
 
+
+
+def test_leaving_out_the_unused_adds_changes_no_score(lmo_dir, lmo_small):
+    """``every_adi=False`` skips the ADD-S of non-symmetric objects (NaN), keeps the symmetric
+    ones', and every score of :func:`summarize` stays the same."""
+    from mirefine.eval.scores import compute_errors, summarize
+
+    _, scene_dir = lmo_small
+    scene, models = BopScene(scene_dir), BopModels(lmo_dir / "models")
+    rng = np.random.default_rng(0)
+    estimates = []
+    for im_id in (3, 8, 17):
+        for g in scene.gt[im_id]:
+            t = g.model_to_camera[:3, 3] + rng.normal(0, 8.0, 3)            # some right, some wrong
+            estimates.append(PoseEstimate(2, im_id, g.obj_id, 1.0, g.model_to_camera[:3, :3], t))
+    full = compute_errors(models, scene, estimates)
+    lean = compute_errors(models, scene, estimates, every_adi=False)
+    symmetric = {o for o, i in models.info.items() if i.is_symmetric}
+    assert any(r.obj_id in symmetric for r in lean) and any(r.obj_id not in symmetric for r in lean)
+    for a, b in zip(full, lean):
+        assert (a.add, a.mssd, a.mspd) == (b.add, b.mssd, b.mspd)
+        assert (b.adi == a.adi) if a.obj_id in symmetric else np.isnan(b.adi)
+    one, two = summarize(full, models), summarize(lean, models)
+    assert one.per_object == two.per_object and one.mean == two.mean

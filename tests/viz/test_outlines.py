@@ -8,6 +8,7 @@ from mirefine.viz.outlines import (
     full_masks,
     labelled,
     outline,
+    projected_silhouette,
     zoom,
 )
 
@@ -54,3 +55,30 @@ def test_a_caption_darkens_its_band_and_writes_each_line_in_its_colour():
     assert len(green) and (green[:, 1] > green[:, 0]).all()                  # the second line in green
     assert (out[100:, 150:] == 200).all()                                     # the rest untouched
     assert (labelled(image, "one line")[:4, :60] < 200).all()
+
+
+def test_the_projected_silhouette_is_the_rendered_mask(default_model):
+    """The union of projected triangles against Mitsuba's mask at the same pose: the same
+    silhouette within one rim pixel (OpenCV fills the pixels an edge touches, Mitsuba those whose
+    centre is covered), and a zoomed crop of it is the crop of the full-image silhouette resized."""
+    import cv2
+
+    from mirefine.core.geometry import Intrinsics, look_at
+
+    small = default_model.decimated(800)
+    K = Intrinsics(400.0, 400.0, 79.5, 59.5, 160, 120)
+    T = look_at([80, -500, 120], small.center, up=(0, 0, 1))
+    rendered = full_masks(small, T[None], [K])[0]
+    mine = projected_silhouette(small.vertices, small.faces, K.matrix, T, (160, 120))
+    assert mine.shape == (120, 160) and rendered.sum() > 500
+    assert (rendered & ~mine).sum() <= 5                                  # nothing of the render missing
+    grown = cv2.dilate(rendered.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    assert (mine & ~grown).sum() == 0 and (mine & rendered).sum() / (mine | rendered).sum() > 0.95
+    x0, y0, side, size = 40, 20, 80, 160                                 # a crop zoomed twice
+    crop = projected_silhouette(small.vertices, small.faces, K.matrix, T, (size, size), (x0, y0), size / side)
+    full = np.zeros((200, 240), np.uint8)
+    full[:120, :160] = mine
+    want = cv2.resize(full[y0:y0 + side, x0:x0 + side], (size, size), interpolation=cv2.INTER_NEAREST) > 0
+    assert (crop & want).sum() / (crop | want).sum() > 0.95
+    behind = np.diag([1.0, 1.0, -1.0, 1.0]) @ T                          # every vertex behind the camera
+    assert not projected_silhouette(small.vertices, small.faces, K.matrix, behind, (160, 120)).any()
