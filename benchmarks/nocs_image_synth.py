@@ -4,7 +4,7 @@ validation set on which ``nocs+image``'s start contest is chosen (the real frame
     python -m benchmarks.nocs_image_synth --checkpoint checkpoints/lmo.pt [--objects ...] [--scenes 10]
         [--views 4] [--agreements 1 0.5 0] [--input-noise 0] [--start-scales 0.5 1 2] [--cache DIR] [--pred-cache DIR]
         [--acceptance off on] [--image-weights 1 3 10] [--nocs-bias FRAC]
-        [--safeguards agreement overrule none]
+        [--safeguards agreement overrule none] [--solvers adam gauss_newton]
 
 Scenes: :func:`mirefine.synth.multiview_scenes.multiview_scenes` (path-traced, clutter, each view
 under its own lighting; kept in ``--cache`` as in :mod:`benchmarks.image_synth`). Each view is
@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -94,6 +95,9 @@ def main() -> None:
     ap.add_argument("--no-keep-better", action="store_true",
                     help="RefineConfig.keep_better off in every run (the safeguard that returns the start where the "
                          "predictions agree with it better)")
+    ap.add_argument("--solvers", nargs="+", default=["adam"], choices=("adam", "gauss_newton"),
+                    help="run every configuration with each of these solvers (RefineConfig.solver); the labels of "
+                         "runs other than adam name theirs")
     ap.add_argument("--nocs-bias", type=float, default=0.0, metavar="FRAC",
                     help="shift every predicted NOCS value of a scene by this fraction of the diameter along one random "
                          "direction per scene, alike in all its views (a network biased the same way in every view)")
@@ -135,13 +139,15 @@ def main() -> None:
         tmp = tempfile.TemporaryDirectory()
     pred_dir = PredictionCache(args.pred_cache or tmp.name, args.checkpoint, pcfg).open()
     keep = not args.no_keep_better
-    runs = ([("nocs", RefineConfig(loss="nocs", keep_better=keep))] if not args.no_nocs else []) + [
-        (f"nocs+image a={a:g}" + (" accept" if on == "on" else "") + ("" if w == 1 else f" w={w:g}")
-         + ("" if g == "agreement" else f" {g}"),
-         RefineConfig(loss="nocs+image", image_weight=w, keep_better=keep and g != "none",
-                      image=ImageTermsConfig(start_agreement=a, accept=on == "on", overrule=g == "overrule")))
-        for a in args.agreements for on in args.acceptance for w in (args.image_weights or [RefineConfig().image_weight])
-        for g in args.safeguards]
+    runs = [(label + ("" if solver == "adam" else f" {solver}"), replace(config, solver=solver))
+            for solver in args.solvers for label, config in (
+                ([("nocs", RefineConfig(loss="nocs", keep_better=keep))] if not args.no_nocs else []) + [
+                    (f"nocs+image a={a:g}" + (" accept" if on == "on" else "") + ("" if w == 1 else f" w={w:g}")
+                     + ("" if g == "agreement" else f" {g}"),
+                     RefineConfig(loss="nocs+image", image_weight=w, keep_better=keep and g != "none",
+                                  image=ImageTermsConfig(start_agreement=a, accept=on == "on", overrule=g == "overrule")))
+                    for a in args.agreements for on in args.acceptance
+                    for w in (args.image_weights or [RefineConfig().image_weight]) for g in args.safeguards])]
     models = BopModels(args.lmo / "models")
     rows, t0 = [], time.perf_counter()
     for obj_id in args.objects:

@@ -3,6 +3,7 @@ NOCS error, and ADD(-S) success of PnP only and DR1 / DR2 / DR4 (the paper's Occ
 
     python -m benchmarks.real_lmo --checkpoint checkpoints/lmo.pt [--objects ...] [--seeds 0 1 2] [--pred-cache DIR]
         [--loss nocs|nocs+image|auto] [--image-weight W] [--no-keep-better] [--no-image-overrule]
+        [--solver adam|gauss_newton]
 
 Predictions come from the network alone (``mirefine predict``: no ground truth read); the ground
 truth scores them and, as in the paper, gives the relative camera transforms of the groups
@@ -69,6 +70,8 @@ def main() -> None:
     ap.add_argument("--no-image-overrule", action="store_true",
                     help="ImageTermsConfig.overrule off for nocs+image (the safeguard's verdict stands even where the "
                          "photographs fit the refined pose better)")
+    ap.add_argument("--solver", default=None, choices=("adam", "gauss_newton"),
+                    help="the descent's solver (RefineConfig.solver; default: RefineConfig's)")
     ap.add_argument("--out", type=Path, default=RESULTS / "real_lmo.json")
     args = ap.parse_args()
 
@@ -85,6 +88,8 @@ def main() -> None:
     scene = BopScene(args.lmo / "test" / "000002")
     t0 = time.perf_counter()
     weight = {} if args.image_weight is None else {"image_weight": args.image_weight}
+    if args.solver is not None:
+        weight["solver"] = args.solver
     refine_config = RefineConfig(joint_init=not args.no_joint_init, loss=args.loss, **weight,
                                  keep_better=not args.no_keep_better,
                                  image=ImageTermsConfig(overrule=not args.no_image_overrule))
@@ -95,7 +100,7 @@ def main() -> None:
     doc = {"benchmark": "real_lmo", "checkpoint": checkpoint_label(args.checkpoint), "objects": table, "mean": mean_row(table),
            "paper": PAPER_LMO, "paper_objects": PAPER_LMO_OBJECTS, "seeds": args.seeds,
            "predict_config": asdict(predict_config), "joint_init": refine_config.joint_init,
-           "loss": refine_config.loss, "image_weight": refine_config.image_weight,
+           "loss": refine_config.loss, "image_weight": refine_config.image_weight, "solver": refine_config.solver,
            "keep_better": refine_config.keep_better, "image_config": asdict(refine_config.image),
            "joint_pnp_config": asdict(refine_config.joint_pnp),
            "group_detect": not args.no_group_detect, "group_detect_config": asdict(group_config),

@@ -27,19 +27,23 @@ def build_parser() -> argparse.ArgumentParser:
         "`mirefine COMMAND --help` describes a command and its options (docs/cli.md lists them all)")
     parser.add_argument("--threads", type=positive_int, default=None,
                         help="torch threads (default 1 beside Dr.Jit's rendering; every core for `train`)")
+    parser.add_argument("--drjit-threads", type=positive_int, default=None,
+                        help="Dr.Jit's rendering threads (default: every core; `batch --workers` sets its actors' own)")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in COMMANDS:
         add(sub)
     for command in sub.choices.values():            # --threads also after the subcommand (mirefine eval --threads 2)
         command.add_argument("--threads", type=positive_int, default=argparse.SUPPRESS,
                              help="torch threads (as before the subcommand)")
+        command.add_argument("--drjit-threads", type=positive_int, default=argparse.SUPPRESS,
+                             help="Dr.Jit's rendering threads (as before the subcommand)")
     return parser
 
 
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    from mirefine.core.threads import torch_threads
+    from mirefine.core.threads import drjit_threads, torch_threads
 
     threads = args.threads
     if threads is None:
@@ -47,7 +51,7 @@ def main(argv=None) -> int:
     from mirefine.core.interrupts import catch_interrupts
 
     try:
-        with torch_threads(threads), catch_interrupts():
+        with torch_threads(threads), drjit_threads(args.drjit_threads), catch_interrupts():
             return args.func(args)
     except Interrupted as exc:      # Ctrl-C in a command that keeps its finished work: what it kept
         print(f"mirefine {args.command}: {exc}", file=sys.stderr)

@@ -70,8 +70,9 @@ def add_refine_options(p, masks_help: str = MASKS_HELP) -> None:
     refine.add(p, "iterations", "--iters", type=int,
                help="Adam's steps (the paper: 50); with --solver gauss_newton the iteration cap")
     refine.add(p, "solver", "--solver", choices=SOLVERS,
-               help="the NOCS descent's solver: 'adam', the paper's 50 first-order steps; 'gauss_newton', "
-                    "Levenberg-Marquardt with reweighted least squares (a few iterations; the image losses use Adam)")
+               help="the descent's solver: 'adam', the paper's 50 first-order steps; 'gauss_newton', "
+                    "Levenberg-Marquardt with reweighted least squares (a few iterations, one render each), for "
+                    "every loss")
     refine.add(p, "joint_init", "--no-joint-init", invert=True,
                help="start only from the views' own PnP poses (the paper), not also from the joint multi-view PnP")
     refine.add(p, "lr_rotation", "--lr-rot", type=float,

@@ -30,3 +30,27 @@ def torch_threads(count: int = 1) -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(previous)
+
+
+@contextlib.contextmanager
+def drjit_threads(count: int | None = None) -> Iterator[None]:
+    """Run the block with Dr.Jit's thread pool at ``count`` threads (``dr.set_thread_count``),
+    restoring the old count after; ``None`` leaves it as it is (every core).
+
+    The forward renders (the start contest, Gauss-Newton's iterations, scoring) give the same
+    image at any thread count: each pixel is its own computation. Adam's backward pass through the
+    renderer sums gradients with atomic adds, whose order follows the threads, so its poses differ
+    in the last bits between thread counts (docs/refinement.md, "The same answer every run")."""
+    if count is None:
+        yield
+        return
+    if isinstance(count, bool) or int(count) != count or count < 1:
+        raise ValueError(f"count must be a positive integer, got {count!r}")
+    import drjit as dr
+
+    previous = dr.thread_count()
+    dr.set_thread_count(int(count))
+    try:
+        yield
+    finally:
+        dr.set_thread_count(previous)

@@ -53,6 +53,16 @@ class ImageTermsConfig:
         edge_scale_start, edge_scale_end: the edge term's robust scale in crop pixels, shrinking
             linearly over the descent (coarse to fine).
         contest_scale: the edge scale at which the starting candidates are compared.
+        gn_scale_steps: with ``RefineConfig.solver == "gauss_newton"``, the edge scales over which
+            the edge scale steps from ``edge_scale_start`` to ``edge_scale_end``
+            (:mod:`mirefine.refine.image_gauss_newton`: one render per iteration, the next step
+            when the pose settles at this one).
+        gn_stage_tolerance: Gauss-Newton moves to the next, finer scale when a step moved the
+            pose less than this fraction of the diameter (or no step lowered the cost), and stops
+            there at the last one (each render moves the rim's sampling, so the steps do not shrink
+            to ``RefineConfig.gn_tolerance``'s NOCS precision).
+        gn_max_step: the largest step Gauss-Newton takes, in diameters (``pose_change`` at the
+            radius): a longer one is damped, as a refused one is.
         consensus: the consensus candidates of the image loss's contest: ``robust`` (the robust
             consensus, :mod:`mirefine.init.consensus`, and the group's other clusters of at
             least two agreeing starts) or ``mean`` (the mean of all starts and the mean of those
@@ -126,6 +136,9 @@ class ImageTermsConfig:
     edge_scale_start: float = 8.0
     edge_scale_end: float = 1.5
     contest_scale: float = 4.0
+    gn_scale_steps: int = 4
+    gn_stage_tolerance: float = 2e-3
+    gn_max_step: float = 0.1
     consensus: str = "robust"
     fusion: str = "reprojection"
     prior_weight: float = 0.3
@@ -150,7 +163,7 @@ class ImageTermsConfig:
 
     def __post_init__(self):
         for name in ("crop_margin", "line_length", "band", "edge_scale_start", "edge_scale_end", "contest_scale",
-                     "wrong_view_ratio", "near_px", "prior_scale"):
+                     "wrong_view_ratio", "near_px", "prior_scale", "gn_stage_tolerance", "gn_max_step"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ConfigError("ImageTermsConfig", name, f"must be > 0, got {v!r}")
@@ -167,7 +180,7 @@ class ImageTermsConfig:
             raise ConfigError("ImageTermsConfig", "start_agreement", f"must be in [0, 1], got {self.start_agreement!r}")
         if self.edge_weight + self.region_weight <= 0:
             raise ConfigError("ImageTermsConfig", "edge_weight", "edge_weight + region_weight must be > 0")
-        for name in ("rim_points", "relinearize_every", "prior_support"):
+        for name in ("rim_points", "relinearize_every", "prior_support", "gn_scale_steps"):
             v = getattr(self, name)
             if isinstance(v, bool) or int(v) != v or v < 1:
                 raise ConfigError("ImageTermsConfig", name, f"must be an integer >= 1, got {v!r}")
@@ -249,8 +262,9 @@ class RefineConfig:
         image: settings of the image terms.
         solver: the descent's solver, one of :data:`SOLVERS`: ``adam`` (the paper's: ``iterations``
             steps at ``lr_rotation`` / ``lr_translation``) or ``gauss_newton`` (Levenberg-Marquardt
-            with IRLS on the NOCS loss, :mod:`mirefine.refine.gauss_newton`; ``iterations`` is its
-            cap, the learning rates do not apply). The image losses always descend with Adam.
+            with IRLS, :mod:`mirefine.refine.gauss_newton` on the NOCS loss and on ``nocs+image``,
+            :mod:`mirefine.refine.image_gauss_newton` on the image loss; ``iterations`` is its cap,
+            the learning rates do not apply).
         lm_damping: Levenberg-Marquardt's initial ``lambda`` (relative to the normal matrix's
             diagonal).
         lm_max_rejects: rejected steps in a row (each raising ``lambda`` tenfold) before it stops.

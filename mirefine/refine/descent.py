@@ -39,6 +39,14 @@ def update_about_centre(R, tau, T_pr, centre, diameter: float):
     return upd @ torch.as_tensor(T_pr, dtype=torch.float64)
 
 
+def pose_update(delta, T, centre, diameter: float):
+    """:func:`update_about_centre` with the axis-angle rotation ``delta[:3]`` and the translation
+    ``delta[3:]`` (diameters): the Gauss-Newton solvers' step."""
+    from mirefine.core.rotations import axis_angle_to_matrix_torch
+
+    return update_about_centre(axis_angle_to_matrix_torch(delta[:3]), delta[3:], T, centre, diameter)
+
+
 def compose_update(d6, tau, T_pr, centre, diameter: float):
     """:func:`update_about_centre` with the 6D rotation ``d6`` (Adam's parameters)."""
     return update_about_centre(rotation_6d_to_matrix(d6), tau, T_pr, centre, diameter)

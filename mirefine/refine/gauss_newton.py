@@ -37,17 +37,10 @@ from typing import Sequence
 import numpy as np
 
 from mirefine.core.geometry import Cameras, pose_change
-from mirefine.core.rotations import axis_angle_to_matrix_torch
 from mirefine.refine.crops import CroppedViews
-from mirefine.refine.descent import Descent, check_views, update_about_centre
+from mirefine.refine.descent import Descent, check_views, pose_update  # noqa: F401  (pose_update: this API)
 from mirefine.refine.loss import rho
 from mirefine.refine.scoring import Scorer
-
-
-def pose_update(delta, T, centre, diameter: float):
-    """:func:`mirefine.refine.descent.update_about_centre` with the axis-angle rotation
-    ``delta[:3]`` and the translation ``delta[3:]`` (diameters): the solver's step."""
-    return update_about_centre(axis_angle_to_matrix_torch(delta[:3]), delta[3:], T, centre, diameter)
 
 
 def pixel_rays(cameras: Cameras):
@@ -126,10 +119,18 @@ def rescaled(terms, weights, scale_factor: float):
 
 
 def solve(scorer: Scorer, T_pr: np.ndarray, cameras: Cameras, cropped: CroppedViews, reference: int,
-          reports: Sequence, centre_model) -> Descent:
+          reports: Sequence, centre_model, image=None) -> Descent:
     """Levenberg-Marquardt from the start ``T_pr`` (model to the reference camera); the arguments
-    are :func:`mirefine.refine.descent.descend`'s (module docstring)."""
+    are :func:`mirefine.refine.descent.descend`'s (module docstring). With ``image``
+    (:class:`mirefine.refine.descent.ImageLoss`, ``nocs+image``) the loss is the Adam descent's:
+    the NOCS loss over its value at the start plus ``image.weight`` times the image cost per view;
+    the image terms add their normal equations (:mod:`mirefine.refine.image_gauss_newton`, one
+    render of them per iteration) and their edge scale steps from coarse to fine as the pose
+    settles; the solver stops at the finest, when a step moves less than
+    ``ImageTermsConfig.gn_stage_tolerance``."""
     import torch
+
+    from mirefine.refine.image_gauss_newton import normal_equations as image_normal_equations
 
     cfg = scorer.config
     diameter = scorer.diameter
@@ -155,6 +156,14 @@ def solve(scorer: Scorer, T_pr: np.ndarray, cameras: Cameras, cropped: CroppedVi
     T = out.pose
     current = evaluate(T)
     first = current[0]
+    norm = max(float(first.total), 1e-9)
+    steps = int(image.config.gn_scale_steps) if image is not None else 1
+    stage = 0
+
+    def image_cost(P, lin, scale) -> float:        # image.weight times the image cost per view
+        with torch.no_grad():
+            c = image.terms.evaluate(torch.as_tensor(P), image.cameras, lin, scale, weights=out.weights)
+        return image.weight * float(c.total) / len(image.cameras)
     for it in range(int(cfg.iterations) + 1):
         if it in cfg.gn_wrong_view_checks and V > 1:
             new = check_views(scorer, torch.as_tensor(T), cameras, cropped, reference, reports, it)
@@ -191,7 +200,18 @@ def solve(scorer: Scorer, T_pr: np.ndarray, cameras: Cameras, cropped: CroppedVi
         g = torch.einsum("n,nij,ni->j", w, J, r)
         mode = cfg.gn_accept
         base = coverage(terms) if mode == "coverage" else float(terms.total)
-        accepted = False
+        extra = 0.0
+        if image is not None:                           # the photographs' terms, the NOCS loss normalized
+            edge_scale = image.config.edge_scale(stage, steps)
+            lin = image.terms.linearize(torch.as_tensor(T), image.cameras)
+            Hi, gi = image_normal_equations(image.terms, lin, T, image.cameras, centre, diameter, edge_scale,
+                                            out.weights)
+            k = image.weight / len(image.cameras)
+            H, g = H / norm + k * Hi, g / norm - k * gi   # g here is -J^T W e of the image residuals' sign
+            extra = image_cost(T, lin, edge_scale)
+            image.history.append(extra)
+            base = base / norm + extra
+        accepted, move = False, 0.0
         for _ in range(int(cfg.lm_max_rejects) + 1):
             A = H + lam * torch.diag(torch.diagonal(H)) + 1e-12 * torch.eye(6, dtype=torch.float64)
             delta = torch.linalg.solve(A, g)
@@ -199,20 +219,28 @@ def solve(scorer: Scorer, T_pr: np.ndarray, cameras: Cameras, cropped: CroppedVi
                 raise FloatingPointError(f"gauss_newton: non-finite step at iteration {it}")
             T_new = pose_update(delta, T, centre, diameter).numpy()
             trial = evaluate(T_new, scale=c)
-            if (coverage(trial[0]) if mode == "coverage" else float(trial[0].total)) <= base:
+            value = coverage(trial[0]) if mode == "coverage" else float(trial[0].total)
+            if image is not None:
+                value = value / norm + image_cost(T_new, lin, edge_scale)
+            if value <= base:
                 accepted = True
                 lam = max(lam / 10.0, 1e-9)
                 break
             lam *= 10.0
         out.iterations = it + 1
+        if accepted:
+            move = pose_change(T, T_new, radius) / diameter
+            T = T_new
+            current = (rescaled(trial[0], out.weights, cfg.scale_factor), trial[1])      # no second render
+        if image is not None and stage < steps - 1:
+            if not accepted or move < image.config.gn_stage_tolerance:
+                stage += 1                              # settled at this edge scale: the next, finer one
+            continue
         if not accepted:
             out.converged = True                        # no step lowers the loss: a minimum at this scale
             break
-        move = pose_change(T, T_new, radius) / diameter
-        T = T_new
-        current = (rescaled(trial[0], out.weights, cfg.scale_factor), trial[1])      # no second render
-        if move < cfg.gn_tolerance:
-            out.converged = True
+        if move < (cfg.gn_tolerance if image is None else image.config.gn_stage_tolerance):
+            out.converged = True                        # (each render of the image terms moves their rim)
             break
     out.pose = T
     out.render = current[1]

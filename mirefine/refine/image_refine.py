@@ -14,7 +14,9 @@ Per group of views, each with a photograph and (most of them) a starting pose fr
 3. **The descent**: Adam on the same pose update as the NOCS descent
    (:func:`mirefine.refine.descent.compose_update`), re-rendering every few steps, the edge
    term's scale shrinking from coarse to fine; at the wrong-view checks a view whose cost stays far
-   above the group's (occluded, or a wrong camera) gets weight 0 until it fits again.
+   above the group's (occluded, or a wrong camera) gets weight 0 until it fits again. With
+   ``RefineConfig.solver == "gauss_newton"``: Levenberg-Marquardt on the same cost
+   (:mod:`mirefine.refine.image_gauss_newton`), one render per iteration.
 
 A view without a start takes part with its photograph, unless the consensus puts the object
 outside its image or behind its camera (``out_of_view``); every view gets the group's pose. The
@@ -32,6 +34,7 @@ from mirefine.core.geometry import Cameras, invert_rigid
 from mirefine.init.consensus import distance_points, pose_distances
 from mirefine.refine.config import RefineConfig
 from mirefine.refine.descent import compose_update
+from mirefine.refine.image_gauss_newton import solve_image
 from mirefine.refine.image_contest import (  # noqa: F401  (start_candidates, image_pick, to_symmetric_frame: this API)
     AGREEMENT,
     candidate_costs,
@@ -115,7 +118,11 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
         prior = StartPrior.agreeing(T_start, {seen.index(k): w2c[ref] @ P for k, P in world_starts.items()},
                                     model, symmetries, cams, icfg.prior_weight, icfg.prior_scale,
                                     support=icfg.prior_support)
-    weights, history = _descend(terms, T_start, cams, model, cfg, reports_on, prior)
+    if cfg.solver == "gauss_newton":
+        weights, history = solve_image(terms, T_start, cams, model, cfg, reports_on, prior, check_views=_check_views)
+    else:
+        weights, history = _descend(terms, T_start, cams, model, cfg, reports_on, prior)
+    result.solver = cfg.solver
     T_final = history["pose"]
     if icfg.judge != "none":
         result.acceptance = _judge(on, rel_on, T_start, T_final, renderer, render_model, cfg.render_size, icfg)

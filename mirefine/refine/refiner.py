@@ -151,9 +151,9 @@ class MultiViewRefiner:
             image = self.image_loss(start, cameras)
         elif loss == "nocs+image":
             loss = "nocs"             # a start that some view cannot frame: no photograph crops, the paper's loss
-        if self.config.solver == "gauss_newton" and image is None:
+        if self.config.solver == "gauss_newton":
             descent = solve_gauss_newton(scorer, start.pose, cameras, start.cropped, start.reference,
-                                         [reports[i] for i in start.active], self.model.center)
+                                         [reports[i] for i in start.active], self.model.center, image=image)
             result.solver = "gauss_newton"
         else:
             descent = descend(scorer, start.pose, cameras, start.cropped, start.reference,

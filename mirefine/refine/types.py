@@ -193,8 +193,8 @@ class RefineResult:
         consensus: with the losses that start from given poses (``image``, ``consensus``), the
             robust consensus of the views' starts (:meth:`mirefine.init.consensus.Consensus.record`:
             its medoid and inliers as view indices, its support, every cluster's size); None otherwise.
-        solver: the solver that ran the descent (``adam`` or ``gauss_newton``; ``nocs+image``
-            descends with Adam whatever ``RefineConfig.solver`` says); None where none ran.
+        solver: the solver that ran the descent (``adam`` or ``gauss_newton``); None where none
+            ran (``loss == "consensus"``, or no view had a start).
     """
 
     ok: bool

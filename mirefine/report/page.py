@@ -171,7 +171,7 @@ class _Cards:
                 "contest": _contest(r.get("contest")), "acc": r.get("acceptance"), "kept": bool(r.get("kept_start")),
                 "start": r.get("start"), "consensus": r.get("consensus"),
                 "hist": [float(f"{v:.4g}") for v in r.get("loss_history", []) if v is not None],
-                "iters": r.get("iterations")}
+                "iters": r.get("iterations"), "solver": r.get("solver")}
 
     def _error(self, obj_id, T, gt, info):
         """ADD (ADD-S for a symmetric object) in % of the diameter, None without a pose or truth."""

@@ -171,6 +171,23 @@ def test_auto_is_nocs_without_photographs_and_nocs_plus_image_with_them(default_
         assert translation_error(both.poses[i][:3, 3], gt[:3, 3]) < 1.5
 
 
+def test_nocs_plus_image_with_gauss_newton_recovers_the_pose_and_says_which_solver_ran(default_model):
+    """``nocs+image`` with Levenberg-Marquardt (the image terms' normal equations added to the NOCS
+    ones) from 10 deg / 10 mm starts: as accurate as the Adam test above, in far fewer renders,
+    and the result names the solver."""
+    sc, _, photographed = _photographed_scenario(default_model, 5)
+    rng = np.random.default_rng(5)
+    starts = [replace(v, init_pose=perturbed(sc.gt_poses[i], default_model, rng)) for i, v in enumerate(photographed)]
+    res = MultiViewRefiner(default_model, RefineConfig(loss="nocs+image", solver="gauss_newton")).refine(starts)
+    assert res.loss == "nocs+image" and res.solver == "gauss_newton" and res.iterations <= 20
+    for i in range(3):
+        gt = sc.gt_poses[i]
+        assert rotation_error_deg(res.poses[i][:3, :3], gt[:3, :3]) < 1.0
+        assert translation_error(res.poses[i][:3, 3], gt[:3, 3]) < 1.5
+    adam = MultiViewRefiner(default_model, RefineConfig(loss="nocs+image")).refine(starts)
+    assert adam.solver == "adam"
+
+
 def test_nocs_plus_image_needs_every_photograph(default_model):
     import dataclasses
 
