@@ -103,3 +103,31 @@ def save_tiny_net(path, seed: int, obj_ids=(1, 5), bins: int = 8):
         net.head.weight.mul_(50.0)
     torch.save({"model": net.state_dict(), "net_config": asdict(cfg)}, path)
     return path
+
+
+def photographed_group(model, views: int):
+    """``(terms, crop_cameras, T_gt, start)``: ``views`` ring cameras whose photographs are the
+    model's coloured render at its centred pose on a textured background, cropped for the image
+    terms (:class:`mirefine.refine.image_terms.ImageTerms`, 128 px) around a start 4 degrees and
+    4 mm off."""
+    from types import SimpleNamespace
+
+    import torch
+
+    from mirefine.refine.image_terms import ImageTerms
+    from mirefine.refine.photo import crop_photos
+    from mirefine.render import MitsubaRenderer
+
+    K = Intrinsics(520.0, 500.0, 160.0, 120.0, 320, 240)
+    cams = ring_cameras(K, views, distance=420.0, seed=3)
+    T_gt = centred_pose(model)
+    rng = np.random.default_rng(1)
+    with torch.no_grad():
+        out = MitsubaRenderer(model, 320, 240, colors=True).render(torch.as_tensor(T_gt), cams)
+    back = rng.uniform(0.3, 0.6, (views, 240, 320, 3)) * np.array([0.3, 0.6, 1.0])
+    rgb = np.where(out.mask.numpy()[..., None] > 0.5, out.color.numpy(), back)
+    group = [SimpleNamespace(rgb=rgb[k], intrinsics=K, world_to_camera=cams.world_to_camera[k]) for k in range(views)]
+    start = perturbed(T_gt, model, np.random.default_rng(2), angle=4.0, shift=4.0)
+    photos = crop_photos(group, [cams.world_to_camera[k] @ start for k in range(views)], model, 128, 0.5)
+    terms = ImageTerms(MitsubaRenderer(model, 128, 128), model, photos)
+    return terms, Cameras(photos.intrinsics, cams.world_to_camera), T_gt, start

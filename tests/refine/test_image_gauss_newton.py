@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 import torch
 
-from mirefine.core.geometry import Cameras, Intrinsics
 from mirefine.refine.config import ImageTermsConfig, RefineConfig
 from mirefine.refine.image_gauss_newton import (
     bilinear_with_gradient,
@@ -14,11 +13,9 @@ from mirefine.refine.image_gauss_newton import (
     residual_parts,
     solve_image,
 )
-from mirefine.refine.image_terms import ImageTerms, sample_bilinear
-from mirefine.refine.photo import crop_photos
+from mirefine.refine.image_terms import sample_bilinear
 from mirefine.refine.start_prior import StartPrior
-from mirefine.render import MitsubaRenderer
-from tests.helpers import centred_pose, perturbed, ring_cameras
+from tests.helpers import photographed_group
 
 
 def test_bilinear_samples_and_slopes_match_the_torch_sampler():
@@ -61,23 +58,7 @@ def test_the_projection_jacobian_is_the_derivative_of_the_update():
 def photo_group(default_model):
     """Three views of the default object whose photographs are its coloured render on a textured
     background (the ground truth), cropped around a start 4 degrees and 4 mm off."""
-    K = Intrinsics(520.0, 500.0, 160.0, 120.0, 320, 240)
-    cams = ring_cameras(K, 3, distance=420.0, seed=3)
-    T_gt = centred_pose(default_model)
-    full = MitsubaRenderer(default_model, 320, 240, colors=True)
-    rng = np.random.default_rng(1)
-    with torch.no_grad():
-        out = full.render(torch.as_tensor(T_gt), cams)
-    back = rng.uniform(0.3, 0.6, (3, 240, 320, 3)) * np.array([0.3, 0.6, 1.0])
-    rgb = np.where(out.mask.numpy()[..., None] > 0.5, out.color.numpy(), back)
-    from types import SimpleNamespace
-
-    views = [SimpleNamespace(rgb=rgb[k], intrinsics=K, world_to_camera=cams.world_to_camera[k]) for k in range(3)]
-    start = perturbed(T_gt, default_model, np.random.default_rng(2), angle=4.0, shift=4.0)
-    photos = crop_photos(views, [cams.world_to_camera[k] @ start for k in range(3)], default_model, 128, 0.5)
-    crop_cams = Cameras(photos.intrinsics, cams.world_to_camera)
-    terms = ImageTerms(MitsubaRenderer(default_model, 128, 128), default_model, photos)
-    return terms, crop_cams, T_gt, start, default_model
+    return (*photographed_group(default_model, 3), default_model)
 
 
 def test_the_normal_equations_match_automatic_differentiation(photo_group):

@@ -4,12 +4,9 @@ import numpy as np
 import pytest
 import torch
 
-from mirefine.core.geometry import Cameras, Intrinsics
 from mirefine.refine.contour import Rim
-from mirefine.refine.image_terms import ImageTerms, line_targets, sample_bilinear
-from mirefine.refine.photo import crop_photos
-from mirefine.render import MitsubaRenderer
-from tests.helpers import centred_pose, perturbed, ring_cameras
+from mirefine.refine.image_terms import line_targets, sample_bilinear
+from tests.helpers import photographed_group
 
 
 def test_sample_bilinear_is_exact_on_a_linear_ramp_with_its_slope_as_gradient():
@@ -45,23 +42,7 @@ def test_line_targets_find_the_contour_of_a_clean_posterior(offset):
 def photo_group(default_model):
     """Two views of the default object whose photographs are its coloured render on a textured
     background (the ground truth), and their crops around a start 4 degrees and 4 mm off."""
-    K = Intrinsics(520.0, 500.0, 160.0, 120.0, 320, 240)
-    cams = ring_cameras(K, 2, distance=420.0, seed=3)
-    T_gt = centred_pose(default_model)
-    full = MitsubaRenderer(default_model, 320, 240, colors=True)
-    rng = np.random.default_rng(1)
-    with torch.no_grad():
-        out = full.render(torch.as_tensor(T_gt), cams)
-    back = rng.uniform(0.3, 0.6, (2, 240, 320, 3)) * np.array([0.3, 0.6, 1.0])
-    rgb = np.where(out.mask.numpy()[..., None] > 0.5, out.color.numpy(), back)
-    from types import SimpleNamespace
-
-    views = [SimpleNamespace(rgb=rgb[k], intrinsics=K, world_to_camera=cams.world_to_camera[k]) for k in range(2)]
-    start = perturbed(T_gt, default_model, np.random.default_rng(2), angle=4.0, shift=4.0)
-    photos = crop_photos(views, [cams.world_to_camera[k] @ start for k in range(2)], default_model, 128, 0.5)
-    crop_cams = Cameras(photos.intrinsics, cams.world_to_camera)
-    terms = ImageTerms(MitsubaRenderer(default_model, 128, 128), default_model, photos)
-    return terms, crop_cams, T_gt, start
+    return photographed_group(default_model, 2)
 
 
 def test_the_cost_is_lower_at_the_truth_than_at_the_start(photo_group):
