@@ -237,11 +237,9 @@ def scene_metrics(run: RunRecord, models, scenes: dict, start_estimates: list) -
     from mirefine.eval.scores import compute_errors, split_by_visibility, summarize
 
     rows = {"refined": [], "start": []}
+    covered = {(g.scene_id, g.obj_id, im) for g in run.groups for im in g.im_ids}     # one pass over the groups
     for sid, scene in scenes.items():
-        ims = sorted({im for g in run.groups if g.scene_id == sid for im in g.im_ids})
-        objs = sorted({g.obj_id for g in run.groups if g.scene_id == sid})
-        pairs = [(im, o) for im in ims for o in objs if scene.gt_of(o).get(im) is not None
-                 and any(g.obj_id == o and im in g.im_ids for g in run.groups if g.scene_id == sid)]
+        pairs = sorted((im, o) for s, o, im in covered if s == sid and scene.gt_of(o).get(im) is not None)
         kept, _ = split_by_visibility(scene, pairs)
         if not kept:
             continue
