@@ -28,6 +28,9 @@ Stopping: the pose moved less than ``RefineConfig.gn_tolerance`` diameters, or
 ``RefineConfig.iterations`` iterations (the cap). The wrong-view checks run at
 ``RefineConfig.gn_wrong_view_checks`` and the safeguard as in the Adam descent
 (:mod:`mirefine.refine.descent`), with which this shares its inputs and its :class:`Descent`.
+A descent that settles before a check is due runs that check at the settled pose, and goes on
+where it drops or re-admits a view: Gauss-Newton often settles in one or two steps, and a view
+whose predictions are wrong would otherwise never be checked (Adam, at 50 steps, always is).
 """
 from __future__ import annotations
 
@@ -164,12 +167,22 @@ def solve(scorer: Scorer, T_pr: np.ndarray, cameras: Cameras, cropped: CroppedVi
         with torch.no_grad():
             c = image.terms.evaluate(torch.as_tensor(P), image.cameras, lin, scale, weights=out.weights)
         return image.weight * float(c.total) / len(image.cameras)
+    pending = sorted(int(k) for k in cfg.gn_wrong_view_checks) if V > 1 else []
+
+    def run_check(it) -> bool:
+        """The wrong-view check at iteration ``it``; True where it changed the views' weights."""
+        nonlocal current
+        new = check_views(scorer, torch.as_tensor(T), cameras, cropped, reference, reports, it)
+        if np.array_equal(new, out.weights):
+            return False
+        out.weights = new
+        current = evaluate(T)
+        return True
+
     for it in range(int(cfg.iterations) + 1):
-        if it in cfg.gn_wrong_view_checks and V > 1:
-            new = check_views(scorer, torch.as_tensor(T), cameras, cropped, reference, reports, it)
-            if not np.array_equal(new, out.weights):
-                out.weights = new
-                current = evaluate(T)
+        if pending and it >= pending[0]:
+            pending.pop(0)
+            run_check(it)
         if it == int(cfg.iterations):
             break
         terms, render = current
@@ -236,11 +249,14 @@ def solve(scorer: Scorer, T_pr: np.ndarray, cameras: Cameras, cropped: CroppedVi
             if not accepted or move < image.config.gn_stage_tolerance:
                 stage += 1                              # settled at this edge scale: the next, finer one
             continue
-        if not accepted:
-            out.converged = True                        # no step lowers the loss: a minimum at this scale
-            break
-        if move < (cfg.gn_tolerance if image is None else image.config.gn_stage_tolerance):
-            out.converged = True                        # (each render of the image terms moves their rim)
+        if not accepted or move < (cfg.gn_tolerance if image is None else image.config.gn_stage_tolerance):
+            # no step lowers the loss, or the pose settled (each render of the image terms moves their
+            # rim): a minimum, unless a wrong-view check still due changes the views
+            if pending:
+                pending.clear()
+                if run_check(it + 1):
+                    continue
+            out.converged = True
             break
     out.pose = T
     out.render = current[1]

@@ -57,6 +57,22 @@ def test_a_wholly_wrong_view_is_dropped_and_flagged(default_model, refiner):
             assert add(est[:3, :3], est[:3, 3], gt[:3, :3], gt[:3, 3], default_model.vertices) < 0.1 * default_model.diameter
 
 
+def test_gauss_newton_checks_the_views_also_when_it_settles_before_the_check_is_due(default_model):
+    """Started at the truth (the wrong view from its own PnP), Gauss-Newton settles in a few steps,
+    before its last wrong-view check (iteration 5) is due: that check runs at the settled pose all
+    the same, so the wholly wrong view is dropped and flagged at both checks, as Adam's 50 steps
+    always check it."""
+    sc = make_scenario(default_model, CameraRig(views=4), Corruption(wrong_views=1), seed=103)
+    wrong = sc.wrong[0]
+    cfg = RefineConfig(solver="gauss_newton", joint_init=False)
+    inits = [None if i == wrong else sc.gt_poses[i] for i in range(4)]
+    res = MultiViewRefiner(default_model, cfg).refine(views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras, inits))
+    assert res.ok and res.iterations < max(cfg.gn_wrong_view_checks)
+    assert len(res.views[wrong].flagged_at) == 2
+    assert res.views[wrong].status == "dropped_wrong" and res.views[wrong].flagged_at
+    assert [v.status for i, v in enumerate(res.views) if i != wrong] == ["used"] * 3
+
+
 def test_refinement_beats_pnp_on_corrupted_predictions(default_model, refiner):
     """Realistic corruption, 4 views, 6 seeded groups: refined ADD success >= PnP's, and high."""
     pnp_ok = ref_ok = total = 0
