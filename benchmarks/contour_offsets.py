@@ -22,6 +22,11 @@ bias) shows as offsets proportional to the rim point's radial distance: per obje
 ``offset = a + b q`` (``q``: the rim point's offset from the silhouette's centroid along its
 normal, photo px) gives ``b`` (the implied depth bias is ``-b`` times the depth) and the spread
 left after it (local mismatch).
+
+``--synthetic`` measures ``benchmarks.image_synth``'s rendered scenes instead (``--cache``, 10
+scenes of 4 views per object), with ``benchmarks.peers_synth``'s ``--mismatch`` and ``--warp``
+applied as that benchmark applies them: the calibration of the synthetic mismatch against the
+real frames' numbers (these scenes have no other annotated objects, so no ``occluded`` part).
 """
 from __future__ import annotations
 
@@ -60,59 +65,82 @@ def edge_offsets(gray: np.ndarray, pixels: np.ndarray, normals: np.ndarray, ref:
     return np.where(peak >= 0.2 * ref, out, np.nan)
 
 
+def rim_offsets(view, T, renderer, render_model, size: int, icfg):
+    """At pose ``T`` of ``view``: ``(rim, edge, region, px, cams)``, the render's rim in the image
+    terms' crop, each rim point's edge and region offsets in photo px (+ outward; the module
+    docstring), photo px per crop px and the crop's cameras; None where the rim has < 10 points."""
+    import cv2
+    import torch
+
+    from mirefine.core.geometry import Cameras
+    from mirefine.refine.image_terms import ImageTerms
+
+    terms = ImageTerms.for_views([view], [T], renderer, render_model, size, icfg)
+    cams = Cameras(terms.photos.intrinsics, np.eye(4)[None])
+    lin = terms.linearize(torch.as_tensor(T), cams)
+    if len(lin.rim) < 10:
+        return None
+    px = terms.photos.crops[0].side / size                          # photo px per crop px
+    gray = cv2.cvtColor(terms.photos.rgb[0], cv2.COLOR_RGB2GRAY)
+    gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)
+    ref = float(np.percentile(np.hypot(gx, gy), 95)) / 4.0          # Sobel ~ 4x a one-pixel step
+    return lin.rim, edge_offsets(gray, lin.rim.pixels, lin.rim.normals, ref) * px, lin.target * px, px, cams
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--lmo", type=Path, default=default_lmo())
     ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
-    ap.add_argument("--out", type=Path, default=RESULTS / "contour_offsets.json")
+    ap.add_argument("--synthetic", action="store_true", help="measure image_synth's scenes (module docstring)")
+    ap.add_argument("--mismatch", type=float, default=0.0, help="with --synthetic: peers_synth's --mismatch")
+    ap.add_argument("--warp", type=float, default=0.0, help="with --synthetic: peers_synth's --warp (px)")
+    ap.add_argument("--cache", type=Path, default=None, help="with --synthetic: the scenes' cache")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="default benchmarks/results/contour_offsets.json (contour_offsets_synth.json with --synthetic)")
     args = ap.parse_args()
+    if args.out is None:
+        args.out = RESULTS / ("contour_offsets_synth.json" if args.synthetic else "contour_offsets.json")
 
     import cv2
     import torch
 
     torch.set_num_threads(1)
-    from mirefine.core.geometry import Cameras
     from mirefine.data.bop import BopModels, BopScene
     from mirefine.refine.config import RefineConfig
-    from mirefine.refine.image_terms import ImageTerms
     from mirefine.refine.types import View
     from mirefine.render import MitsubaRenderer
 
     cfg = RefineConfig()
     icfg = cfg.image
     models = BopModels(args.lmo / "models")
-    scene = BopScene(args.lmo / "test" / "000002")
     size = cfg.render_size
     render_models = {o: models.load(o).decimated(cfg.faces) for o in NAMES}
     renderers = {o: MitsubaRenderer(m, size, size) for o, m in render_models.items()}
-    gts = {o: scene.gt_of(o) for o in NAMES}
-    t0 = time.perf_counter()
-    per_object = {}
-    for obj_id in args.objects:
-        parts = {k: {"edge": [], "region": []} for k in ("base", "top", "side", "occluded")}
-        fit_q, fit_e, frames, scales = [], [], 0, []
+    if not args.synthetic:
+        scene = BopScene(args.lmo / "test" / "000002")
+        gts = {o: scene.gt_of(o) for o in NAMES}
+
+    def instances(obj_id):
+        """``(view, T, occluders)`` per instance measured; ``occluders(cams, own)`` is the crop's
+        mask of other objects in front of the target (None: none known)."""
+        if args.synthetic:
+            from benchmarks.image_synth import load_scenes
+            from benchmarks.peers_synth import photographs
+
+            model = models.load(obj_id)
+            for k, g in enumerate(load_scenes(models, obj_id, 10, 4, args.cache)):
+                rgb = photographs(g, model, args.mismatch, args.warp, 0, obj_id, k)
+                for v in range(len(rgb)):
+                    T = g.model_to_camera(v)
+                    yield View(None, None, g.intrinsics[v], np.eye(4), T, name=(k, v), rgb=rgb[v]), T, None, T[2, 3]
+            return
         for im_id, gt in sorted(gts[obj_id].items()):
             if gt.visib_fract is not None and gt.visib_fract < MIN_VISIBLE:
                 continue
             T = gt.model_to_camera
-            rgb = scene.load_rgb(im_id)
-            view = View(None, None, scene.cameras[im_id].intrinsics, np.eye(4), T, name=im_id, rgb=rgb)
-            terms = ImageTerms.for_views([view], [T], renderers[obj_id], render_models[obj_id], size, icfg)
-            cams = Cameras(terms.photos.intrinsics, np.eye(4)[None])
-            lin = terms.linearize(torch.as_tensor(T), cams)
-            rim = lin.rim
-            if len(rim) < 10:
-                continue
-            frames += 1
-            px = terms.photos.crops[0].side / size                          # photo px per crop px
-            gray = cv2.cvtColor(terms.photos.rgb[0], cv2.COLOR_RGB2GRAY)
-            gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3)
-            gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)
-            ref = float(np.percentile(np.hypot(gx, gy), 95)) / 4.0          # Sobel ~ 4x a one-pixel step
-            edge = edge_offsets(gray, rim.pixels, rim.normals, ref) * px
-            region = lin.target * px
-            with torch.no_grad():                                           # the others, in front of the target?
-                own = renderers[obj_id].render(torch.as_tensor(T), cams)
+
+            def occluders(cams, own, im_id=im_id):
                 depth = own.depth[0].numpy()
                 occluder = np.zeros((size, size), bool)
                 for other, g in gts.items():
@@ -120,8 +148,30 @@ def main() -> None:
                         continue
                     out = renderers[other].render(torch.as_tensor(g[im_id].model_to_camera), cams)
                     m, d = out.mask[0].numpy() > 0.5, out.depth[0].numpy()
-                    front = m & ((depth <= 0) | (d < depth + 0.05 * models.info[obj_id].diameter) | ~(own.mask[0].numpy() > 0.5))
+                    front = m & ((depth <= 0) | (d < depth + 0.05 * models.info[obj_id].diameter) |
+                                 ~(own.mask[0].numpy() > 0.5))
                     occluder |= front
+                return occluder
+
+            view = View(None, None, scene.cameras[im_id].intrinsics, np.eye(4), T, name=im_id,
+                        rgb=scene.load_rgb(im_id))
+            yield view, T, occluders, T[2, 3]
+
+    t0 = time.perf_counter()
+    per_object = {}
+    for obj_id in args.objects:
+        parts = {k: {"edge": [], "region": []} for k in ("base", "top", "side", "occluded")}
+        fit_q, fit_e, frames, scales, depths = [], [], 0, [], []
+        for view, T, occluders, z in instances(obj_id):
+            measured = rim_offsets(view, T, renderers[obj_id], render_models[obj_id], size, icfg)
+            if measured is None:
+                continue
+            rim, edge, region, px, cams = measured
+            frames += 1
+            depths.append(float(z))
+            with torch.no_grad():
+                own = renderers[obj_id].render(torch.as_tensor(T), cams)
+                occluder = np.zeros((size, size), bool) if occluders is None else occluders(cams, own)
             near = cv2.dilate(occluder.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
             r, c = rim.pixels[:, 1].astype(int), rim.pixels[:, 0].astype(int)
             occluded = near[r, c]
@@ -157,7 +207,7 @@ def main() -> None:
                 resid = e - A @ coef
                 scale = 1.4826 * np.median(np.abs(resid)) + 1e-9
                 w = np.sqrt(np.minimum(1.0, 1.5 * scale / np.maximum(np.abs(resid), 1e-12)))
-            z = float(np.median([g.model_to_camera[2, 3] for g in gts[obj_id].values()]))
+            z = float(np.median(depths))
             res["scale_fit"] = {"a_px": float(coef[0]), "b": float(coef[1]),
                                 "depth_bias_mm": float(-coef[1] * z),
                                 "depth_bias_pct_d": float(-100 * coef[1] * z / models.info[obj_id].diameter),
@@ -173,6 +223,7 @@ def main() -> None:
               f"{fit.get('depth_bias_pct_d', float('nan')):+.1f}% d), MAD {fit.get('raw_mad_px', float('nan')):.2f} -> "
               f"{fit.get('residual_mad_px', float('nan')):.2f} px", flush=True)
     write_json(args.out, {"benchmark": "contour_offsets", "objects": args.objects, "per_object": per_object,
+                          "synthetic": args.synthetic, "mismatch": args.mismatch, "warp": args.warp,
                           "line_crop_px": LINE, "min_visible": MIN_VISIBLE, "wall_s": time.perf_counter() - t0,
                           "environment": environment()})
     print(f"wrote {args.out}")

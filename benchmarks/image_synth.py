@@ -3,7 +3,8 @@ lighting unlike the image terms' model): ADD(-S) success vs the starts' error ma
 validation set on which the image loss's settings are chosen.
 
     python -m benchmarks.image_synth [--objects 1 5 6 8 9 10 11 12] [--scenes 5] [--views 4]
-        [--scales 0.5 1 2 3] [--set region_weight=0 ...] [--cache DIR] [--out benchmarks/results/image_synth.json]
+        [--scales 0.5 1 2 3] [--set region_weight=0 ...] [--mismatch F] [--warp PX] [--cache DIR]
+        [--out benchmarks/results/image_synth.json]
 
 Scenes: :func:`mirefine.synth.multiview_scenes.multiview_scenes` (seed 0; kept in ``--cache`` as
 ``obj_XXXXXX.npz``, drawn again when missing). Starts: each view's ground truth with
@@ -12,7 +13,8 @@ scene])``, the bias shared by the scene's views). ``--set FIELD=VALUE`` changes 
 :class:`RefineConfig` or of its ``image`` settings (:class:`ImageTermsConfig`), e.g.
 ``--set render_size=192 --set edge_weight=0.5``. Columns: the starts' own success, their consensus
 and the refined success per scale, the refined median ADD(-S) in % of the diameter at scale 1,
-seconds per group.
+seconds per group. ``--mismatch`` and ``--warp`` put ``benchmarks.peers_synth``'s model/photo
+mismatch into the photographs (off by default: the benchmark's reference numbers have none).
 """
 from __future__ import annotations
 
@@ -84,6 +86,8 @@ def main() -> None:
     ap.add_argument("--scales", type=float, nargs="+", default=[0.5, 1.0, 2.0, 3.0])
     ap.add_argument("--seed", type=int, default=0, help="seeds the starts' errors")
     ap.add_argument("--set", action="append", metavar="FIELD=VALUE", help="a refiner setting (repeatable)")
+    ap.add_argument("--mismatch", type=float, default=0.0, metavar="F", help="peers_synth's --mismatch (0: none)")
+    ap.add_argument("--warp", type=float, default=0.0, metavar="PX", help="peers_synth's --warp (0: none)")
     ap.add_argument("--cache", type=Path, default=None, help="keep and reuse the rendered scenes here")
     ap.add_argument("--out", type=Path, default=RESULTS / "image_synth.json")
     args = ap.parse_args()
@@ -98,6 +102,7 @@ def main() -> None:
     from mirefine.refine.config import ImageTermsConfig
     from mirefine.refine.image_refine import start_candidates
     from mirefine.refine.types import View
+    from benchmarks.peers_synth import photographs
     from mirefine.synth.estimator_errors import EstimatorErrors
 
     top, image = parse_settings(args.set)
@@ -120,7 +125,8 @@ def main() -> None:
                 truth = {v: g.model_to_camera(v) for v in range(len(g.rgb))}
                 rng = np.random.default_rng([args.seed, obj_id, k])
                 starts = EstimatorErrors(scale=scale).estimates(truth, model.center, model.diameter, rng)
-                views = [View(None, None, g.intrinsics[v], g.world_to_camera[v], starts[v], name=v, rgb=g.rgb[v])
+                rgb = photographs(g, model, args.mismatch, args.warp, args.seed, obj_id, k)
+                views = [View(None, None, g.intrinsics[v], g.world_to_camera[v], starts[v], name=v, rgb=rgb[v])
                          for v in truth]
                 res = refiner.refine(views)
                 world = {v: np.linalg.inv(g.world_to_camera[v]) @ starts[v] for v in truth}
@@ -149,7 +155,8 @@ def main() -> None:
         print(f"{name:<8}{s['start']:>10.1f}{s['consensus']:>11.1f}{s['refined']:>10.1f}{s['median_add_pct']:>14.2f}"
               f"{s['s_per_group']:>9.2f}")
     write_json(args.out, {"benchmark": "image_synth", "objects": args.objects, "scenes": args.scenes,
-                          "views": args.views, "settings": args.set or [], "summary": summary, "rows": rows,
+                          "views": args.views, "settings": args.set or [], "mismatch": args.mismatch,
+                          "warp": args.warp, "summary": summary, "rows": rows,
                           "wall_s": time.perf_counter() - t0, "environment": environment()})
     print(f"wrote {args.out}")
 

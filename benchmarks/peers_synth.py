@@ -25,6 +25,14 @@ projected centre by ``1 + g + v``, ``g ~ U(-F, F)`` shared by the scene's views 
 U(-F/3, F/3)`` per view (drawn from ``default_rng([seed, obj_id, scene, 99])``), so the
 silhouettes are a few percent larger or smaller than any pose of the model makes them, while the
 starts stay centred on the truth (a method that learned the photographs' look).
+
+``--warp PX`` adds the local part of that mismatch, which a scale cannot make: each photograph is
+resampled through a smooth random displacement field (each component's standard deviation ``PX``
+photo px, correlation length a third of the object's projected diameter; drawn per view from
+``default_rng([seed, obj_id, scene, 98])``), so each stretch of the contour lies a few pixels off
+the render in its own direction, as the real frames' do around their medians.
+``python -m benchmarks.contour_offsets --synthetic --warp PX`` measures the result the way it
+measures the real frames (the calibration of ``PX``).
 """
 from __future__ import annotations
 
@@ -60,6 +68,36 @@ def mismatched(group, model, fraction: float, rng) -> np.ndarray:
     return out
 
 
+def warped(rgb: np.ndarray, object_px: float, amplitude: float, rng) -> np.ndarray:
+    """``rgb`` (H, W, 3) resampled through a smooth random displacement field whose components have
+    standard deviation ``amplitude`` px and a correlation length of ``object_px / 3`` px
+    (``--warp``; the module docstring)."""
+    import cv2
+
+    h, w = rgb.shape[:2]
+    step = max(4.0, object_px / 3.0)
+    gh, gw = int(np.ceil(h / step)) + 2, int(np.ceil(w / step)) + 2
+    coarse = rng.normal(size=(gh, gw, 2)).astype(np.float32)
+    field = cv2.resize(coarse, (int(round(gw * step)), int(round(gh * step))), interpolation=cv2.INTER_CUBIC)[:h, :w]
+    field *= amplitude / max(float(field.reshape(-1, 2).std(0).mean()), 1e-9)
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    return cv2.remap(rgb, xs + field[..., 0], ys + field[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+def photographs(group, model, mismatch: float, warp: float, seed: int, obj_id: int, scene: int) -> np.ndarray:
+    """The group's photographs with ``--mismatch`` and ``--warp`` applied (as they are when both are 0)."""
+    rgb = group.rgb if not mismatch else mismatched(group, model, mismatch,
+                                                    np.random.default_rng([seed, obj_id, scene, 99]))
+    if not warp:
+        return rgb
+    rng = np.random.default_rng([seed, obj_id, scene, 98])
+    out = np.empty_like(rgb)
+    for v in range(len(rgb)):
+        z = float(group.model_to_camera(v)[2, 3])
+        out[v] = warped(rgb[v], group.intrinsics[v].fx * model.diameter / z, warp, rng)
+    return out
+
+
 def main() -> None:
     from benchmarks.common import default_lmo
 
@@ -73,6 +111,10 @@ def main() -> None:
     add_variant_argument(ap)
     ap.add_argument("--mismatch", type=float, default=0.0, metavar="F",
                     help="scale the photographs about the object by up to F (module docstring; 0: none)")
+    ap.add_argument("--warp", type=float, default=0.0, metavar="PX",
+                    help="displace the photographs' contours locally by about PX px (module docstring; 0: none)")
+    ap.add_argument("--right-scale", type=float, default=None, metavar="S",
+                    help="the right starts' error scale (PeerErrors.right_scale; default the preset's)")
     ap.add_argument("--cache", type=Path, default=None, help="keep and reuse the rendered scenes here")
     ap.add_argument("--out", type=Path, default=RESULTS / "peers_synth.json")
     args = ap.parse_args()
@@ -110,7 +152,8 @@ def main() -> None:
             return e_ssd, e_spd
 
         for p, preset in enumerate(args.presets):
-            peers = PeerErrors(**PRESETS[preset])
+            peers = PeerErrors(**PRESETS[preset], **({} if args.right_scale is None else
+                                                     {"right_scale": args.right_scale}))
             errors = {"own": {}, **{label: {} for label in configs}}
             recall = {run: {} for run in errors}
             times = {label: [] for label in configs}
@@ -123,8 +166,7 @@ def main() -> None:
                         errors[run].update({(k, v): np.inf for v in truth})
                         recall[run].update({(k, v): (np.inf, np.inf) for v in truth})
                     continue
-                rgb = g.rgb if not args.mismatch else mismatched(g, model, args.mismatch,
-                                                                 np.random.default_rng([args.seed, obj_id, k, 99]))
+                rgb = photographs(g, model, args.mismatch, args.warp, args.seed, obj_id, k)
                 views = [View(None, None, g.intrinsics[v], g.world_to_camera[v], starts.get(v), name=v, rgb=rgb[v])
                          for v in truth]
                 errors["own"].update({(k, v): error(starts[v], truth[v]) if v in starts else np.inf for v in truth})
@@ -171,7 +213,7 @@ def main() -> None:
                       f"{s[lab].get('consensus_median_right_pct', float('nan')):.2f}; {s[lab]['s_per_group']:.2f} s/group")
     write_json(args.out, {"benchmark": "peers_synth", "objects": args.objects, "scenes": args.scenes,
                           "views": args.views, "presets": {p: PRESETS[p] for p in args.presets},
-                          "mismatch": args.mismatch,
+                          "mismatch": args.mismatch, "warp": args.warp, "right_scale": args.right_scale,
                           "variants": {k: v for k, v in variants}, "summary": summary, "rows": rows,
                           "wall_s": time.perf_counter() - t0, "environment": environment()})
     print(f"wrote {args.out}")

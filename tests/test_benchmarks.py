@@ -157,3 +157,24 @@ def test_the_report_benchmark_times_and_sizes_the_page_of_a_batch(tmp_path):
         assert r["groups"] == 2 and r["thumbnails"] == 8 and r["files"] == 10 and 0 < r["size_mb"] < 5
         assert 0 < r["report_s"] <= r["wall_s"]
     assert "thumbs" in res.stdout and len(list((tmp_path / "work").rglob("rgb/*.png"))) == 8
+
+
+def test_the_synthetic_warp_moves_a_contour_locally_by_the_asked_amount():
+    """``benchmarks.peers_synth``'s ``--warp``: a straight edge ends up wavy, each row's edge a few
+    pixels off in its own direction with the asked standard deviation, and nowhere torn."""
+    import numpy as np
+
+    from benchmarks.peers_synth import warped
+
+    rgb = np.zeros((240, 320, 3), np.uint8)
+    rgb[:, 160:] = 255
+    edges = []
+    for seed in range(4):
+        out = warped(rgb, object_px=120.0, amplitude=3.0, rng=np.random.default_rng(seed))
+        row_edge = (out[:, :, 0] >= 128).argmax(1).astype(float)          # first bright column per row
+        edges.append(row_edge - 160.0)
+    d = np.concatenate(edges)
+    assert 2.0 < d.std() < 4.0, d.std()
+    assert np.abs(np.diff(edges[0])).max() <= 2.0                       # smooth along the edge (40 px correlation)
+    same = warped(rgb, object_px=120.0, amplitude=0.0, rng=np.random.default_rng(0))
+    assert np.array_equal(same, rgb)
