@@ -96,6 +96,10 @@ def add_refine_options(p, masks_help: str = MASKS_HELP) -> None:
     image.add(p, "prior_weight", "--image-prior-weight", type=float, metavar="W",
               help="--loss image: how strongly the descent keeps the model's projection at the starts that agree with "
                    "its start (0: the photographs alone)")
+    image.add(p, "prior_precision", "--image-prior-precision",
+              help="--loss image: weigh that tie by how precisely the agreeing starts agree (inverse variance of their "
+                   "projections: precise starts hold the pose, roughly agreeing ones leave it to the photographs; "
+                   "docs/refinement.md)")
     image.add(p, "judge", "--image-judge", choices=JUDGES,
               help="--loss image: what decides between the contest's winner and the descent's pose: 'none' (the "
                    "descent's), 'cost' (the lower image cost) or 'views' (lower in most views)")

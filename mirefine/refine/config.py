@@ -80,6 +80,10 @@ class ImageTermsConfig:
         prior_scale: see ``prior_weight``, crop pixels.
         prior_support: the prior holds only where at least this many starts agree with the
             contest's winner (a lone start is no corroborated evidence).
+        prior_precision: the prior is as strong as the agreeing starts are precise: its weight is
+            ``prior_weight * min(1, (prior_scale / sigma)^2)``, ``sigma`` the crop pixels by which
+            the starts' projections scatter about their mean (the inverse-variance weight;
+            :mod:`mirefine.refine.start_prior`). False: ``prior_weight`` wherever they agree.
         judge: with ``loss="image"``, what decides between the contest's winner and the
             descent's pose: ``none`` (the descent's pose), ``cost`` (the lower image cost, each
             pose rendered on crops of its own at ``contest_scale``) or ``views`` (the descent's
@@ -144,6 +148,7 @@ class ImageTermsConfig:
     prior_weight: float = 0.3
     prior_scale: float = 4.0
     prior_support: int = 2
+    prior_precision: bool = False
     judge: str = "none"
     contest_all: str = "never"
     contest_loose: float = 0.25

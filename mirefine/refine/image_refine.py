@@ -117,7 +117,7 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
     if icfg.prior_weight > 0:
         prior = StartPrior.agreeing(T_start, {seen.index(k): w2c[ref] @ P for k, P in world_starts.items()},
                                     model, symmetries, cams, icfg.prior_weight, icfg.prior_scale,
-                                    support=icfg.prior_support)
+                                    support=icfg.prior_support, precision=icfg.prior_precision)
     if cfg.solver == "gauss_newton":
         weights, history = solve_image(terms, T_start, cams, model, cfg, reports_on, prior, check_views=_check_views)
     else:
@@ -160,7 +160,8 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
     result.loss_final = float(final.total)
     d, _ = pose_distances(np.stack([T_final, T_start, candidates[0][1]]), distance_points(model.vertices), symmetries)
     result.contest = {"candidates": [lab for lab, _ in candidates], "costs": costs, "winner": label,
-                      "moved": float(d[1, 0] / model.diameter), "from_consensus": float(d[2, 0] / model.diameter)}
+                      "moved": float(d[1, 0] / model.diameter), "from_consensus": float(d[2, 0] / model.diameter),
+                      "prior": None if prior is None else prior.record()}
     result.timings = {"init": t_init - t_start, "reference": t_ref - t_init, "refine": t_opt - t_ref,
                       "total": time.perf_counter() - t_start}
     return result

@@ -210,6 +210,16 @@ def test_refine_with_the_image_loss_from_another_estimators_poses(tiny_scene, tm
     assert doc["groups"][0]["loss"] == "image" and doc["groups"][0]["contest"]["winner"]
     assert 0 <= doc["groups"][0]["contest"]["moved"] < 0.2 and doc["groups"][0]["consensus"]["support"] == 4
     assert "contest won by consensus" in capsys.readouterr().err
+    prior = doc["groups"][0]["contest"]["prior"]                # four agreeing starts: the prior holds
+    assert prior["views"] == [0, 1, 2, 3] and prior["weight"] == doc["config"]["image"]["prior_weight"]
+    assert prior["spread_px"] > 0 and doc["config"]["image"]["prior_precision"] is False
+    assert main([*base, "--loss", "image", "--init", str(init), "--image-prior-precision", "--iters", "5",
+                 "-o", str(tmp_path / "precise.csv")]) == 0
+    doc = json.loads((tmp_path / "precise.json").read_text())
+    prior = doc["groups"][0]["contest"]["prior"]
+    assert doc["config"]["image"]["prior_precision"] is True
+    w, s = doc["config"]["image"]["prior_weight"], doc["config"]["image"]["prior_scale"]
+    assert prior["weight"] == pytest.approx(w * min(1.0, (s / prior["spread_px"]) ** 2))
 
     capsys.readouterr()
     assert main([*base, "--loss", "image", "-o", str(tmp_path / "x.csv")]) == 2

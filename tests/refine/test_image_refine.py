@@ -175,6 +175,56 @@ def test_start_prior_gradient_matches_finite_differences_and_vanishes_at_the_sta
     assert StartPrior.agreeing(T0, {2: far}, m, None, crop_cams, 1.0, 3.0) is None
 
 
+def test_projected_spread_is_one_starts_standard_deviation_in_pixels():
+    """Two poses of a flat set of points ``t`` apart sideways at depth ``z``: each projects
+    ``f t / z`` px from the other, so one pose's standard deviation is ``f t / (z sqrt 2)``; equal
+    poses have none, and fewer than two poses are refused."""
+    from mirefine.refine.start_prior import projected_spread
+
+    X = np.random.default_rng(0).uniform(-30, 30, (50, 3))
+    X[:, 2] = 0.0
+    A = np.eye(4)
+    A[2, 3] = 500.0
+    B = A.copy()
+    B[0, 3] += 6.0
+    W, K = np.eye(4)[None], np.array([[400.0, 400.0, 64.0, 64.0]])
+    assert projected_spread(X, [A, B], W, K) == pytest.approx(400.0 * 6.0 / 500.0 / np.sqrt(2), rel=1e-12)
+    assert projected_spread(X, [A, A, A], W, K) == pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(ValueError, match="at least 2 poses, got 1"):
+        projected_spread(X, [A], W, K)
+
+
+def test_the_prior_of_precise_starts_keeps_its_weight_and_of_scattered_ones_loses_it(default_model):
+    """``precision``: starts that agree within 0.1 d but scatter by ``sigma`` > ``scale`` px give
+    the prior ``(scale / sigma)^2`` of its weight; starts within ``scale`` keep it, as does a lone
+    start (nothing to measure) and the prior without ``precision``. The record names the views,
+    the spread and the weight."""
+    from mirefine.core.geometry import Cameras
+    from mirefine.refine.start_prior import StartPrior, projected_spread
+
+    m = default_model
+    K = Intrinsics(300.0, 310.0, 64.0, 64.0, 128, 128)
+    cams = ring_cameras(K, 3, distance=420.0, seed=2)
+    rel = np.stack([w @ invert_rigid(cams.world_to_camera[0]) for w in cams.world_to_camera])
+    crop_cams = Cameras(cams.intrinsics, rel)
+    T0 = cams.world_to_camera[0] @ centred_pose(m)
+    near, off = T0.copy(), T0.copy()
+    near[:3, 3] += [0.005 * m.diameter, 0, 0]
+    off[:3, 3] += [0.08 * m.diameter, 0, 0]                           # agrees (< 0.1 d), imprecise
+    tight = StartPrior.agreeing(T0, {0: T0, 1: near}, m, None, crop_cams, 1.0, 2.0, precision=True)
+    assert tight.spread < 2.0 and tight.weight == 1.0
+    loose = StartPrior.agreeing(T0, {0: T0, 1: off}, m, None, crop_cams, 1.0, 2.0, precision=True)
+    assert loose.spread > 2.0 and loose.weight == pytest.approx((2.0 / loose.spread) ** 2, rel=1e-12)
+    from mirefine.init.consensus import distance_points
+
+    W, Kc = np.asarray(crop_cams.world_to_camera)[[0, 1]], crop_cams.intrinsics_array()[[0, 1]]
+    assert loose.spread == pytest.approx(projected_spread(distance_points(m.vertices, 100), [T0, off], W, Kc))
+    assert StartPrior.agreeing(T0, {0: T0, 1: off}, m, None, crop_cams, 1.0, 2.0).weight == 1.0
+    lone = StartPrior.agreeing(T0, {0: off}, m, None, crop_cams, 1.0, 2.0, precision=True)
+    assert lone.weight == 1.0 and lone.spread is None
+    assert loose.record() == {"views": [0, 1], "spread_px": loose.spread, "weight": loose.weight}
+
+
 def test_the_consensus_candidate_is_right_for_symmetric_starts_in_other_frames_with_view_0_wrong(default_model):
     """Right starts of a symmetric object (declared: 180 degrees about z) in different symmetric
     frames and a wrong view 0 (three diameters off in depth, as some real estimates are): the
