@@ -3,7 +3,7 @@ NOCS error, and ADD(-S) success of PnP only and DR1 / DR2 / DR4 (the paper's Occ
 
     python -m benchmarks.real_lmo --checkpoint checkpoints/lmo.pt [--objects ...] [--seeds 0 1 2] [--pred-cache DIR]
         [--loss nocs|nocs+image|auto] [--image-weight W] [--no-keep-better] [--no-image-overrule]
-        [--solver adam|gauss_newton]
+        [--solver adam|gauss_newton] [--set FIELD=VALUE ...]
 
 Predictions come from the network alone (``mirefine predict``: no ground truth read); the ground
 truth scores them and, as in the paper, gives the relative camera transforms of the groups
@@ -72,6 +72,8 @@ def main() -> None:
                          "photographs fit the refined pose better)")
     ap.add_argument("--solver", default=None, choices=("adam", "gauss_newton"),
                     help="the descent's solver (RefineConfig.solver; default: RefineConfig's)")
+    ap.add_argument("--set", action="append", metavar="FIELD=VALUE",
+                    help="a RefineConfig or ImageTermsConfig field, as benchmarks.image_synth's --set (repeatable)")
     ap.add_argument("--out", type=Path, default=RESULTS / "real_lmo.json")
     args = ap.parse_args()
 
@@ -90,9 +92,12 @@ def main() -> None:
     weight = {} if args.image_weight is None else {"image_weight": args.image_weight}
     if args.solver is not None:
         weight["solver"] = args.solver
-    refine_config = RefineConfig(joint_init=not args.no_joint_init, loss=args.loss, **weight,
-                                 keep_better=not args.no_keep_better,
-                                 image=ImageTermsConfig(overrule=not args.no_image_overrule))
+    from benchmarks.image_synth import parse_settings
+
+    top, image = parse_settings(args.set)
+    refine_config = RefineConfig(**{"joint_init": not args.no_joint_init, "loss": args.loss, **weight,
+                                    "keep_better": not args.no_keep_better, **top},
+                                 image=ImageTermsConfig(**{"overrule": not args.no_image_overrule, **image}))
     table = evaluate_real_frames(models, scene, args.checkpoint, args.objects, args.seeds, predict_config=predict_config,
                                  refine_config=refine_config, pred_cache=args.pred_cache,
                                  group_detect=not args.no_group_detect, runs=args.runs, group_config=group_config)
@@ -104,6 +109,7 @@ def main() -> None:
            "keep_better": refine_config.keep_better, "image_config": asdict(refine_config.image),
            "joint_pnp_config": asdict(refine_config.joint_pnp),
            "group_detect": not args.no_group_detect, "group_detect_config": asdict(group_config),
+           "settings": args.set or [], "iterations": refine_config.iterations,
            "runs": args.runs or list(RUNS), "seconds": time.perf_counter() - t0, "environment": environment()}
     print(f"wrote {write_json(args.out, doc)}")
 
