@@ -50,7 +50,9 @@ def main() -> None:
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")
     net = load_network(args.checkpoint)
-    cfg = args.predict_flags.build(args)
+    from mirefine.cli.nets import predict_config
+
+    cfg = predict_config(args)
     t0 = time.perf_counter()
     table = {o: {} for o in args.objects}
     for folder in args.synth_val:

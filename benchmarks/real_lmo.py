@@ -84,7 +84,9 @@ def main() -> None:
     from mirefine.pipelines.real_frames import evaluate_real_frames
     from mirefine.refine.config import ImageTermsConfig, RefineConfig
 
-    predict_config = args.predict_flags.build(args)
+    from mirefine.cli.nets import predict_config as resolved_predict_config
+
+    predict_config = resolved_predict_config(args)
     group_config = group_flags.build(args)
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")

@@ -37,4 +37,7 @@ group cat_duck_holepuncher 6 9 12
 group eggbox_glue 10 11
 # each network keeps lmo.pt's 8 object embeddings: --serves names the objects it answers for
 $BIN route runs/groups/{ape_can_driller,cat_duck_holepuncher,eggbox_glue}/model.pt --serves 1,5,8 6,9,12 10,11 \
-  -o runs/groups/lmo_groups.pt --overwrite
+  -o runs/groups/routed.pt --overwrite
+# the detection scales chosen on synthetic scenes at LM-O's pixel sizes (docs/networks.md), recorded in it
+$BIN checkpoint-settings runs/groups/routed.pt --object-detect-scales 5=0.7 8=0.7 -o runs/groups/lmo_groups.pt \
+  --overwrite

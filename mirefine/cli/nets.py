@@ -79,6 +79,35 @@ def cmd_route(args) -> int:
     return 0
 
 
+def cmd_checkpoint_settings(args) -> int:
+    from mirefine.core.io import check_output_path
+    from mirefine.nets.checkpoint import read_predict_settings, record_predict_settings
+
+    settings = {}
+    if args.detect_scales is not None:
+        settings["detect_scales"] = tuple(args.detect_scales)
+    if args.object_detect_scales is not None:
+        settings["object_detect_scales"] = object_detect_scales(args.object_detect_scales)
+    if args.output is None:
+        if settings or args.clear:
+            raise MirefineError("the settings to record need -o/--output: the copy of the checkpoint to write "
+                                "(the checkpoint itself is never changed)")
+        recorded = read_predict_settings(args.checkpoint)
+        print(f"{args.checkpoint}: " + ("; ".join(f"{k} {_shown_setting(k, v)}" for k, v in recorded.items())
+                                        if recorded else "no prediction settings recorded"))
+        return 0
+    if args.clear and settings:
+        raise MirefineError("--clear removes the record: give it without --detect-scales/--object-detect-scales")
+    if not settings and not args.clear:
+        raise MirefineError("nothing to record: give --detect-scales and/or --object-detect-scales (or --clear)")
+    check_output_path(args.output, args.overwrite, inputs=[args.checkpoint], what="--output")
+    record_predict_settings(args.checkpoint, args.output, settings)
+    recorded = read_predict_settings(args.output)               # what a run will read: read back
+    print(f"wrote {args.output}: " + ("; ".join(f"{k} {_shown_setting(k, v)}" for k, v in recorded.items())
+                                     if recorded else "no prediction settings recorded"))
+    return 0
+
+
 def cmd_train(args) -> int:
     from mirefine.nets.train import train
 
@@ -141,6 +170,37 @@ def add_predict_options(p) -> None:
                    "its centre moved by (DX, DY) crop sides, averaged in")
 
 
+def predict_config(args, checkpoint=None, log=None):
+    """The run's :class:`PredictConfig`: the flags, and for the detection scales the command line
+    did not set, those the checkpoint (``checkpoint``, else ``args.checkpoint``, else the bundled
+    one) records (:func:`mirefine.nets.checkpoint.read_predict_settings`); ``log`` (default: standard
+    error) is told which it took."""
+    import sys
+
+    from mirefine.nets.checkpoint import BUNDLED_CHECKPOINT, read_predict_settings
+    from mirefine.nets.inference import with_recorded
+
+    flags = args.predict_flags
+    cfg = flags.build(args)
+    ckpt = checkpoint if checkpoint is not None else (getattr(args, "checkpoint", None) or BUNDLED_CHECKPOINT)
+    recorded = read_predict_settings(ckpt)
+    given = flags.given(args)
+    taken = {k: v for k, v in recorded.items() if k not in given}
+    if taken:
+        with flags.naming_flags():
+            cfg = with_recorded(cfg, recorded, given)
+        say = log or (lambda m: print(m, file=sys.stderr))
+        say("detection scales recorded in the checkpoint: " + "; ".join(
+            f"{flags.flags[k][0]} {_shown_setting(k, v)}" for k, v in taken.items()) + " (a flag given overrides)")
+    return cfg
+
+
+def _shown_setting(name: str, value) -> str:
+    if name == "object_detect_scales":
+        return " ".join(f"{o}=" + ",".join(f"{x:g}" for x in sc) for o, sc in value)
+    return " ".join(f"{x:g}" for x in value)
+
+
 def cmd_predict(args) -> int:
     from mirefine.core.io import check_output_dir
     from mirefine.data.bop import BopModels, BopScene
@@ -153,7 +213,7 @@ def cmd_predict(args) -> int:
         check_output_dir(args.output, inputs=[*scene.input_paths(), models.path], what="-o/--output")
     out = args.output or scene.path / "pred"
     try:
-        records = predict_scene(scene, args.obj_id, args.checkpoint, out, cfg=args.predict_flags.build(args),
+        records = predict_scene(scene, args.obj_id, args.checkpoint, out, cfg=predict_config(args),
                                 overwrite=args.overwrite, progress=not args.quiet, model=models.load(args.obj_id),
                                 im_ids=args.im_ids)
     except KeyboardInterrupt:
@@ -282,6 +342,22 @@ def add_route(sub) -> None:
     p.add_argument("-o", "--output", required=True, type=Path, help="the routed checkpoint (.pt) to write")
     add_overwrite(p, "the output checkpoint")
     p.set_defaults(func=cmd_route)
+
+
+def add_checkpoint_settings(sub) -> None:
+    p = sub.add_parser("checkpoint-settings", help="show the prediction settings a checkpoint records, or write a "
+                       "copy of it that records the detection scales its objects are found at")
+    p.add_argument("checkpoint", type=Path, help="a model.pt of `mirefine train` or a routed checkpoint")
+    p.add_argument("--detect-scales", type=float, nargs="+", default=None, metavar="SCALE",
+                   help="the detection scales to record (as `mirefine predict --detect-scales`)")
+    p.add_argument("--object-detect-scales", nargs="+", default=None, metavar="OBJ=SCALE[,SCALE]",
+                   help="objects' own detection scales to record (as `mirefine predict --object-detect-scales`, "
+                        "e.g. 5=0.7 8=0.7)")
+    p.add_argument("--clear", action="store_true", help="write the copy without any recorded settings")
+    p.add_argument("-o", "--output", type=Path, default=None,
+                   help="the copy to write (default: only show what the checkpoint records)")
+    add_overwrite(p, "the output checkpoint")
+    p.set_defaults(func=cmd_checkpoint_settings)
 
 
 def add_autolabel(sub) -> None:

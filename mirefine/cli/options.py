@@ -198,7 +198,7 @@ class ConfigFlags:
             raise ValueError(f"{self.cls.__name__}.{field} is boolean: give its --no-... switch (invert=True)")
         else:
             parser.add_argument(flag, dest=dest, default=default, help=f"{text} (default: {_shown(default)})".strip(),
-                                **kwargs)
+                                action=_GivenStore, **kwargs)
         self.flags[field] = (flag, dest, invert)
         if convert is not None:
             self.converts[field] = convert
@@ -226,6 +226,11 @@ class ConfigFlags:
             out[field] = value
         return out
 
+    def given(self, args) -> set:
+        """The fields whose flags the command line gave (a value flag given at its default too)."""
+        seen = getattr(args, _GIVEN, set())
+        return {field for field, (_, dest, _inv) in self.flags.items() if dest in seen}
+
     def build(self, args, **fixed):
         """``cls`` from the parsed ``args`` (and the ``fixed`` fields); a settings error names the flag."""
         with self.naming_flags():
@@ -233,6 +238,19 @@ class ConfigFlags:
 
     def naming_flags(self):
         return _NamingFlags(self)
+
+
+_GIVEN = "_mirefine_given_flags"
+
+
+class _GivenStore(argparse._StoreAction):
+    """``store``, and the destination noted as given (:meth:`ConfigFlags.given`)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        super().__call__(parser, namespace, values, option_string)
+        seen = set(getattr(namespace, _GIVEN, set()))
+        seen.add(self.dest)
+        setattr(namespace, _GIVEN, seen)
 
 
 class _NamingFlags:

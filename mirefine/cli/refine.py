@@ -244,7 +244,9 @@ def cmd_refine(args) -> int:
 
         diameter = models.info_of(args.obj_id).diameter
         net = load_network(args.checkpoint or BUNDLED_CHECKPOINT, obj_id=args.obj_id)
-        predict = args.predict_flags.build(args) if hasattr(args, "predict_flags") else None
+        from mirefine.cli.nets import predict_config
+
+        predict = predict_config(args) if hasattr(args, "predict_flags") else None
         detector = GroupDetector(net, args.obj_id, diameter, scene.load_rgb, predict_config=predict)
     shards = GroupShards(out.with_suffix(".parts"), inputs=[*scene.input_paths(), pred_dir, args.models])
     done = shards.open(_settings(args, pred_dir), overwrite=args.overwrite)

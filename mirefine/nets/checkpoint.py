@@ -3,6 +3,12 @@ written by :func:`save_model` and read by :func:`load_network`, which also build
 several; a routed checkpoint (:func:`save_routed`) holds one network per group of objects
 (:mod:`mirefine.nets.routing`). The bundled network for the 8 LM-O objects is
 :data:`BUNDLED_CHECKPOINT` (a routed checkpoint). Loading a network does not import the trainer.
+
+A checkpoint may also record the prediction settings it is meant to be run with
+(:data:`RECORDABLE_SETTINGS`: the detection scales, which depend on the sizes the network was
+trained at against the sizes a dataset shows): :func:`record_predict_settings` writes them,
+:func:`read_predict_settings` reads them, and :func:`mirefine.nets.inference.with_recorded`
+applies them to the settings a command line left at their defaults.
 """
 from __future__ import annotations
 
@@ -17,6 +23,12 @@ from mirefine.nets.dpod import NetConfig, build_network
 
 #: The key of a routed checkpoint's list of member states (a plain ``model.pt`` has ``model``).
 MEMBERS_KEY = "routed_members"
+
+#: The key of a checkpoint's recorded prediction settings (both kinds of checkpoint).
+PREDICT_SETTINGS_KEY = "predict_settings"
+
+#: The :class:`mirefine.nets.inference.PredictConfig` fields a checkpoint may record.
+RECORDABLE_SETTINGS = ("detect_scales", "object_detect_scales")
 
 #: The bundled networks for the 8 LM-O objects, one per group of objects in a routed checkpoint
 #: (``scripts/train_groups.sh`` reproduces it from ``lmo.pt``, which ``scripts/train_lmo.sh`` makes).
@@ -162,3 +174,69 @@ def _network_from_state(state: dict, name: str):
 def checkpoint_label(checkpoint):
     """``checkpoint`` (a path, or a list of paths for an ensemble) as results record it: a string, or a list of them."""
     return [str(c) for c in checkpoint] if isinstance(checkpoint, (list, tuple)) else str(checkpoint)
+
+
+def read_predict_settings(path) -> dict:
+    """The prediction settings recorded in the checkpoint ``path`` (``{}`` where it records none;
+    a list of checkpoints, an ensemble: the settings all of them record alike, else ``{}``), as
+    :class:`mirefine.nets.inference.PredictConfig` holds them (tuples)."""
+    import torch
+
+    if isinstance(path, (list, tuple)):
+        found = [read_predict_settings(p) for p in path]
+        return found[0] if found and all(f == found[0] for f in found) else {}
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"checkpoint not found: {path}")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except (RuntimeError, EOFError, ValueError, AttributeError, pickle.UnpicklingError, zipfile.BadZipFile) as exc:
+        raise InputError(f"{path}: not a mirefine network checkpoint ({type(exc).__name__}: {exc})") from None
+    recorded = state.get(PREDICT_SETTINGS_KEY) if isinstance(state, dict) else None
+    if recorded is None:
+        return {}
+    return _checked_settings(recorded, f"{path}: {PREDICT_SETTINGS_KEY!r}")
+
+
+def _checked_settings(settings, where: str) -> dict:
+    """``settings`` as PredictConfig tuples, every name recordable and every value valid."""
+    from mirefine.nets.inference import PredictConfig
+
+    if not isinstance(settings, dict):
+        raise InputError(f"{where} must be a mapping of settings, got {type(settings).__name__}")
+    unknown = sorted(set(settings) - set(RECORDABLE_SETTINGS))
+    if unknown:
+        raise InputError(f"{where}: {unknown} cannot be recorded in a checkpoint (only {list(RECORDABLE_SETTINGS)})")
+    out = {}
+    for name, value in settings.items():
+        if name == "object_detect_scales":
+            out[name] = tuple((int(o), tuple(float(x) for x in sc)) for o, sc in value)
+        else:
+            out[name] = tuple(float(x) for x in value)
+    try:
+        PredictConfig(**out)                                   # the same checks as any run's settings
+    except InputError as exc:
+        raise InputError(f"{where}: {exc}") from None
+    return out
+
+
+def record_predict_settings(path, out, settings: dict) -> Path:
+    """A copy of the checkpoint ``path`` at ``out`` (never ``path`` itself) that records
+    ``settings`` (names of :data:`RECORDABLE_SETTINGS`; an empty mapping removes the record);
+    the networks' weights are written as they are."""
+    import torch
+
+    path, out = Path(path), Path(out)
+    if out.resolve() == path.resolve():
+        raise InputError(f"-o {out}: the copy may not replace the checkpoint it is made from")
+    checked = _checked_settings(dict(settings), "the settings to record")
+    read_checkpoint_states(path)                               # a checkpoint at all, with a clear error
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    state = dict(state)
+    state.pop(PREDICT_SETTINGS_KEY, None)
+    if checked:
+        state[PREDICT_SETTINGS_KEY] = {k: (list(map(list, [(o, list(sc)) for o, sc in v]))
+                                           if k == "object_detect_scales" else list(v)) for k, v in checked.items()}
+    with atomic_path(out) as tmp:
+        torch.save(state, tmp)
+    return out

@@ -129,6 +129,16 @@ def _valid_scales(scales) -> bool:
         isinstance(x, (int, float)) and not isinstance(x, bool) and 0.0 < x <= 4.0 for x in scales)
 
 
+def with_recorded(cfg: PredictConfig, recorded: dict, given=()) -> PredictConfig:
+    """``cfg`` with the settings a checkpoint records (:func:`mirefine.nets.checkpoint.read_predict_settings`)
+    in place of those not named in ``given`` (the fields a user set, e.g. on the command line):
+    a checkpoint knows at which scales its objects are found, a user's own choice comes first."""
+    from dataclasses import replace
+
+    use = {k: v for k, v in recorded.items() if k not in set(given)}
+    return replace(cfg, **use) if use else cfg
+
+
 #: Settings added after prediction folders were first recorded, with the value that behaves as
 #: before: at that value they are left out of a folder's record, so earlier folders still resume.
 LATER_SETTINGS = {"detect_scales": (1.0,), "object_detect_scales": ()}

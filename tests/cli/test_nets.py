@@ -144,3 +144,46 @@ def test_train_cli_bad_input(tmp_path, capsys):
     assert "no shard_*.npz files" in capsys.readouterr().err
     with pytest.raises(InputError, match="checkpoint not found"):
         load_network(tmp_path / "none.pt")
+
+
+def test_a_checkpoint_records_its_detection_scales_and_predict_uses_them_unless_a_flag_says_otherwise(
+        tiny_scene, tmp_path, capsys):
+    """``mirefine checkpoint-settings`` writes a copy recording the detection scales (the input
+    untouched, the weights the same); ``predict`` with it at its defaults runs at those scales and
+    says so, a flag given on the command line wins, and what a run took is what its folder records."""
+    import torch
+
+    from mirefine.nets.checkpoint import read_checkpoint_states, read_predict_settings
+
+    models_dir, scene_dir, ckpt, _ = tiny_scene
+    before = ckpt.read_bytes()
+    assert main(["checkpoint-settings", str(ckpt)]) == 0
+    assert "no prediction settings recorded" in capsys.readouterr().out
+    scaled = tmp_path / "scaled.pt"
+    assert main(["checkpoint-settings", str(ckpt), "--object-detect-scales", "1=0.7", "-o", str(scaled)]) == 0
+    assert "object_detect_scales 1=0.7" in capsys.readouterr().out and ckpt.read_bytes() == before
+    assert read_predict_settings(scaled) == {"object_detect_scales": ((1, (0.7,)),)}
+    (a,), _ = read_checkpoint_states(ckpt)
+    (b,), _ = read_checkpoint_states(scaled)
+    assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+    base = ["predict", "--models", str(models_dir), "--scene", str(scene_dir), "--obj-id", "1", "--quiet",
+            "--checkpoint", str(scaled)]
+    assert main(base + ["-o", str(tmp_path / "rec")]) == 0
+    assert "detection scales recorded in the checkpoint: --object-detect-scales 1=0.7" in capsys.readouterr().err
+    record = json.loads((tmp_path / "rec" / "predict_000001.json").read_text())
+    assert record["settings"]["predict_config"]["object_detect_scales"] == [[1, [0.7]]]
+    assert main(base + ["--object-detect-scales", "1=1", "-o", str(tmp_path / "own")]) == 0
+    assert "recorded in the checkpoint" not in capsys.readouterr().err
+    record = json.loads((tmp_path / "own" / "predict_000001.json").read_text())
+    assert record["settings"]["predict_config"]["object_detect_scales"] == [[1, [1.0]]]
+    # the errors: no copy over its own input, nothing to record, bad scales named
+    assert main(["checkpoint-settings", str(ckpt), "--detect-scales", "0.7", "-o", str(ckpt)]) == 2
+    assert str(ckpt) in capsys.readouterr().err and ckpt.read_bytes() == before
+    assert main(["checkpoint-settings", str(ckpt), "-o", str(tmp_path / "none.pt")]) == 2
+    assert "nothing to record" in capsys.readouterr().err and not (tmp_path / "none.pt").exists()
+    assert main(["checkpoint-settings", str(ckpt), "--detect-scales", "9", "-o", str(tmp_path / "bad.pt")]) == 2
+    assert "detect_scales must be a non-empty list of numbers in (0, 4], got (9.0,)" in capsys.readouterr().err
+    assert main(["checkpoint-settings", str(ckpt), "--detect-scales", "0.7"]) == 2
+    assert "need -o/--output" in capsys.readouterr().err
+    assert main(["checkpoint-settings", str(scaled), "--clear", "-o", str(tmp_path / "clear.pt")]) == 0
+    assert read_predict_settings(tmp_path / "clear.pt") == {}
