@@ -50,7 +50,7 @@ def main() -> None:
     models = BopModels(args.lmo / "models")
     scene = BopScene(args.lmo / "test" / "000002")
     net = load_network(args.checkpoint)
-    from mirefine.cli.nets import predict_config
+    from mirefine.cli.predict_settings import predict_config
 
     cfg = predict_config(args)
     t0 = time.perf_counter()

@@ -84,7 +84,7 @@ def main() -> None:
     from mirefine.pipelines.real_frames import evaluate_real_frames
     from mirefine.refine.config import ImageTermsConfig, RefineConfig
 
-    from mirefine.cli.nets import predict_config as resolved_predict_config
+    from mirefine.cli.predict_settings import predict_config as resolved_predict_config
 
     predict_config = resolved_predict_config(args)
     group_config = group_flags.build(args)

@@ -10,14 +10,14 @@ import argparse
 import os
 import sys
 
-from mirefine.cli import batch, evaluate, nets, refine, report, scenes
+from mirefine.cli import batch, evaluate, nets, predict_settings, refine, report, scenes
 from mirefine.cli.options import positive_int
 from mirefine.core.errors import Interrupted, MirefineError, OutputExists
 
 #: The commands, in the order ``--help`` lists them.
 COMMANDS = (scenes.add_render, refine.add_demo, refine.add_refine, evaluate.add_eval, scenes.add_render_gt,
             scenes.add_cameras_from_gt, nets.add_synth, nets.add_backgrounds, nets.add_train, nets.add_route,
-            nets.add_checkpoint_settings, nets.add_autolabel, nets.add_predict, refine.add_pipeline, batch.add_batch, evaluate.add_overlay,
+            predict_settings.add_checkpoint_settings, nets.add_autolabel, nets.add_predict, refine.add_pipeline, batch.add_batch, evaluate.add_overlay,
             report.add_report, scenes.add_models_info)
 
 

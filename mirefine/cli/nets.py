@@ -17,6 +17,7 @@ from mirefine.cli.options import (
     non_negative,
     positive_int,
 )
+from mirefine.cli.predict_settings import object_detect_scales, predict_config
 from mirefine.core.errors import Interrupted, MirefineError
 
 
@@ -79,35 +80,6 @@ def cmd_route(args) -> int:
     return 0
 
 
-def cmd_checkpoint_settings(args) -> int:
-    from mirefine.core.io import check_output_path
-    from mirefine.nets.checkpoint import read_predict_settings, record_predict_settings
-
-    settings = {}
-    if args.detect_scales is not None:
-        settings["detect_scales"] = tuple(args.detect_scales)
-    if args.object_detect_scales is not None:
-        settings["object_detect_scales"] = object_detect_scales(args.object_detect_scales)
-    if args.output is None:
-        if settings or args.clear:
-            raise MirefineError("the settings to record need -o/--output: the copy of the checkpoint to write "
-                                "(the checkpoint itself is never changed)")
-        recorded = read_predict_settings(args.checkpoint)
-        print(f"{args.checkpoint}: " + ("; ".join(f"{k} {_shown_setting(k, v)}" for k, v in recorded.items())
-                                        if recorded else "no prediction settings recorded"))
-        return 0
-    if args.clear and settings:
-        raise MirefineError("--clear removes the record: give it without --detect-scales/--object-detect-scales")
-    if not settings and not args.clear:
-        raise MirefineError("nothing to record: give --detect-scales and/or --object-detect-scales (or --clear)")
-    check_output_path(args.output, args.overwrite, inputs=[args.checkpoint], what="--output")
-    record_predict_settings(args.checkpoint, args.output, settings)
-    recorded = read_predict_settings(args.output)               # what a run will read: read back
-    print(f"wrote {args.output}: " + ("; ".join(f"{k} {_shown_setting(k, v)}" for k, v in recorded.items())
-                                     if recorded else "no prediction settings recorded"))
-    return 0
-
-
 def cmd_train(args) -> int:
     from mirefine.nets.train import train
 
@@ -134,21 +106,6 @@ def crop_variants(values) -> tuple:
         raise InputError(f"--crop-variants takes SCALE,DX,DY triples of numbers, got {values}") from None
 
 
-def object_detect_scales(values) -> tuple:
-    """``--object-detect-scales`` as ``PredictConfig.object_detect_scales``: ``OBJ=SCALE[,SCALE]``
-    words as ``(obj_id, scales)`` pairs."""
-    from mirefine.core.errors import InputError
-
-    out = []
-    for v in values:
-        obj, _, scales = v.partition("=")
-        try:
-            out.append((int(obj), tuple(float(x) for x in scales.split(","))))
-        except ValueError:
-            raise InputError(f"--object-detect-scales takes OBJ=SCALE[,SCALE...] words (e.g. 8=0.7), got {v!r}") from None
-    return tuple(out)
-
-
 def add_predict_options(p) -> None:
     """The prediction settings a run may change (``PredictConfig``); the command builds them with
     ``args.predict_flags.build(args)``."""
@@ -168,37 +125,6 @@ def add_predict_options(p) -> None:
     flags.add(p, "crop_variants", "--crop-variants", nargs="*", metavar="SCALE,DX,DY", convert=crop_variants,
               help="test-time crop variants: each SCALE,DX,DY one more crop, its side SCALE times the crop's and "
                    "its centre moved by (DX, DY) crop sides, averaged in")
-
-
-def predict_config(args, checkpoint=None, log=None):
-    """The run's :class:`PredictConfig`: the flags, and for the detection scales the command line
-    did not set, those the checkpoint (``checkpoint``, else ``args.checkpoint``, else the bundled
-    one) records (:func:`mirefine.nets.checkpoint.read_predict_settings`); ``log`` (default: standard
-    error) is told which it took."""
-    import sys
-
-    from mirefine.nets.checkpoint import BUNDLED_CHECKPOINT, read_predict_settings
-    from mirefine.nets.inference import with_recorded
-
-    flags = args.predict_flags
-    cfg = flags.build(args)
-    ckpt = checkpoint if checkpoint is not None else (getattr(args, "checkpoint", None) or BUNDLED_CHECKPOINT)
-    recorded = read_predict_settings(ckpt)
-    given = flags.given(args)
-    taken = {k: v for k, v in recorded.items() if k not in given}
-    if taken:
-        with flags.naming_flags():
-            cfg = with_recorded(cfg, recorded, given)
-        say = log or (lambda m: print(m, file=sys.stderr))
-        say("detection scales recorded in the checkpoint: " + "; ".join(
-            f"{flags.flags[k][0]} {_shown_setting(k, v)}" for k, v in taken.items()) + " (a flag given overrides)")
-    return cfg
-
-
-def _shown_setting(name: str, value) -> str:
-    if name == "object_detect_scales":
-        return " ".join(f"{o}=" + ",".join(f"{x:g}" for x in sc) for o, sc in value)
-    return " ".join(f"{x:g}" for x in value)
 
 
 def cmd_predict(args) -> int:
@@ -342,22 +268,6 @@ def add_route(sub) -> None:
     p.add_argument("-o", "--output", required=True, type=Path, help="the routed checkpoint (.pt) to write")
     add_overwrite(p, "the output checkpoint")
     p.set_defaults(func=cmd_route)
-
-
-def add_checkpoint_settings(sub) -> None:
-    p = sub.add_parser("checkpoint-settings", help="show the prediction settings a checkpoint records, or write a "
-                       "copy of it that records the detection scales its objects are found at")
-    p.add_argument("checkpoint", type=Path, help="a model.pt of `mirefine train` or a routed checkpoint")
-    p.add_argument("--detect-scales", type=float, nargs="+", default=None, metavar="SCALE",
-                   help="the detection scales to record (as `mirefine predict --detect-scales`)")
-    p.add_argument("--object-detect-scales", nargs="+", default=None, metavar="OBJ=SCALE[,SCALE]",
-                   help="objects' own detection scales to record (as `mirefine predict --object-detect-scales`, "
-                        "e.g. 5=0.7 8=0.7)")
-    p.add_argument("--clear", action="store_true", help="write the copy without any recorded settings")
-    p.add_argument("-o", "--output", type=Path, default=None,
-                   help="the copy to write (default: only show what the checkpoint records)")
-    add_overwrite(p, "the output checkpoint")
-    p.set_defaults(func=cmd_checkpoint_settings)
 
 
 def add_autolabel(sub) -> None:

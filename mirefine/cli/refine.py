@@ -244,7 +244,7 @@ def cmd_refine(args) -> int:
 
         diameter = models.info_of(args.obj_id).diameter
         net = load_network(args.checkpoint or BUNDLED_CHECKPOINT, obj_id=args.obj_id)
-        from mirefine.cli.nets import predict_config
+        from mirefine.cli.predict_settings import predict_config
 
         predict = predict_config(args) if hasattr(args, "predict_flags") else None
         detector = GroupDetector(net, args.obj_id, diameter, scene.load_rgb, predict_config=predict)
