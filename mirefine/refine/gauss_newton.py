@@ -253,9 +253,10 @@ def solve(scorer: Scorer, T_pr: np.ndarray, cameras: Cameras, cropped: CroppedVi
             # no step lowers the loss, or the pose settled (each render of the image terms moves their
             # rim): a minimum, unless a wrong-view check still due changes the views
             if pending:
-                pending.clear()
+                pending.pop(0)
                 if run_check(it + 1):
                     continue
+                pending.clear()                         # the same pose would give the same answer
             out.converged = True
             break
     out.pose = T
