@@ -115,6 +115,7 @@ def main() -> None:
         f = adi if info.is_symmetric else add
         scenes = load_scenes(models, obj_id, args.scenes, args.views, args.cache)
         refiner = MultiViewRefiner(model, config, symmetries=symmetries)
+        photos = [photographs(g, model, args.mismatch, args.warp, args.seed, obj_id, k) for k, g in enumerate(scenes)]
 
         def error(P, T):
             return f(P[:3, :3], P[:3, 3], T[:3, :3], T[:3, 3], model.vertices) / model.diameter
@@ -125,7 +126,7 @@ def main() -> None:
                 truth = {v: g.model_to_camera(v) for v in range(len(g.rgb))}
                 rng = np.random.default_rng([args.seed, obj_id, k])
                 starts = EstimatorErrors(scale=scale).estimates(truth, model.center, model.diameter, rng)
-                rgb = photographs(g, model, args.mismatch, args.warp, args.seed, obj_id, k)
+                rgb = photos[k]
                 views = [View(None, None, g.intrinsics[v], g.world_to_camera[v], starts[v], name=v, rgb=rgb[v])
                          for v in truth]
                 res = refiner.refine(views)

@@ -129,15 +129,25 @@ def load_network(path, obj_id: int | None = None):
 def read_checkpoint_states(path) -> tuple[list[dict], bool]:
     """``(states, routed)``: the network states (``{"model", "net_config"}``) a checkpoint file
     holds, one for a ``model.pt``, one per member for a routed checkpoint (:mod:`mirefine.nets.routing`)."""
+    path = Path(path)
+    return _states_of(_loaded(path), path)
+
+
+def _loaded(path: Path, mmap: bool = False):
+    """The object the checkpoint file ``path`` holds (``mmap``: its tensors mapped, not read),
+    with one clear error where it is missing or no torch file."""
     import torch
 
-    path = Path(path)
     if not path.is_file():
         raise InputError(f"checkpoint not found: {path}")
     try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
+        return torch.load(path, map_location="cpu", weights_only=False, mmap=mmap)
     except (RuntimeError, EOFError, ValueError, AttributeError, pickle.UnpicklingError, zipfile.BadZipFile) as exc:
         raise InputError(f"{path}: not a mirefine network checkpoint ({type(exc).__name__}: {exc})") from None
+
+
+def _states_of(state, path: Path) -> tuple[list[dict], bool]:
+    """:func:`read_checkpoint_states` of the loaded ``state`` of ``path``."""
     if isinstance(state, dict) and MEMBERS_KEY in state:
         members = state[MEMBERS_KEY]
         if not isinstance(members, list) or not all(isinstance(m, dict) for m in members):
@@ -180,18 +190,11 @@ def read_predict_settings(path) -> dict:
     """The prediction settings recorded in the checkpoint ``path`` (``{}`` where it records none;
     a list of checkpoints, an ensemble: the settings all of them record alike, else ``{}``), as
     :class:`mirefine.nets.inference.PredictConfig` holds them (tuples)."""
-    import torch
-
     if isinstance(path, (list, tuple)):
         found = [read_predict_settings(p) for p in path]
         return found[0] if found and all(f == found[0] for f in found) else {}
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"checkpoint not found: {path}")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-    except (RuntimeError, EOFError, ValueError, AttributeError, pickle.UnpicklingError, zipfile.BadZipFile) as exc:
-        raise InputError(f"{path}: not a mirefine network checkpoint ({type(exc).__name__}: {exc})") from None
+    state = _loaded(path, mmap=True)                      # the settings only: the weights stay on disk
     recorded = state.get(PREDICT_SETTINGS_KEY) if isinstance(state, dict) else None
     if recorded is None:
         return {}
@@ -230,8 +233,8 @@ def record_predict_settings(path, out, settings: dict) -> Path:
     if out.resolve() == path.resolve():
         raise InputError(f"-o {out}: the copy may not replace the checkpoint it is made from")
     checked = _checked_settings(dict(settings), "the settings to record")
-    read_checkpoint_states(path)                               # a checkpoint at all, with a clear error
-    state = torch.load(path, map_location="cpu", weights_only=False)
+    state = _loaded(path)
+    _states_of(state, path)                                    # a checkpoint at all, with a clear error
     state = dict(state)
     state.pop(PREDICT_SETTINGS_KEY, None)
     if checked:
