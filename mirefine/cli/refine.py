@@ -100,6 +100,9 @@ def add_refine_options(p, masks_help: str = MASKS_HELP) -> None:
               help="--loss image: weigh that tie by how precisely the agreeing starts agree (inverse variance of their "
                    "projections: precise starts hold the pose, roughly agreeing ones leave it to the photographs; "
                    "docs/refinement.md)")
+    image.add(p, "photometric_weight", "--image-photometric", type=float, metavar="W",
+              help="--loss image / nocs+image: also fit the scan's colours inside the silhouette to the photographs' "
+                   "luminance (per view a gain and bias), with this weight (0: off; docs/refinement.md)")
     image.add(p, "judge", "--image-judge", choices=JUDGES,
               help="--loss image: what decides between the contest's winner and the descent's pose: 'none' (the "
                    "descent's), 'cost' (the lower image cost) or 'views' (lower in most views)")

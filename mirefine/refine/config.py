@@ -84,6 +84,16 @@ class ImageTermsConfig:
             ``prior_weight * min(1, (prior_scale / sigma)^2)``, ``sigma`` the crop pixels by which
             the starts' projections scatter about their mean (the inverse-variance weight;
             :mod:`mirefine.refine.start_prior`). False: ``prior_weight`` wherever they agree.
+        photometric_weight: the photometric term (:mod:`mirefine.refine.photometric`): the scan's
+            colours inside the silhouette against the photographs' luminance, per view an affine
+            map from one to the other fitted at each render; per view this weight times the mean
+            robust residual of its surface points. 0 (the default): off; a model without colours
+            has none.
+        photometric_points: surface points per view and render of the photometric term.
+        photometric_scale: the photometric residual's robust scale, as a multiple of the
+            photograph's robust luminance spread over the view's surface points.
+        photometric_contrast: a view gets the photometric term only where the scan's luminance
+            at its surface points has at least this standard deviation (texture to align).
         judge: with ``loss="image"``, what decides between the contest's winner and the
             descent's pose: ``none`` (the descent's pose), ``cost`` (the lower image cost, each
             pose rendered on crops of its own at ``contest_scale``) or ``views`` (the descent's
@@ -149,6 +159,10 @@ class ImageTermsConfig:
     prior_scale: float = 4.0
     prior_support: int = 2
     prior_precision: bool = False
+    photometric_weight: float = 0.0
+    photometric_points: int = 300
+    photometric_scale: float = 1.0
+    photometric_contrast: float = 0.03
     judge: str = "none"
     contest_all: str = "never"
     contest_loose: float = 0.25
@@ -168,11 +182,13 @@ class ImageTermsConfig:
 
     def __post_init__(self):
         for name in ("crop_margin", "line_length", "band", "edge_scale_start", "edge_scale_end", "contest_scale",
-                     "wrong_view_ratio", "near_px", "prior_scale", "gn_stage_tolerance", "gn_max_step"):
+                     "wrong_view_ratio", "near_px", "prior_scale", "gn_stage_tolerance", "gn_max_step",
+                     "photometric_scale"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ConfigError("ImageTermsConfig", name, f"must be > 0, got {v!r}")
-        for name in ("edge_weight", "region_weight", "wrong_view_cost", "prior_weight", "contest_loose"):
+        for name in ("edge_weight", "region_weight", "wrong_view_cost", "prior_weight", "contest_loose",
+                     "photometric_weight", "photometric_contrast"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ConfigError("ImageTermsConfig", name, f"must be >= 0, got {v!r}")
@@ -185,7 +201,7 @@ class ImageTermsConfig:
             raise ConfigError("ImageTermsConfig", "start_agreement", f"must be in [0, 1], got {self.start_agreement!r}")
         if self.edge_weight + self.region_weight <= 0:
             raise ConfigError("ImageTermsConfig", "edge_weight", "edge_weight + region_weight must be > 0")
-        for name in ("rim_points", "relinearize_every", "prior_support", "gn_scale_steps"):
+        for name in ("rim_points", "relinearize_every", "prior_support", "gn_scale_steps", "photometric_points"):
             v = getattr(self, name)
             if isinstance(v, bool) or int(v) != v or v < 1:
                 raise ConfigError("ImageTermsConfig", name, f"must be an integer >= 1, got {v!r}")

@@ -12,7 +12,10 @@ the region targets):
 * the region residual: the projection's offset along its normal from the correspondence line's
   target, times the square root of the target's weight (``c = 3``);
 * the starts' prior (:class:`mirefine.refine.start_prior.StartPrior`), where there is one: each
-  model point's reprojection offset from an agreeing start's (a 2-vector, ``rho`` of its length).
+  model point's reprojection offset from an agreeing start's (a 2-vector, ``rho`` of its length);
+* with the photometric term, each surface point's luminance residual
+  (:mod:`mirefine.refine.photometric`; ``c``: the point's scale), its slope the blurred
+  photograph's.
 
 Per iteration: render once and fix the rim (``ImageTerms.linearize``); the residuals' Jacobians
 with respect to the update ``delta`` (axis-angle rotation about the box centre, translation in
@@ -35,6 +38,7 @@ from mirefine.core.geometry import pose_change
 from mirefine.refine.contour import project_rim
 from mirefine.refine.descent import pose_update
 from mirefine.refine.image_terms import sample_bilinear
+from mirefine.refine.photo import bilinear_with_gradient  # noqa: F401  (here as before)
 
 #: The region residual's robust scale (the image terms' own, :meth:`ImageTerms.evaluate`).
 REGION_SCALE = 3.0
@@ -64,6 +68,16 @@ def residual_parts(terms, lin, T0, delta, cams, centre, diameter: float, prior=N
     return d, r, p
 
 
+def photometric_residuals(terms, lin, T0, delta, cams, centre, diameter: float):
+    """The photometric residuals ``(S,)`` at ``pose_update(delta, T0)`` (torch, differentiable in
+    ``delta``; empty without the term)."""
+    import torch
+
+    if lin.surface is None or not len(lin.surface):
+        return torch.zeros(0, dtype=torch.float64)
+    return terms.photometric_residuals(pose_update(delta, T0, centre, diameter), cams, lin.surface)
+
+
 def projection_jacobian(X, w2c, K, centre, diameter: float):
     """``(uv (N, 2), J (N, 2, 6))``: the pixel positions of the reference-frame points ``X``
     ``(N, 3)`` in the cameras ``w2c`` ``(N, 4, 4)`` (reference to camera) with ``K`` ``(N, 4)``
@@ -84,27 +98,6 @@ def projection_jacobian(X, w2c, K, centre, diameter: float):
     skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = a[:, 2], -a[:, 1], a[:, 0]
     move = np.concatenate([-skew, np.broadcast_to(diameter * np.eye(3), (len(X), 3, 3))], 2)   # (N, 3, 6)
     return uv, np.einsum("nij,njk,nkl->nil", dpi, R, move)
-
-
-def bilinear_with_gradient(maps: np.ndarray, view, channel, uv):
-    """``(values (M,), gradients (M, 2))``: :func:`mirefine.refine.image_terms.sample_bilinear`'s
-    samples of ``maps`` ``(V, C, H, W)`` and their derivatives in ``u`` and ``v``."""
-    V, C, H, W = maps.shape
-    u = np.clip(uv[:, 0], 0, W - 1)
-    v = np.clip(uv[:, 1], 0, H - 1)
-    u0 = np.clip(np.floor(u), 0, W - 2).astype(np.int64)
-    v0 = np.clip(np.floor(v), 0, H - 2).astype(np.int64)
-    fu, fv = u - u0, v - v0
-    flat = maps.reshape(V * C, H * W)
-    row = np.asarray(view, np.int64) * C + np.asarray(channel, np.int64)
-    a, b = flat[row, v0 * W + u0], flat[row, v0 * W + u0 + 1]
-    c, d = flat[row, (v0 + 1) * W + u0], flat[row, (v0 + 1) * W + u0 + 1]
-    value = a * (1 - fu) * (1 - fv) + b * fu * (1 - fv) + c * (1 - fu) * fv + d * fu * fv
-    inside_u = (uv[:, 0] >= 0) & (uv[:, 0] <= W - 1)                 # clamped: no slope beyond the border
-    inside_v = (uv[:, 1] >= 0) & (uv[:, 1] <= H - 1)
-    du = ((b - a) * (1 - fv) + (d - c) * fv) * inside_u
-    dv = ((c - a) * (1 - fu) + (d - b) * fu) * inside_v
-    return value, np.stack([du, dv], 1)
 
 
 def normal_equations(terms, lin, T0, cams, centre, diameter: float, scale: float, weights, prior=None):
@@ -129,6 +122,18 @@ def normal_equations(terms, lin, T0, cams, centre, diameter: float, scale: float
     wr = terms.region_weight * per_point * np.exp(-0.5 * (r / REGION_SCALE) ** 2) / REGION_SCALE ** 2
     H = (Jd * wd[:, None]).T @ Jd + (Jr * wr[:, None]).T @ Jr
     g = Jd.T @ (wd * d) + Jr.T @ (wr * r)
+    surface = lin.surface
+    if surface is not None and len(surface):
+        Xs = surface.points @ T0[:3, :3].T + T0[:3, 3]
+        suv, Js = projection_jacobian(Xs, W2C[surface.view], Ks[surface.view], centre, diameter)
+        seen, sgrad = bilinear_with_gradient(terms.luma, surface.view, np.zeros_like(surface.view), suv)
+        e = seen - surface.reference
+        Je = np.einsum("mk,mkj->mj", sgrad, Js)
+        c = surface.scale
+        we = (terms.photometric_weight * np.asarray(weights, np.float64)[surface.view]
+              / np.maximum(surface.counts, 1)[surface.view] * np.exp(-0.5 * (e / c) ** 2) / c ** 2)
+        H = H + (Je * we[:, None]).T @ Je
+        g = g + Je.T @ (we * e)
     if prior is not None:
         P = prior.points.numpy()
         Q = len(prior.targets)

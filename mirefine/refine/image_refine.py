@@ -96,7 +96,7 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
 
     # The contest, on crops framing the consensus.
     terms = ImageTerms.for_views(on, [rel_on[f] @ candidates[0][1] for f in range(len(on))], renderer, render_model,
-                                 cfg.render_size, icfg)
+                                 cfg.render_size, icfg, color_model=model)
     cams = Cameras(terms.photos.intrinsics, rel_on)
     costs = []
     with torch.no_grad():
@@ -108,7 +108,7 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
     label, T_start = candidates[best]
     if best != 0:                         # crop again around the winner
         terms = ImageTerms.for_views(on, [rel_on[f] @ T_start for f in range(len(on))], renderer, render_model,
-                                     cfg.render_size, icfg)
+                                     cfg.render_size, icfg, color_model=model)
         cams = Cameras(terms.photos.intrinsics, rel_on)
     t_ref = time.perf_counter()
 
@@ -125,7 +125,7 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
     result.solver = cfg.solver
     T_final = history["pose"]
     if icfg.judge != "none":
-        result.acceptance = _judge(on, rel_on, T_start, T_final, renderer, render_model, cfg.render_size, icfg)
+        result.acceptance = _judge(on, rel_on, T_start, T_final, renderer, render_model, cfg.render_size, icfg, model)
         if not result.acceptance["accepted"]:
             T_final = T_start.copy()
             result.kept_initial = True
@@ -161,7 +161,10 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
     d, _ = pose_distances(np.stack([T_final, T_start, candidates[0][1]]), distance_points(model.vertices), symmetries)
     result.contest = {"candidates": [lab for lab, _ in candidates], "costs": costs, "winner": label,
                       "moved": float(d[1, 0] / model.diameter), "from_consensus": float(d[2, 0] / model.diameter),
-                      "prior": None if prior is None else prior.record()}
+                      "prior": None if prior is None else prior.record(),
+                      "photometric": None if lin.surface is None else
+                      {"views": [seen[f] for f in range(len(on)) if lin.surface.counts[f] > 0],
+                       "points": [int(c) for c in lin.surface.counts], "cost": [float(c) for c in final.photometric]}}
     result.timings = {"init": t_init - t_start, "reference": t_ref - t_init, "refine": t_opt - t_ref,
                       "total": time.perf_counter() - t_start}
     return result
@@ -193,11 +196,12 @@ def _consensus_result(result: RefineResult, cons, world_pose, w2c, ref: int, rel
     return result
 
 
-def _judge(views, world_to_camera, T_start, T_refined, renderer, render_model, size: int, icfg) -> dict:
+def _judge(views, world_to_camera, T_start, T_refined, renderer, render_model, size: int, icfg,
+           color_model=None) -> dict:
     """Start or descent (``ImageTermsConfig.judge``): both poses' image costs, each on crops and a
     render of its own; the record says which won and why."""
     costs = candidate_costs(views, world_to_camera, [T_start, T_refined], renderer, render_model, size, icfg,
-                            per_view=True)
+                            per_view=True, color_model=color_model)
     start, refined = costs
     better = int(np.sum(refined < start))
     if icfg.judge == "cost":

@@ -19,6 +19,11 @@ the photographs (:mod:`mirefine.refine.photo`):
 Each view's cost is the mean over its rim points (so that a large and a small view count alike;
 a view where the object has no rim at all costs the most, ``edge_weight + region_weight``) and the
 views are summed with their weights.
+
+With ``photometric_weight > 0`` a third cost compares the scan's colours inside the silhouette
+with the photographs (:mod:`mirefine.refine.photometric`): per view ``photometric_weight`` times
+the mean ``rho`` of its surface points' luminance residuals, added to the total (not to
+``per_view``, which stays the contour's cost per rim point that the wrong-view checks read).
 """
 from __future__ import annotations
 
@@ -29,32 +34,37 @@ import numpy as np
 from mirefine.refine.contour import Rim, project_rim, rim_points
 from mirefine.refine.loss import rho
 from mirefine.refine.photo import PhotoCrops, color_posterior, crop_photos, normal_bins
+from mirefine.refine.photometric import SurfaceColours, linearize_surface, luminance_maps
 
 
 @dataclass(frozen=True, eq=False)
 class Linearization:
     """What a render fixes until the next one: the rim, each point's edge-map bin, its region
-    target (offset along the normal, px) and that target's weight (1 / variance)."""
+    target (offset along the normal, px) and that target's weight (1 / variance); with the
+    photometric term, its surface points (:class:`mirefine.refine.photometric.Surface`)."""
 
     rim: Rim
     bins: np.ndarray
     target: np.ndarray
     target_weight: np.ndarray
     posterior: np.ndarray
+    surface: object = None
 
 
 @dataclass
 class ImageCost:
     """One evaluation: ``total`` (torch scalar, differentiable), ``per_view`` ``(V,)`` the mean
     cost per rim point, the per-view median edge distance ``edge_px`` and region residual
-    ``region_px`` (detached, px), and ``near`` the fraction of each view's rim points within
-    ``near_px`` of an edge of their orientation."""
+    ``region_px`` (detached, px), ``near`` the fraction of each view's rim points within
+    ``near_px`` of an edge of their orientation, and ``photometric`` ``(V,)`` each view's weighted
+    photometric cost (zeros without the term)."""
 
     total: "torch.Tensor"  # noqa: F821
     per_view: np.ndarray
     edge_px: np.ndarray
     region_px: np.ndarray
     near: np.ndarray
+    photometric: np.ndarray = None
 
 
 def sample_bilinear(maps, view, channel, uv):
@@ -114,11 +124,15 @@ class ImageTerms:
 
     Settings (fractions are of the crop's side): ``rim_points`` per view, ``edge_weight`` and
     ``region_weight``, ``line_length`` (half-length of the correspondence lines), ``band`` (the
-    background band of the colour model)."""
+    background band of the colour model); the photometric term's ``photometric_weight`` (0: off),
+    ``photometric_points`` per view, ``photometric_scale`` (of the photograph's spread) and ``photometric_contrast``
+    (:mod:`mirefine.refine.photometric`), with the colours of ``color_model`` (the full model;
+    default ``render_model``). A model without colours has no photometric term."""
 
     def __init__(self, renderer, render_model, photos: PhotoCrops, rim_per_view: int = 200,
                  edge_weight: float = 1.0, region_weight: float = 1.0, line_length: float = 0.08,
-                 band: float = 0.15):
+                 band: float = 0.15, photometric_weight: float = 0.0, photometric_points: int = 300,
+                 photometric_scale: float = 1.0, photometric_contrast: float = 0.03, color_model=None):
         self.renderer, self.render_model, self.photos = renderer, render_model, photos
         self.rim_per_view, self.edge_weight, self.region_weight = int(rim_per_view), edge_weight, region_weight
         size = photos.rgb.shape[1]
@@ -127,22 +141,32 @@ class ImageTerms:
         import torch
 
         self._edges = torch.as_tensor(photos.edges)
+        self.colours = SurfaceColours(render_model if color_model is None else color_model)
+        self.photometric_weight = float(photometric_weight) if self.colours.available else 0.0
+        self.photometric_points, self.photometric_scale = int(photometric_points), float(photometric_scale)
+        self.photometric_contrast = float(photometric_contrast)
+        self.luma = luminance_maps(photos.rgb) if self.photometric_weight > 0 else None
+        self._luma = None if self.luma is None else torch.as_tensor(self.luma)
 
     @classmethod
-    def from_config(cls, renderer, render_model, photos: PhotoCrops, config) -> "ImageTerms":
+    def from_config(cls, renderer, render_model, photos: PhotoCrops, config, color_model=None) -> "ImageTerms":
         """The terms with the settings of ``config`` (:class:`mirefine.refine.config.ImageTermsConfig`)."""
         return cls(renderer, render_model, photos, rim_per_view=config.rim_points, edge_weight=config.edge_weight,
-                   region_weight=config.region_weight, line_length=config.line_length, band=config.band)
+                   region_weight=config.region_weight, line_length=config.line_length, band=config.band,
+                   photometric_weight=config.photometric_weight, photometric_points=config.photometric_points,
+                   photometric_scale=config.photometric_scale, photometric_contrast=config.photometric_contrast,
+                   color_model=color_model)
 
     @classmethod
-    def for_views(cls, views, poses, renderer, render_model, size: int, config) -> "ImageTerms":
+    def for_views(cls, views, poses, renderer, render_model, size: int, config, color_model=None) -> "ImageTerms":
         """The terms of ``views`` (with ``rgb`` and, where they have one, ``object_mask``) cropped
         around ``render_model`` at ``poses`` (per view model-to-camera), ``size`` px crops, with the
-        settings of ``config`` (:class:`mirefine.refine.config.ImageTermsConfig`)."""
+        settings of ``config`` (:class:`mirefine.refine.config.ImageTermsConfig`); ``color_model``:
+        the model whose colours the photometric term reads (default ``render_model``)."""
         masks = [getattr(v, "object_mask", None) for v in views]
         photos = crop_photos(views, poses, render_model, size, config.crop_margin,
                              masks=masks if any(m is not None for m in masks) else None)
-        return cls.from_config(renderer, render_model, photos, config)
+        return cls.from_config(renderer, render_model, photos, config, color_model)
 
     def linearize(self, model_to_world, cameras) -> Linearization:
         """Render at ``model_to_world`` (no gradient) and fix the rim and the region targets."""
@@ -152,7 +176,8 @@ class ImageTerms:
         with torch.no_grad():
             out = self.renderer.render(torch.as_tensor(model_to_world), cameras)
         masks = out.mask.numpy() > 0.5
-        rim = rim_points(masks, out.points(self.render_model), self.rim_per_view)
+        points = out.points(self.render_model).numpy()
+        rim = rim_points(masks, points, self.rim_per_view)
         posterior = np.empty(masks.shape, np.float32)
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * self.band + 1, 2 * self.band + 1))
         for k in range(len(masks)):
@@ -167,7 +192,11 @@ class ImageTerms:
                 continue
             posterior[k] = color_posterior(self.photos.rgb[k], inside, band)
         target, weight = line_targets(posterior, rim, self.half_length)
-        return Linearization(rim, normal_bins(rim.normals), target, weight, posterior)
+        surface = None
+        if self.photometric_weight > 0:
+            surface = linearize_surface(masks, points, self.colours, self.luma, self.photometric_points,
+                                        self.photometric_contrast, self.photometric_scale)
+        return Linearization(rim, normal_bins(rim.normals), target, weight, posterior, surface)
 
     def evaluate(self, model_to_world, cameras, lin: Linearization, edge_scale: float, weights=None,
                  near_px: float = 2.0) -> ImageCost:
@@ -180,7 +209,7 @@ class ImageTerms:
         rim = lin.rim
         if len(rim) == 0:
             zero = torch.as_tensor(model_to_world).sum() * 0
-            return ImageCost(zero, np.zeros(V), np.full(V, np.nan), np.full(V, np.nan), np.zeros(V))
+            return ImageCost(zero, np.zeros(V), np.full(V, np.nan), np.full(V, np.nan), np.zeros(V), np.zeros(V))
         uv, _ = project_rim(rim, model_to_world, cameras)
         d = sample_bilinear(self._edges.to(uv.dtype), rim.view, lin.bins, uv)
         edge = rho(d, float(edge_scale))
@@ -195,9 +224,34 @@ class ImageTerms:
         unseen = torch.as_tensor(rim.counts == 0, dtype=uv.dtype)           # no rim in the view: the worst cost
         per_view = per_view + unseen * (self.edge_weight + self.region_weight)
         total = (per_view * torch.as_tensor(w, dtype=uv.dtype)).sum()
+        photometric = np.zeros(V)
+        if lin.surface is not None and len(lin.surface):
+            per_photo = self.photometric_cost(model_to_world, cameras, lin.surface)
+            total = total + (per_photo * torch.as_tensor(w, dtype=uv.dtype)).sum()
+            photometric = per_photo.detach().numpy()
         dn, rn = d.detach().numpy(), r.detach().numpy()
         edge_px = np.array([np.median(dn[rim.view == k]) if (rim.view == k).any() else np.nan for k in range(V)])
         region_px = np.array([np.median(np.abs(rn[rim.view == k])) if (rim.view == k).any() else np.nan
                               for k in range(V)])
         near = np.array([np.mean(dn[rim.view == k] <= near_px) if (rim.view == k).any() else 0.0 for k in range(V)])
-        return ImageCost(total, per_view.detach().numpy(), edge_px, region_px, near)
+        return ImageCost(total, per_view.detach().numpy(), edge_px, region_px, near, photometric)
+
+    def photometric_residuals(self, model_to_world, cameras, surface):
+        """``(M,)`` torch: each surface point's photograph luminance at its projection minus the
+        luminance it predicts (:mod:`mirefine.refine.photometric`)."""
+        import torch
+
+        uv, _ = project_rim(surface, model_to_world, cameras)
+        seen = sample_bilinear(self._luma.to(uv.dtype), surface.view, np.zeros_like(surface.view), uv)
+        return seen - torch.as_tensor(surface.reference, dtype=uv.dtype)
+
+    def photometric_cost(self, model_to_world, cameras, surface):
+        """``(V,)`` torch: per view ``photometric_weight`` times the mean ``rho`` of its residuals
+        at their scales (0 in a view without the term)."""
+        import torch
+
+        e = self.photometric_residuals(model_to_world, cameras, surface)
+        V = len(surface.counts)
+        robust = rho(e, torch.as_tensor(surface.scale, dtype=e.dtype))
+        per = torch.zeros(V, dtype=e.dtype).index_add(0, torch.as_tensor(surface.view), robust)
+        return self.photometric_weight * per / torch.as_tensor(np.maximum(surface.counts, 1), dtype=e.dtype)

@@ -151,3 +151,24 @@ def crop_photos(views, poses, model, size: int, margin: float, masks=None) -> Ph
     return PhotoCrops(crops, tuple(intr), np.stack(rgb), np.stack(edges),
                       np.stack(crop_masks) if masks is not None else None,
                       np.stack([np.asarray(v.world_to_camera, np.float64) for v in views]))
+
+
+def bilinear_with_gradient(maps: np.ndarray, view, channel, uv):
+    """``(values (M,), gradients (M, 2))``: :func:`mirefine.refine.image_terms.sample_bilinear`'s (in numpy)
+    samples of ``maps`` ``(V, C, H, W)`` and their derivatives in ``u`` and ``v``."""
+    V, C, H, W = maps.shape
+    u = np.clip(uv[:, 0], 0, W - 1)
+    v = np.clip(uv[:, 1], 0, H - 1)
+    u0 = np.clip(np.floor(u), 0, W - 2).astype(np.int64)
+    v0 = np.clip(np.floor(v), 0, H - 2).astype(np.int64)
+    fu, fv = u - u0, v - v0
+    flat = maps.reshape(V * C, H * W)
+    row = np.asarray(view, np.int64) * C + np.asarray(channel, np.int64)
+    a, b = flat[row, v0 * W + u0], flat[row, v0 * W + u0 + 1]
+    c, d = flat[row, (v0 + 1) * W + u0], flat[row, (v0 + 1) * W + u0 + 1]
+    value = a * (1 - fu) * (1 - fv) + b * fu * (1 - fv) + c * (1 - fu) * fv + d * fu * fv
+    inside_u = (uv[:, 0] >= 0) & (uv[:, 0] <= W - 1)                 # clamped: no slope beyond the border
+    inside_v = (uv[:, 1] >= 0) & (uv[:, 1] <= H - 1)
+    du = ((b - a) * (1 - fv) + (d - c) * fv) * inside_u
+    dv = ((c - a) * (1 - fu) + (d - b) * fu) * inside_v
+    return value, np.stack([du, dv], 1)

@@ -140,7 +140,8 @@ class MultiViewRefiner:
         if loss == "nocs+image":
             views_on = [init.views[i] for i in active]
             pick = image_pick(views_on, np.stack([v.world_to_camera for v in views_on]), self.renderer,
-                              self.render_model, self.config.render_size, self.config.image, contest)
+                              self.render_model, self.config.render_size, self.config.image, contest,
+                              color_model=self.model)
         start = choose_start(scorer, init, active, reports, self.crop, pick=pick)
         if self.config.recrop_missed:
             start = recrop_missed(scorer, start, self.crop, reports)
@@ -194,7 +195,8 @@ class MultiViewRefiner:
         cfg = self.config
         views = [start.views[i] for i in start.active]
         terms = ImageTerms.for_views(views, [cameras.world_to_camera[f] @ start.pose for f in range(len(views))],
-                                     self.renderer, self.render_model, cfg.render_size, cfg.image)
+                                     self.renderer, self.render_model, cfg.render_size, cfg.image,
+                                     color_model=self.model)
         return ImageLoss(terms, Cameras(terms.photos.intrinsics, cameras.world_to_camera), cfg.image_weight, cfg.image)
 
     def _judge(self, start: Start, cameras, descent) -> dict:
@@ -210,7 +212,7 @@ class MultiViewRefiner:
         overrule = cfg.image.overrule and descent.set_aside is not None
         refined = descent.set_aside if overrule else descent.pose
         costs = candidate_costs(views, cameras.world_to_camera, [start.pose, refined], self.renderer,
-                                self.render_model, cfg.render_size, cfg.image)
+                                self.render_model, cfg.render_size, cfg.image, color_model=self.model)
         if overrule:
             accepted = bool(costs[1] < costs[0])
             if accepted:

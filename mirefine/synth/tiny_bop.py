@@ -15,6 +15,7 @@ def write_bop_dataset(root, model: ObjectModel, scenario: Scenario, obj_id: int 
     import json
     from pathlib import Path
 
+    import numpy as np
     import trimesh
 
     from mirefine.data.predictions import prediction_path, write_prediction
@@ -24,7 +25,9 @@ def write_bop_dataset(root, model: ObjectModel, scenario: Scenario, obj_id: int 
     scene_dir = root / "test" / f"{scene_id:06d}"
     (scene_dir / "pred").mkdir(parents=True, exist_ok=True)
     models_dir.mkdir(parents=True, exist_ok=True)
-    trimesh.Trimesh(model.vertices, model.faces, process=False).export(models_dir / f"obj_{obj_id:06d}.ply")
+    colors = None if model.colors is None else np.round(np.asarray(model.colors) * 255).astype(np.uint8)
+    trimesh.Trimesh(model.vertices, model.faces, vertex_colors=colors, process=False).export(
+        models_dir / f"obj_{obj_id:06d}.ply")                               # a scan's colours, as BOP's meshes have
     info = {str(obj_id): {"diameter": model.diameter,
                           **{f"min_{a}": float(model.bbox_min[i]) for i, a in enumerate("xyz")},
                           **{f"size_{a}": float(model.bbox_size[i]) for i, a in enumerate("xyz")}}}

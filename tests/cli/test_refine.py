@@ -220,6 +220,13 @@ def test_refine_with_the_image_loss_from_another_estimators_poses(tiny_scene, tm
     assert doc["config"]["image"]["prior_precision"] is True
     w, s = doc["config"]["image"]["prior_weight"], doc["config"]["image"]["prior_scale"]
     assert prior["weight"] == pytest.approx(w * min(1.0, (s / prior["spread_px"]) ** 2))
+    assert doc["groups"][0]["contest"]["photometric"] is None           # off by default
+    assert main([*base, "--loss", "image", "--init", str(init), "--image-photometric", "1", "--iters", "5",
+                 "-o", str(tmp_path / "photo.csv")]) == 0
+    doc = json.loads((tmp_path / "photo.json").read_text())
+    photo = doc["groups"][0]["contest"]["photometric"]
+    assert doc["config"]["image"]["photometric_weight"] == 1.0
+    assert photo["views"] == [0, 1, 2, 3] and min(photo["points"]) > 100 and all(c >= 0 for c in photo["cost"])
 
     capsys.readouterr()
     assert main([*base, "--loss", "image", "-o", str(tmp_path / "x.csv")]) == 2
