@@ -60,5 +60,5 @@ if ! "${VENV}/bin/python" -c "import torch" 2>/dev/null; then
     echo "bootstrap: installing ${TORCH_SPEC} (before the package, so no CUDA build is pulled in)"
     "${PIP[@]}" install "${TORCH_SPEC}"
 fi
-echo "bootstrap: installing mirefine and its test and ray extras"
-"${PIP[@]}" install -e ".[test,ray]"
+echo "bootstrap: installing mirefine and its test, ray and compiled extras"
+"${PIP[@]}" install -e ".[test,ray,compiled]"

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from mirefine.init.kernels import reprojection_errors, subview_scores
+
 
 class CorrespondenceGroup:
     """The stacked correspondences of the used views' alternatives ("sub-views": a view's main
@@ -21,20 +23,8 @@ class CorrespondenceGroup:
 
     def errors(self, poses: np.ndarray) -> np.ndarray:
         """``(H, P)`` reprojection errors in pixels of model-to-world ``poses`` ``(H, 4, 4)``
-        (inf behind a camera)."""
-        out = np.empty((len(poses), len(self.xyz)))
-        for k in range(len(self.K)):
-            sel = self.view == k
-            M = self.w2c[k] @ poses                             # (H, 4, 4) model -> camera k
-            cam = self.xyz[sel] @ M[:, :3, :3].transpose(0, 2, 1) + M[:, None, :3, 3]   # (H, n, 3)
-            z = cam[..., 2]
-            K = self.K[k]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                u = K[0, 0] * cam[..., 0] / z + K[0, 2]
-                v = K[1, 1] * cam[..., 1] / z + K[1, 2]
-                e = np.hypot(u - self.uv[sel, 0], v - self.uv[sel, 1])
-            out[:, sel] = np.where(z > 1e-9, e, np.inf)
-        return out
+        (inf behind a camera; :func:`mirefine.init.kernels.reprojection_errors`)."""
+        return reprojection_errors(self.xyz, self.uv, self.view, self.K, self.w2c, np.asarray(poses, np.float64))
 
     def per_subview_mean(self, values: np.ndarray) -> np.ndarray:
         """``(H, S)`` mean of ``(H, P)`` values over each sub-view's points."""
@@ -45,9 +35,10 @@ class CorrespondenceGroup:
         """MSAC cost ``(H,)`` (every view weighted alike; per view its best alternative), the
         chosen sub-view per view ``(H, V)`` and per view the inlier fraction of its best-supported
         alternative ``(H, V)``."""
-        e = self.errors(poses)
-        per_sub = self.per_subview_mean((np.minimum(e, thr) / thr) ** 2)
-        inl_sub = self.per_subview_mean((e < thr).astype(np.float64))
+        capped, inliers = subview_scores(self.xyz, self.uv, self.view, self.K, self.w2c,
+                                         np.asarray(poses, np.float64), thr)
+        per_sub = capped / np.maximum(self.counts, 1)
+        inl_sub = inliers / np.maximum(self.counts, 1)
         per_view = np.full((len(poses), self.n_owners), np.inf)
         support = np.zeros((len(poses), self.n_owners))
         choice = np.zeros((len(poses), self.n_owners), dtype=int)

@@ -1,0 +1,150 @@
+"""The stages both solvers share, with the joint PnP's compiled kernels and with their numpy twins,
+side by side on the same groups; and the kernels' compile time in a fresh cache.
+
+    python -m benchmarks.shared_stages [--objects 1 5 6 8 9 10 11 12] [--trials 4] [--views 4]
+        [--out benchmarks/results/shared_stages.json]
+
+Groups: :mod:`benchmarks.solvers`'s (the synthetic scenarios of :mod:`benchmarks.refine`, 4
+cameras 600-1000 mm away, corrupted predictions). Each group is refined by the Gauss-Newton
+refiner twice, once with :mod:`mirefine.init.kernels` compiled and once with its numpy twins (the
+order alternating; the first group of each object is a warm-up and not timed). Stages
+(``RefineResult.timings``): ``pnp`` (each view's EPnP + RANSAC), ``joint_pnp``, ``reference``
+(the start contest), ``refine``, ``total``; and the largest difference between the two runs'
+poses (mm, rotation entries). Compile time: a fresh Python process with an empty numba cache
+(``NUMBA_CACHE_DIR``) runs one joint PnP, then a second process with that cache does the same;
+their difference is what a fresh environment or a Ray worker without the cache pays once.
+Prints tables and writes JSON atomically.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.common import NAMES, REPO, RESULTS, default_lmo, write_json
+from mirefine.core.environment import environment
+
+STAGES = ("pnp", "joint_pnp", "reference", "refine", "total")
+KINDS = ("numpy", "compiled")
+
+_ONE_JOINT_PNP = """
+import json, sys, time
+t0 = time.perf_counter()
+import numpy as np
+from mirefine.init import kernels
+from mirefine.init.multiview_pnp import multiview_pnp
+from mirefine.models import default_model
+from mirefine.synth.scenarios import CameraRig, make_scenario
+m = default_model()
+sc = make_scenario(m, CameraRig(views=4), seed=1)
+t1 = time.perf_counter()
+multiview_pnp(sc.pred_nocs, sc.pred_mask, sc.cameras.intrinsics, sc.cameras.world_to_camera, m)
+t2 = time.perf_counter()
+multiview_pnp(sc.pred_nocs, sc.pred_mask, sc.cameras.intrinsics, sc.cameras.world_to_camera, m)
+t3 = time.perf_counter()
+print(json.dumps({"compiled": kernels.COMPILED, "first_s": t2 - t1, "second_s": t3 - t2}))
+"""
+
+
+def compile_time() -> dict:
+    """The first and second joint PnP in a fresh process, with an empty numba cache and then with
+    the cache that run left (module docstring)."""
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for label in ("cold_cache", "warm_cache"):
+            res = subprocess.run([sys.executable, "-c", _ONE_JOINT_PNP], env=env, cwd=REPO, capture_output=True,
+                                 text=True, check=True)
+            out[label] = json.loads(res.stdout.strip().splitlines()[-1])
+    out["compile_s"] = out["cold_cache"]["first_s"] - out["warm_cache"]["first_s"]
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--lmo", type=Path, default=default_lmo())
+    ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
+    ap.add_argument("--trials", type=int, default=4, help="groups per object (the first is a warm-up)")
+    ap.add_argument("--views", type=int, default=4)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=RESULTS / "shared_stages.json")
+    args = ap.parse_args()
+
+    import torch
+
+    torch.set_num_threads(1)
+    from mirefine.data.bop import BopModels
+    from mirefine.init import kernels
+    from mirefine.models.symmetry import symmetries_for
+    from mirefine.refine.config import RefineConfig
+    from mirefine.refine.refiner import MultiViewRefiner
+    from mirefine.refine.types import views_from_arrays
+    from mirefine.render import MitsubaRenderer
+    from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
+
+    if not kernels.COMPILED:
+        raise SystemExit("benchmarks.shared_stages: numba is not installed (or MIREFINE_COMPILED=0): nothing to compare")
+    models = BopModels(args.lmo / "models")
+    t_all = time.perf_counter()
+    rows = {}
+    for obj_id in args.objects:
+        info, model = models.info[obj_id], models.load(obj_id)
+        syms = symmetries_for(info, RefineConfig().symmetry_steps)
+        rig = CameraRig(views=args.views, distance=(600.0, 1000.0))
+        truth = MitsubaRenderer(model, rig.intrinsics.width, rig.intrinsics.height)
+        refiner = MultiViewRefiner(model, RefineConfig(solver="gauss_newton"), symmetries=syms)
+        times = {k: {s: [] for s in STAGES} for k in KINDS}
+        diff_mm, diff_rot = [], []
+        for trial in range(args.trials):
+            sc = make_scenario(model, rig, Corruption(), seed=args.seed + 1000 * obj_id + trial, renderer=truth,
+                               symmetries=syms)
+            views = views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras)
+            poses = {}
+            for kind in (KINDS if trial % 2 == 0 else KINDS[::-1]):
+                kernels.COMPILED = kind == "compiled"
+                res = refiner.refine(views)
+                poses[kind] = res.poses if res.ok else None
+                if trial:
+                    for s in STAGES:
+                        times[kind][s].append(res.timings.get(s, float("nan")))
+            kernels.COMPILED = True
+            if poses["numpy"] is not None and poses["compiled"] is not None:
+                d = poses["numpy"] - poses["compiled"]
+                diff_mm.append(float(np.abs(d[:, :3, 3]).max()))
+                diff_rot.append(float(np.abs(d[:, :3, :3]).max()))
+        row = {k: {s: float(np.median(v)) for s, v in times[k].items()} for k in KINDS}
+        row["max_pose_difference_mm"] = max(diff_mm, default=float("nan"))
+        row["max_rotation_difference"] = max(diff_rot, default=float("nan"))
+        rows[obj_id] = row
+        print(f"obj {obj_id:>2} {NAMES.get(obj_id, obj_id):<12} " + "  ".join(
+            f"{k}: joint {row[k]['joint_pnp']:.3f} shared {row[k]['pnp'] + row[k]['joint_pnp'] + row[k]['reference']:.3f}"
+            f" total {row[k]['total']:.3f} s" for k in KINDS)
+            + f"  poses differ by {row['max_pose_difference_mm']:.1e} mm, {row['max_rotation_difference']:.1e}", flush=True)
+
+    summary = {k: {s: float(np.median([rows[o][k][s] for o in rows])) for s in STAGES} for k in KINDS}
+    for k in KINDS:
+        summary[k]["shared"] = summary[k]["pnp"] + summary[k]["joint_pnp"] + summary[k]["reference"]
+    print(f"\n{args.views}-view groups, Gauss-Newton, medians over objects of the per-object medians (s); torch 1 thread")
+    print(f"{'kernels':<10}" + "".join(f"{s:>11}" for s in STAGES + ("shared",)))
+    for k in KINDS:
+        print(f"{k:<10}" + "".join(f"{summary[k][s]:>11.3f}" for s in STAGES + ("shared",)))
+    print(f"{'speed-up':<10}" + "".join(f"{summary['numpy'][s] / summary['compiled'][s]:>10.2f}x"
+                                        for s in STAGES + ("shared",)))
+    compiling = compile_time()
+    print(f"compile: first joint PnP {compiling['cold_cache']['first_s']:.2f} s with an empty numba cache, "
+          f"{compiling['warm_cache']['first_s']:.2f} s with the cache (compile {compiling['compile_s']:.2f} s once)")
+    write_json(args.out, {"benchmark": "shared_stages", "objects": rows, "summary": summary, "compile": compiling,
+                          "views": args.views, "trials": args.trials, "wall_s": time.perf_counter() - t_all,
+                          "environment": environment()})
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

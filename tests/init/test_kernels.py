@@ -1,0 +1,87 @@
+"""mirefine.init.kernels: the compiled kernels against their numpy twins on random groups (points
+behind a camera included), and the joint PnP giving the same poses, runners-up and choices with
+and without them."""
+import numpy as np
+import pytest
+
+from mirefine.core.geometry import look_at
+from mirefine.init import kernels
+from mirefine.init.pose_lm import residuals_and_jacobian
+
+needs_numba = pytest.mark.skipif(not kernels.COMPILED, reason="numba is not installed (the numpy twins run)")
+
+
+def _random_group(rng, subviews=5, points=300):
+    K = np.stack([np.array([[500.0 + 10 * s, 0, 320], [0, 510.0, 240], [0, 0, 1]]) for s in range(subviews)])
+    w2c = np.stack([look_at(rng.normal(0, 300, 3) + [0, -700, 100], [0, 0, 0], up=(0, 0, 1)) for _ in range(subviews)])
+    xyz = rng.uniform(-60, 60, (points, 3))
+    view = rng.integers(0, subviews, points)
+    uv = rng.uniform(0, 640, (points, 2))
+    poses = np.tile(np.eye(4), (7, 1, 1))
+    poses[:, :3, 3] = rng.normal(0, 20, (7, 3))
+    poses[-1, :3, 3] = [0, -900.0, 0]                   # far behind some cameras: inf errors there
+    return xyz, uv, view, K, w2c, poses
+
+
+@needs_numba
+def test_reprojection_errors_and_scores_match_numpy():
+    xyz, uv, view, K, w2c, poses = _random_group(np.random.default_rng(0))
+    fast = kernels.reprojection_errors(xyz, uv, view, K, w2c, poses)
+    slow = kernels.reprojection_errors_numpy(xyz, uv, view, K, w2c, poses)
+    assert np.isinf(slow).any() and np.array_equal(np.isinf(fast), np.isinf(slow))
+    finite = np.isfinite(slow)
+    np.testing.assert_allclose(fast[finite], slow[finite], rtol=1e-12, atol=1e-9)
+    for thr in (8.0, 200.0):
+        (c_fast, i_fast), (c_slow, i_slow) = (kernels.subview_scores(xyz, uv, view, K, w2c, poses, thr),
+                                              kernels.subview_scores_numpy(xyz, uv, view, K, w2c, poses, thr))
+        np.testing.assert_allclose(c_fast, c_slow, rtol=1e-12, atol=1e-9)
+        np.testing.assert_array_equal(i_fast, i_slow)
+        assert i_slow.sum() > 0
+
+
+@needs_numba
+def test_the_normal_equations_match_the_numpy_jacobian():
+    from mirefine.init.correspondence_group import CorrespondenceGroup
+
+    rng = np.random.default_rng(1)
+    xyz, uv, view, K, w2c, poses = _random_group(rng)
+    weight = rng.uniform(0.2, 1.0, len(xyz))
+    pose, centre = poses[2], np.array([3.0, -4.0, 5.0])
+    cost, A, b = kernels.lm_system(xyz, uv, view, K, w2c, pose, centre, weight)
+    g = CorrespondenceGroup(xyz, uv, view, K, w2c, np.zeros(len(K), dtype=int))
+    r, J = residuals_and_jacobian(g, pose, centre, weight)
+    assert cost == pytest.approx(float(r @ r), rel=1e-12)
+    np.testing.assert_allclose(A, J.T @ J, rtol=1e-10, atol=1e-9 * np.abs(A).max())
+    np.testing.assert_allclose(b, J.T @ r, rtol=1e-10, atol=1e-9 * np.abs(b).max())
+    np.testing.assert_allclose(A, A.T, rtol=0, atol=0)
+
+
+def test_the_numpy_twins_run_where_numba_is_off(monkeypatch):
+    """With the kernels off (no numba, or MIREFINE_COMPILED=0) the same calls give the numpy
+    results: the fallback the package runs on a machine without numba."""
+    xyz, uv, view, K, w2c, poses = _random_group(np.random.default_rng(2))
+    monkeypatch.setattr(kernels, "COMPILED", False)
+    np.testing.assert_array_equal(kernels.reprojection_errors(xyz, uv, view, K, w2c, poses),
+                                  kernels.reprojection_errors_numpy(xyz, uv, view, K, w2c, poses))
+    cost, A, b = kernels.lm_system(xyz, uv, view, K, w2c, poses[0], np.zeros(3), np.ones(len(xyz)))
+    assert np.isfinite(cost) and A.shape == (6, 6) and b.shape == (6,)
+
+
+@needs_numba
+def test_the_joint_pnp_is_the_same_with_and_without_the_kernels(monkeypatch, default_model):
+    """One synthetic 4-view group with heavily corrupted predictions: the winner, its choices and
+    the runners-up agree within 1e-6 (mm and rotation entries)."""
+    from mirefine.init.multiview_pnp import multiview_pnp
+    from mirefine.synth.scenarios import CameraRig, make_scenario
+    from tests.helpers import HEAVY
+
+    sc = make_scenario(default_model, CameraRig(views=4), HEAVY, seed=5)
+    args = (sc.pred_nocs, sc.pred_mask, sc.cameras.intrinsics, sc.cameras.world_to_camera, default_model)
+    fast = multiview_pnp(*args)
+    monkeypatch.setattr(kernels, "COMPILED", False)
+    slow = multiview_pnp(*args)
+    assert fast.ok and slow.ok and fast.choice == slow.choice
+    np.testing.assert_allclose(fast.pose, slow.pose, atol=1e-6)
+    assert len(fast.alternatives) == len(slow.alternatives)
+    for a, b in zip(fast.alternatives, slow.alternatives):
+        np.testing.assert_allclose(a.pose, b.pose, atol=1e-6)
