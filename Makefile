@@ -6,7 +6,7 @@ OUT ?= mirefine-demo
 
 .PHONY: demo test test-fast bench setup clean notebooks docs
 
-$(STAMP): pyproject.toml scripts/bootstrap.sh
+$(STAMP): pyproject.toml setup.py mirefine/init/_ckernels.c scripts/bootstrap.sh
 	VENV=$(VENV) bash scripts/bootstrap.sh
 	touch $(STAMP)
 

@@ -1,5 +1,5 @@
-"""The stages both solvers share, with the joint PnP's compiled kernels and with their numpy twins,
-side by side on the same groups; and the kernels' compile time in a fresh cache.
+"""The stages both solvers share, with the joint PnP's C kernels and with their numpy twins, side by
+side on the same groups; and the C extension's build time.
 
     python -m benchmarks.shared_stages [--objects 1 5 6 8 9 10 11 12] [--trials 4] [--views 4]
         [--out benchmarks/results/shared_stages.json]
@@ -10,16 +10,13 @@ refiner twice, once with :mod:`mirefine.init.kernels` compiled and once with its
 order alternating; the first group of each object is a warm-up and not timed). Stages
 (``RefineResult.timings``): ``pnp`` (each view's EPnP + RANSAC), ``joint_pnp``, ``reference``
 (the start contest), ``refine``, ``total``; and the largest difference between the two runs'
-poses (mm, rotation entries). Compile time: a fresh Python process with an empty numba cache
-(``NUMBA_CACHE_DIR``) runs one joint PnP, then a second process with that cache does the same;
-their difference is what a fresh environment or a Ray worker without the cache pays once.
-Prints tables and writes JSON atomically.
+poses (mm, rotation entries). Build time: ``setup.py build_ext`` of the extension into an empty
+folder (what ``pip install`` adds once; a process pays nothing at start but loading a small
+shared library). Prints tables and writes JSON atomically.
 """
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -34,37 +31,15 @@ from mirefine.core.environment import environment
 STAGES = ("pnp", "joint_pnp", "reference", "refine", "total")
 KINDS = ("numpy", "compiled")
 
-_ONE_JOINT_PNP = """
-import json, sys, time
-t0 = time.perf_counter()
-import numpy as np
-from mirefine.init import kernels
-from mirefine.init.multiview_pnp import multiview_pnp
-from mirefine.models import default_model
-from mirefine.synth.scenarios import CameraRig, make_scenario
-m = default_model()
-sc = make_scenario(m, CameraRig(views=4), seed=1)
-t1 = time.perf_counter()
-multiview_pnp(sc.pred_nocs, sc.pred_mask, sc.cameras.intrinsics, sc.cameras.world_to_camera, m)
-t2 = time.perf_counter()
-multiview_pnp(sc.pred_nocs, sc.pred_mask, sc.cameras.intrinsics, sc.cameras.world_to_camera, m)
-t3 = time.perf_counter()
-print(json.dumps({"compiled": kernels.COMPILED, "first_s": t2 - t1, "second_s": t3 - t2}))
-"""
-
-
-def compile_time() -> dict:
-    """The first and second joint PnP in a fresh process, with an empty numba cache and then with
-    the cache that run left (module docstring)."""
-    out = {}
-    with tempfile.TemporaryDirectory() as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        for label in ("cold_cache", "warm_cache"):
-            res = subprocess.run([sys.executable, "-c", _ONE_JOINT_PNP], env=env, cwd=REPO, capture_output=True,
-                                 text=True, check=True)
-            out[label] = json.loads(res.stdout.strip().splitlines()[-1])
-    out["compile_s"] = out["cold_cache"]["first_s"] - out["warm_cache"]["first_s"]
-    return out
+def build_time() -> dict:
+    """Seconds to build the C extension from scratch (``setup.py build_ext`` into empty folders)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "setup.py", "-q", "build_ext", "--build-temp", f"{tmp}/temp", "--build-lib",
+                        f"{tmp}/lib"], cwd=REPO, capture_output=True, text=True, check=True)
+        seconds = time.perf_counter() - t0
+        built = sorted(str(p.relative_to(tmp)) for p in Path(tmp, "lib").rglob("_ckernels*"))
+    return {"build_s": seconds, "built": built}
 
 
 def main() -> None:
@@ -90,7 +65,8 @@ def main() -> None:
     from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
 
     if not kernels.COMPILED:
-        raise SystemExit("benchmarks.shared_stages: numba is not installed (or MIREFINE_COMPILED=0): nothing to compare")
+        raise SystemExit("benchmarks.shared_stages: the C extension was not built (or MIREFINE_COMPILED=0): "
+                         "nothing to compare")
     models = BopModels(args.lmo / "models")
     t_all = time.perf_counter()
     rows = {}
@@ -137,10 +113,9 @@ def main() -> None:
         print(f"{k:<10}" + "".join(f"{summary[k][s]:>11.3f}" for s in STAGES + ("shared",)))
     print(f"{'speed-up':<10}" + "".join(f"{summary['numpy'][s] / summary['compiled'][s]:>10.2f}x"
                                         for s in STAGES + ("shared",)))
-    compiling = compile_time()
-    print(f"compile: first joint PnP {compiling['cold_cache']['first_s']:.2f} s with an empty numba cache, "
-          f"{compiling['warm_cache']['first_s']:.2f} s with the cache (compile {compiling['compile_s']:.2f} s once)")
-    write_json(args.out, {"benchmark": "shared_stages", "objects": rows, "summary": summary, "compile": compiling,
+    building = build_time()
+    print(f"build: the C extension in {building['build_s']:.2f} s ({', '.join(building['built'])})")
+    write_json(args.out, {"benchmark": "shared_stages", "objects": rows, "summary": summary, "build": building,
                           "views": args.views, "trials": args.trials, "wall_s": time.perf_counter() - t_all,
                           "environment": environment()})
     print(f"wrote {args.out}")

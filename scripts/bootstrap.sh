@@ -37,6 +37,19 @@ if ! have_llvm; then
     fi
 fi
 
+# A C compiler for the joint PnP's optional C extension (setup.py): without one the package still
+# installs and runs the numpy twins of those loops, a few times slower (docs/dependencies.md).
+if ! command -v cc >/dev/null && ! command -v gcc >/dev/null; then
+    if [[ "$(id -u)" == "0" ]] && command -v apt-get >/dev/null; then
+        echo "bootstrap: installing gcc (the joint PnP's C extension)"
+        export DEBIAN_FRONTEND=noninteractive
+        apt-get update -qq
+        apt-get install -y -qq gcc >/dev/null
+    else
+        echo "bootstrap: no C compiler found: the joint PnP runs its numpy loops (install gcc for the C ones)" >&2
+    fi
+fi
+
 # Chromium for the test that opens a run's HTML page in a real headless browser (Playwright drives
 # the system's browser; `playwright install` downloads its own and cannot work offline). Optional:
 # without it that test skips and says why, except under CI=true.
@@ -60,5 +73,5 @@ if ! "${VENV}/bin/python" -c "import torch" 2>/dev/null; then
     echo "bootstrap: installing ${TORCH_SPEC} (before the package, so no CUDA build is pulled in)"
     "${PIP[@]}" install "${TORCH_SPEC}"
 fi
-echo "bootstrap: installing mirefine and its test, ray and compiled extras"
-"${PIP[@]}" install -e ".[test,ray,compiled]"
+echo "bootstrap: installing mirefine and its test and ray extras"
+"${PIP[@]}" install -e ".[test,ray]"

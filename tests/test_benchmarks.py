@@ -182,11 +182,11 @@ def test_the_synthetic_warp_moves_a_contour_locally_by_the_asked_amount():
 
 def test_shared_stages_times_both_kernels_on_the_same_groups_and_their_compile(lmo_dir, tmp_path):
     """``benchmarks.shared_stages`` on one object: both kernel kinds per stage, the same poses, and
-    a compile time from a fresh numba cache."""
+    the extension's build time from scratch."""
     from mirefine.init import kernels
 
     if not kernels.COMPILED:
-        pytest.skip("numba is not installed: the benchmark has nothing to compare")
+        pytest.skip("the C extension was not built: the benchmark has nothing to compare")
     out = tmp_path / "stages.json"
     res = subprocess.run([sys.executable, "-m", "benchmarks.shared_stages", "--lmo", str(lmo_dir), "--objects", "1",
                           "--trials", "2", "--out", str(out)], capture_output=True, text=True, cwd=REPO)
@@ -195,5 +195,5 @@ def test_shared_stages_times_both_kernels_on_the_same_groups_and_their_compile(l
     row = doc["objects"]["1"]
     assert set(row["numpy"]) == set(row["compiled"]) == {"pnp", "joint_pnp", "reference", "refine", "total"}
     assert row["max_pose_difference_mm"] < 1e-6 and row["max_rotation_difference"] < 1e-9
-    assert doc["compile"]["cold_cache"]["compiled"] and doc["compile"]["cold_cache"]["first_s"] > 0
+    assert doc["build"]["build_s"] > 0 and any("_ckernels" in b for b in doc["build"]["built"])
     assert "speed-up" in res.stdout

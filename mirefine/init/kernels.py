@@ -1,4 +1,4 @@
-"""The joint PnP's inner loops, compiled with numba where it is installed, with numpy twins.
+"""The joint PnP's inner loops, compiled in C where the optional extension was built, with numpy twins.
 
 The joint PnP (:mod:`mirefine.init.multiview_pnp`) scores a few hundred pose hypotheses on a few
 thousand correspondences and runs Levenberg-Marquardt from the best of them
@@ -11,34 +11,47 @@ time. The kernels here do the same arithmetic in one loop over the points:
   count, without the ``(H, P)`` array;
 * :func:`lm_system`: at one pose, the weighted residuals' ``r^T r``, ``J^T J`` and ``J^T r`` for
   the update of :func:`mirefine.init.pose_lm.moved` (rotation about the object's centre, then
-  translation), as :func:`mirefine.init.pose_lm.residuals_and_jacobian` computes ``r`` and
-  ``J``.
+  translation), as :func:`residuals_and_jacobian` computes ``r`` and ``J``.
 
-Each exists twice: the numba kernel, and the numpy function it replaces, which runs where numba
-is not installed and is what the tests compare the kernels with (``tests/init/test_kernels.py``).
-:data:`COMPILED` says which one runs; ``MIREFINE_COMPILED=0`` in the environment chooses numpy.
-The kernels (:mod:`mirefine.init._compiled`) are imported on their first use (numba's import
-takes a third of a second), are single-threaded (the renderer has the cores) and are cached on
-disk by numba (``cache=True``: the first call in a fresh environment compiles them, about 9 s on
-the 2-core machine; later processes load them in a fraction of a second).
+Each exists twice: the C function (``mirefine/init/_ckernels.c``, built by ``pip install`` as an
+optional extension: ``setup.py``; called through ctypes) and the numpy function it replaces,
+which runs where the extension was not built (no C compiler) and is what the tests compare the C
+functions with (``tests/init/test_kernels.py``). :data:`COMPILED` says which one runs;
+``MIREFINE_COMPILED=0`` in the environment chooses numpy. The C code is plain IEEE arithmetic
+(no fast-math, no contraction into fused multiply-adds) and single-threaded (the renderer has the
+cores); it is compiled once, at install, and adds nothing to a process's start or memory beyond
+a small shared library.
 """
 from __future__ import annotations
 
-import importlib.util
+import ctypes
 import os
 
 import numpy as np
 
 
-#: Whether the numba kernels run (numba installed and ``MIREFINE_COMPILED`` is not ``0``).
-COMPILED = os.environ.get("MIREFINE_COMPILED", "1") != "0" and importlib.util.find_spec("numba") is not None
+def _load():
+    """The C library (the ``mirefine.init._ckernels`` extension, reached through ctypes), or None."""
+    if os.environ.get("MIREFINE_COMPILED", "1") == "0":
+        return None
+    try:
+        from mirefine.init import _ckernels
+    except ImportError:
+        return None
+    lib = ctypes.CDLL(_ckernels.__file__)
+    p, i64, f64 = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
+    lib.mirefine_errors.argtypes = [p, p, p, i64, p, p, i64, p, i64, p, p]
+    lib.mirefine_errors.restype = None
+    lib.mirefine_scores.argtypes = [p, p, p, i64, p, p, i64, p, i64, f64, p, p, p]
+    lib.mirefine_scores.restype = None
+    lib.mirefine_lm_system.argtypes = [p, p, p, i64, p, p, p, p, p, p, p]
+    lib.mirefine_lm_system.restype = f64
+    return lib
 
 
-def _kernels():
-    """The compiled kernels (:mod:`mirefine.init._compiled`, imported on the first call)."""
-    from mirefine.init import _compiled
-
-    return _compiled
+_LIB = _load()
+#: Whether the C kernels run (the extension was built and ``MIREFINE_COMPILED`` is not ``0``).
+COMPILED = _LIB is not None
 
 
 # ---------------------------------------------------------------------------------------- numpy
@@ -128,31 +141,47 @@ def residuals_and_jacobian(g, pose: np.ndarray, centre_model, weight: np.ndarray
     return np.concatenate([ru, rv]), np.concatenate([Ju, Jv])
 
 
-def _contiguous(*arrays):
+def _f64(*arrays):
     return [np.ascontiguousarray(a, dtype=np.float64) for a in arrays]
 
 
+def _ptr(a: np.ndarray) -> int:
+    return a.ctypes.data
+
+
 def reprojection_errors(xyz, uv, view, K, w2c, poses) -> np.ndarray:
-    """:func:`reprojection_errors_numpy`, compiled where numba is installed."""
+    """:func:`reprojection_errors_numpy`, in C where the extension was built."""
     if not COMPILED:
         return reprojection_errors_numpy(xyz, uv, view, K, w2c, poses)
-    xyz, uv, K, w2c, poses = _contiguous(xyz, uv, K, w2c, poses)
-    return _kernels().errors(xyz, uv, np.ascontiguousarray(view, dtype=np.int64), K, w2c, poses)
+    xyz, uv, K, w2c, poses = _f64(xyz, uv, K, w2c, poses)
+    view = np.ascontiguousarray(view, dtype=np.int64)
+    out = np.empty((len(poses), len(xyz)))
+    scratch = np.empty((len(K), 16))
+    _LIB.mirefine_errors(_ptr(xyz), _ptr(uv), _ptr(view), len(xyz), _ptr(K), _ptr(w2c), len(K), _ptr(poses),
+                         len(poses), _ptr(scratch), _ptr(out))
+    return out
 
 
 def subview_scores(xyz, uv, view, K, w2c, poses, thr: float) -> tuple:
-    """:func:`subview_scores_numpy`, compiled where numba is installed."""
+    """:func:`subview_scores_numpy`, in C where the extension was built."""
     if not COMPILED:
         return subview_scores_numpy(xyz, uv, view, K, w2c, poses, thr)
-    xyz, uv, K, w2c, poses = _contiguous(xyz, uv, K, w2c, poses)
-    return _kernels().scores(xyz, uv, np.ascontiguousarray(view, dtype=np.int64), K, w2c, poses, float(thr))
+    xyz, uv, K, w2c, poses = _f64(xyz, uv, K, w2c, poses)
+    view = np.ascontiguousarray(view, dtype=np.int64)
+    capped, inliers = np.zeros((len(poses), len(K))), np.zeros((len(poses), len(K)))
+    scratch = np.empty((len(K), 16))
+    _LIB.mirefine_scores(_ptr(xyz), _ptr(uv), _ptr(view), len(xyz), _ptr(K), _ptr(w2c), len(K), _ptr(poses),
+                         len(poses), float(thr), _ptr(scratch), _ptr(capped), _ptr(inliers))
+    return capped, inliers
 
 
 def lm_system(xyz, uv, view, K, w2c, pose, centre_model, weight) -> tuple:
-    """:func:`lm_system_numpy`, compiled where numba is installed."""
+    """:func:`lm_system_numpy`, in C where the extension was built."""
     if not COMPILED:
         return lm_system_numpy(xyz, uv, view, K, w2c, pose, centre_model, weight)
-    xyz, uv, K, w2c, pose, centre_model, weight = _contiguous(xyz, uv, K, w2c, pose, centre_model, weight)
+    xyz, uv, K, w2c, pose, centre_model, weight = _f64(xyz, uv, K, w2c, pose, centre_model, weight)
     view = np.ascontiguousarray(view, dtype=np.int64)
-    cost, A, b = _kernels().lm_system(xyz, uv, view, K, w2c, pose, centre_model, weight)
+    A, b = np.empty((6, 6)), np.empty(6)
+    cost = _LIB.mirefine_lm_system(_ptr(xyz), _ptr(uv), _ptr(view), len(xyz), _ptr(K), _ptr(w2c), _ptr(pose),
+                                   _ptr(centre_model), _ptr(weight), _ptr(A), _ptr(b))
     return float(cost), A, b

@@ -4,8 +4,8 @@ The update ``X -> R(w) (X - c) + c + t`` acts on world points about the object's
 which decouples rotation from translation; the Jacobian is analytic (tested against central
 finite differences) and re-linearized at every step. Every view is weighted alike (each point
 by one over the square root of its view's point count), in rounds that re-select the inliers.
-The normal equations come from :func:`mirefine.init.kernels.lm_system` (compiled where numba is
-installed; :func:`residuals_and_jacobian` is its numpy form).
+The normal equations come from :func:`mirefine.init.kernels.lm_system` (in C where the optional
+extension was built; :func:`residuals_and_jacobian` is its numpy form).
 """
 from __future__ import annotations
 

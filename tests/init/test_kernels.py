@@ -1,6 +1,8 @@
-"""mirefine.init.kernels: the compiled kernels against their numpy twins on random groups (points
-behind a camera included), and the joint PnP giving the same poses, runners-up and choices with
-and without them."""
+"""mirefine.init.kernels: the C kernels against their numpy twins on random groups (points behind a
+camera included), the joint PnP giving the same poses, runners-up and choices with and without
+them, and the extension built where CI runs."""
+import os
+
 import numpy as np
 import pytest
 
@@ -8,7 +10,16 @@ from mirefine.core.geometry import look_at
 from mirefine.init import kernels
 from mirefine.init.pose_lm import residuals_and_jacobian
 
-needs_numba = pytest.mark.skipif(not kernels.COMPILED, reason="numba is not installed (the numpy twins run)")
+needs_c = pytest.mark.skipif(not kernels.COMPILED, reason="the C extension was not built (no compiler at install: "
+                                                        "the numpy twins run)")
+
+
+def test_the_c_extension_is_built_where_ci_runs():
+    """The bootstrap installs a compiler where it can; under CI a missing extension is a failure,
+    not a skip (elsewhere the package runs the numpy twins and says so here)."""
+    if os.environ.get("CI") != "true" and not kernels.COMPILED:
+        pytest.skip("the C extension was not built here; the numpy twins run")
+    assert kernels.COMPILED, "mirefine.init._ckernels was not built (setup.py's optional extension)"
 
 
 def _random_group(rng, subviews=5, points=300):
@@ -23,7 +34,7 @@ def _random_group(rng, subviews=5, points=300):
     return xyz, uv, view, K, w2c, poses
 
 
-@needs_numba
+@needs_c
 def test_reprojection_errors_and_scores_match_numpy():
     xyz, uv, view, K, w2c, poses = _random_group(np.random.default_rng(0))
     fast = kernels.reprojection_errors(xyz, uv, view, K, w2c, poses)
@@ -39,7 +50,7 @@ def test_reprojection_errors_and_scores_match_numpy():
         assert i_slow.sum() > 0
 
 
-@needs_numba
+@needs_c
 def test_the_normal_equations_match_the_numpy_jacobian():
     from mirefine.init.correspondence_group import CorrespondenceGroup
 
@@ -56,9 +67,9 @@ def test_the_normal_equations_match_the_numpy_jacobian():
     np.testing.assert_allclose(A, A.T, rtol=0, atol=0)
 
 
-def test_the_numpy_twins_run_where_numba_is_off(monkeypatch):
-    """With the kernels off (no numba, or MIREFINE_COMPILED=0) the same calls give the numpy
-    results: the fallback the package runs on a machine without numba."""
+def test_the_numpy_twins_run_where_the_extension_is_off(monkeypatch):
+    """With the kernels off (no extension, or MIREFINE_COMPILED=0) the same calls give the numpy
+    results: the fallback the package runs where no compiler built the extension."""
     xyz, uv, view, K, w2c, poses = _random_group(np.random.default_rng(2))
     monkeypatch.setattr(kernels, "COMPILED", False)
     np.testing.assert_array_equal(kernels.reprojection_errors(xyz, uv, view, K, w2c, poses),
@@ -67,7 +78,7 @@ def test_the_numpy_twins_run_where_numba_is_off(monkeypatch):
     assert np.isfinite(cost) and A.shape == (6, 6) and b.shape == (6,)
 
 
-@needs_numba
+@needs_c
 def test_the_joint_pnp_is_the_same_with_and_without_the_kernels(monkeypatch, default_model):
     """One synthetic 4-view group with heavily corrupted predictions: the winner, its choices and
     the runners-up agree within 1e-6 (mm and rotation entries)."""
