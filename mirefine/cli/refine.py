@@ -239,6 +239,9 @@ def cmd_refine(args) -> int:
         check_checkpoint_use(args)
     if not args.quiet:
         print(f"loss: {config.loss}", file=sys.stderr)
+    if config.image.photometric_weight > 0 and models.load(args.obj_id).colors is None:
+        print(f"note: --image-photometric: {models.model_path(args.obj_id)} has no vertex colours (a PLY's red, "
+              "green, blue): the photometric term is off", file=sys.stderr)
     run = args.run_flags.build(args)
     detector = None
     if args.group_detect:

@@ -227,6 +227,17 @@ def test_refine_with_the_image_loss_from_another_estimators_poses(tiny_scene, tm
     photo = doc["groups"][0]["contest"]["photometric"]
     assert doc["config"]["image"]["photometric_weight"] == 1.0
     assert photo["views"] == [0, 1, 2, 3] and min(photo["points"]) > 100 and all(c >= 0 for c in photo["cost"])
+    import trimesh
+
+    plain = tmp_path / "plain_models"                                  # the same mesh without its colours
+    shutil.copytree(models_dir, plain)
+    mesh = trimesh.load(plain / "obj_000001.ply", process=False)
+    trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).export(plain / "obj_000001.ply")
+    capsys.readouterr()
+    assert main(["refine", "--models", str(plain), *base[3:], "--loss", "image", "--init", str(init),
+                 "--image-photometric", "1", "--iters", "2", "-o", str(tmp_path / "plain.csv")]) == 0
+    assert "obj_000001.ply has no vertex colours" in capsys.readouterr().err
+    assert json.loads((tmp_path / "plain.json").read_text())["groups"][0]["contest"]["photometric"] is None
 
     capsys.readouterr()
     assert main([*base, "--loss", "image", "-o", str(tmp_path / "x.csv")]) == 2
