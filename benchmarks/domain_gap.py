@@ -6,10 +6,13 @@ Detection is taken out of the picture: every real instance is cropped around its
 visible mask (rendered from the labels, the crop framed as ``mirefine predict`` frames a detected
 box), and every synthetic crop is used as rendered. Per object and per domain it reports the
 network's mask IoU, its median NOCS error (mm, on the pixels both masks share; for a symmetric
-object against the nearest symmetric twin of the target) and the ADD(-S)
-success of PnP on the crop (``--crop-variants``, test-time crop variants, apply to the real crops,
-which are cut from whole images; the synthetic crops are used as stored). The gap between the two columns is the sim-to-real gap; the
-synthetic column alone says how well the network has learned its training distribution.
+object against the nearest symmetric twin of the target), the ADD(-S) success of PnP on the crop,
+and its flips: the PnP rotation more than 120 degrees from the truth's and its twins' (the
+driller's front/back confusion is a half turn; per object the model axes they turn about are in
+the JSON). ``--crop-variants`` (test-time crop variants) apply to the real crops, which are cut
+from whole images; the synthetic crops are used as stored. The gap between the two columns is the
+sim-to-real gap; the synthetic column alone says how well the network has learned its training
+distribution.
 Held-out synthetic crops must not be in the training data (``mirefine synth --seed 1`` beside
 training crops made with seed 0 gives other images).
 """
@@ -64,7 +67,8 @@ def main() -> None:
         for o in args.objects:
             table[o]["real"] = summarize(real_rows(net, models, scene, o, Path(tmp), args.min_visible_px, cfg))
     print(f"\nnetwork {checkpoint_label(args.checkpoint)} on ground-truth crops (real LM-O frames vs held-out synthetic crops)")
-    cols = [("mask_iou", "IoU", "{:.2f}"), ("nocs_err_mm", "NOCS mm", "{:.1f}"), ("PnP", "PnP %", "{:.1f}")]
+    cols = [("mask_iou", "IoU", "{:.2f}"), ("nocs_err_mm", "NOCS mm", "{:.1f}"), ("PnP", "PnP %", "{:.1f}"),
+            ("flip", "flip %", "{:.1f}")]
     print(f"{'object':<13}" + "".join(f"{d + ' ' + h:>16}" for d in ("synth", "real") for _, h, _ in cols) + f"{'real n':>8}")
     fmt = lambda v, f: f"{'-':>16}" if v is None else f"{f.format(v):>16}"  # noqa: E731
     for o, r in table.items():

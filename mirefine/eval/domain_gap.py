@@ -4,8 +4,11 @@ Detection is taken out of the picture: every real instance is cropped around its
 visible mask (rendered from the labels, the crop framed as ``mirefine predict`` frames a detected
 box), and every synthetic crop is used as rendered. Per crop: the network's mask IoU, its median
 NOCS error (mm, on the pixels both masks share; for a symmetric object against the nearest
-symmetric twin of the target) and whether PnP on the crop succeeds (ADD(-S) below 10% of the
-diameter). The gap between the domains is the sim-to-real gap; the synthetic figures alone say how
+symmetric twin of the target), whether PnP on the crop succeeds (ADD(-S) below 10% of the
+diameter) and whether its rotation is turned over (a **flip**: more than :data:`FLIP_DEG` from the
+truth's, and from each of its symmetric twins'; the model axis it turns about is recorded, so that
+e.g. the driller's front/back confusion, a half turn about its vertical axis, is a measured
+failure). The gap between the domains is the sim-to-real gap; the synthetic figures alone say how
 well the network has learned its training distribution (``python -m benchmarks.domain_gap``).
 """
 from __future__ import annotations
@@ -13,6 +16,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+
+#: A PnP rotation this far (degrees) from the truth's and its symmetric twins' is a flip.
+FLIP_DEG = 120.0
+AXES = ("x", "y", "z")
 
 
 def nocs_twins(info) -> np.ndarray:
@@ -23,11 +30,30 @@ def nocs_twins(info) -> np.ndarray:
     return np.linalg.inv(symmetry_transformations(info.symmetries_discrete, info.symmetries_continuous, info.diameter))
 
 
+def flip_of(R_est, R_gt, twins) -> tuple[float, str]:
+    """``(angle, axis)``: the rotation error (degrees, the smallest over the symmetric ``twins``
+    ``(S, 4, 4)``) and the model axis (``x``, ``y``, ``z``) nearest to the error rotation's axis."""
+    import cv2
+
+    best = None
+    for S in twins:
+        E = (np.asarray(R_gt, np.float64) @ np.linalg.inv(S)[:3, :3]).T @ np.asarray(R_est, np.float64)
+        angle = float(np.degrees(np.arccos(np.clip((np.trace(E) - 1) / 2, -1.0, 1.0))))
+        if best is None or angle < best[0]:
+            axis = cv2.Rodrigues(E)[0].reshape(3)
+            if angle > 170.0:                       # near a half turn Rodrigues is ill-conditioned: E ~ 2aa^T - I
+                w, v = np.linalg.eigh(0.5 * (E + E.T))
+                axis = v[:, int(np.argmax(w))]
+            best = (angle, AXES[int(np.argmax(np.abs(axis)))])
+    return best
+
+
 def score_crop(model, info, predicted, K, gt_mask, gt_nocs, gt_pose, cfg):
-    """``(mask IoU, median NOCS error mm or None, PnP success bool)`` of the network's
-    ``predicted`` ``(mask probability, NOCS)`` on one crop; ``info``: the object's models_info
-    entry. For a symmetric object the NOCS error is against the nearest of the target's symmetric
-    twins (the crop's median, minimised over the twins)."""
+    """``(mask IoU, median NOCS error mm or None, PnP success bool, (rotation error degrees, axis)
+    or None)`` of the network's ``predicted`` ``(mask probability, NOCS)`` on one crop; ``info``:
+    the object's models_info entry. For a symmetric object the NOCS and rotation errors are
+    against the nearest of the target's symmetric twins (the crop's median, minimised over the
+    twins)."""
     from mirefine.eval.metrics import linemod_correct
     from mirefine.init.pnp import pnp_from_nocs
 
@@ -37,21 +63,28 @@ def score_crop(model, info, predicted, K, gt_mask, gt_nocs, gt_pose, cfg):
     iou = float((mask & gt_mask).sum() / union) if union else 0.0
     both = mask & gt_mask
     err = None
+    twins = nocs_twins(info)
     if both.any():
         pred, truth = model.from_nocs(nocs[both]), model.from_nocs(gt_nocs[both])
-        err = min(float(np.median(np.linalg.norm(pred - (truth @ S[:3, :3].T + S[:3, 3]), axis=1))) for S in nocs_twins(info))
+        err = min(float(np.median(np.linalg.norm(pred - (truth @ S[:3, :3].T + S[:3, 3]), axis=1))) for S in twins)
     res = pnp_from_nocs(np.clip(nocs, 0.0, 1.0), mask, model, K)
     ok = bool(res.ok and linemod_correct(res.pose[:3, :3], res.pose[:3, 3], gt_pose[:3, :3], gt_pose[:3, 3],
                                          model.vertices, model.diameter, info.is_symmetric))
-    return iou, err, ok
+    turn = flip_of(res.pose[:3, :3], gt_pose[:3, :3], twins) if res.ok else None
+    return iou, err, ok, turn
 
 
 def summarize(rows: list) -> dict:
-    """The mean mask IoU, the median NOCS error and the PnP success (%) of :func:`score_crop` rows."""
-    errs = [e for _, e, _ in rows if e is not None]
+    """The mean mask IoU, the median NOCS error, the PnP success (%) and the flips (% of the
+    crops, and per model axis their count) of :func:`score_crop` rows."""
+    errs = [r[1] for r in rows if r[1] is not None]
+    turns = [r[3] for r in rows if len(r) > 3 and r[3] is not None]
+    flips = [axis for angle, axis in turns if angle > FLIP_DEG]
     return {"crops": len(rows), "mask_iou": float(np.mean([r[0] for r in rows])) if rows else None,
             "nocs_err_mm": float(np.median(errs)) if errs else None,
-            "PnP": 100.0 * float(np.mean([r[2] for r in rows])) if rows else None}
+            "PnP": 100.0 * float(np.mean([r[2] for r in rows])) if rows else None,
+            "flip": 100.0 * len(flips) / len(rows) if rows else None,
+            "flip_axes": {a: flips.count(a) for a in AXES}}
 
 
 def real_rows(net, models, scene, obj_id: int, gt_dir: Path, min_visible_px: int, cfg) -> list:
