@@ -36,9 +36,11 @@ def _load():
         return None
     try:
         from mirefine.init import _ckernels
-    except ImportError:
+
+        lib = ctypes.CDLL(_ckernels.__file__)
+        lib.mirefine_errors, lib.mirefine_scores, lib.mirefine_lm_system      # a stale build lacks one
+    except (ImportError, OSError, AttributeError):
         return None
-    lib = ctypes.CDLL(_ckernels.__file__)
     p, i64, f64 = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
     lib.mirefine_errors.argtypes = [p, p, p, i64, p, p, i64, p, i64, p, p]
     lib.mirefine_errors.restype = None
@@ -149,12 +151,20 @@ def _ptr(a: np.ndarray) -> int:
     return a.ctypes.data
 
 
+def _views(view, subviews: int) -> np.ndarray:
+    """``view`` as contiguous int64, each in ``[0, subviews)`` (the C loops index with it unchecked)."""
+    view = np.ascontiguousarray(view, dtype=np.int64)
+    if len(view) and (view.min() < 0 or view.max() >= subviews):
+        raise ValueError(f"kernels: sub-view indices must lie in [0, {subviews}), got {view.min()}..{view.max()}")
+    return view
+
+
 def reprojection_errors(xyz, uv, view, K, w2c, poses) -> np.ndarray:
     """:func:`reprojection_errors_numpy`, in C where the extension was built."""
     if not COMPILED:
         return reprojection_errors_numpy(xyz, uv, view, K, w2c, poses)
     xyz, uv, K, w2c, poses = _f64(xyz, uv, K, w2c, poses)
-    view = np.ascontiguousarray(view, dtype=np.int64)
+    view = _views(view, len(K))
     out = np.empty((len(poses), len(xyz)))
     scratch = np.empty((len(K), 16))
     _LIB.mirefine_errors(_ptr(xyz), _ptr(uv), _ptr(view), len(xyz), _ptr(K), _ptr(w2c), len(K), _ptr(poses),
@@ -167,7 +177,7 @@ def subview_scores(xyz, uv, view, K, w2c, poses, thr: float) -> tuple:
     if not COMPILED:
         return subview_scores_numpy(xyz, uv, view, K, w2c, poses, thr)
     xyz, uv, K, w2c, poses = _f64(xyz, uv, K, w2c, poses)
-    view = np.ascontiguousarray(view, dtype=np.int64)
+    view = _views(view, len(K))
     capped, inliers = np.zeros((len(poses), len(K))), np.zeros((len(poses), len(K)))
     scratch = np.empty((len(K), 16))
     _LIB.mirefine_scores(_ptr(xyz), _ptr(uv), _ptr(view), len(xyz), _ptr(K), _ptr(w2c), len(K), _ptr(poses),
@@ -180,7 +190,7 @@ def lm_system(xyz, uv, view, K, w2c, pose, centre_model, weight) -> tuple:
     if not COMPILED:
         return lm_system_numpy(xyz, uv, view, K, w2c, pose, centre_model, weight)
     xyz, uv, K, w2c, pose, centre_model, weight = _f64(xyz, uv, K, w2c, pose, centre_model, weight)
-    view = np.ascontiguousarray(view, dtype=np.int64)
+    view = _views(view, len(K))
     A, b = np.empty((6, 6)), np.empty(6)
     cost = _LIB.mirefine_lm_system(_ptr(xyz), _ptr(uv), _ptr(view), len(xyz), _ptr(K), _ptr(w2c), _ptr(pose),
                                    _ptr(centre_model), _ptr(weight), _ptr(A), _ptr(b))

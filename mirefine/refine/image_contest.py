@@ -107,15 +107,15 @@ SHARED_CROP = 0.1
 
 
 def candidate_costs(views: Sequence, world_to_camera, poses: Sequence, renderer, render_model, size: int,
-                    icfg, per_view: bool = False, color_model=None) -> np.ndarray:
+                    icfg, per_view: bool = False) -> np.ndarray:
     """The image cost (per view, at the contest's edge scale) of each pose in ``poses`` (model to
     world, in the frame of ``world_to_camera`` ``(V, 4, 4)``) in ``views`` (with ``rgb``), each on
     crops of the photographs that frame it: candidates from different detections lie apart; those
     that nearly agree share their crops (:data:`SHARED_CROP`: the edge maps are the costly part). A
     candidate that some view cannot frame (behind its camera, or off its image:
     :func:`mirefine.refine.photo.frames`) costs ``inf``. ``per_view``: ``(P, V)`` each view's
-    cost per rim point instead of ``(P,)`` their mean. ``color_model``: the model whose colours the
-    photometric term reads (default ``render_model``)."""
+    cost per rim point instead of ``(P,)`` their mean. The photometric term is left out: each
+    candidate is linearized at its own render (:meth:`mirefine.refine.image_terms.ImageTerms.linearize`)."""
     import torch
 
     from mirefine.refine.photo import framing_crop
@@ -131,12 +131,12 @@ def candidate_costs(views: Sequence, world_to_camera, poses: Sequence, renderer,
         crops = [framing_crop(render_model, M, v.intrinsics, size, icfg.crop_margin) for M, v in zip(cams_T, views)]
         terms = next((t for c, t in made if all(_close(a, b) for a, b in zip(c, crops))), None)
         if terms is None:
-            terms = ImageTerms.for_views(views, cams_T, renderer, render_model, size, icfg, color_model=color_model)
+            terms = ImageTerms.for_views(views, cams_T, renderer, render_model, size, icfg)
             made.append((crops, terms))
         cams = Cameras(terms.photos.intrinsics, w2c)
         with torch.no_grad():
             Tt = torch.as_tensor(T)
-            cost = terms.evaluate(Tt, cams, terms.linearize(Tt, cams), icfg.contest_scale)
+            cost = terms.evaluate(Tt, cams, terms.linearize(Tt, cams, photometric=False), icfg.contest_scale)
             costs.append(np.asarray(cost.per_view, np.float64) if per_view else float(cost.total) / len(views))
     return np.array(costs)
 
@@ -149,15 +149,14 @@ def _close(a, b) -> bool:
     return bool(np.abs(ca - cb).max() < SHARED_CROP * side and abs(a.side - b.side) < SHARED_CROP * side)
 
 
-def image_pick(views: Sequence, world_to_camera, renderer, render_model, size: int, icfg, record: dict,
-               color_model=None):
+def image_pick(views: Sequence, world_to_camera, renderer, render_model, size: int, icfg, record: dict):
     """A ``pick`` for :func:`mirefine.refine.start.choose_start`: among the candidates whose
     agreement with the predictions is at least ``icfg.start_agreement`` of the best one's, the one
     of lowest image cost (:func:`candidate_costs`; ties go to the agreement's pick). ``record``
     receives the candidates' labels, agreements and costs, the winner and the agreement's pick."""
     def pick(candidates: list, default: int) -> int:
         costs = candidate_costs(views, world_to_camera, [c.pose for c in candidates], renderer, render_model, size,
-                                icfg, color_model=color_model)
+                                icfg)
         agreements = np.array([c.agreement for c in candidates], dtype=np.float64)
         floor = icfg.start_agreement * np.nanmax(agreements) if np.isfinite(agreements).any() else -np.inf
         eligible = [k for k in range(len(candidates)) if not agreements[k] < floor and np.isfinite(costs[k])]

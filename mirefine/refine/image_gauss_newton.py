@@ -38,7 +38,7 @@ from mirefine.core.geometry import pose_change
 from mirefine.refine.contour import project_rim
 from mirefine.refine.descent import pose_update
 from mirefine.refine.image_terms import sample_bilinear
-from mirefine.refine.photo import bilinear_with_gradient  # noqa: F401  (here as before)
+from mirefine.refine.photo import bilinear_with_gradient
 
 #: The region residual's robust scale (the image terms' own, :meth:`ImageTerms.evaluate`).
 REGION_SCALE = 3.0

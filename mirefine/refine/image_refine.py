@@ -102,7 +102,8 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
     with torch.no_grad():
         for _, T in candidates:
             Tt = torch.as_tensor(T)
-            costs.append(float(terms.evaluate(Tt, cams, terms.linearize(Tt, cams), icfg.contest_scale).total)
+            costs.append(float(terms.evaluate(Tt, cams, terms.linearize(Tt, cams, photometric=False),
+                                              icfg.contest_scale).total)
                          / len(on))
     best = int(np.argmin(costs))
     label, T_start = candidates[best]
@@ -125,7 +126,7 @@ def refine_with_images(views: Sequence, model, render_model, renderer, config: R
     result.solver = cfg.solver
     T_final = history["pose"]
     if icfg.judge != "none":
-        result.acceptance = _judge(on, rel_on, T_start, T_final, renderer, render_model, cfg.render_size, icfg, model)
+        result.acceptance = _judge(on, rel_on, T_start, T_final, renderer, render_model, cfg.render_size, icfg)
         if not result.acceptance["accepted"]:
             T_final = T_start.copy()
             result.kept_initial = True
@@ -196,12 +197,11 @@ def _consensus_result(result: RefineResult, cons, world_pose, w2c, ref: int, rel
     return result
 
 
-def _judge(views, world_to_camera, T_start, T_refined, renderer, render_model, size: int, icfg,
-           color_model=None) -> dict:
+def _judge(views, world_to_camera, T_start, T_refined, renderer, render_model, size: int, icfg) -> dict:
     """Start or descent (``ImageTermsConfig.judge``): both poses' image costs, each on crops and a
     render of its own; the record says which won and why."""
     costs = candidate_costs(views, world_to_camera, [T_start, T_refined], renderer, render_model, size, icfg,
-                            per_view=True, color_model=color_model)
+                            per_view=True)
     start, refined = costs
     better = int(np.sum(refined < start))
     if icfg.judge == "cost":

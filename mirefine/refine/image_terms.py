@@ -23,7 +23,9 @@ views are summed with their weights.
 With ``photometric_weight > 0`` a third cost compares the scan's colours inside the silhouette
 with the photographs (:mod:`mirefine.refine.photometric`): per view ``photometric_weight`` times
 the mean ``rho`` of its surface points' luminance residuals, added to the total (not to
-``per_view``, which stays the contour's cost per rim point that the wrong-view checks read).
+``per_view``, which stays the contour's cost per rim point that the wrong-view checks read). The
+descent uses it; costs that compare poses linearized at renders of their own leave it out
+(:meth:`ImageTerms.linearize`).
 """
 from __future__ import annotations
 
@@ -145,6 +147,8 @@ class ImageTerms:
         self.photometric_weight = float(photometric_weight) if self.colours.available else 0.0
         self.photometric_points, self.photometric_scale = int(photometric_points), float(photometric_scale)
         self.photometric_contrast = float(photometric_contrast)
+        if self.photometric_weight > 0 and not (np.isfinite(self.photometric_scale) and self.photometric_scale > 0):
+            raise ValueError(f"ImageTerms: photometric_scale must be > 0, got {photometric_scale!r}")
         self.luma = luminance_maps(photos.rgb) if self.photometric_weight > 0 else None
         self._luma = None if self.luma is None else torch.as_tensor(self.luma)
 
@@ -168,8 +172,12 @@ class ImageTerms:
                              masks=masks if any(m is not None for m in masks) else None)
         return cls.from_config(renderer, render_model, photos, config, color_model)
 
-    def linearize(self, model_to_world, cameras) -> Linearization:
-        """Render at ``model_to_world`` (no gradient) and fix the rim and the region targets."""
+    def linearize(self, model_to_world, cameras, photometric: bool = True) -> Linearization:
+        """Render at ``model_to_world`` (no gradient) and fix the rim and the region targets, and
+        with the photometric term (unless ``photometric`` is False) its surface points. Costs that
+        compare poses each linearized at its own render (the start contest, the judges) leave the
+        photometric term out: a render may lose a view's term (too little texture in it), which
+        would make that pose look cheaper."""
         import cv2
         import torch
 
@@ -193,7 +201,7 @@ class ImageTerms:
             posterior[k] = color_posterior(self.photos.rgb[k], inside, band)
         target, weight = line_targets(posterior, rim, self.half_length)
         surface = None
-        if self.photometric_weight > 0:
+        if self.photometric_weight > 0 and photometric:
             surface = linearize_surface(masks, points, self.colours, self.luma, self.photometric_points,
                                         self.photometric_contrast, self.photometric_scale)
         return Linearization(rim, normal_bins(rim.normals), target, weight, posterior, surface)

@@ -16,8 +16,8 @@ the photograph's luminance blurred by :data:`BLUR` px, through the paper's robus
 scale ``scale * s_k``, ``s_k`` the robust spread of the photograph's luminance over the view's
 points (so that the term is dimensionless: about ``rho(1)`` per point where the texture is
 misaligned, 0 where the scan explains the photograph). A view whose scan luminance varies too
-little there (standard deviation below ``min_contrast``: no texture to align, as on the eggbox)
-gets no photometric term; one whose fitted gain is not positive (the photograph does not show what
+little there (standard deviation below ``min_contrast``: no texture to align) gets no photometric
+term; one whose fitted gain is not positive (the photograph does not show what
 the scan shows) keeps it with the gain 0, so that a pose cannot lower its cost by losing the fit.
 """
 from __future__ import annotations

@@ -140,8 +140,7 @@ class MultiViewRefiner:
         if loss == "nocs+image":
             views_on = [init.views[i] for i in active]
             pick = image_pick(views_on, np.stack([v.world_to_camera for v in views_on]), self.renderer,
-                              self.render_model, self.config.render_size, self.config.image, contest,
-                              color_model=self.model)
+                              self.render_model, self.config.render_size, self.config.image, contest)
         start = choose_start(scorer, init, active, reports, self.crop, pick=pick)
         if self.config.recrop_missed:
             start = recrop_missed(scorer, start, self.crop, reports)
@@ -212,7 +211,7 @@ class MultiViewRefiner:
         overrule = cfg.image.overrule and descent.set_aside is not None
         refined = descent.set_aside if overrule else descent.pose
         costs = candidate_costs(views, cameras.world_to_camera, [start.pose, refined], self.renderer,
-                                self.render_model, cfg.render_size, cfg.image, color_model=self.model)
+                                self.render_model, cfg.render_size, cfg.image)
         if overrule:
             accepted = bool(costs[1] < costs[0])
             if accepted:

@@ -35,8 +35,8 @@ def test_gauss_newton_gives_the_same_poses_at_any_drjit_thread_count(tiny_bop, t
 
 #: Adam's bound (docs/refinement.md, "The same answer every run"): its backward pass sums the
 #: pixels' gradients with atomic adds, whose order follows Dr.Jit's threads, so its poses at 1 and
-#: 2 threads differ in the last bits and the 50 steps carry that on; measured up to 0.13 mm and
-#: 1.9e-3 in a rotation entry on 24-frame scenes.
+#: 2 threads differ in the last bits and the 50 steps carry that on (issue 48 measured up to 0.13 mm
+#: and 1.9e-3 in a rotation entry between `batch --workers 1` and `2` on 24-frame scenes).
 ADAM_BOUND_MM, ADAM_BOUND_ROTATION = 0.5, 5e-3
 
 

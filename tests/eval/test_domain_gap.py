@@ -55,6 +55,9 @@ def test_a_half_turn_is_a_flip_about_its_axis_unless_it_is_a_symmetry(lmo_dir):
         assert abs(flip_of(small, R_gt, nocs_twins(info[8]))[0] - 10.0) < 1e-6
     S = info[11].symmetries_discrete[0][:3, :3]                                  # the glue's own half turn
     assert flip_of(R_gt @ S, R_gt, nocs_twins(info[11]))[0] < 1e-6 < FLIP_DEG
+    S90 = Rotation.from_rotvec([0.0, 0.0, np.pi / 2]).as_matrix()               # a quarter-turn symmetry: not its own
+    twins = np.stack([np.eye(4), np.linalg.inv(np.block([[S90, np.zeros((3, 1))], [np.zeros((1, 3)), np.ones((1, 1))]]))])
+    assert flip_of(R_gt @ S90, R_gt, twins)[0] < 1e-6                          # inverse: the twin must be inverted back
     rows = [(0.5, 3.0, False, (175.0, "y")), (0.5, 3.0, True, (3.0, "x")), (0.5, None, False, None), (0.5, 3.0, False, (130.0, "z"))]
     s = summarize(rows)
     assert s["flip"] == 50.0 and s["flip_axes"] == {"x": 0, "y": 1, "z": 1}

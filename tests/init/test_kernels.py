@@ -67,15 +67,32 @@ def test_the_normal_equations_match_the_numpy_jacobian():
     np.testing.assert_allclose(A, A.T, rtol=0, atol=0)
 
 
-def test_the_numpy_twins_run_where_the_extension_is_off(monkeypatch):
-    """With the kernels off (no extension, or MIREFINE_COMPILED=0) the same calls give the numpy
-    results: the fallback the package runs where no compiler built the extension."""
+def test_the_numpy_twins_run_where_the_extension_is_off(tmp_path):
+    """``MIREFINE_COMPILED=0`` (as a machine without a compiler) runs the numpy twins, and they give
+    the C kernels' results; bad sub-view indices are refused, not read out of bounds."""
+    import subprocess
+    import sys
+
     xyz, uv, view, K, w2c, poses = _random_group(np.random.default_rng(2))
-    monkeypatch.setattr(kernels, "COMPILED", False)
-    np.testing.assert_array_equal(kernels.reprojection_errors(xyz, uv, view, K, w2c, poses),
-                                  kernels.reprojection_errors_numpy(xyz, uv, view, K, w2c, poses))
+    np.savez(tmp_path / "g.npz", xyz=xyz, uv=uv, view=view, K=K, w2c=w2c, poses=poses)
+    code = ("import sys, numpy as np; from mirefine.init import kernels; g = np.load(sys.argv[1]); "
+            "e = kernels.reprojection_errors(g['xyz'], g['uv'], g['view'], g['K'], g['w2c'], g['poses']); "
+            "c = kernels.lm_system(g['xyz'], g['uv'], g['view'], g['K'], g['w2c'], g['poses'][0], np.zeros(3), "
+            "np.ones(len(g['xyz']))); np.savez(sys.argv[2], e=e, A=c[1], b=c[2], cost=c[0]); print(kernels.COMPILED)")
+    res = subprocess.run([sys.executable, "-c", code, str(tmp_path / "g.npz"), str(tmp_path / "out.npz")],
+                         env={**os.environ, "MIREFINE_COMPILED": "0"}, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "False"                                     # the numpy twins ran
+    out = np.load(tmp_path / "out.npz")
+    e = kernels.reprojection_errors(xyz, uv, view, K, w2c, poses)
+    np.testing.assert_array_equal(np.isinf(out["e"]), np.isinf(e))
+    np.testing.assert_allclose(out["e"][np.isfinite(e)], e[np.isfinite(e)], rtol=1e-12, atol=1e-9)
     cost, A, b = kernels.lm_system(xyz, uv, view, K, w2c, poses[0], np.zeros(3), np.ones(len(xyz)))
-    assert np.isfinite(cost) and A.shape == (6, 6) and b.shape == (6,)
+    assert float(out["cost"]) == pytest.approx(cost, rel=1e-12)
+    np.testing.assert_allclose(out["A"], A, rtol=1e-10, atol=1e-9 * np.abs(A).max())
+    if kernels.COMPILED:
+        with pytest.raises(ValueError, match=r"sub-view indices must lie in \[0, 5\)"):
+            kernels.reprojection_errors(xyz, uv, np.where(view == 0, 5, view), K, w2c, poses)
 
 
 @needs_c

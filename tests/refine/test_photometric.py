@@ -135,3 +135,38 @@ def test_the_settings_are_checked():
     for field, value in (("photometric_weight", -1.0), ("photometric_scale", 0.0), ("photometric_points", 0)):
         with pytest.raises(ConfigError, match=field):
             ImageTermsConfig(**{field: value})
+
+
+def test_the_gauss_newton_gradient_is_the_gradient_of_the_evaluated_cost(group):
+    """``J^T W e`` of the photometric term is the derivative of what ``evaluate`` returns (the cost
+    the descent and the history see), through the pose update."""
+    from mirefine.refine.descent import pose_update
+
+    terms, cams, T_gt, start, model = group
+    photo = _photometric_only(terms, model, 1.5)
+    lin = photo.linearize(torch.as_tensor(start), cams)
+    centre = start[:3, :3] @ model.center + start[:3, 3]
+    weights = np.array([1.0, 0.3, 1.0])
+    _, g = normal_equations(photo, lin, start, cams, centre, model.diameter, 3.0, weights)
+    delta = torch.zeros(6, dtype=torch.float64, requires_grad=True)
+    cost = photo.evaluate(pose_update(delta, start, centre, model.diameter), cams, lin, 3.0, weights=weights)
+    (auto,) = torch.autograd.grad(cost.total, delta)
+    np.testing.assert_allclose(g.numpy(), auto.numpy(), rtol=1e-6, atol=1e-9 * float(auto.abs().max()))
+
+
+def test_weight_zero_leaves_the_image_terms_as_they_were(group):
+    """Off, the term leaves no trace; on, it only adds its own cost to the contour's (which the
+    start contest compares alone)."""
+    terms, cams, T_gt, start, model = group
+    off = ImageTerms(terms.renderer, model, terms.photos, photometric_weight=0.0)
+    on = ImageTerms(terms.renderer, model, terms.photos, photometric_weight=1.0)
+    T = torch.as_tensor(start)
+    lin_off = off.linearize(T, cams)
+    assert lin_off.surface is None and off.luma is None
+    a = off.evaluate(T, cams, lin_off, 3.0)
+    contour = on.evaluate(T, cams, on.linearize(T, cams, photometric=False), 3.0)
+    both = on.evaluate(T, cams, on.linearize(T, cams), 3.0)
+    assert (a.photometric == 0).all() and float(contour.total) == float(a.total)
+    np.testing.assert_array_equal(contour.per_view, a.per_view)
+    assert float(both.total) == pytest.approx(float(a.total) + both.photometric.sum(), rel=1e-12)
+    assert both.photometric.sum() > 0
