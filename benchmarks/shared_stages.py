@@ -25,7 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import NAMES, REPO, RESULTS, default_lmo, write_json
+from benchmarks.common import NAMES, REPO, RESULTS, write_json
+from benchmarks.solvers import add_group_arguments, synthetic_groups
 from mirefine.core.environment import environment
 
 STAGES = ("pnp", "joint_pnp", "reference", "refine", "total")
@@ -44,11 +45,7 @@ def build_time() -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--lmo", type=Path, default=default_lmo())
-    ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
-    ap.add_argument("--trials", type=int, default=4, help="groups per object (the first is a warm-up)")
-    ap.add_argument("--views", type=int, default=4)
-    ap.add_argument("--seed", type=int, default=0)
+    add_group_arguments(ap)
     ap.add_argument("--out", type=Path, default=RESULTS / "shared_stages.json")
     args = ap.parse_args()
 
@@ -60,9 +57,6 @@ def main() -> None:
     from mirefine.models.symmetry import symmetries_for
     from mirefine.refine.config import RefineConfig
     from mirefine.refine.refiner import MultiViewRefiner
-    from mirefine.refine.types import views_from_arrays
-    from mirefine.render import MitsubaRenderer
-    from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
 
     if not kernels.COMPILED:
         raise SystemExit("benchmarks.shared_stages: the C extension was not built (or MIREFINE_COMPILED=0): "
@@ -73,15 +67,10 @@ def main() -> None:
     for obj_id in args.objects:
         info, model = models.info[obj_id], models.load(obj_id)
         syms = symmetries_for(info, RefineConfig().symmetry_steps)
-        rig = CameraRig(views=args.views, distance=(600.0, 1000.0))
-        truth = MitsubaRenderer(model, rig.intrinsics.width, rig.intrinsics.height)
         refiner = MultiViewRefiner(model, RefineConfig(solver="gauss_newton"), symmetries=syms)
         times = {k: {s: [] for s in STAGES} for k in KINDS}
         diff_mm, diff_rot = [], []
-        for trial in range(args.trials):
-            sc = make_scenario(model, rig, Corruption(), seed=args.seed + 1000 * obj_id + trial, renderer=truth,
-                               symmetries=syms)
-            views = views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras)
+        for trial, _, views in synthetic_groups(model, syms, obj_id, args.views, args.trials, args.seed):
             poses = {}
             for kind in (KINDS if trial % 2 == 0 else KINDS[::-1]):
                 kernels.COMPILED = kind == "compiled"

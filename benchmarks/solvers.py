@@ -41,15 +41,36 @@ def counting(renderer) -> list:
     return calls
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_group_arguments(ap) -> None:
+    """The synthetic groups' options (this benchmark's and ``benchmarks.shared_stages``')."""
     ap.add_argument("--lmo", type=Path, default=default_lmo())
     ap.add_argument("--objects", type=int, nargs="+", default=sorted(NAMES))
     ap.add_argument("--trials", type=int, default=4, help="groups per object (the first is a warm-up)")
     ap.add_argument("--views", type=int, default=4)
+    ap.add_argument("--seed", type=int, default=0)
+
+
+def synthetic_groups(model, symmetries, obj_id: int, views: int, trials: int, seed: int):
+    """Per trial ``(trial, scenario, views)``: the benchmark's group of ``views`` cameras 600-1000 mm
+    away with corrupted predictions (:func:`mirefine.synth.scenarios.make_scenario`, seeded by
+    ``seed + 1000 obj_id + trial``)."""
+    from mirefine.refine.types import views_from_arrays
+    from mirefine.render import MitsubaRenderer
+    from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
+
+    rig = CameraRig(views=views, distance=(600.0, 1000.0))
+    truth = MitsubaRenderer(model, rig.intrinsics.width, rig.intrinsics.height)
+    for trial in range(trials):
+        sc = make_scenario(model, rig, Corruption(), seed=seed + 1000 * obj_id + trial, renderer=truth,
+                           symmetries=symmetries)
+        yield trial, sc, views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_group_arguments(ap)
     ap.add_argument("--scaling-views", type=int, nargs="*", default=[1, 2, 4, 8, 16])
     ap.add_argument("--scaling-faces", type=int, nargs="*", default=[500, 1000, 4000])
-    ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=RESULTS / "solvers.json")
     args = ap.parse_args()
 
@@ -61,29 +82,19 @@ def main() -> None:
     from mirefine.models.symmetry import symmetries_for
     from mirefine.refine.config import RefineConfig
     from mirefine.refine.refiner import MultiViewRefiner
-    from mirefine.refine.types import views_from_arrays
-    from mirefine.render import MitsubaRenderer
-    from mirefine.synth.scenarios import CameraRig, Corruption, make_scenario
 
     models = BopModels(args.lmo / "models")
     t_all = time.perf_counter()
-
-    def scenario(model, rig, syms, seed, renderer):
-        sc = make_scenario(model, rig, Corruption(), seed=seed, renderer=renderer, symmetries=syms)
-        return sc, views_from_arrays(sc.pred_nocs, sc.pred_mask, sc.cameras)
 
     rows = {}
     for obj_id in args.objects:
         info, model = models.info[obj_id], models.load(obj_id)
         syms = symmetries_for(info, RefineConfig().symmetry_steps)
         err = adi if info.is_symmetric else add
-        rig = CameraRig(views=args.views, distance=(600.0, 1000.0))
-        truth = MitsubaRenderer(model, rig.intrinsics.width, rig.intrinsics.height)
         refiners = {s: MultiViewRefiner(model, RefineConfig(solver=s), symmetries=syms) for s in SOLVERS}
         calls = {s: counting(r.renderer) for s, r in refiners.items()}
         stats = {s: {"times": {k: [] for k in STAGES}, "renders": [], "iterations": [], "add": []} for s in SOLVERS}
-        for trial in range(args.trials):
-            sc, views = scenario(model, rig, syms, args.seed + 1000 * obj_id + trial, truth)
+        for trial, sc, views in synthetic_groups(model, syms, obj_id, args.views, args.trials, args.seed):
             for s in (SOLVERS if trial % 2 == 0 else SOLVERS[::-1]):
                 calls[s][0] = 0
                 res = refiners[s].refine(views)
@@ -134,12 +145,9 @@ def main() -> None:
         for value in values:
             n = value if kind == "views" else 4
             faces = value if kind == "faces" else RefineConfig().faces
-            rig = CameraRig(views=n, distance=(600.0, 1000.0))
-            truth = MitsubaRenderer(model, rig.intrinsics.width, rig.intrinsics.height)
             refiner = MultiViewRefiner(model, RefineConfig(solver="gauss_newton", faces=faces), symmetries=syms)
             times = []
-            for trial in range(3):
-                _, views = scenario(model, rig, syms, args.seed + 77 * value + trial, truth)
+            for trial, _, views in synthetic_groups(model, syms, 0, n, 3, args.seed + 77 * value):
                 res = refiner.refine(views)
                 if trial:
                     times.append({k: res.timings.get(k, float("nan")) for k in STAGES})

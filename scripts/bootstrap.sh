@@ -23,12 +23,18 @@ have_llvm() {
     return 1
 }
 
+can_apt() { [[ "$(id -u)" == "0" ]] && command -v apt-get >/dev/null; }
+
+apt_install() {
+    # apt_install WHY PACKAGE...: install Debian packages quietly (as root, where apt-get exists)
+    echo "bootstrap: installing $2 ($1)"
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get update -qq && apt-get install -y -qq --no-install-recommends "${@:2}" >/dev/null
+}
+
 if ! have_llvm; then
-    if [[ "$(id -u)" == "0" ]] && command -v apt-get >/dev/null; then
-        echo "bootstrap: installing libllvm19 (Dr.Jit's CPU backend needs libLLVM >= ${MIN_LLVM})"
-        export DEBIAN_FRONTEND=noninteractive
-        apt-get update -qq
-        apt-get install -y -qq libllvm19 >/dev/null
+    if can_apt; then
+        apt_install "Dr.Jit's CPU backend needs libLLVM >= ${MIN_LLVM}" libllvm19
     else
         echo "bootstrap: Dr.Jit needs libLLVM >= ${MIN_LLVM} and none was found." >&2
         echo "  Install it, e.g.:  sudo apt-get install -y libllvm19" >&2
@@ -40,11 +46,8 @@ fi
 # A C compiler for the joint PnP's optional C extension (setup.py): without one the package still
 # installs and runs the numpy twins of those loops, a few times slower (docs/dependencies.md).
 if ! command -v cc >/dev/null && ! command -v gcc >/dev/null; then
-    if [[ "$(id -u)" == "0" ]] && command -v apt-get >/dev/null; then
-        echo "bootstrap: installing gcc (the joint PnP's C extension)"
-        export DEBIAN_FRONTEND=noninteractive
-        apt-get update -qq
-        apt-get install -y -qq gcc >/dev/null
+    if can_apt; then
+        apt_install "the joint PnP's C extension" gcc libc6-dev
     else
         echo "bootstrap: no C compiler found: the joint PnP runs its numpy loops (install gcc for the C ones)" >&2
     fi
@@ -54,10 +57,8 @@ fi
 # the system's browser; `playwright install` downloads its own and cannot work offline). Optional:
 # without it that test skips and says why, except under CI=true.
 if ! command -v chromium >/dev/null && ! command -v chromium-browser >/dev/null; then
-    if [[ "$(id -u)" == "0" ]] && command -v apt-get >/dev/null; then
-        echo "bootstrap: installing chromium (the report's browser test)"
-        export DEBIAN_FRONTEND=noninteractive
-        { apt-get update -qq && apt-get install -y -qq --no-install-recommends chromium >/dev/null; } \
+    if can_apt; then
+        apt_install "the report's browser test" chromium \
             || echo "bootstrap: chromium could not be installed; the report's browser test will skip" >&2
     else
         echo "bootstrap: no chromium (e.g. sudo apt-get install chromium): the report's browser test will skip" >&2

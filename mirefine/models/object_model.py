@@ -9,6 +9,7 @@ so the NOCS it renders are the NOCS a network trained on the full model predicts
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -157,15 +158,21 @@ class ObjectModel:
         return replace(self, vertices=vertices, faces=np.asarray(simple.faces), colors=self.colors_at(vertices),
                        name=f"{self.name}@{len(simple.faces)}f")
 
+    @cached_property
+    def _vertex_tree(self):
+        """A KD-tree of the vertices, built on first use (the photometric term looks colours up at
+        every render)."""
+        from scipy.spatial import cKDTree
+
+        return cKDTree(self.vertices)
+
     def colors_at(self, points) -> np.ndarray | None:
         """The colours at model ``points`` ``(M, 3)``: each the mean of its 4 nearest vertices'
         colours, weighted by inverse distance (a decimated mesh keeps the scan's colours where
         its vertices are); None for a model without colours."""
         if self.colors is None:
             return None
-        from scipy.spatial import cKDTree
-
-        dist, idx = cKDTree(self.vertices).query(np.asarray(points, dtype=np.float64), k=min(4, len(self.vertices)))
+        dist, idx = self._vertex_tree.query(np.asarray(points, dtype=np.float64), k=min(4, len(self.vertices)))
         dist, idx = dist.reshape(len(idx), -1), idx.reshape(len(idx), -1)
         w = 1.0 / np.maximum(dist, 1e-9 * self.diameter)
         return np.clip((self.colors[idx] * w[..., None]).sum(1) / w.sum(1, keepdims=True), 0.0, 1.0)

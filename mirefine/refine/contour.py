@@ -61,6 +61,14 @@ def outward_normals(mask: np.ndarray, sigma: float = 1.5) -> np.ndarray:
     return np.where(norm > 1e-6, n / np.maximum(norm, 1e-12), 0.0)
 
 
+def evenly_spaced(rows: np.ndarray, cols: np.ndarray, at_most: int) -> tuple:
+    """At most ``at_most`` of the pixels ``(rows, cols)``, evenly spaced in their order."""
+    if len(rows) <= at_most:
+        return rows, cols
+    keep = np.linspace(0, len(rows) - 1, at_most).round().astype(np.int64)
+    return rows[keep], cols[keep]
+
+
 def rim_points(masks, points, max_per_view: int = 200) -> Rim:
     """The rim of a render: ``masks`` ``(V, H, W)`` and ``points`` ``(V, H, W, 3)`` (the rendered
     model points, e.g. ``RenderOutput.points(model)``; numpy or detached torch). Per view at most
@@ -71,10 +79,7 @@ def rim_points(masks, points, max_per_view: int = 200) -> Rim:
     for k in range(len(masks)):
         edge = boundary(masks[k])
         normals = outward_normals(masks[k])
-        rows, cols = np.nonzero(edge & (np.linalg.norm(normals, axis=-1) > 0))
-        if len(rows) > max_per_view:
-            keep = np.linspace(0, len(rows) - 1, max_per_view).round().astype(np.int64)
-            rows, cols = rows[keep], cols[keep]
+        rows, cols = evenly_spaced(*np.nonzero(edge & (np.linalg.norm(normals, axis=-1) > 0)), max_per_view)
         views.append(np.full(len(rows), k, dtype=np.int64))
         pts.append(points[k, rows, cols])
         pix.append(np.stack([cols, rows], axis=1).astype(np.float64))

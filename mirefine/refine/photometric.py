@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mirefine.refine.contour import evenly_spaced
 from mirefine.refine.photo import bilinear_with_gradient
 
 #: The Gaussian blur (crop px) of the photographs' luminance: it widens the term's basin to a few
@@ -85,10 +86,7 @@ def surface_points(masks: np.ndarray, points: np.ndarray, max_per_view: int, mar
     kernel = np.ones((2 * margin + 1, 2 * margin + 1), np.uint8)
     for k in range(len(masks)):
         inner = cv2.erode(np.asarray(masks[k], np.uint8), kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
-        rows, cols = np.nonzero(inner)
-        if len(rows) > max_per_view:
-            keep = np.linspace(0, len(rows) - 1, max_per_view).round().astype(np.int64)
-            rows, cols = rows[keep], cols[keep]
+        rows, cols = evenly_spaced(*np.nonzero(inner), max_per_view)
         views.append(np.full(len(rows), k, dtype=np.int64))
         pts.append(points[k, rows, cols])
         pix.append(np.stack([cols, rows], axis=1).astype(np.float64))
@@ -113,28 +111,19 @@ def fit_gain_bias(scan: np.ndarray, photo: np.ndarray) -> tuple[float, float]:
 
 
 class SurfaceColours:
-    """The scan's luminance at model points (``color_model``'s vertex colours; its KD-tree built
-    once); ``None`` from :meth:`at` for a model without colours."""
+    """The scan's luminance at model points (``color_model``'s vertex colours,
+    :meth:`mirefine.models.object_model.ObjectModel.colors_at`); ``available`` is False for a
+    model without colours (or none)."""
 
     def __init__(self, color_model):
         self.model = color_model
-        self._tree = None
 
     @property
     def available(self) -> bool:
         return self.model is not None and self.model.colors is not None
 
     def at(self, points: np.ndarray) -> np.ndarray:
-        from scipy.spatial import cKDTree
-
-        if self._tree is None:
-            self._tree = cKDTree(self.model.vertices)
-        m = self.model
-        dist, idx = self._tree.query(np.asarray(points, np.float64), k=min(4, len(m.vertices)))
-        dist, idx = dist.reshape(len(idx), -1), idx.reshape(len(idx), -1)
-        w = 1.0 / np.maximum(dist, 1e-9 * m.diameter)
-        rgb = np.clip((m.colors[idx] * w[..., None]).sum(1) / w.sum(1, keepdims=True), 0.0, 1.0)
-        return luminance(rgb)
+        return luminance(self.model.colors_at(points))
 
 
 #: The floor of a view's photograph spread ``s_k`` (luminance), against a flat photograph's noise.
