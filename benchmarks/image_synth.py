@@ -4,6 +4,7 @@ validation set on which the image loss's settings are chosen.
 
     python -m benchmarks.image_synth [--objects 1 5 6 8 9 10 11 12] [--scenes 5] [--views 4]
         [--scales 0.5 1 2 3] [--set region_weight=0 ...] [--mismatch F] [--warp PX] [--cache DIR]
+        [--single-views]
         [--out benchmarks/results/image_synth.json]
 
 Scenes: :func:`mirefine.synth.multiview_scenes.multiview_scenes` (seed 0; kept in ``--cache`` as
@@ -15,6 +16,8 @@ scene])``, the bias shared by the scene's views). ``--set FIELD=VALUE`` changes 
 and the refined success per scale, the refined median ADD(-S) in % of the diameter at scale 1,
 seconds per group. ``--mismatch`` and ``--warp`` put ``benchmarks.peers_synth``'s model/photo
 mismatch into the photographs (off by default: the benchmark's reference numbers have none).
+``--single-views`` refines each view of a scene alone, a one-view group (the single camera's weak
+depth; the scenes' starts as with the groups), and times one view.
 """
 from __future__ import annotations
 
@@ -89,6 +92,7 @@ def main() -> None:
     ap.add_argument("--mismatch", type=float, default=0.0, metavar="F", help="peers_synth's --mismatch (0: none)")
     ap.add_argument("--warp", type=float, default=0.0, metavar="PX", help="peers_synth's --warp (0: none)")
     ap.add_argument("--cache", type=Path, default=None, help="keep and reuse the rendered scenes here")
+    ap.add_argument("--single-views", action="store_true", help="refine each view alone (one-view groups)")
     ap.add_argument("--out", type=Path, default=RESULTS / "image_synth.json")
     args = ap.parse_args()
 
@@ -129,13 +133,19 @@ def main() -> None:
                 rgb = photos[k]
                 views = [View(None, None, g.intrinsics[v], g.world_to_camera[v], starts[v], name=v, rgb=rgb[v])
                          for v in truth]
-                res = refiner.refine(views)
+                if args.single_views:
+                    alone = [refiner.refine([view]) for view in views]
+                    poses = [r.poses[0] for r in alone]
+                    times += [r.timings["total"] for r in alone]
+                else:
+                    res = refiner.refine(views)
+                    poses = res.poses
+                    times.append(res.timings["total"])
                 world = {v: np.linalg.inv(g.world_to_camera[v]) @ starts[v] for v in truth}
                 _, M = start_candidates(world, model.center, model.diameter, symmetries)[0]
                 own += [error(starts[v], truth[v]) for v in truth]
                 cons += [error(g.world_to_camera[v] @ M, truth[v]) for v in truth]
-                refined += [error(res.poses[v], truth[v]) for v in truth]
-                times.append(res.timings["total"])
+                refined += [error(poses[v], truth[v]) for v in truth]
             row = {"obj_id": obj_id, "name": NAMES.get(obj_id, str(obj_id)), "scale": scale,
                    "start": 100 * float(np.mean(np.array(own) < 0.1)),
                    "consensus": 100 * float(np.mean(np.array(cons) < 0.1)),
@@ -150,13 +160,14 @@ def main() -> None:
         sel = [r for r in rows if r["scale"] == scale]
         summary[f"x{scale:g}"] = {k: float(np.mean([r[k] for r in sel])) for k in
                                   ("start", "consensus", "refined", "median_add_pct", "s_per_group")}
-    print(f"\nmean over {len(args.objects)} objects, {args.scenes} scenes of {args.views} views:")
+    print(f"\nmean over {len(args.objects)} objects, {args.scenes} scenes of {args.views} views"
+          + (" (each view refined alone):" if args.single_views else ":"))
     print(f"{'scale':<8}{'start':>10}{'consensus':>11}{'refined':>10}{'median ADD %':>14}{'s/group':>9}")
     for name, s in summary.items():
         print(f"{name:<8}{s['start']:>10.1f}{s['consensus']:>11.1f}{s['refined']:>10.1f}{s['median_add_pct']:>14.2f}"
               f"{s['s_per_group']:>9.2f}")
     write_json(args.out, {"benchmark": "image_synth", "objects": args.objects, "scenes": args.scenes,
-                          "views": args.views, "settings": args.set or [], "mismatch": args.mismatch,
+                          "views": args.views, "single_views": args.single_views, "settings": args.set or [], "mismatch": args.mismatch,
                           "warp": args.warp, "summary": summary, "rows": rows,
                           "wall_s": time.perf_counter() - t0, "environment": environment()})
     print(f"wrote {args.out}")
