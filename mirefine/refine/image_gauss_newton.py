@@ -25,9 +25,10 @@ against automatic differentiation of :func:`residual_parts`); IRLS weights ``w =
 diag) delta = -J^T W e``; it is accepted where the image cost (with the prior) at the same render
 and scale does not rise, else ``lambda`` rises tenfold and the step is tried again
 (``RefineConfig.lm_max_rejects``). The edge scale shrinks from ``edge_scale_start`` to
-``edge_scale_end`` over the first ``ImageTermsConfig.gn_scale_steps`` iterations; after them the
-solver stops when a step moved the pose less than ``ImageTermsConfig.gn_tolerance`` diameters, when no
-step lowers the cost, or at ``RefineConfig.iterations``. The wrong-view checks run at
+``edge_scale_end`` in ``ImageTermsConfig.gn_scale_steps`` steps, each taken when the pose settles
+at the scale before (a step moved it less than ``gn_stage_tolerance`` diameters, or no step lowered
+the cost); at the finest scale the solver stops when the pose settles, or at
+``RefineConfig.iterations``. The wrong-view checks run at
 ``RefineConfig.gn_wrong_view_checks``.
 """
 from __future__ import annotations
