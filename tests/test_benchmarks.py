@@ -197,3 +197,23 @@ def test_shared_stages_times_both_kernels_on_the_same_groups_and_their_compile(l
     assert row["max_pose_difference_mm"] < 1e-6 and row["max_rotation_difference"] < 1e-9
     assert doc["build"]["build_s"] > 0 and any("_ckernels" in b for b in doc["build"]["built"])
     assert "speed-up" in res.stdout
+
+
+def test_pnp_search_compares_both_searches_view_by_view_and_group_by_group(lmo_dir, tmp_path):
+    """``benchmarks.pnp_search`` on one object: both searches timed and scored per view and per
+    group, with the coarse search's settings and the discordant groups recorded."""
+    out = tmp_path / "pnp.json"
+    res = subprocess.run([sys.executable, "-m", "benchmarks.pnp_search", "--lmo", str(lmo_dir), "--objects", "1",
+                          "--trials", "2", "--views", "2", "--coarse-set", "search_points=400", "--out", str(out)],
+                         capture_output=True, text=True, cwd=REPO)
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(out.read_text())
+    assert set(doc["per_view"]) == set(doc["per_group"]) == {"exhaustive", "coarse"}
+    assert doc["coarse"] == {"search_points": 400, "search_error": 5.0, "refine_rounds": 2}
+    for s in ("exhaustive", "coarse"):
+        assert doc["per_view"][s]["median_ms"] > 0 and 0 <= doc["per_view"][s]["success_10pct"] <= 100
+        assert len(doc["group_add"][s]) == 4 and doc["per_group"][s]["time_s"]["shared"] > 0
+    assert set(doc["discordant_10pct"]) == {"exhaustive_only", "coarse_only"}
+    bad = subprocess.run([sys.executable, "-m", "benchmarks.pnp_search", "--lmo", str(lmo_dir), "--coarse-set",
+                          "search_radius=3"], capture_output=True, text=True, cwd=REPO)
+    assert bad.returncode != 0 and "--coarse-set search_radius=3: no field 'search_radius' in PnPConfig" in bad.stderr
