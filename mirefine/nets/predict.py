@@ -23,6 +23,7 @@ import numpy as np
 
 from mirefine.core.crop import Crop
 from mirefine.core.errors import InputError
+from mirefine.init.pnp import PnPConfig
 from mirefine.nets.checkpoint import BUNDLED_CHECKPOINT
 from mirefine.nets.detect import (
     detect_candidates,
@@ -33,6 +34,13 @@ from mirefine.nets.detect import (
 )
 from mirefine.nets.inference import PredictConfig, predict_crop
 
+
+
+#: The PnP that verifies the candidate boxes counts RANSAC's inliers over all of a crop's
+#: correspondences at 3 px (``search_points=0``): the detection's candidate choice was made and
+#: measured with it, and the refinement's coarse-to-fine search (its default) counts its inliers
+#: differently.
+VERIFY_PNP = PnPConfig(search_points=0)
 
 def _predict_box(net, rgb: np.ndarray, box, obj_id: int, cfg: PredictConfig):
     """``(crop, mask, nocs)`` of the network on the square crop around ``box``."""
@@ -72,7 +80,8 @@ def predict_image(net, rgb: np.ndarray, obj_id: int, cfg: PredictConfig = Predic
         crop, crop_mask, crop_nocs = _predict_box(net, rgb, box, obj_id, cfg)
         inliers = 0
         if verify:
-            res = pnp_from_nocs(np.clip(crop_nocs, 0.0, 1.0), crop_mask, model, crop.intrinsics(intrinsics))
+            res = pnp_from_nocs(np.clip(crop_nocs, 0.0, 1.0), crop_mask, model, crop.intrinsics(intrinsics),
+                                VERIFY_PNP)
             inliers = res.inliers if res.ok else 0
         tried.append((inliers, box, crop, crop_mask, crop_nocs))
     best = max(range(len(tried)), key=lambda k: (tried[k][0], -k))   # ties keep the larger blob

@@ -31,11 +31,17 @@ def test_detect_crop_and_paste_back_are_exact_on_an_oracle(oracle_net):
     assert nothing[2] is None and not nothing[1].any()
 
 
-def test_pnp_verification_picks_the_object_over_larger_clutter(tiny_scene, default_model, oracle_net):
+def test_pnp_verification_picks_the_object_over_larger_clutter(tiny_scene, default_model, oracle_net, monkeypatch):
     """A larger blob of clutter (random colours: NOCS no rigid pose explains) wins by size alone;
-    verified by PnP inliers, the true object's blob wins."""
+    verified by PnP inliers, the true object's blob wins. The verification counts RANSAC's inliers
+    over all correspondences (``search_points=0``), as when the candidate choice was measured."""
+    import mirefine.init.pnp as pnp
     from mirefine.nets.detect import detect_candidates
     from mirefine.nets.inference import PredictConfig
+
+    seen = []
+    solve = pnp.pnp_from_nocs
+    monkeypatch.setattr(pnp, "pnp_from_nocs", lambda *a, **k: seen.append(a[4]) or solve(*a, **k))
 
     _, scene_dir, _, sc = tiny_scene
     scene = BopScene(scene_dir)
@@ -56,6 +62,7 @@ def test_pnp_verification_picks_the_object_over_larger_clutter(tiny_scene, defau
                                     intrinsics=scene.cameras[0].intrinsics)
     assert detection_box_iou(box, (truth[0] + 0.5, truth[1] + 0.5, truth[2] - truth[0], truth[3] - truth[1])) > 0.9
     assert (mask & sc.gt_mask[0]).sum() / (mask | sc.gt_mask[0]).sum() > 0.95
+    assert len(seen) == len(boxes) and all(c.search_points == 0 for c in seen)
     # the losing candidate (the clutter) comes back as a crop for the multi-view PnP to weigh
     *same, others = predict_image(oracle_net(), img, 1, cfg, model=default_model,
                                   intrinsics=scene.cameras[0].intrinsics, return_candidates=True)
