@@ -8,7 +8,7 @@ threshold a mostly right prediction has enough inliers for RANSAC's adaptive sto
 search after a few iterations. The pose it finds is then refined on every correspondence within
 the tight threshold (``reprojection_error``), re-selecting the inliers each round. On corrupted
 synthetic predictions this takes half the time of RANSAC over all points at the tight threshold,
-with the same success and more precise poses (docs/benchmarks.md, ``pnp``).
+with the same success and more precise poses (docs/benchmarks.md, ``pnp_search``).
 
 Every pixel of the predicted mask is a 2D point at its centre (OpenCV convention); its
 predicted NOCS, de-normalized with the model's box, is the 3D model point.
@@ -57,6 +57,18 @@ class PnPConfig:
         seed: seeds the subsampling and OpenCV's RNG (which RANSAC draws from).
     """
 
+    reprojection_error: float = 3.0
+    iterations: int = 200
+    confidence: float = 0.999
+    search_points: int = 600
+    search_error: float = 5.0
+    refine_rounds: int = 2
+    min_points: int = 20
+    min_inliers: int = 12
+    max_points: int = 4000
+    refine: bool = True
+    seed: int = 0
+
     def __post_init__(self):
         for name in ("reprojection_error", "search_error"):
             v = getattr(self, name)
@@ -73,18 +85,6 @@ class PnPConfig:
         if not 0 < self.confidence < 1:
             raise InputError(f"PnPConfig.confidence must be in (0, 1), got {self.confidence!r}")
 
-    reprojection_error: float = 3.0
-    iterations: int = 200
-    confidence: float = 0.999
-    search_points: int = 600
-    search_error: float = 5.0
-    refine_rounds: int = 2
-    min_points: int = 20
-    min_inliers: int = 12
-    max_points: int = 4000
-    refine: bool = True
-    seed: int = 0
-
 
 @dataclass(frozen=True)
 class PnPResult:
@@ -93,7 +93,8 @@ class PnPResult:
     Attributes:
         pose: ``(4, 4)`` model-to-camera, or None on failure.
         reason: empty on success, else why it failed.
-        points, inliers: correspondences used and RANSAC inliers.
+        points, inliers: correspondences used, and the inliers (after a subsampled search those
+            within ``reprojection_error`` at ``pose``; else RANSAC's).
         reprojection_rmse: RMS reprojection error of the inliers, px (nan on failure).
     """
 
@@ -161,8 +162,10 @@ def pnp_from_nocs(nocs, mask, model: ObjectModel, intrinsics: Intrinsics,
     except cv2.error as exc:
         return PnPResult(None, f"OpenCV failed: {exc.msg if hasattr(exc, 'msg') else exc}", len(uv), 0, float("nan"))
     n_in = 0 if inliers is None else len(inliers)
-    if not found or n_in < (MIN_SEARCH_INLIERS if subsampled else config.min_inliers):
-        return PnPResult(None, f"no consensus ({n_in} inliers < {config.min_inliers})", len(uv), n_in, float("nan"))
+    need = MIN_SEARCH_INLIERS if subsampled else config.min_inliers
+    if not found or n_in < need:
+        where = f" of {len(search)} searched" if subsampled else ""
+        return PnPResult(None, f"no consensus ({n_in} inliers{where} < {need})", len(uv), n_in, float("nan"))
     if subsampled:
         for _ in range(config.refine_rounds):
             if not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
