@@ -166,14 +166,24 @@ def pnp_from_nocs(nocs, mask, model: ObjectModel, intrinsics: Intrinsics,
     if not found or n_in < need:
         where = f" of {len(search)} searched" if subsampled else ""
         return PnPResult(None, f"no consensus ({n_in} inliers{where} < {need})", len(uv), n_in, float("nan"))
+
+    def within(rvec, tvec):
+        """The reprojection errors at the pose, the correspondences within the threshold, and the
+        failure when they are too few (else None)."""
+        e = _reprojection_errors(xyz, uv, rvec, tvec, K)
+        idx = np.flatnonzero(e < config.reprojection_error)
+        failed = None if len(idx) >= config.min_inliers else PnPResult(
+            None, f"no consensus ({len(idx)} inliers within {config.reprojection_error} px < {config.min_inliers})",
+            len(uv), len(idx), float("nan"))
+        return e, idx, failed
+
     if subsampled:
         for _ in range(config.refine_rounds):
             if not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
                 break
-            idx = np.flatnonzero(_reprojection_errors(xyz, uv, rvec, tvec, K) < config.reprojection_error)
-            if len(idx) < config.min_inliers:
-                return PnPResult(None, f"no consensus ({len(idx)} inliers within {config.reprojection_error} px "
-                                       f"< {config.min_inliers})", len(uv), len(idx), float("nan"))
+            _, idx, failed = within(rvec, tvec)
+            if failed:
+                return failed
             rvec, tvec = cv2.solvePnPRefineLM(xyz[idx], uv[idx], K, None, rvec, tvec)
     else:
         idx = inliers[:, 0]
@@ -186,11 +196,9 @@ def pnp_from_nocs(nocs, mask, model: ObjectModel, intrinsics: Intrinsics,
     if t[2] <= 0:
         return PnPResult(None, f"object behind the camera (t_z = {t[2]:.1f})", len(uv), n_in, float("nan"))
     if subsampled:                  # the final inliers: within the threshold of the final pose
-        e = _reprojection_errors(xyz, uv, rvec, tvec, K)
-        idx = np.flatnonzero(e < config.reprojection_error)
-        if len(idx) < config.min_inliers:
-            return PnPResult(None, f"no consensus ({len(idx)} inliers within {config.reprojection_error} px "
-                                   f"< {config.min_inliers})", len(uv), len(idx), float("nan"))
+        e, idx, failed = within(rvec, tvec)
+        if failed:
+            return failed
         rmse = float(np.sqrt(np.mean(e[idx] ** 2)))
     else:
         rmse = float(np.sqrt((_reprojection_errors(xyz[idx], uv[idx], rvec, tvec, K) ** 2).mean()))
