@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.common import NAMES, RESULTS, write_json
-from benchmarks.solvers import add_group_arguments, synthetic_groups
+from benchmarks.solvers import add_group_arguments, group_objects, synthetic_groups
 from mirefine.core.environment import environment
 
 SEARCHES = ("exhaustive", "coarse")
@@ -69,27 +69,16 @@ def main() -> None:
     torch.set_num_threads(1)
     from dataclasses import replace
 
-    from mirefine.data.bop import BopModels
-    from mirefine.eval.metrics import add, adi
     from mirefine.init.pnp import pnp_from_nocs
-    from mirefine.models.symmetry import symmetries_for
     from mirefine.refine.config import RefineConfig
     from mirefine.refine.refiner import MultiViewRefiner
 
     configs = pnp_configs(args.coarse_set)
-    models = BopModels(args.lmo / "models")
     t_all = time.perf_counter()
     views_t = {s: [] for s in SEARCHES}
     views_e = {s: [] for s in SEARCHES}
     groups = {s: {"times": {k: [] for k in STAGES}, "add": []} for s in SEARCHES}
-    for obj_id in args.objects:
-        info, model = models.info[obj_id], models.load(obj_id)
-        syms = symmetries_for(info, RefineConfig().symmetry_steps)
-        err = adi if info.is_symmetric else add
-
-        def error(P, G):
-            return np.inf if P is None else err(P[:3, :3], P[:3, 3], G[:3, :3], G[:3, 3], model.vertices) / model.diameter
-
+    for obj_id, model, syms, error in group_objects(args.lmo, args.objects):
         base = RefineConfig(solver=args.solver)
         refiners = {s: MultiViewRefiner(model, replace(base, pnp=configs[s]), symmetries=syms) for s in SEARCHES}
         for trial, sc, views in synthetic_groups(model, syms, obj_id, args.views, args.trials, args.seed):

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.common import NAMES, REPO, RESULTS, write_json
-from benchmarks.solvers import add_group_arguments, synthetic_groups
+from benchmarks.solvers import add_group_arguments, group_objects, synthetic_groups
 from mirefine.core.environment import environment
 
 STAGES = ("pnp", "joint_pnp", "reference", "refine", "total")
@@ -52,21 +52,16 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)
-    from mirefine.data.bop import BopModels
     from mirefine.init import kernels
-    from mirefine.models.symmetry import symmetries_for
     from mirefine.refine.config import RefineConfig
     from mirefine.refine.refiner import MultiViewRefiner
 
     if not kernels.COMPILED:
         raise SystemExit("benchmarks.shared_stages: the C extension was not built (or MIREFINE_COMPILED=0): "
                          "nothing to compare")
-    models = BopModels(args.lmo / "models")
     t_all = time.perf_counter()
     rows = {}
-    for obj_id in args.objects:
-        info, model = models.info[obj_id], models.load(obj_id)
-        syms = symmetries_for(info, RefineConfig().symmetry_steps)
+    for obj_id, model, syms, _ in group_objects(args.lmo, args.objects):
         refiner = MultiViewRefiner(model, RefineConfig(solver="gauss_newton"), symmetries=syms)
         times = {k: {s: [] for s in STAGES} for k in KINDS}
         diff_mm, diff_rot = [], []

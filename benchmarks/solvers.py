@@ -50,6 +50,28 @@ def add_group_arguments(ap) -> None:
     ap.add_argument("--seed", type=int, default=0)
 
 
+def group_objects(lmo: Path, objects):
+    """Per object id of ``objects``: ``(obj_id, model, symmetries, error)`` from the LM-O folder
+    ``lmo``: the symmetries at the refiner's default steps, and ``error(P, G)``, pose ``P``'s
+    ADD (ADD-S for a symmetric object) against ``G`` in diameters, inf for a missing pose."""
+    from mirefine.data.bop import BopModels
+    from mirefine.eval.metrics import add, adi
+    from mirefine.models.symmetry import symmetries_for
+    from mirefine.refine.config import RefineConfig
+
+    models = BopModels(Path(lmo) / "models")
+    for obj_id in objects:
+        info, model = models.info[obj_id], models.load(obj_id)
+        metric = adi if info.is_symmetric else add
+
+        def error(P, G, model=model, metric=metric):
+            if P is None:
+                return np.inf
+            return metric(P[:3, :3], P[:3, 3], G[:3, :3], G[:3, 3], model.vertices) / model.diameter
+
+        yield obj_id, model, symmetries_for(info, RefineConfig().symmetry_steps), error
+
+
 def synthetic_groups(model, symmetries, obj_id: int, views: int, trials: int, seed: int):
     """Per trial ``(trial, scenario, views)``: the benchmark's group of ``views`` cameras 600-1000 mm
     away with corrupted predictions (:func:`mirefine.synth.scenarios.make_scenario`, seeded by
@@ -77,20 +99,13 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)
-    from mirefine.data.bop import BopModels
-    from mirefine.eval.metrics import add, adi
-    from mirefine.models.symmetry import symmetries_for
     from mirefine.refine.config import RefineConfig
     from mirefine.refine.refiner import MultiViewRefiner
 
-    models = BopModels(args.lmo / "models")
     t_all = time.perf_counter()
 
     rows = {}
-    for obj_id in args.objects:
-        info, model = models.info[obj_id], models.load(obj_id)
-        syms = symmetries_for(info, RefineConfig().symmetry_steps)
-        err = adi if info.is_symmetric else add
+    for obj_id, model, syms, error in group_objects(args.lmo, args.objects):
         refiners = {s: MultiViewRefiner(model, RefineConfig(solver=s), symmetries=syms) for s in SOLVERS}
         calls = {s: counting(r.renderer) for s, r in refiners.items()}
         stats = {s: {"times": {k: [] for k in STAGES}, "renders": [], "iterations": [], "add": []} for s in SOLVERS}
@@ -99,9 +114,7 @@ def main() -> None:
                 calls[s][0] = 0
                 res = refiners[s].refine(views)
                 st = stats[s]
-                st["add"] += [err(P[:3, :3], P[:3, 3], G[:3, :3], G[:3, 3], model.vertices) / model.diameter
-                              if res.ok else np.inf for P, G in zip(res.poses if res.ok else [None] * len(views),
-                                                                    sc.gt_poses)]
+                st["add"] += [error(P, G) for P, G in zip(res.poses if res.ok else [None] * len(views), sc.gt_poses)]
                 if trial == 0:
                     continue
                 for k in STAGES:
@@ -138,9 +151,7 @@ def main() -> None:
     print(f"speed-up of the median group: x{speedup:.2f}")
 
     scaling = {"views": {}, "faces": {}}
-    obj_id = args.objects[0]
-    info, model = models.info[obj_id], models.load(obj_id)
-    syms = symmetries_for(info, RefineConfig().symmetry_steps)
+    obj_id, model, syms, _ = next(group_objects(args.lmo, args.objects[:1]))
     for kind, values in (("views", args.scaling_views), ("faces", args.scaling_faces)):
         for value in values:
             n = value if kind == "views" else 4
