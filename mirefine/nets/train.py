@@ -57,6 +57,16 @@ class TrainConfig:
             change the contrast of the shading.
         cutouts: most random occluding rectangles per crop (they also leave the target mask).
         cutout_size: their largest side as a fraction of the crop.
+        object_hue: most hue rotation (degrees) of the target's own pixels, drawn per crop (0: none;
+            the object-look settings change the object only, see :mod:`mirefine.nets.augment`).
+        object_saturation: amplitude of the target's saturation change: scaled by a factor drawn
+            log-uniformly from [1 / (1 + a), 1 + a] (0: none).
+        object_gain: amplitude of the per-channel gain of the target's pixels, within 1 +- a (0: none).
+        object_blur_prob: share of crops whose object is smoothed from its own pixels (sigma 1-2.5 px),
+            as the scans' speckle is not on the real surfaces.
+        object_highlights: most white specular spots added on the object per crop.
+        object_patches: most elliptic patches of a flat random colour painted on the object per crop
+            (paint loss, labels, badly scanned regions).
         symmetry_aware: for objects with symmetries in models_info.json, a crop's NOCS loss is its
             smallest over the target's symmetric twins (:mod:`mirefine.nets.symmetry`).
         seed: seeds the new layers' weights, the data order and the augmentation.
@@ -81,6 +91,12 @@ class TrainConfig:
     gamma: float = 0.0
     cutouts: int = 2
     cutout_size: float = 0.35
+    object_hue: float = 0.0
+    object_saturation: float = 0.0
+    object_gain: float = 0.0
+    object_blur_prob: float = 0.0
+    object_highlights: int = 0
+    object_patches: int = 0
     symmetry_aware: bool = True
     seed: int = 0
 
@@ -106,12 +122,25 @@ class TrainConfig:
             fail("noise_prob", f"must be in [0, 1], got {self.noise_prob!r}")
         if not 0.0 <= self.gamma <= 2.0:
             fail("gamma", f"must be in [0, 2], got {self.gamma!r}")
+        if not 0.0 <= self.object_hue <= 180.0:
+            fail("object_hue", f"must be in [0, 180] degrees, got {self.object_hue!r}")
+        if not 0.0 <= self.object_saturation <= 4.0:
+            fail("object_saturation", f"must be in [0, 4], got {self.object_saturation!r}")
+        if not 0.0 <= self.object_gain < 1.0:
+            fail("object_gain", f"must be in [0, 1), got {self.object_gain!r}")
+        if not 0.0 <= self.object_blur_prob <= 1.0:
+            fail("object_blur_prob", f"must be in [0, 1], got {self.object_blur_prob!r}")
+        for name in ("object_highlights", "object_patches"):
+            v = getattr(self, name)
+            if int(v) != v or v < 0:
+                fail(name, f"must be a non-negative integer, got {v!r}")
 
 
 #: The command-line spelling of TrainConfig's fields (``mirefine train``), for its error messages.
 FLAGS = {name: "--" + name.replace("_", "-") for name in (
     "steps", "batch_size", "lr", "checkpoint_every", "seed", "blur_prob", "blur_sigma", "noise_std", "noise_prob",
-    "gamma", "brightness", "contrast")}
+    "gamma", "brightness", "contrast", "object_hue", "object_saturation", "object_gain", "object_blur_prob",
+    "object_highlights", "object_patches")}
 
 def train(folders, out_dir, config: TrainConfig = TrainConfig(), resume: bool = True, progress: bool = False,
           log=print, init_checkpoint=None, folder_weights=None, models_dir=None, time_limit_s: float | None = None) -> dict:
