@@ -36,3 +36,15 @@ def load_shard(path) -> dict:
         out = {k: d[k] for k in d.files}
     out["nocs"] = out["nocs"].astype(np.float32) / NOCS_SCALE
     return out
+
+
+def shard_is_complete(path, expected: int) -> bool:
+    """Whether ``path`` is a readable shard of ``expected`` crops (an interrupted write leaves none)."""
+    path = Path(path)
+    if not path.is_file():
+        return False
+    try:
+        with np.load(path) as d:
+            return len(d["rgb"]) == expected and len(d["mask"]) == expected
+    except Exception:
+        return False

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from mirefine.core.errors import ConfigError
+from mirefine.core.errors import ConfigError, InputError
 
 
 @dataclass(frozen=True)
@@ -57,6 +57,14 @@ class SynthConfig:
         centre_piece: the obj_id of the distractor folder that stands touching the target in
             every layout, as the benchvise (2) stands in the middle of every LM-O frame (None: the
             distractors stand around the target like the clutter).
+        negatives: the share of layouts that are **hard negatives**: the target is put away under
+            the table and one of ``negative_objects`` stands in its place, so its crops show an
+            object the network must not take for the target (empty mask, no NOCS), at the target's
+            scale and framing. 0: none (and no random draws: a folder's other crops are as without
+            the setting); 1: a folder of negatives only, to mix into training at a chosen weight.
+        negative_objects: the obj_ids of the clutter (other models of the dataset) that stand in for
+            the target in a negative layout, one at random per layout (None: any clutter model),
+            e.g. the ape for the driller, whose box lands on the ape in LM-O's photographs.
     """
 
     size: int = 128
@@ -84,6 +92,8 @@ class SynthConfig:
     real_distractors: int | None = None
     distractor_faces: int | None = 4000
     centre_piece: int | None = None
+    negatives: float = 0.0
+    negative_objects: tuple | None = None
 
     def __post_init__(self):
         def fail(name, problem):
@@ -119,9 +129,35 @@ class SynthConfig:
             fail("distractor_faces", f"must be None (full scans) or an integer >= 4, got {self.distractor_faces!r}")
         if self.centre_piece is not None and int(self.centre_piece) != self.centre_piece:
             fail("centre_piece", f"must be None or an obj_id, got {self.centre_piece!r}")
+        if not 0.0 <= self.negatives <= 1.0:
+            fail("negatives", f"must be a share in [0, 1], got {self.negatives!r}")
+        if self.negative_objects is not None:
+            ids = tuple(self.negative_objects)
+            if not ids or any(int(o) != o for o in ids):
+                fail("negative_objects", f"must be None or obj_ids, got {self.negative_objects!r}")
+            if self.negatives == 0:
+                fail("negative_objects", "needs a share of negative layouts (negatives > 0)")
+
+    def negative_slots(self, clutter_ids: list) -> list:
+        """The indices into ``clutter_ids`` (a scene's clutter models) that may stand in for the
+        target in a hard-negative layout (empty: no negatives)."""
+        if self.negatives <= 0:
+            return []
+        if not clutter_ids:
+            raise InputError(f"hard negatives (--negatives {self.negatives}) need clutter models to stand in for "
+                             "the target (--clutter >= 1)")
+        if self.negative_objects is None:
+            return list(range(len(clutter_ids)))
+        wanted = {int(o) for o in self.negative_objects}
+        missing = sorted(wanted - set(clutter_ids))
+        if missing:
+            raise InputError(f"--negative-objects {missing}: not among this scene's clutter models {sorted(set(clutter_ids))} "
+                             f"(raise --clutter, now {self.clutter}, or name other objects of the dataset)")
+        return [k for k, o in enumerate(clutter_ids) if o in wanted]
 
 
 #: The command-line spelling of SynthConfig's fields, for its error messages (``mirefine synth``).
 FLAGS = {name: "--" + name.replace("_", "-") for name in (
     "size", "spp", "shard_size", "smooth_shading", "auto_exposure", "clutter", "distractors", "table_uv_scale",
-    "marker_board", "clutter_spread", "on_top", "real_distractors", "distractor_faces", "centre_piece")}
+    "marker_board", "clutter_spread", "on_top", "real_distractors", "distractor_faces", "centre_piece", "negatives",
+    "negative_objects")}

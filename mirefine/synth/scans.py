@@ -96,3 +96,23 @@ def parked() -> np.ndarray:
     P = np.eye(4)
     P[2, 3] = -PARKED_DEPTH
     return P
+
+
+def scan_distractors(distractor_models, config):
+    """The :class:`ScanDistractors` of a models folder (path or BopModels) under ``config`` (a
+    :class:`~mirefine.synth.config.SynthConfig`), or None."""
+    if distractor_models is None:
+        if config.centre_piece is not None:
+            raise InputError(f"a centre piece (obj_id {config.centre_piece}) needs a distractor models folder "
+                             "(--distractor-models)")
+        if config.real_distractors is not None:
+            raise InputError(f"{config.real_distractors} real distractors per layout (--real-distractors) need a "
+                             "distractor models folder (--distractor-models)")
+        return None
+    if isinstance(distractor_models, ScanDistractors):
+        return distractor_models
+    from mirefine.data.bop import BopModels
+
+    if not isinstance(distractor_models, BopModels):
+        distractor_models = BopModels(distractor_models)
+    return ScanDistractors(distractor_models, config.distractor_faces, config.real_distractors, config.centre_piece)

@@ -10,7 +10,9 @@ textures when no bank is given). Per image only cheap parameters change: the cam
 prior: random azimuth, elevation and distance, looking at the object with some jitter), the
 lights, the target's material (principled BSDF over the scanned vertex colours, random roughness
 and specularity) and, every ``relayout_every`` images, the clutter's and the boxes' places and the
-textures (moving meshes costs a BVH rebuild, so it is amortized). Ground truth: the target's NOCS
+textures (moving meshes costs a BVH rebuild, so it is amortized). In a share ``negatives`` of the
+layouts the target is put away and another model of the dataset stands in its place: hard negatives,
+whose crops have an empty mask. Ground truth: the target's NOCS
 from mirefine's own renderer with the same camera; the visible mask cut by one ray cast per pixel
 through the path-traced scene (anything hit in front of the target occludes it).
 
@@ -30,7 +32,7 @@ import numpy as np
 from mirefine.core.errors import InputError
 from mirefine.core.geometry import Cameras, Intrinsics, look_at
 from mirefine.core.io import atomic_path, check_output_dir, make_dir, read_json
-from mirefine.data.shards import NOCS_SCALE, write_shard
+from mirefine.data.shards import NOCS_SCALE, shard_is_complete, write_shard
 from mirefine.synth.assets import (
     _camera_to_mitsuba,
     _table_texture,
@@ -41,7 +43,7 @@ from mirefine.synth.assets import (
     marker_board_texture,
 )
 from mirefine.synth.config import SynthConfig
-from mirefine.synth.scans import ScanDistractors, parked, place_touching
+from mirefine.synth.scans import parked, place_touching, scan_distractors
 
 
 class SynthGenerator:
@@ -73,7 +75,9 @@ class SynthGenerator:
         others = [o for o in sorted(models.info) if o != obj_id]
         self.clutter_ids = [others[i % len(others)] for i in range(config.clutter)] if others else []
         self.clutter_models = [models.load(o) for o in self.clutter_ids]     # the meshes the path tracer sees
-        self.scans = _scan_distractors(distractor_models, config)
+        self.scans = scan_distractors(distractor_models, config)
+        self._negative_slots = config.negative_slots(self.clutter_ids)
+        self.negative = False                       # whether the current layout is a hard negative
         # the target's footprint in the table frame (the centre piece is placed against it)
         self._target_xy = (self.target.vertices @ self.table_from_model[:3, :3].T + self.table_from_model[:3, 3])[:, :2]
         self.truth = MitsubaRenderer(self.target, config.size, config.size)
@@ -123,7 +127,7 @@ class SynthGenerator:
         self._rest = {key: (np.array(self.params[f"{key}.vertex_positions"]).reshape(-1, 3),
                             np.array(self.params[f"{key}.vertex_normals"]).reshape(-1, 3) if cfg.smooth_shading else None)
                       for key in [f"clutter_{k}" for k in range(len(self.clutter_ids))] +
-                      [f"scan_{k}" for k in range(len(scans))]}
+                      [f"scan_{k}" for k in range(len(scans))] + (["target"] if self._negative_slots else [])}
         self._box_rest = [np.array(self.params[f"box_{k}.vertex_positions"]).reshape(-1, 3)   # the cube [-1, 1]^3
                           for k in range(cfg.distractors)]
 
@@ -180,10 +184,32 @@ class SynthGenerator:
         self.params["table.bsdf.reflectance.data"] = mi.TensorXf(table)
         if self.scans is not None:              # last, so the rest of a layout is as without them
             self._place_scans(rng)
+        if self._negative_slots:                # after everything else, for the same reason
+            self._place_negative(rng, on_top)
         self.params.update()
 
+    def _place_negative(self, rng, on_top) -> None:
+        """Decide whether this layout is a hard negative; if it is, put the target away under the
+        table and stand one of the negative clutter models upright, at a random yaw, where the
+        target stood (the neighbour that rested on the target's top, if any, is put away too);
+        otherwise the target stands at its place."""
+        self.negative = bool(rng.uniform() < self.config.negatives)
+        if not self.negative:
+            self._move("target", np.eye(4))
+            return
+        k = int(rng.choice(self._negative_slots))
+        m = self.clutter_models[k]
+        P = _yaw(rng.uniform(0, 2 * np.pi))
+        P[:2, 3] = -P[:2, :2] @ m.center[:2]
+        P[2, 3] = -m.bbox_min[2]
+        self._move(f"clutter_{k}", P)
+        self._move("target", parked())
+        if on_top is not None and on_top != k:
+            self._move(f"clutter_{on_top}", parked())
+
     def _move(self, key: str, P: np.ndarray) -> None:
-        """Put mesh ``key`` (a clutter model or a distractor scan) at table pose ``P``."""
+        """Put mesh ``key`` (a clutter model, a distractor scan or, with negatives, the target) at
+        table pose ``P`` (the target's rest is its own place on the table)."""
         mi = self.mi
         rest, rest_normals = self._rest[key]
         v = rest @ P[:3, :3].T + P[:3, 3]
@@ -266,6 +292,8 @@ class SynthGenerator:
         hit, ray_len = self._first_hit_distance(w2c, K)
         tol = 0.01 * self.target.diameter
         mask &= ~(hit < depth * ray_len - tol)
+        if self.negative:                       # the target is away: nothing of it is in the crop
+            mask[:] = False
         nocs = np.where(mask[..., None], nocs, 0.0).astype(np.float32)
         return rgb, nocs, mask, pose, K.matrix
 
@@ -294,25 +322,6 @@ class SynthGenerator:
         return cfg.shard_size
 
 
-def _scan_distractors(distractor_models, config: SynthConfig):
-    """The :class:`ScanDistractors` of a models folder (path or BopModels) under ``config``, or None."""
-    if distractor_models is None:
-        if config.centre_piece is not None:
-            raise InputError(f"a centre piece (obj_id {config.centre_piece}) needs a distractor models folder "
-                             "(--distractor-models)")
-        if config.real_distractors is not None:
-            raise InputError(f"{config.real_distractors} real distractors per layout (--real-distractors) need a "
-                             "distractor models folder (--distractor-models)")
-        return None
-    if isinstance(distractor_models, ScanDistractors):
-        return distractor_models
-    from mirefine.data.bop import BopModels
-
-    if not isinstance(distractor_models, BopModels):
-        distractor_models = BopModels(distractor_models)
-    return ScanDistractors(distractor_models, config.distractor_faces, config.real_distractors, config.centre_piece)
-
-
 def synthesize(models, obj_id: int, count: int, out_dir, config: SynthConfig = SynthConfig(), seed: int = 0,
                progress: bool = False, log=print, backgrounds=None, distractor_models=None) -> dict:
     """Generate ``count`` crops (rounded up to whole shards) into ``out_dir``; resumable.
@@ -323,7 +332,7 @@ def synthesize(models, obj_id: int, count: int, out_dir, config: SynthConfig = S
     if int(count) != count or count < 1:
         raise InputError(f"count must be a positive integer, got {count!r}")
     models.info_of(obj_id)
-    scans = _scan_distractors(distractor_models, config)
+    scans = scan_distractors(distractor_models, config)
     if scans is not None and scans.models.path.resolve() == models.path.resolve():
         raise InputError(f"--distractor-models {scans.models.path} is the targets' own models folder: distractors "
                          "are objects that are never targets (e.g. ../shared/data/lm_distractors/models)")
@@ -353,7 +362,7 @@ def synthesize(models, obj_id: int, count: int, out_dir, config: SynthConfig = S
             raise InputError(f"{mpath}: this folder holds data made with other settings (obj_id, seed, config, "
                              "backgrounds or distractor models); use another output folder")
     shards = -(-int(count) // config.shard_size)
-    todo = [i for i in range(shards) if not _complete(out_dir / f"shard_{i:05d}.npz", config.shard_size)]
+    todo = [i for i in range(shards) if not shard_is_complete(out_dir / f"shard_{i:05d}.npz", config.shard_size)]
     with atomic_path(mpath) as tmp:
         tmp.write_text(json.dumps({**manifest, "shards": shards}, indent=1))
     if not todo:
@@ -372,13 +381,3 @@ def synthesize(models, obj_id: int, count: int, out_dir, config: SynthConfig = S
     n = len(todo) * config.shard_size
     log(f"wrote {len(todo)} shard(s), {n} crops in {dt:.1f} s ({n / dt:.1f} crops/s); {shards - len(todo)} kept")
     return {"shards": shards, "written": len(todo), "seconds": dt}
-
-
-def _complete(path: Path, expected: int) -> bool:
-    if not path.is_file():
-        return False
-    try:
-        with np.load(path) as d:
-            return len(d["rgb"]) == expected and len(d["mask"]) == expected
-    except Exception:
-        return False

@@ -343,3 +343,64 @@ def test_scan_distractor_errors(lmo_dir, distractors_dir, tmp_path):
     assert json.loads((out / "synth.json").read_text())["distractor_models"]["obj_ids"] == [2, 4, 7, 13, 14, 15]
     with pytest.raises(InputError, match="distractor models"):
         synthesize(models, 1, 2, out, SynthConfig(**tiny, real_distractors=1), log=lambda m: None)
+
+
+def test_hard_negatives_put_the_target_away_and_stand_another_model_in_its_place(lmo_dir):
+    """``negatives``: in a negative layout the target lies under the table, the chosen clutter model
+    stands upright where it stood (on the table, its footprint centred on the target's axis), the
+    centre ray of a top-down camera hits that model, and the crop's mask and NOCS are empty; in the
+    other layouts the target is back at its place and visible. The draws come after the rest of the
+    layout, so with the same seed the other clutter lands where it lands without negatives."""
+    from mirefine.synth.training_crops import SynthGenerator
+
+    models = BopModels(lmo_dir / "models")
+    base = dict(size=32, spp=1, clutter=2, elevation_deg=(89.0, 89.5), look_jitter=0.0, fill=(0.8, 0.8))
+    gen = SynthGenerator(models, 8, SynthConfig(**base, negatives=0.5, negative_objects=(1,)))
+    plain = SynthGenerator(models, 8, SynthConfig(**base))
+    k_ape = gen.clutter_ids.index(1)
+    rest_target = gen._rest["target"][0]
+    seen = {True: 0, False: 0}
+    rng, rng_plain = np.random.default_rng(11), np.random.default_rng(11)
+    for _ in range(8):
+        gen._relayout(rng)
+        plain._relayout(rng_plain)
+        rng_plain.uniform()                                   # the negative draw, to keep the streams in step
+        if gen.negative and gen._negative_slots:
+            rng_plain.choice(gen._negative_slots)
+            rng_plain.uniform(0, 2 * np.pi)
+        target = np.array(gen.params["target.vertex_positions"]).reshape(-1, 3)
+        rgb, nocs, mask, pose, K = gen.render_one(rng)
+        plain.render_one(rng_plain)
+        seen[gen.negative] += 1
+        if gen.negative:
+            assert target[:, 2].max() < 0.0                   # under the table
+            moved, A = _moved_affine(gen, k_ape)
+            np.testing.assert_allclose(A[:3, 2], [0.0, 0.0, 1.0], atol=1e-5)
+            assert abs(moved[:, 2].min()) < 1e-3
+            centre = np.r_[gen.clutter_models[k_ape].center, 1.0] @ A
+            assert np.all(np.abs(centre[:2]) < 1e-3)
+            w2c = pose @ np.linalg.inv(gen.table_from_model)        # the camera of the table frame
+            hit, _ = gen._first_hit_distance(w2c, Intrinsics.from_matrix(K, 32, 32))
+            cam_height = np.linalg.inv(w2c)[2, 3]
+            assert hit[16, 16] < cam_height - 0.5 * gen.clutter_models[k_ape].bbox_size[2]   # hits the ape
+            assert not mask.any() and not nocs.any()
+        else:
+            np.testing.assert_allclose(target, rest_target, atol=1e-4)
+            assert mask.sum() > 50
+        other = 1 - k_ape                                      # the clutter that is never a stand-in
+        np.testing.assert_allclose(_moved_affine(gen, other)[0], _moved_affine(plain, other)[0], atol=1e-4)
+    assert seen[True] >= 2 and seen[False] >= 2
+
+
+def test_hard_negative_errors(lmo_dir):
+    from mirefine.synth.training_crops import SynthGenerator
+
+    models = BopModels(lmo_dir / "models")
+    with pytest.raises(InputError, match=r"--negative-objects \[6\]: not among this scene's clutter models \[1, 5\]"):
+        SynthGenerator(models, 8, SynthConfig(size=16, spp=1, clutter=2, negatives=0.3, negative_objects=(6,)))
+    with pytest.raises(InputError, match=r"hard negatives \(--negatives 0.3\) need clutter models"):
+        SynthGenerator(models, 8, SynthConfig(size=16, spp=1, clutter=0, negatives=0.3))
+    with pytest.raises(InputError, match=r"negatives \(--negatives\) must be a share in \[0, 1\]"):
+        SynthConfig(negatives=1.5)
+    with pytest.raises(InputError, match=r"negative_objects \(--negative-objects\) needs a share of negative layouts"):
+        SynthConfig(negative_objects=(1,))
