@@ -203,6 +203,11 @@ def add_synth(sub) -> None:
     flags.add(p, "centre_piece", FLAGS["centre_piece"], type=int,
               help="obj_id of the --distractor-models folder that stands touching the target in every layout "
                    "(LM-O: 2, the benchvise in the middle of every frame)")
+    flags.add(p, "negatives", FLAGS["negatives"], type=float,
+              help="share of layouts that are hard negatives: the target put away, one of --negative-objects in its "
+                   "place, the crops' mask empty (0: none)")
+    flags.add(p, "negative_objects", FLAGS["negative_objects"], type=int, nargs="+", metavar="OBJ_ID",
+              help="obj_ids of the clutter models that stand in for the target in a negative layout (default: any)")
     p.add_argument("--seed", type=int, default=default_of(synthesize, "seed"), help=SEED_HELP)
     add_quiet(p)
     p.set_defaults(func=cmd_synth)
@@ -240,6 +245,10 @@ def add_train(sub) -> None:
     flags.add(p, "blur_sigma", FLAGS["blur_sigma"], type=float, nargs=2, metavar=("LOW", "HIGH"))
     for name in ("noise_std", "noise_prob", "gamma", "brightness", "contrast"):
         flags.add(p, name, FLAGS[name], type=float)
+    for name in ("object_hue", "object_saturation", "object_gain", "object_blur_prob"):
+        flags.add(p, name, FLAGS[name], type=float)
+    for name in ("object_highlights", "object_patches"):
+        flags.add(p, name, FLAGS[name], type=int)
     flags.add(p, "pretrained", "--no-pretrained", invert=True, help="random encoder init instead of ImageNet")
     p.add_argument("--models", type=Path, default=None,
                    help="BOP models folder whose models_info.json gives the symmetries (default: the one synth.json records)")

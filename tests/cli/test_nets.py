@@ -138,6 +138,35 @@ def test_synth_cli_with_scanned_distractors(lmo_dir, distractors_dir, tmp_path, 
     assert "centre piece obj_id 3 is not in the distractor models folder" in capsys.readouterr().err
 
 
+def test_synth_cli_hard_negatives(lmo_dir, tmp_path, capsys):
+    """``--negatives 1 --negative-objects 1``: a folder of hard negatives (empty masks), its settings
+    in synth.json; a stand-in that is not among the clutter is refused, naming it."""
+    from mirefine.data.shards import load_shard
+
+    out = tmp_path / "neg"
+    base = ["synth", "--models", str(lmo_dir / "models"), "--obj-id", "8", "--count", "2", "--size", "16", "--spp", "1",
+            "--shard-size", "2", "--clutter", "2", "--quiet"]
+    assert main(base + ["--negatives", "1", "--negative-objects", "1", "-o", str(out)]) == 0
+    manifest = json.loads((out / "synth.json").read_text())
+    assert manifest["config"]["negatives"] == 1.0 and manifest["config"]["negative_objects"] == [1]
+    assert not load_shard(out / "shard_00000.npz")["mask"].any()
+    assert main(base + ["--negatives", "0.5", "--negative-objects", "9", "-o", str(tmp_path / "bad")]) == 2
+    assert "--negative-objects [9]: not among this scene's clutter models" in capsys.readouterr().err
+
+
+def test_train_cli_object_look_flags_reach_the_config(monkeypatch, tmp_path):
+    import mirefine.nets.train as train_module
+
+    seen = {}
+    monkeypatch.setattr(train_module, "train", lambda folders, out, config, **kw: seen.setdefault("cfg", config) and {})
+    main(["train", "--data", str(tmp_path), "-o", str(tmp_path / "run"), "--object-hue", "25", "--object-saturation",
+          "1", "--object-gain", "0.25", "--object-blur-prob", "0.5", "--object-highlights", "2", "--object-patches", "3",
+          "--quiet"])
+    cfg = seen["cfg"]
+    assert (cfg.object_hue, cfg.object_saturation, cfg.object_gain, cfg.object_blur_prob, cfg.object_highlights,
+            cfg.object_patches) == (25.0, 1.0, 0.25, 0.5, 2, 3)
+
+
 def test_train_cli_bad_input(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     assert main(["train", "--data", str(tmp_path / "empty"), "-o", str(tmp_path / "run"), "--quiet"]) == 2
