@@ -217,3 +217,40 @@ def test_pnp_search_compares_both_searches_view_by_view_and_group_by_group(lmo_d
     bad = subprocess.run([sys.executable, "-m", "benchmarks.pnp_search", "--lmo", str(lmo_dir), "--coarse-set",
                           "search_radius=3"], capture_output=True, text=True, cwd=REPO)
     assert bad.returncode != 0 and "--coarse-set search_radius=3: no field 'search_radius' in PnPConfig" in bad.stderr
+
+
+def test_front_back_scores_every_look_on_the_crops_with_a_visible_target(lmo_dir, tmp_path):
+    """``benchmarks.front_back``: each look scored on the same crops, hard negatives (empty masks)
+    left out; a look changes the object's pixels only."""
+    import numpy as np
+
+    from benchmarks.front_back import LOOKS, looked
+    from mirefine.data.bop import BopModels
+    from mirefine.data.shards import load_shard, write_shard
+    from mirefine.nets.checkpoint import save_model
+    from mirefine.nets.dpod import NetConfig, build_network
+    from mirefine.synth.config import SynthConfig
+    from mirefine.synth.training_crops import synthesize
+
+    synthesize(BopModels(lmo_dir / "models"), 8, 3, tmp_path / "raw", SynthConfig(size=48, spp=1, shard_size=3, clutter=0),
+               log=lambda m: None)
+    sh = load_shard(tmp_path / "raw" / "shard_00000.npz")
+    sh["mask"][0] = False                                     # one crop without its target
+    (tmp_path / "val").mkdir()
+    write_shard(tmp_path / "val" / "shard_00000.npz", sh["rgb"], sh["nocs"] * sh["mask"][..., None], sh["mask"],
+                sh["pose"], sh["K"], 8)
+    for name, look in LOOKS.items():
+        out = looked(sh["rgb"][1], sh["mask"][1], look, seed=3)
+        assert np.array_equal(out[~sh["mask"][1]], sh["rgb"][1][~sh["mask"][1]])
+        assert (name == "as rendered") == np.array_equal(out, sh["rgb"][1])
+    ckpt = save_model(build_network(NetConfig(obj_ids=(8,), bins=8, decoder_width=16, pretrained=False)), tmp_path / "m.pt")
+    out = tmp_path / "fb.json"
+    res = subprocess.run([sys.executable, "-m", "benchmarks.front_back", "--lmo", str(lmo_dir), "--checkpoint", str(ckpt),
+                          "--val", str(tmp_path / "val"), "--limit", "5", "--out", str(out)],
+                         capture_output=True, text=True, cwd=REPO)
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(out.read_text())
+    per = doc["objects"]["8"]
+    assert set(per) == set(LOOKS) and all(s["crops"] == 2 for s in per.values())
+    assert all(0.0 <= s["flip"] <= 100.0 and 0.0 <= s["PnP"] <= 100.0 for s in per.values())
+    assert "driller" in res.stdout

@@ -110,7 +110,8 @@ def real_rows(net, models, scene, obj_id: int, gt_dir: Path, min_visible_px: int
 
 def synth_rows(net, models, folder: Path, limit: int, cfg) -> tuple[int, list]:
     """``(obj_id, rows)``: :func:`score_crop` of up to ``limit`` held-out synthetic crops of one
-    ``mirefine synth`` folder (one object per folder), as stored."""
+    ``mirefine synth`` folder (one object per folder), as stored; crops without a visible target
+    (hard negatives) are skipped."""
     from mirefine.core.errors import InputError
     from mirefine.core.geometry import Intrinsics
     from mirefine.data.shards import NOCS_SCALE, load_shard
@@ -132,6 +133,8 @@ def synth_rows(net, models, folder: Path, limit: int, cfg) -> tuple[int, list]:
         for i in range(len(sh["rgb"])):
             if len(rows) >= limit:
                 return obj_id, rows
+            if not sh["mask"][i].any():               # a hard negative, or the target hidden: nothing to score
+                continue
             K = sh["K"][i]
             size = sh["rgb"].shape[1]
             nocs = sh["nocs"][i].astype(np.float32) / (NOCS_SCALE if sh["nocs"].dtype != np.float32 else 1.0)
