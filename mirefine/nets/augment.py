@@ -39,10 +39,7 @@ def augment(images, masks, nocs, cfg, gen):
         x = x.clamp(0, 1) ** g
     blur = torch.rand(B, generator=gen) < cfg.blur_prob
     if blur.any():
-        sigma = float(u(cfg.blur_sigma[0], cfg.blur_sigma[1], 1))
-        r = max(1, int(np.ceil(3 * sigma)))
-        k = torch.exp(-0.5 * (torch.arange(-r, r + 1, dtype=x.dtype) / sigma) ** 2)
-        k = k / k.sum()
+        r, k = _gaussian(float(u(cfg.blur_sigma[0], cfg.blur_sigma[1], 1)), x.dtype)
         xb = F.conv2d(F.pad(x[blur], (r, r, 0, 0), mode="replicate"), k.view(1, 1, 1, -1).repeat(3, 1, 1, 1), groups=3)
         xb = F.conv2d(F.pad(xb, (0, 0, r, r), mode="replicate"), k.view(1, 1, -1, 1).repeat(3, 1, 1, 1), groups=3)
         x[blur] = xb
@@ -61,6 +58,15 @@ def augment(images, masks, nocs, cfg, gen):
             x[b, :, y0:y0 + h, x0:x0 + w] = torch.rand(3, 1, 1, generator=gen)
             m[b, y0:y0 + h, x0:x0 + w] = False
     return x.clamp(0, 1), m, nocs
+
+
+def _gaussian(sigma: float, dtype):
+    """``(radius, kernel)``: a normalised 1-D Gaussian of ``sigma`` px over ``[-3 sigma, 3 sigma]``."""
+    import torch
+
+    r = max(1, int(np.ceil(3 * sigma)))
+    k = torch.exp(-0.5 * (torch.arange(-r, r + 1, dtype=dtype) / sigma) ** 2)
+    return r, k / k.sum()
 
 
 def object_look_enabled(cfg) -> bool:
@@ -116,14 +122,14 @@ def augment_object(x, masks, cfg, gen):
     if cfg.object_blur_prob:
         smooth = torch.rand(B, generator=gen) < cfg.object_blur_prob
         if smooth.any():
-            sigma = float(u(1.0, 2.5, 1))
-            r = max(1, int(np.ceil(3 * sigma)))
-            k = torch.exp(-0.5 * (torch.arange(-r, r + 1, dtype=x.dtype) / sigma) ** 2)
-            k2 = (k[:, None] * k[None, :]) / k.sum() ** 2
+            r, k = _gaussian(float(u(1.0, 2.5, 1)), x.dtype)
+            k2 = k[:, None] * k[None, :]
             ys, ms = y[smooth] * on[smooth], on[smooth]
             num = F.conv2d(F.pad(ys, (r, r, r, r)), k2.expand(3, 1, -1, -1), groups=3)
             den = F.conv2d(F.pad(ms, (r, r, r, r)), k2.view(1, 1, *k2.shape))
             y[smooth] = num / den.clamp(min=1e-6)          # the object's own pixels only: no background bleeds in
+    if not (cfg.object_highlights or cfg.object_patches):
+        return x * (1 - on) + y.clamp(0, 1) * on
     yy, xx = torch.meshgrid(torch.arange(S, dtype=x.dtype), torch.arange(S, dtype=x.dtype), indexing="ij")
     for b in range(B):
         pix = torch.nonzero(masks[b])
