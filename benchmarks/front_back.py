@@ -63,35 +63,17 @@ def looked(rgb: np.ndarray, mask: np.ndarray, look: dict, seed: int) -> np.ndarr
 
 def score_folder(net, models, folder: Path, limit: int, cfg) -> tuple[int, dict]:
     """``(obj_id, {look: summary})`` over the first ``limit`` crops of one synth folder with a
-    visible target."""
-    from mirefine.core.geometry import Intrinsics
-    from mirefine.data.shards import load_shard
-    from mirefine.eval.domain_gap import score_crop, summarize
+    visible target (:func:`mirefine.eval.domain_gap.synth_crops`)."""
+    from mirefine.eval.domain_gap import score_crop, summarize, synth_crops
     from mirefine.nets.inference import run_network
 
+    obj_id, crops = synth_crops(models, folder, limit, flag="--val")
     rows = {name: [] for name in LOOKS}
-    obj_id, seen = None, 0
-    for path in sorted(Path(folder).glob("shard_*.npz")):
-        sh = load_shard(path)
-        obj_id = int(np.ravel(sh["obj_id"])[0])
-        model, info = models.load(obj_id), models.info[obj_id]
-        size = sh["rgb"].shape[1]
-        for i in range(len(sh["rgb"])):
-            mask = sh["mask"][i].astype(bool)
-            if seen >= limit or not mask.any():
-                continue
-            K = sh["K"][i]
-            nocs = sh["nocs"][i]                                # in [0, 1] as load_shard gives it
-            for k, (name, look) in enumerate(LOOKS.items()):
-                rgb = looked(sh["rgb"][i], mask, look, seed=1000 * seen + 100 * k)
-                rows[name].append(score_crop(model, info, run_network(net, rgb, obj_id, cfg.input_noise),
-                                             Intrinsics(K[0, 0], K[1, 1], K[0, 2], K[1, 2], size, size),
-                                             mask, nocs, sh["pose"][i], cfg))
-            seen += 1
-    if obj_id is None:
-        from mirefine.core.errors import InputError
-
-        raise InputError(f"--val {folder}: no shard_*.npz files (make them with `mirefine synth`)")
+    for n, (model, info, rgb, K, mask, nocs, pose) in enumerate(crops):
+        for k, (name, look) in enumerate(LOOKS.items()):
+            seen = looked(rgb, mask, look, seed=1000 * n + 100 * k)
+            rows[name].append(score_crop(model, info, run_network(net, seen, obj_id, cfg.input_noise), K, mask, nocs,
+                                         pose, cfg))
     return obj_id, {name: summarize(r) for name, r in rows.items()}
 
 

@@ -108,37 +108,45 @@ def real_rows(net, models, scene, obj_id: int, gt_dir: Path, min_visible_px: int
     return rows
 
 
-def synth_rows(net, models, folder: Path, limit: int, cfg) -> tuple[int, list]:
-    """``(obj_id, rows)``: :func:`score_crop` of up to ``limit`` held-out synthetic crops of one
-    ``mirefine synth`` folder (one object per folder), as stored; crops without a visible target
-    (hard negatives) are skipped."""
+def synth_crops(models, folder: Path, limit: int, flag: str = "--synth-val") -> tuple[int, list]:
+    """``(obj_id, crops)``: up to ``limit`` crops of one ``mirefine synth`` folder (one object per
+    folder) with a visible target (hard negatives and hidden targets are skipped), in shard order,
+    each ``(model, info, rgb, intrinsics, mask, nocs, pose)``. ``flag`` names the folder's argument
+    in the errors."""
     from mirefine.core.errors import InputError
     from mirefine.core.geometry import Intrinsics
-    from mirefine.data.shards import NOCS_SCALE, load_shard
-    from mirefine.nets.inference import run_network
+    from mirefine.data.shards import load_shard
 
     shards = sorted(Path(folder).glob("shard_*.npz"))
     if not shards:
-        raise InputError(f"--synth-val {folder}: no shard_*.npz files (make them with `mirefine synth`)")
-    rows, obj_id, loaded = [], None, {}
+        raise InputError(f"{flag} {folder}: no shard_*.npz files (make them with `mirefine synth`)")
+    crops, obj_id, loaded = [], None, {}
     for path in shards:
-        sh = load_shard(path)
+        sh = load_shard(path)                          # NOCS in [0, 1]
         ids = np.unique(sh["obj_id"])
         if len(ids) != 1:
-            raise InputError(f"--synth-val {path}: holds crops of objects {ids.tolist()}; expected one object per folder")
+            raise InputError(f"{flag} {path}: holds crops of objects {ids.tolist()}; expected one object per folder")
         obj_id = int(ids[0])
         if obj_id not in loaded:
             loaded[obj_id] = models.load(obj_id)
-        model, info = loaded[obj_id], models.info[obj_id]
+        size = sh["rgb"].shape[1]
         for i in range(len(sh["rgb"])):
-            if len(rows) >= limit:
-                return obj_id, rows
-            if not sh["mask"][i].any():               # a hard negative, or the target hidden: nothing to score
+            if len(crops) >= limit:
+                return obj_id, crops
+            mask = sh["mask"][i].astype(bool)
+            if not mask.any():
                 continue
             K = sh["K"][i]
-            size = sh["rgb"].shape[1]
-            nocs = sh["nocs"][i].astype(np.float32) / (NOCS_SCALE if sh["nocs"].dtype != np.float32 else 1.0)
-            rows.append(score_crop(model, info, run_network(net, sh["rgb"][i], obj_id, cfg.input_noise),
-                                   Intrinsics(K[0, 0], K[1, 1], K[0, 2], K[1, 2], size, size),
-                                   sh["mask"][i].astype(bool), nocs, sh["pose"][i], cfg))
-    return obj_id, rows
+            crops.append((loaded[obj_id], models.info[obj_id], sh["rgb"][i],
+                          Intrinsics(K[0, 0], K[1, 1], K[0, 2], K[1, 2], size, size), mask, sh["nocs"][i], sh["pose"][i]))
+    return obj_id, crops
+
+
+def synth_rows(net, models, folder: Path, limit: int, cfg) -> tuple[int, list]:
+    """``(obj_id, rows)``: :func:`score_crop` of up to ``limit`` held-out synthetic crops of one
+    ``mirefine synth`` folder (:func:`synth_crops`), as stored."""
+    from mirefine.nets.inference import run_network
+
+    obj_id, crops = synth_crops(models, folder, limit)
+    return obj_id, [score_crop(model, info, run_network(net, rgb, obj_id, cfg.input_noise), K, mask, nocs, pose, cfg)
+                    for model, info, rgb, K, mask, nocs, pose in crops]
