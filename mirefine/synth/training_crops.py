@@ -285,6 +285,8 @@ class SynthGenerator:
             img = img * (rng.uniform(*cfg.auto_exposure) / max(level, 1e-6))
         rgb = (np.clip(img, 0, 1) ** (1 / 2.2) * 255 + 0.5).astype(np.uint8)
         pose = w2c @ self.table_from_model
+        if self.negative:                       # the target is away: nothing of it is in the crop
+            return rgb, np.zeros((cfg.size, cfg.size, 3), np.float32), np.zeros((cfg.size, cfg.size), bool), pose, K.matrix
         with torch.no_grad():
             out = self.truth.render(pose, Cameras.single(K))
             nocs, mask, depth = out.nocs[0].numpy(), out.mask[0].numpy() > 0.5, out.depth[0].numpy()
@@ -292,8 +294,6 @@ class SynthGenerator:
         hit, ray_len = self._first_hit_distance(w2c, K)
         tol = 0.01 * self.target.diameter
         mask &= ~(hit < depth * ray_len - tol)
-        if self.negative:                       # the target is away: nothing of it is in the crop
-            mask[:] = False
         nocs = np.where(mask[..., None], nocs, 0.0).astype(np.float32)
         return rgb, nocs, mask, pose, K.matrix
 
